@@ -1,0 +1,343 @@
+"""The static body model: particles, segments, rigid clusters, roles, masses and contacts.
+
+A `Body` is built once from the rest skeleton (arrays in the armature's rest space, metres)
+and never changes during a bake. Bones without a body role (fingers, face, twist bones) are not
+simulated: they keep their authored local transforms and ride on their parent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import BodyError
+
+SIDES = (".L", ".R")
+# Body roles. Roles without a side may be given to several bones (a spine of any length).
+CENTRAL_ROLES = ("pelvis", "spine", "neck", "head")
+SIDED_ROLES = ("clavicle", "upper_arm", "forearm", "hand", "thigh", "shin", "foot", "toe")
+ROLES = CENTRAL_ROLES + tuple(r + s for r in SIDED_ROLES for s in SIDES)
+
+REGIONS = ("pelvis", "spine", "neck_head", "arms", "legs")
+_REGION_OF = {"pelvis": "pelvis", "spine": "spine", "clavicle": "spine", "neck": "neck_head",
+              "head": "neck_head", "upper_arm": "arms", "forearm": "arms", "hand": "arms",
+              "thigh": "legs", "shin": "legs", "foot": "legs", "toe": "legs"}
+
+# de Leva (1996) segment mass fractions of the whole body; the trunk includes the clavicles,
+# the foot includes the toes. Each side for limbs. Sums to 1.
+DE_LEVA = {"head_neck": 0.069, "trunk": 0.435, "upper_arm": 0.027, "forearm": 0.016,
+           "hand": 0.006, "thigh": 0.142, "shin": 0.043, "foot": 0.014}
+_MASS_GROUP = {"pelvis": "trunk", "spine": "trunk", "clavicle": "trunk", "neck": "head_neck",
+               "head": "head_neck", "upper_arm": "upper_arm", "forearm": "forearm", "hand": "hand",
+               "thigh": "thigh", "shin": "shin", "foot": "foot", "toe": "foot"}
+# A leaf tail (a particle no bone starts at) carries this share of its bone's mass.
+LEAF_SHARE = 0.1
+
+HINGE_ROLES = ("forearm", "shin")
+
+
+def base_role(role: str) -> str:
+    """'upper_arm.L' -> 'upper_arm'."""
+    for s in SIDES:
+        if role.endswith(s):
+            return role[: -len(s)]
+    return role
+
+
+def side_of(role: str) -> str:
+    for s in SIDES:
+        if role.endswith(s):
+            return s
+    return ""
+
+
+@dataclass(frozen=True, eq=False)
+class Unit:
+    """One simulated bone as a rigid unit of particles.
+
+    head: particle at the bone's head (its joint to the parent unit).
+    points: child points, tail first, then heads of disconnected simulated children.
+    A unit with one point is a segment; with more, a rigid cluster (the talk's closed loops).
+    """
+
+    bone: int
+    head: int
+    points: tuple[int, ...]
+    parent: int          # parent unit index, -1 for the root unit
+    kind: str            # "root", "hinge" or "cone"
+    limit_group: str     # which cone setting applies: spine, neck, limb, extremity
+
+
+@dataclass(frozen=True, eq=False)
+class Body:
+    """Static model of the rider.
+
+    names: (B,) bone names. parents: (B,) int, -1 for roots.
+    rest: (B, 4, 4) rest matrices in armature space (Blender's Bone.matrix_local), metres.
+    lengths: (B,) rest lengths, metres. roles: (B,) role strings, '' for unsimulated bones.
+    order: (B,) bone indices with parents first.
+    sim_bones: (S,) simulated bones, parents first. sim_parent: (B,) nearest simulated ancestor.
+    head_particle, tail_particle: (B,) particle indices, -1 for unsimulated bones.
+    rest_points: (P, 3) particle rest positions in armature space, metres.
+    units: one Unit per simulated bone, parents first. unit_of_bone: (B,) unit index or -1.
+    root_particle: the particle at the head of the root simulated bone (the pelvis).
+    particle_region: (P,) index into REGIONS. particle_mass: (P,) fraction of the body mass.
+    bone_mass: (B,) fraction of the body mass per simulated bone (0 for others).
+    contacts: role group ('hand.L', 'foot.R', 'pelvis') -> particle indices.
+    """
+
+    names: tuple
+    parents: np.ndarray
+    rest: np.ndarray
+    lengths: np.ndarray
+    roles: tuple
+    order: np.ndarray
+    sim_bones: np.ndarray
+    sim_parent: np.ndarray
+    head_particle: np.ndarray
+    tail_particle: np.ndarray
+    rest_points: np.ndarray
+    units: tuple
+    unit_of_bone: np.ndarray
+    root_particle: int
+    particle_region: np.ndarray
+    particle_mass: np.ndarray
+    bone_mass: np.ndarray
+    contacts: dict
+
+    @property
+    def n_bones(self) -> int:
+        return len(self.names)
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.rest_points)
+
+    def bone_index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise BodyError(f"no bone named {name!r} in the body") from None
+
+    def role_bone(self, role: str) -> int:
+        """Index of the (first) bone with this role, -1 if none."""
+        for i, r in enumerate(self.roles):
+            if r == role:
+                return i
+        return -1
+
+    @staticmethod
+    def build(names, parents, heads, tails, roles, connected=None, rest_matrices=None,
+              bone_masses=None) -> "Body":
+        """Build a body from rest data.
+
+        names: B bone names. parents: B ints (-1 for a root). heads, tails: (B, 3) rest positions
+        in armature space, metres. roles: B role strings ('' = not simulated). connected: B bools
+        (Blender's use_connect); a head lying on the parent's tail counts as connected anyway.
+        rest_matrices: (B, 4, 4) rest matrices; computed with zero roll when omitted.
+        bone_masses: optional (B,) kilograms overriding de Leva for simulated bones; the body is
+        then scaled to the settings' body mass.
+        """
+        names = tuple(str(n) for n in names)
+        B = len(names)
+        if B == 0:
+            raise BodyError("the body is empty: it has no bones")
+        parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+        heads = np.asarray(heads, dtype=np.float64)
+        tails = np.asarray(tails, dtype=np.float64)
+        roles = tuple("" if r is None else str(r) for r in roles)
+        for label, arr in (("parents", parents), ("roles", roles)):
+            if len(arr) != B:
+                raise BodyError(f"{label} has {len(arr)} entries for {B} bones")
+        for label, arr in (("heads", heads), ("tails", tails)):
+            if arr.shape != (B, 3):
+                raise BodyError(f"{label} must have shape ({B}, 3), got {arr.shape}")
+            bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+            if len(bad):
+                raise BodyError(f"bone {names[bad[0]]!r} has a non-finite {label[:-1]} position")
+        for i, p in enumerate(parents):
+            if p < -1 or p >= B or p == i:
+                raise BodyError(f"bone {names[i]!r} has parent index {int(p)}, out of range for {B} bones")
+        lengths = np.linalg.norm(tails - heads, axis=1)
+        for i in np.flatnonzero(lengths < 1e-6):
+            raise BodyError(f"bone {names[i]!r} has zero length; every bone needs a head and a tail apart")
+        for i, r in enumerate(roles):
+            if r and r not in ROLES:
+                raise BodyError(f"bone {names[i]!r} has unknown role {r!r}; roles are: {', '.join(ROLES)}")
+            if r and side_of(r) and roles.count(r) > 1:
+                raise BodyError(f"role {r!r} is given to more than one bone ({names[i]!r} and others)")
+
+        order = _topological_order(names, parents)
+        if rest_matrices is None:
+            rest = np.stack([matrix_from_head_tail(heads[i], tails[i]) for i in range(B)])
+        else:
+            rest = np.asarray(rest_matrices, dtype=np.float64)
+            if rest.shape != (B, 4, 4) or not np.isfinite(rest).all():
+                raise BodyError(f"rest_matrices must be finite with shape ({B}, 4, 4)")
+
+        sim = np.array([bool(r) for r in roles])
+        if not sim.any():
+            raise BodyError("no bone has a body role: nothing to simulate (map the roles first)")
+        # Nearest simulated ancestor of every bone.
+        sim_parent = np.full(B, -1, dtype=np.int64)
+        for b in order:
+            p = parents[b]
+            while p >= 0 and not sim[p]:
+                p = parents[p]
+            sim_parent[b] = p
+        sim_roots = [b for b in order if sim[b] and sim_parent[b] < 0]
+        if len(sim_roots) > 1:
+            raise BodyError("the simulated bones must form one tree, but "
+                            + " and ".join(repr(names[b]) for b in sim_roots[:3])
+                            + " have no simulated parent; give the pelvis role to their common root")
+        root = sim_roots[0]
+        if base_role(roles[root]) != "pelvis":
+            raise BodyError(f"the root of the simulated bones, {names[root]!r}, has role "
+                            f"{roles[root]!r}; it must be the pelvis")
+
+        if connected is None:
+            connected = np.zeros(B, dtype=bool)
+        connected = np.asarray(connected, dtype=bool).reshape(-1)
+        if len(connected) != B:
+            raise BodyError(f"connected has {len(connected)} entries for {B} bones")
+
+        sim_bones = [b for b in order if sim[b]]
+        head_p = np.full(B, -1, dtype=np.int64)
+        tail_p = np.full(B, -1, dtype=np.int64)
+        joined = np.zeros(B, dtype=bool)   # head shares the simulated parent's tail particle
+        points: list[np.ndarray] = []
+        for b in sim_bones:
+            p = sim_parent[b]
+            if p >= 0:
+                gap = np.linalg.norm(heads[b] - tails[p])
+                joined[b] = (connected[b] and parents[b] == p) or gap <= 1e-5 + 1e-4 * lengths[p]
+            if joined[b]:
+                head_p[b] = tail_p[p]
+            else:
+                head_p[b] = len(points)
+                points.append(heads[b])
+            tail_p[b] = len(points)
+            points.append(tails[b])
+        rest_points = np.array(points)
+        P = len(rest_points)
+
+        unit_of_bone = np.full(B, -1, dtype=np.int64)
+        units = []
+        for b in sim_bones:
+            unit_of_bone[b] = len(units)
+            extra = tuple(int(head_p[c]) for c in sim_bones if sim_parent[c] == b and not joined[c])
+            role = base_role(roles[b])
+            if sim_parent[b] < 0:
+                kind, group = "root", ""
+            elif role in HINGE_ROLES:
+                kind, group = "hinge", ""
+            else:
+                kind = "cone"
+                group = {"spine": "spine", "clavicle": "spine", "pelvis": "spine", "neck": "neck",
+                         "head": "neck", "upper_arm": "limb", "thigh": "limb"}.get(role, "extremity")
+            units.append(Unit(bone=int(b), head=int(head_p[b]), points=(int(tail_p[b]),) + extra,
+                              parent=int(unit_of_bone[sim_parent[b]]) if sim_parent[b] >= 0 else -1,
+                              kind=kind, limit_group=group))
+
+        bone_mass = _bone_masses(names, roles, lengths, sim, bone_masses)
+        particle_mass = np.zeros(P)
+        particle_region = np.zeros(P, dtype=np.int64)
+        starts = np.zeros(P, dtype=bool)
+        for b in sim_bones:
+            starts[head_p[b]] = True
+        for b in reversed(sim_bones):   # parents last, so a shared particle takes the parent's region
+            region = REGIONS.index(_REGION_OF[base_role(roles[b])])
+            particle_region[head_p[b]] = region
+            if not starts[tail_p[b]]:
+                particle_region[tail_p[b]] = region
+        for b in sim_bones:
+            if starts[tail_p[b]]:
+                particle_mass[head_p[b]] += bone_mass[b]
+            else:
+                particle_mass[head_p[b]] += (1 - LEAF_SHARE) * bone_mass[b]
+                particle_mass[tail_p[b]] += LEAF_SHARE * bone_mass[b]
+        # Particles that only end segments inside a cluster still need a mass for f/m.
+        particle_mass = np.maximum(particle_mass, 1e-4)
+        particle_mass /= particle_mass.sum()
+
+        contacts = {}
+        for b in sim_bones:
+            r = roles[b]
+            if base_role(r) in ("hand", "foot"):
+                contacts[r] = (int(head_p[b]), int(tail_p[b]))
+        contacts["pelvis"] = (int(head_p[root]),)
+
+        return Body(names=names, parents=parents, rest=rest, lengths=lengths, roles=roles,
+                    order=np.array(order), sim_bones=np.array(sim_bones), sim_parent=sim_parent,
+                    head_particle=head_p, tail_particle=tail_p, rest_points=rest_points,
+                    units=tuple(units), unit_of_bone=unit_of_bone, root_particle=int(head_p[root]),
+                    particle_region=particle_region, particle_mass=particle_mass,
+                    bone_mass=bone_mass, contacts=contacts)
+
+
+def _topological_order(names, parents) -> list[int]:
+    B = len(parents)
+    children = [[] for _ in range(B)]
+    roots = []
+    for i, p in enumerate(parents):
+        (roots if p < 0 else children[p]).append(i)
+    order, stack = [], list(reversed(roots))
+    while stack:
+        b = stack.pop()
+        order.append(b)
+        stack.extend(reversed(children[b]))
+    if len(order) != B:
+        missing = sorted(set(range(B)) - set(order))
+        raise BodyError(f"bone {names[missing[0]]!r} is part of a parent cycle")
+    return order
+
+
+def _bone_masses(names, roles, lengths, sim, bone_masses) -> np.ndarray:
+    """Fraction of the body mass per bone (simulated bones only), summing to 1."""
+    B = len(names)
+    out = np.zeros(B)
+    if bone_masses is not None:
+        m = np.asarray(bone_masses, dtype=np.float64).reshape(-1)
+        if len(m) != B:
+            raise BodyError(f"bone_masses has {len(m)} entries for {B} bones")
+        for i in range(B):
+            if not np.isfinite(m[i]) or m[i] < 0:
+                raise BodyError(f"bone {names[i]!r} has an invalid mass {m[i]!r}: masses must be >= 0 kg")
+        out = np.where(sim, m, 0.0)
+    else:
+        groups: dict[tuple, list[int]] = {}
+        for i in range(B):
+            if sim[i]:
+                g = _MASS_GROUP[base_role(roles[i])]
+                key = (g, side_of(roles[i]) if g not in ("trunk", "head_neck") else "")
+                groups.setdefault(key, []).append(i)
+        for (g, _side), bones in groups.items():
+            L = lengths[bones]
+            out[bones] = DE_LEVA[g] * L / L.sum()
+    total = out.sum()
+    if total <= 0:
+        raise BodyError("the simulated bones have no mass")
+    return out / total
+
+
+def matrix_from_head_tail(head, tail, roll: float = 0.0) -> np.ndarray:
+    """A 4x4 rest matrix with Y along the bone: the least-twist rotation from +Y, then roll.
+
+    Used only when the caller has no rest matrices (Blender passes Bone.matrix_local).
+    """
+    y = np.asarray(tail, float) - np.asarray(head, float)
+    y = y / np.linalg.norm(y)
+    c = y[1]
+    if c > -1.0 + 1e-9:
+        v = np.array([y[2], 0.0, -y[0]])          # (0, 1, 0) x y
+        k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        rot = np.eye(3) + k + k @ k / (1.0 + c)
+    else:
+        rot = np.diag([-1.0, -1.0, 1.0])
+    cr, sr = np.cos(roll), np.sin(roll)
+    rot = rot @ np.array([[cr, 0, sr], [0, 1, 0], [-sr, 0, cr]])
+    out = np.eye(4)
+    out[:3, :3] = rot
+    out[:3, 3] = head
+    return out

@@ -1,0 +1,169 @@
+"""Every tunable of the solver: one frozen dataclass, its units, defaults, ranges and presets.
+
+Settings flow one way: the Blender PropertyGroup (or the command line) builds a `Settings`,
+the solver only reads it. Each field carries metadata used for validation and for listings:
+``unit``, ``min``/``max`` (inclusive) or ``choices``, and ``doc`` (the tooltip).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from .errors import SettingsError
+
+
+def _f(default, unit, lo=None, hi=None, doc="", choices=None, group="general"):
+    return field(default=default, metadata={
+        "unit": unit, "min": lo, "max": hi, "doc": doc, "choices": choices, "group": group})
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All solver settings. Stiffness values are alpha of the talk's eq. 1, per solver tick."""
+
+    # Per-region stiffness: 1 follows the authored pose exactly, 0 has no restoring force.
+    stiffness_pelvis: float = _f(0.3, "1/tick", 0.0, 1.0, "Stiffness of the pelvis particle", group="stiffness")
+    stiffness_spine: float = _f(0.05, "1/tick", 0.0, 1.0, "Stiffness of the spine and clavicles", group="stiffness")
+    stiffness_neck_head: float = _f(0.04, "1/tick", 0.0, 1.0, "Stiffness of the neck and head", group="stiffness")
+    stiffness_arms: float = _f(0.08, "1/tick", 0.0, 1.0, "Stiffness of the arms and hands", group="stiffness")
+    stiffness_legs: float = _f(0.2, "1/tick", 0.0, 1.0, "Stiffness of the legs and feet", group="stiffness")
+
+    # Oscillation removal (talk section 1.3).
+    calm_enabled: bool = _f(True, "bool", doc="Stiffen the body while the vehicle's acceleration is small", group="calm")
+    calm_stiffness: float = _f(0.6, "1/tick", 0.0, 1.0, "Stiffness reached when the vehicle is calm", group="calm")
+    calm_sigma: float = _f(1.0, "m/s^2", 1e-3, 100.0, "Width of the Gaussian: accelerations well above it leave stiffness as set", group="calm")
+    accel_smoothing: float = _f(0.05, "s", 0.0, 2.0, "Time width (sigma) of the smoothing of the vehicle's acceleration", group="calm")
+
+    # Solver clock and forces.
+    solver_rate: float = _f(60.0, "Hz", 10.0, 1000.0, "Fixed solver rate, independent of the scene frame rate", group="solver")
+    gravity_scale: float = _f(1.0, "x", 0.0, 10.0, "World gravity multiplier; the authored pose is what the rider holds at 1 g, so only the difference from 1 sags or lifts the body", group="solver")
+    user_force_x: float = _f(0.0, "N", -1e5, 1e5, "Extra whole-body force along world X", group="solver")
+    user_force_y: float = _f(0.0, "N", -1e5, 1e5, "Extra whole-body force along world Y", group="solver")
+    user_force_z: float = _f(0.0, "N", -1e5, 1e5, "Extra whole-body force along world Z", group="solver")
+    body_mass: float = _f(75.0, "kg", 1.0, 500.0, "Total body mass, split over the body by de Leva's fractions", group="solver")
+    preroll_frames: int = _f(0, "frames", 0, 100000, "Frames simulated before the first baked frame", group="solver")
+    cut_distance: float = _f(5.0, "m", 1e-3, 1e6, "A vehicle jump longer than this in one frame is a cut: the body resets", group="solver")
+    cut_angle: float = _f(45.0, "deg", 0.1, 180.0, "A vehicle turn larger than this in one frame is a cut: the body resets", group="solver")
+
+    # Contacts and strain limiting (talk section 1.2).
+    contact_hands: bool = _f(True, "bool", doc="Hold the hands where the authored pose has them on the vehicle", group="contacts")
+    contact_feet: bool = _f(True, "bool", doc="Hold the feet where the authored pose has them on the vehicle", group="contacts")
+    contact_pelvis: bool = _f(True, "bool", doc="Keep the pelvis on the seat, within the tether radius", group="contacts")
+    pin_hands: float = _f(1.0, "", 0.0, 1.0, "How strongly the hands are drawn to their contact (1 = held exactly)", group="contacts")
+    pin_feet: float = _f(1.0, "", 0.0, 1.0, "How strongly the feet are drawn to their contact (1 = held exactly)", group="contacts")
+    pin_pelvis: float = _f(0.0, "", 0.0, 1.0, "How strongly the pelvis is drawn to the seat inside its tether (1 = nailed)", group="contacts")
+    tether_radius: float = _f(0.05, "m", 0.0, 1.0, "How far the pelvis may leave its authored position on the seat", group="contacts")
+    fabrik_iterations: int = _f(10, "", 1, 200, "Cap on FABRIK iterations per solver tick", group="contacts")
+    fabrik_tolerance: float = _f(1e-4, "m", 1e-9, 0.1, "FABRIK stops when every contact is this close", group="contacts")
+
+    # Joint limits, relative to the authored pose.
+    joint_limits: bool = _f(True, "bool", doc="Limit joints: hinges at elbows and knees, cones elsewhere", group="limits")
+    cone_spine: float = _f(30.0, "deg", 0.0, 180.0, "Cone limit of spine joints and clavicles", group="limits")
+    cone_neck: float = _f(45.0, "deg", 0.0, 180.0, "Cone limit of the neck and head", group="limits")
+    cone_limb: float = _f(100.0, "deg", 0.0, 180.0, "Cone limit of shoulders and hips", group="limits")
+    cone_extremity: float = _f(60.0, "deg", 0.0, 180.0, "Cone limit of wrists, ankles and toes", group="limits")
+    hinge_max: float = _f(160.0, "deg", 1.0, 180.0, "Largest bend of elbows and knees", group="limits")
+    hinge_twist: float = _f(45.0, "deg", 0.0, 90.0, "How far the bend plane of an elbow or knee may turn from the authored one", group="limits")
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check(f, getattr(self, f.name))
+
+    def replace(self, **changes) -> "Settings":
+        """A copy with some fields changed, validated; unknown names raise SettingsError."""
+        unknown = sorted(set(changes) - set(field_names()))
+        if unknown:
+            raise SettingsError(f"unknown settings field {unknown[0]!r}; see the list of settings")
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def user_force(self) -> tuple[float, float, float]:
+        """Whole-body user force in newtons, world axes."""
+        return (self.user_force_x, self.user_force_y, self.user_force_z)
+
+    @property
+    def tick(self) -> float:
+        """Solver step h in seconds."""
+        return 1.0 / self.solver_rate
+
+
+def _check(f: dataclasses.Field, value) -> None:
+    meta = f.metadata
+    if f.type in ("bool", bool):
+        if not isinstance(value, bool):
+            raise SettingsError(f"settings field {f.name!r} must be true or false, got {value!r}")
+        return
+    if meta.get("choices"):
+        if value not in meta["choices"]:
+            raise SettingsError(
+                f"settings field {f.name!r} must be one of {', '.join(meta['choices'])}, got {value!r}")
+        return
+    want_int = f.type in ("int", int)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (want_int and not isinstance(value, int)):
+        kind = "an integer" if want_int else "a number"
+        raise SettingsError(f"settings field {f.name!r} must be {kind}, got {value!r}")
+    if not math.isfinite(value):
+        raise SettingsError(f"settings field {f.name!r} must be finite, got {value!r}")
+    lo, hi = meta.get("min"), meta.get("max")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise SettingsError(
+            f"settings field {f.name!r} = {value!r} is out of range [{lo}, {hi}] {meta['unit']}".rstrip())
+
+
+def field_names() -> list[str]:
+    return [f.name for f in dataclasses.fields(Settings)]
+
+
+def describe_fields() -> list[dict]:
+    """One dict per field: name, type, unit, default, min, max, choices, group, doc."""
+    out = []
+    for f in dataclasses.fields(Settings):
+        m = f.metadata
+        out.append({"name": f.name, "type": f.type if isinstance(f.type, str) else f.type.__name__,
+                    "unit": m["unit"], "default": f.default, "min": m["min"], "max": m["max"],
+                    "choices": m["choices"], "group": m["group"], "doc": m["doc"]})
+    return out
+
+
+def parse_value(name: str, text: str):
+    """Parse a command-line string for field `name` into the field's type."""
+    fields = {f.name: f for f in dataclasses.fields(Settings)}
+    if name not in fields:
+        raise SettingsError(f"unknown settings field {name!r}; see the list of settings")
+    kind = fields[name].type
+    kind = kind if isinstance(kind, str) else kind.__name__
+    t = text.strip()
+    if kind == "bool":
+        low = t.lower()
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise SettingsError(f"settings field {name!r} must be true or false, got {text!r}")
+    try:
+        if kind == "int":
+            return int(t)
+        if kind == "float":
+            return float(t)
+    except ValueError:
+        raise SettingsError(f"settings field {name!r} must be {'an integer' if kind == 'int' else 'a number'}, got {text!r}") from None
+    return t
+
+
+# Presets: overrides on top of the defaults. `rigid` reproduces the authored animation exactly.
+PRESETS: dict[str, dict] = {
+    "default": {},
+    "rigid": {
+        "stiffness_pelvis": 1.0, "stiffness_spine": 1.0, "stiffness_neck_head": 1.0,
+        "stiffness_arms": 1.0, "stiffness_legs": 1.0,
+    },
+}
+
+
+def preset(name: str, **overrides) -> Settings:
+    """The named preset as Settings, with optional field overrides."""
+    if name not in PRESETS:
+        raise SettingsError(f"unknown preset {name!r}; presets are: {', '.join(sorted(PRESETS))}")
+    return Settings().replace(**{**PRESETS[name], **overrides})

@@ -1,0 +1,145 @@
+"""Synthetic riders and vehicle motions for tests, the demo and benchmarks (no Blender).
+
+Axes as in Blender's Rigify metarig: Z up, the rider faces -Y, X is the rider's left. The
+rest pose of these riders is already seated, so the authored pose is the rest pose on every
+frame and the armature rides the vehicle with an identity offset.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .body import Body
+from .timeline import FrameInputs
+
+FORWARD = np.array([0.0, -1.0, 0.0])
+
+
+def _mirror(bones):
+    """Add the .R / Right copy of every left-side bone, mirrored in X."""
+    out = []
+    for b in bones:
+        out.append(b)
+        name, parent, head, tail, role, conn = b
+        for left, right in ((".L", ".R"), ("Left", "Right")):
+            if left in name:
+                mname = name.replace(left, right)
+                mparent = parent.replace(left, right) if parent else parent
+                mrole = role.replace(".L", ".R") if role else role
+                out.append((mname, mparent, (-head[0], head[1], head[2]), (-tail[0], tail[1], tail[2]),
+                            mrole, conn))
+                break
+    return out
+
+
+def _build(bones, connect_flags=True):
+    names = [b[0] for b in bones]
+    parents = [names.index(b[1]) if b[1] else -1 for b in bones]
+    heads = np.array([b[2] for b in bones], float)
+    tails = np.array([b[3] for b in bones], float)
+    roles = [b[4] for b in bones]
+    connected = [bool(b[5]) and connect_flags for b in bones]
+    return Body.build(names, parents, heads, tails, roles, connected=connected)
+
+
+def metarig_rider() -> Body:
+    """A seated car driver with the topology of Blender's Rigify human metarig.
+
+    Pelvis `spine`, spine `spine.001`-`.003`, neck `spine.004`-`.005`, head `spine.006`; the
+    shoulders and thighs hang off the chest and pelvis disconnected (the closed loops); a face
+    bone and finger bones are present but not simulated. Hands on a wheel, feet on pedals.
+    """
+    L = [
+        ("spine", None, (0, 0.05, 0.55), (0, 0.04, 0.68), "pelvis", False),
+        ("spine.001", "spine", (0, 0.04, 0.68), (0, 0.045, 0.80), "spine", True),
+        ("spine.002", "spine.001", (0, 0.045, 0.80), (0, 0.05, 0.92), "spine", True),
+        ("spine.003", "spine.002", (0, 0.05, 0.92), (0, 0.06, 1.08), "spine", True),
+        ("spine.004", "spine.003", (0, 0.06, 1.08), (0, 0.05, 1.16), "neck", True),
+        ("spine.005", "spine.004", (0, 0.05, 1.16), (0, 0.035, 1.22), "neck", True),
+        ("spine.006", "spine.005", (0, 0.035, 1.22), (0, 0.03, 1.42), "head", True),
+        ("face", "spine.006", (0, -0.02, 1.30), (0, -0.09, 1.30), "", False),
+        ("shoulder.L", "spine.003", (0.02, 0.02, 1.04), (0.17, 0.05, 1.05), "clavicle.L", False),
+        ("upper_arm.L", "shoulder.L", (0.19, 0.05, 1.03), (0.25, -0.16, 0.86), "upper_arm.L", False),
+        ("forearm.L", "upper_arm.L", (0.25, -0.16, 0.86), (0.22, -0.42, 0.96), "forearm.L", True),
+        ("hand.L", "forearm.L", (0.22, -0.42, 0.96), (0.21, -0.50, 0.98), "hand.L", True),
+        ("f_index.01.L", "hand.L", (0.21, -0.50, 0.98), (0.21, -0.53, 0.975), "", True),
+        ("f_index.02.L", "f_index.01.L", (0.21, -0.53, 0.975), (0.21, -0.55, 0.97), "", True),
+        ("thumb.01.L", "hand.L", (0.20, -0.45, 0.97), (0.19, -0.48, 0.985), "", False),
+        ("thigh.L", "spine", (0.10, 0.05, 0.53), (0.12, -0.38, 0.56), "thigh.L", False),
+        ("shin.L", "thigh.L", (0.12, -0.38, 0.56), (0.12, -0.47, 0.13), "shin.L", True),
+        ("foot.L", "shin.L", (0.12, -0.47, 0.13), (0.12, -0.60, 0.07), "foot.L", True),
+        ("toe.L", "foot.L", (0.12, -0.60, 0.07), (0.12, -0.67, 0.07), "toe.L", True),
+    ]
+    return _build(_mirror(L))
+
+
+def mixamo_rider() -> Body:
+    """A seated rider with Mixamo-like names and another topology.
+
+    An unsimulated `root` bone above the hips, four spine bones, forearm twist bones (not
+    simulated), no connect flags at all (as Mixamo imports come), a head-top leaf.
+    """
+    p = "mixamorig:"
+    L = [
+        ("root", None, (0, 0.1, 0.0), (0, 0.1, 0.2), "", False),
+        (p + "Hips", "root", (0, 0.08, 0.58), (0, 0.08, 0.66), "pelvis", False),
+        (p + "Spine", p + "Hips", (0, 0.08, 0.66), (0, 0.075, 0.76), "spine", False),
+        (p + "Spine1", p + "Spine", (0, 0.075, 0.76), (0, 0.075, 0.86), "spine", False),
+        (p + "Spine2", p + "Spine1", (0, 0.075, 0.86), (0, 0.08, 0.97), "spine", False),
+        (p + "Spine3", p + "Spine2", (0, 0.08, 0.97), (0, 0.085, 1.10), "spine", False),
+        (p + "Neck", p + "Spine3", (0, 0.085, 1.10), (0, 0.07, 1.21), "neck", False),
+        (p + "Head", p + "Neck", (0, 0.07, 1.21), (0, 0.06, 1.40), "head", False),
+        (p + "HeadTop_End", p + "Head", (0, 0.06, 1.40), (0, 0.06, 1.45), "", False),
+        (p + "LeftShoulder", p + "Spine3", (0.04, 0.08, 1.06), (0.16, 0.09, 1.07), "clavicle.L", False),
+        (p + "LeftArm", p + "LeftShoulder", (0.16, 0.09, 1.07), (0.22, -0.10, 0.87), "upper_arm.L", False),
+        (p + "LeftForeArm", p + "LeftArm", (0.22, -0.10, 0.87), (0.24, -0.36, 0.95), "forearm.L", False),
+        (p + "LeftForeArmTwist", p + "LeftForeArm", (0.23, -0.23, 0.91), (0.235, -0.29, 0.93), "", False),
+        (p + "LeftHand", p + "LeftForeArm", (0.24, -0.36, 0.95), (0.245, -0.44, 0.96), "hand.L", False),
+        (p + "LeftHandIndex1", p + "LeftHand", (0.245, -0.44, 0.96), (0.245, -0.47, 0.955), "", False),
+        (p + "LeftUpLeg", p + "Hips", (0.09, 0.08, 0.56), (0.11, -0.34, 0.60), "thigh.L", False),
+        (p + "LeftLeg", p + "LeftUpLeg", (0.11, -0.34, 0.60), (0.12, -0.44, 0.15), "shin.L", False),
+        (p + "LeftFoot", p + "LeftLeg", (0.12, -0.44, 0.15), (0.12, -0.56, 0.08), "foot.L", False),
+        (p + "LeftToeBase", p + "LeftFoot", (0.12, -0.56, 0.08), (0.12, -0.62, 0.08), "toe.L", False),
+    ]
+    return _build(_mirror(L), connect_flags=False)
+
+
+def translation_track(positions: np.ndarray) -> np.ndarray:
+    """(F, 4, 4) world matrices of a vehicle that translates along the given (F, 3) positions."""
+    m = np.broadcast_to(np.eye(4), (len(positions), 4, 4)).copy()
+    m[:, :3, 3] = positions
+    return m
+
+
+def braking_distance(t: np.ndarray, v0: float, decel: float, t_brake: float) -> np.ndarray:
+    """Distance travelled at times t: cruise at v0, brake at `decel` from t_brake to a stop."""
+    t = np.asarray(t, float)
+    t_stop = t_brake + v0 / decel
+    tb = np.clip(t - t_brake, 0.0, t_stop - t_brake)
+    return v0 * np.minimum(t, t_brake) + v0 * tb - 0.5 * decel * tb ** 2
+
+
+def braking_vehicle(fps: float, duration: float = 6.0, v0: float = 14.0, decel: float = 8.0,
+                    t_brake: float = 1.0) -> np.ndarray:
+    """(F, 4, 4) a car driving forward (-Y) at v0 m/s that brakes at `decel` m/s^2 and stops."""
+    t = np.arange(int(round(duration * fps)) + 1) / fps
+    d = braking_distance(t, v0, decel, t_brake)
+    return translation_track(d[:, None] * FORWARD)
+
+
+def static_inputs(body: Body, vehicle: np.ndarray, offset=None) -> FrameInputs:
+    """Inputs for a rider whose authored pose is its (seated) rest pose, parented to `vehicle`.
+
+    offset: optional 4x4 matrix of the armature in the vehicle's space (identity by default).
+    """
+    F = len(vehicle)
+    off = np.eye(4) if offset is None else np.asarray(offset, float)
+    armature = vehicle @ off
+    pose = np.broadcast_to(body.rest, (F,) + body.rest.shape).copy()
+    return FrameInputs(vehicle=vehicle, armature=armature, pose=pose)
+
+
+def relative_to_vehicle(points: np.ndarray, vehicle: np.ndarray) -> np.ndarray:
+    """(F, P, 3) world points expressed in the vehicle's frame at each frame."""
+    inv = np.linalg.inv(vehicle)
+    return np.einsum("fij,fpj->fpi", inv[:, :3, :3], points) + inv[:, None, :3, 3]

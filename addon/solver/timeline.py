@@ -1,0 +1,221 @@
+"""The fixed solver clock and the solver's one public entry, `simulate`.
+
+Per-frame inputs are interpolated to solver ticks (a fixed period h, default 1/60 s), the
+particles are stepped and strain-limited tick by tick, and the result is sampled back at the
+frame times. The same shot at 24, 30 or 60 fps therefore gives the same motion. Work that does
+not depend on the simulated state (interpolation, goal directions, stiffness, pose out) is done
+for all ticks or frames at once.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import motion, pose
+from .body import Body
+from .errors import InputError
+from .integrate import State, effective_stiffness, particle_stiffness, step
+from .settings import Settings
+from .strain import StrainLimiter
+
+
+@dataclass(frozen=True)
+class FrameInputs:
+    """What the scene gives the solver, one entry per frame (preroll frames first).
+
+    vehicle: (F, 4, 4) world matrices of the vehicle, metres.
+    armature: (F, 4, 4) world matrices of the armature object.
+    pose: (F, B, 4, 4) authored pose matrices in armature space (Blender's PoseBone.matrix).
+    user_force: optional (F, 3) whole-body force in newtons, world axes; replaces the settings'
+    constant user force when given (it is keyframable in Blender).
+    """
+
+    vehicle: np.ndarray
+    armature: np.ndarray
+    pose: np.ndarray
+    user_force: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Result:
+    """The simulated motion at the output frames (preroll frames dropped).
+
+    positions, goals: (F, P, 3) simulated and goal particle positions, world, metres.
+    world: (F, B, 4, 4) new bone world matrices. pose: (F, B, 4, 4) the same in armature space.
+    basis: (F, B, 4, 4) local bases (PoseBone.matrix_basis).
+    location (F, B, 3), rotation (F, B, 4) sign-continuous quaternions (w, x, y, z),
+    scale (F, B, 3): the bases decomposed.
+    cuts: output frame indices where the state was reset (the first frame included).
+    stats: diagnostics (ticks, worst contact error in metres, FABRIK iterations, seconds).
+    """
+
+    positions: np.ndarray
+    goals: np.ndarray
+    world: np.ndarray
+    pose: np.ndarray
+    basis: np.ndarray
+    location: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+    cuts: tuple
+    stats: dict = field(default_factory=dict)
+    warnings: tuple = ()
+
+
+def _validate(body: Body, inputs: FrameInputs, fps) -> int:
+    if not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise InputError(f"fps must be a positive number, got {fps!r}")
+    pose_m = np.asarray(inputs.pose)
+    if pose_m.ndim != 4 or pose_m.shape[1:] != (body.n_bones, 4, 4):
+        raise InputError(f"pose must have shape (frames, {body.n_bones}, 4, 4), got {pose_m.shape}")
+    F = pose_m.shape[0]
+    if F == 0:
+        raise InputError("no frames to simulate")
+    for name in ("vehicle", "armature"):
+        arr = np.asarray(getattr(inputs, name))
+        if arr.shape != (F, 4, 4):
+            raise InputError(f"{name} matrices must have shape ({F}, 4, 4), got {arr.shape}")
+        bad = np.flatnonzero(~np.isfinite(arr).all(axis=(1, 2)))
+        if len(bad):
+            raise InputError(f"the {name} matrix of frame {bad[0]} is not finite")
+    bad = np.argwhere(~np.isfinite(pose_m).all(axis=(2, 3)))
+    if len(bad):
+        f, b = bad[0]
+        raise InputError(f"the authored pose of bone {body.names[b]!r} is not finite at frame {f}")
+    if inputs.user_force is not None:
+        uf = np.asarray(inputs.user_force)
+        if uf.shape != (F, 3) or not np.isfinite(uf).all():
+            raise InputError(f"user_force must be finite with shape ({F}, 3)")
+    return F
+
+
+def goal_points(body: Body, world: np.ndarray) -> np.ndarray:
+    """(F, P, 3) particle positions of a pose given as bone world matrices (F, B, 4, 4).
+
+    A tail is the head plus the bone's Y axis times its rest length (the axis carries the scale).
+    """
+    sim = body.sim_bones
+    out = np.empty((world.shape[0], body.n_particles, 3))
+    m = world[:, sim]
+    heads = m[..., :3, 3]
+    tails = heads + m[..., :3, 1] * body.lengths[sim][None, :, None]
+    out[:, body.tail_particle[sim]] = tails
+    out[:, body.head_particle[sim]] = heads
+    return out
+
+
+def _unit_geometry(body: Body, goal_ticks: np.ndarray, x_axes: np.ndarray):
+    """Per tick and unit: goal direction (K, U, 3), length (K, U), hinge axis (K, U, 3).
+
+    The hinge axis is the normal of the goal bend plane, or where the limb is almost straight,
+    the bone's own X axis made perpendicular to the bone.
+    """
+    heads = np.array([u.head for u in body.units])
+    tails = np.array([u.points[0] for u in body.units])
+    parents = np.array([max(u.parent, 0) for u in body.units])
+    vec = goal_ticks[:, tails] - goal_ticks[:, heads]
+    length = np.linalg.norm(vec, axis=-1)
+    gdir = vec / length[..., None]
+    axis = np.cross(gdir[:, parents], gdir)
+    n = np.linalg.norm(axis, axis=-1)
+    fallback = x_axes - np.sum(x_axes * gdir, axis=-1, keepdims=True) * gdir
+    straight = n < math.sin(math.radians(5.0))
+    axis = np.where(straight[..., None], fallback, axis)
+    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-300)
+    return gdir, length, axis
+
+
+def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) -> Result:
+    """Simulate the rider over the given frames and return the baked motion.
+
+    The first `settings.preroll_frames` frames are simulated but not returned. The state starts
+    on the goals with their velocity, and resets the same way at every cut.
+    """
+    F = _validate(body, inputs, fps)
+    pre = settings.preroll_frames
+    if pre >= F:
+        raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
+    t_start = time.perf_counter()
+    vehicle = np.asarray(inputs.vehicle, float)
+    armature = np.asarray(inputs.armature, float)
+    world = armature[:, None] @ np.asarray(inputs.pose, float)
+    goal_world = world
+    goals = goal_points(body, goal_world)
+    bone_of_unit = np.array([u.bone for u in body.units])
+    x_axes = goal_world[:, bone_of_unit][..., :3, 0]
+    x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
+
+    h = settings.tick
+    alpha = particle_stiffness(body, settings)
+    mass = settings.body_mass
+    gravity = (settings.gravity_scale - 1.0) * motion.GRAVITY
+    limiter = StrainLimiter(body, settings)
+    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle)
+    bounds = starts + [F]
+    positions = np.empty_like(goals)
+    stats = {"ticks": 0, "max_contact_error": 0.0, "max_iterations": 0, "mean_iterations": 0.0}
+    iter_total = 0
+    t_loop = 0.0
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        n = e - s
+        t_end = (n - 1) / fps
+        K = int(math.ceil(t_end / h - 1e-9)) + 1
+        tk = np.arange(K) * h
+        gk = motion.catmull_rom(goals[s:e], fps, tk)
+        gdir, glen, hinge = _unit_geometry(body, gk, motion.catmull_rom(x_axes[s:e], fps, tk))
+        seat_local = np.linalg.solve(vehicle[s], np.append(goals[s, body.root_particle], 1.0))
+        seat = motion.catmull_rom((vehicle[s:e] @ seat_local)[:, :3], fps, tk)
+        acc = motion.acceleration(seat, h, settings.accel_smoothing)
+        alpha_k = effective_stiffness(alpha, np.linalg.norm(acc, axis=-1), settings)
+        if inputs.user_force is not None:
+            force = motion.catmull_rom(np.asarray(inputs.user_force, float)[s:e], fps, tk)
+        else:
+            force = np.broadcast_to(np.array(settings.user_force, float), (K, 3))
+        ext = gravity + force / mass
+
+        dev = np.zeros((K,) + goals.shape[1:])
+        state = State(gk[0].copy(), (gk[1] - gk[0]) / h if K > 1 else np.zeros_like(gk[0]))
+        limiter.reset()
+        gk_list, gdir_list, glen_list, hinge_list = gk.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
+        t0 = time.perf_counter()
+        for k in range(1, K):
+            before = step(state, gk[k], alpha_k[k], ext[k], h)
+            solved, iters, err = limiter.solve(state.positions.tolist(), gk_list[k], gdir_list[k],
+                                               glen_list[k], hinge_list[k])
+            x_new = np.array(solved)
+            state.velocities = (x_new - before) / h
+            state.positions = x_new
+            dev[k] = x_new - gk[k]
+            iter_total += iters
+            stats["max_iterations"] = max(stats["max_iterations"], iters)
+            stats["max_contact_error"] = max(stats["max_contact_error"], err)
+        t_loop += time.perf_counter() - t0
+        stats["ticks"] += K - 1
+        # Sample the deviation from the goals at the frame times (linear between ticks) and add
+        # it to the exact goals of those frames.
+        kf = np.arange(n) / fps / h
+        k0 = np.clip(np.floor(kf + 1e-9).astype(np.int64), 0, max(K - 2, 0))
+        w = (kf - k0)[:, None, None]
+        k1 = np.minimum(k0 + 1, K - 1)
+        positions[s:e] = goals[s:e] + (1 - w) * dev[k0] + w * dev[k1]
+    stats["mean_iterations"] = iter_total / max(stats["ticks"], 1)
+
+    out = slice(pre, F)
+    goal_world, goals, positions = goal_world[out], goals[out], positions[out]
+    t1 = time.perf_counter()
+    new_world = pose.pose_from_particles(body, goal_world, positions, goals)
+    pose_arm = np.linalg.solve(armature[out][:, None], new_world)
+    basis = pose.local_bases(body, pose_arm)
+    loc, quat, scale = pose.decompose(basis)
+    quat = pose.make_continuous(quat, axis=0)
+    t2 = time.perf_counter()
+    stats["seconds_loop"] = t_loop
+    stats["seconds_pose_out"] = t2 - t1
+    stats["seconds_total"] = t2 - t_start
+    cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
+    return Result(positions=positions, goals=goals, world=new_world, pose=pose_arm, basis=basis,
+                  location=loc, rotation=quat, scale=scale, cuts=cuts, stats=stats)
