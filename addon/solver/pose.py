@@ -174,3 +174,16 @@ def local_bases(body, pose: np.ndarray) -> np.ndarray:
         else:
             out[:, b] = np.linalg.solve(rest[b], pose[:, b])
     return out
+
+
+def forward_kinematics(body, basis: np.ndarray) -> np.ndarray:
+    """(F, B, 4, 4) armature-space pose matrices from local bases: the inverse of local_bases."""
+    out = np.empty_like(basis)
+    rest = body.rest
+    for b in body.order:
+        p = body.parents[b]
+        if p >= 0:
+            out[:, b] = out[:, p] @ np.linalg.solve(rest[p], rest[b]) @ basis[:, b]
+        else:
+            out[:, b] = rest[b] @ basis[:, b]
+    return out

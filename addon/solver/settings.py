@@ -51,11 +51,11 @@ class Settings:
     contact_hands: bool = _f(True, "bool", doc="Hold the hands where the authored pose has them on the vehicle", group="contacts")
     contact_feet: bool = _f(True, "bool", doc="Hold the feet where the authored pose has them on the vehicle", group="contacts")
     contact_pelvis: bool = _f(True, "bool", doc="Keep the pelvis on the seat, within the tether radius", group="contacts")
-    pin_hands: float = _f(1.0, "", 0.0, 1.0, "How strongly the hands are drawn to their contact (1 = held exactly)", group="contacts")
-    pin_feet: float = _f(1.0, "", 0.0, 1.0, "How strongly the feet are drawn to their contact (1 = held exactly)", group="contacts")
-    pin_pelvis: float = _f(0.0, "", 0.0, 1.0, "How strongly the pelvis is drawn to the seat inside its tether (1 = nailed)", group="contacts")
+    pin_hands: float = _f(1.0, "fraction", 0.0, 1.0, "How strongly the hands are drawn to their contact (1 = held exactly)", group="contacts")
+    pin_feet: float = _f(1.0, "fraction", 0.0, 1.0, "How strongly the feet are drawn to their contact (1 = held exactly)", group="contacts")
+    pin_pelvis: float = _f(0.0, "fraction", 0.0, 1.0, "How strongly the pelvis is drawn to the seat inside its tether (1 = nailed)", group="contacts")
     tether_radius: float = _f(0.05, "m", 0.0, 1.0, "How far the pelvis may leave its authored position on the seat", group="contacts")
-    fabrik_iterations: int = _f(10, "", 1, 200, "Cap on FABRIK iterations per solver tick", group="contacts")
+    fabrik_iterations: int = _f(10, "count", 1, 200, "Cap on FABRIK iterations per solver tick", group="contacts")
     fabrik_tolerance: float = _f(1e-4, "m", 1e-9, 0.1, "FABRIK stops when every contact is this close", group="contacts")
 
     # Joint limits, relative to the authored pose.

@@ -14,7 +14,9 @@ One iteration:
 - forward (root to tips): the pelvis sits at its tethered base; each unit keeps its head where
   the parent put it and turns (shortest arc for a segment, best-fit rotation for a cluster)
   toward the desired positions; joint limits are projected here.
-Iterate until every contact is within tolerance or the iteration cap.
+Iterate until every contact is within tolerance or the iteration cap. Contacts win over joint
+limits: if the limits keep a contact out of reach for a third of the iterations, the rest run without
+them (a crash can fold an arm past its limit rather than let go of the wheel).
 
 This runs once per solver tick for a couple of dozen joints, which is too short for numpy's
 per-call cost, so it is written as plain float arithmetic on lists.
@@ -68,28 +70,59 @@ def arc(a, b):
             k * vx * vz - vy, k * vy * vz + vx, c + k * vz * vz)
 
 
-def fit_rotation(a, r, iterations=30, eps=1e-15):
-    """Rotation R maximising trace(R^T A), by the iteration of Mueller et al. 2016.
+def fit_rotation(a, r, iterations=20, eps=1e-10):
+    """Rotation R maximising trace(R^T A): the Kabsch optimum, by damped Newton steps.
 
-    A: row-major 3x3 cross-covariance sum w (target)(shape)^T. R: warm start. Starting near the
-    answer (the previous tick's), it converges in a few steps to the Kabsch optimum; the result
-    is always a proper rotation. Checked against the SVD solution in the tests.
+    A: row-major 3x3 cross-covariance sum w (target)(shape)^T. R: warm start (the previous
+    tick's answer). With M = A R^T, the gradient of the objective under R <- exp(w) R is
+    g = sum_k (R e_k) x (A e_k), and its Hessian is tr(M) I - sym(M); the Newton step solves
+    that system, shifted (Levenberg) just enough to be positive definite: a nearly collinear
+    cluster leaves one axis weak, and far from the optimum the Hessian can be indefinite; a large
+    shift tends to the step of Mueller et al. 2016, g / |tr(M)|. The result is always a proper
+    rotation; the tests check it against the SVD solution.
     """
     for _ in range(iterations):
-        # columns of R and A
         r0, r1, r2 = (r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8])
         a0, a1, a2 = (a[0], a[3], a[6]), (a[1], a[4], a[7]), (a[2], a[5], a[8])
-        wx = (r0[1] * a0[2] - r0[2] * a0[1]) + (r1[1] * a1[2] - r1[2] * a1[1]) + (r2[1] * a2[2] - r2[2] * a2[1])
-        wy = (r0[2] * a0[0] - r0[0] * a0[2]) + (r1[2] * a1[0] - r1[0] * a1[2]) + (r2[2] * a2[0] - r2[0] * a2[2])
-        wz = (r0[0] * a0[1] - r0[1] * a0[0]) + (r1[0] * a1[1] - r1[1] * a1[0]) + (r2[0] * a2[1] - r2[1] * a2[0])
-        den = abs(r0[0] * a0[0] + r0[1] * a0[1] + r0[2] * a0[2] + r1[0] * a1[0] + r1[1] * a1[1]
-                  + r1[2] * a1[2] + r2[0] * a2[0] + r2[1] * a2[1] + r2[2] * a2[2])
-        if den < 1e-300:
+        gx = (r0[1] * a0[2] - r0[2] * a0[1]) + (r1[1] * a1[2] - r1[2] * a1[1]) + (r2[1] * a2[2] - r2[2] * a2[1])
+        gy = (r0[2] * a0[0] - r0[0] * a0[2]) + (r1[2] * a1[0] - r1[0] * a1[2]) + (r2[2] * a2[0] - r2[0] * a2[2])
+        gz = (r0[0] * a0[1] - r0[1] * a0[0]) + (r1[0] * a1[1] - r1[1] * a1[0]) + (r2[0] * a2[1] - r2[1] * a2[0])
+        # M = A R^T, symmetric part
+        m00 = a[0] * r[0] + a[1] * r[1] + a[2] * r[2]
+        m11 = a[3] * r[3] + a[4] * r[4] + a[5] * r[5]
+        m22 = a[6] * r[6] + a[7] * r[7] + a[8] * r[8]
+        m01 = 0.5 * (a[0] * r[3] + a[1] * r[4] + a[2] * r[5] + a[3] * r[0] + a[4] * r[1] + a[5] * r[2])
+        m02 = 0.5 * (a[0] * r[6] + a[1] * r[7] + a[2] * r[8] + a[6] * r[0] + a[7] * r[1] + a[8] * r[2])
+        m12 = 0.5 * (a[3] * r[6] + a[4] * r[7] + a[5] * r[8] + a[6] * r[3] + a[7] * r[4] + a[8] * r[5])
+        tr = m00 + m11 + m22
+        if abs(tr) < 1e-300:
             return r
-        wx, wy, wz = wx / den, wy / den, wz / den
+        # H = [[h00, b01, b02], [b01, h11, b12], [b02, b12, h22]], inverted by its adjugate.
+        # Levenberg damping: the smallest of a few shifts that makes H positive definite.
+        b01, b02, b12 = -m01, -m02, -m12
+        for mu in (1e-9, 1e-3, 0.05, 0.5, 2.0):
+            d = (1.0 + mu) * abs(tr)
+            h00, h11, h22 = d - m00, d - m11, d - m22
+            c00 = h11 * h22 - b12 * b12
+            c01 = b02 * b12 - b01 * h22
+            c02 = b01 * b12 - h11 * b02
+            det = h00 * c00 + b01 * c01 + b02 * c02
+            if h00 > 0 and h00 * h11 - b01 * b01 > 0 and det > 0:
+                break
+        else:
+            return r
+        c11 = h00 * h22 - b02 * b02
+        c12 = b01 * b02 - h00 * b12
+        c22 = h00 * h11 - b01 * b01
+        inv = 1.0 / det
+        wx = (c00 * gx + c01 * gy + c02 * gz) * inv
+        wy = (c01 * gx + c11 * gy + c12 * gz) * inv
+        wz = (c02 * gx + c12 * gy + c22 * gz) * inv
         ang = math.sqrt(wx * wx + wy * wy + wz * wz)
         if ang < eps:
             break
+        if ang > 1.0:        # keep far-off steps modest; the next step corrects
+            wx, wy, wz, ang = wx / ang, wy / ang, wz / ang, 1.0
         r = mat_mul(axis_angle(wx / ang, wy / ang, wz / ang, ang), r)
     return r
 
@@ -166,7 +199,12 @@ class StrainLimiter:
         warm = self.warm
         err = 0.0
         iteration = 0
+        limits = self.limits
         for iteration in range(1, self.iterations + 1):
+            # Contacts come first: when the limits still leave a contact out of reach after a
+            # third of the iterations, the rest run without them.
+            if limits and iteration > max(1, self.iterations // 3) and err > self.tolerance:
+                limits = False
             # Backward: tips to root.
             desired = [None] * P
             csum = [None] * P
@@ -224,7 +262,7 @@ class StrainLimiter:
                         dvec = mat_vec(rots[pu], g) if pu >= 0 else g
                     else:
                         dvec = (dx / n, dy / n, dz / n)
-                    if self.limits and pu >= 0:
+                    if limits and pu >= 0:
                         dvec = self._limit(u, dvec, g, rots[pu], goal_dir, hinge_axis)
                     L = seg_len[u]
                     pos[c] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
@@ -241,7 +279,7 @@ class StrainLimiter:
                         a[3] += ty * o[0]; a[4] += ty * o[1]; a[5] += ty * o[2]
                         a[6] += tz * o[0]; a[7] += tz * o[1]; a[8] += tz * o[2]
                     r = fit_rotation(a, warm[u])
-                    if self.limits and pu >= 0:
+                    if limits and pu >= 0:
                         g = goal_dir[u]
                         cur = mat_vec(r, g)
                         lim = self._limit(u, cur, g, rots[pu], goal_dir, hinge_axis)

@@ -1,0 +1,217 @@
+"""The solver's parts on their own: body model, rotation fit, FABRIK, stiffening, interpolation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.solver import Settings, motion
+from addon.solver import synthetic as syn
+from addon.solver.body import DE_LEVA
+from addon.solver.integrate import effective_stiffness
+from addon.solver.pose import kabsch, make_continuous, matrix_from_quat, quat_from_matrix, shortest_arc
+from addon.solver.strain import StrainLimiter, fit_rotation
+from addon.solver.timeline import _unit_geometry, goal_points
+
+from .helpers import body_and_bones
+
+
+def _axis_angle(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return matrix_from_quat(np.r_[math.cos(angle / 2), math.sin(angle / 2) * axis])
+
+
+def test_metarig_body_has_the_closed_loops_and_leaves_fingers_alone():
+    body, _, _ = body_and_bones("metarig")
+    clusters = {body.names[u.bone] for u in body.units if len(u.points) > 1}
+    assert clusters == {"spine", "spine.003", "shoulder.L", "shoulder.R"}, clusters
+    for name in ("face", "f_index.01.L", "thumb.01.R"):
+        assert body.unit_of_bone[body.bone_index(name)] == -1, f"{name} must not be simulated"
+    # Connected bones share their parent's tail particle.
+    assert body.head_particle[body.bone_index("spine.001")] == body.tail_particle[body.bone_index("spine")]
+    assert body.head_particle[body.bone_index("thigh.L")] != body.tail_particle[body.bone_index("spine")]
+
+
+def test_mixamo_body_detects_joints_without_connect_flags():
+    body, _, _ = body_and_bones("mixamo")
+    hips = body.bone_index("mixamorig:Hips")
+    assert body.root_particle == body.head_particle[hips]
+    assert body.unit_of_bone[body.bone_index("root")] == -1
+    assert body.unit_of_bone[body.bone_index("mixamorig:LeftForeArmTwist")] == -1
+    assert body.head_particle[body.bone_index("mixamorig:LeftHand")] == \
+        body.tail_particle[body.bone_index("mixamorig:LeftForeArm")]
+
+
+@pytest.mark.parametrize("kind", ["metarig", "mixamo"])
+def test_masses_follow_de_leva(kind):
+    body, _, _ = body_and_bones(kind)
+    assert abs(body.bone_mass.sum() - 1) < 1e-12 and abs(body.particle_mass.sum() - 1) < 1e-12
+    thigh = body.bone_mass[body.bone_index(body.names[[r for r in body.roles].index("thigh.L")])]
+    assert abs(thigh - DE_LEVA["thigh"]) < 1e-12, "a thigh is 14.2 % of the body"
+    trunk = sum(m for m, r in zip(body.bone_mass, body.roles) if r in ("pelvis", "spine", "clavicle.L", "clavicle.R"))
+    assert abs(trunk - DE_LEVA["trunk"]) < 1e-12
+
+
+def test_fit_rotation_matches_svd_kabsch():
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        n = int(rng.integers(2, 6))
+        src = rng.normal(size=(n, 3))
+        if trial % 3 == 0:
+            src[:, 1:] *= 0.05            # nearly collinear, like a clavicle cluster
+        rot = matrix_from_quat(rng.normal(size=4))
+        dst = src @ rot.T + 0.05 * rng.normal(size=(n, 3))
+        a = (dst - dst.mean(0)).T @ (src - src.mean(0))
+        best = kabsch(src, dst)
+        start = _axis_angle(rng.normal(size=3), rng.uniform(0, 1.0)) @ best
+        got = np.array(fit_rotation(a.ravel().tolist(), tuple(start.ravel()))).reshape(3, 3)
+        assert abs(np.linalg.det(got) - 1) < 1e-9 and np.abs(got @ got.T - np.eye(3)).max() < 1e-9
+        gap = np.trace(best.T @ a) - np.trace(got.T @ a)
+        assert gap < 1e-9 * max(1.0, np.trace(best.T @ a)), f"trial {trial}: objective short by {gap}"
+
+
+def test_kabsch_never_returns_a_reflection():
+    rng = np.random.default_rng(4)
+    src = rng.normal(size=(50, 6, 3))
+    dst = src * np.array([-1.0, 1.0, 1.0])          # a mirror image: the best proper rotation
+    r = kabsch(src, dst)
+    assert np.allclose(np.linalg.det(r), 1.0)
+
+
+def test_shortest_arc_and_quaternions_round_trip():
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(100, 3))
+    b = rng.normal(size=(100, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    b[0] = -a[0]
+    r = shortest_arc(a, b)
+    assert np.abs(np.einsum("nij,nj->ni", r, a) - b).max() < 1e-12
+    axis = np.cross(a[1:], b[1:])
+    assert np.abs(np.einsum("nij,nj->ni", r[1:], axis) - axis).max() < 1e-12, "the arc must not twist"
+    q = quat_from_matrix(r)
+    assert np.abs(matrix_from_quat(q) - r).max() < 1e-12
+    series = np.tile(q[:1], (6, 1))
+    series[1::2] *= -1
+    cont = make_continuous(series)
+    assert np.all(np.sum(cont[1:] * cont[:-1], -1) > 0), "sign flips must be undone"
+    assert np.abs(np.abs(cont) - np.abs(series)).max() == 0, "only signs may change"
+
+
+def _perturbed(kind, scale, seed=0):
+    body, _, _ = body_and_bones(kind)
+    world = body.rest[None]
+    g = goal_points(body, world)
+    xa = world[:, [u.bone for u in body.units]][..., :3, 0]
+    gdir, glen, hinge = _unit_geometry(body, g, xa)
+    x = g[0] + np.random.default_rng(seed).normal(scale=scale, size=g[0].shape)
+    return body, g[0], x, gdir[0], glen[0], hinge[0]
+
+
+@pytest.mark.parametrize("kind", ["metarig", "mixamo"])
+def test_fabrik_restores_lengths_shapes_and_contacts(kind):
+    body, g, x, gdir, glen, hinge = _perturbed(kind, 0.03)
+    lim = StrainLimiter(body, Settings())
+    pos, iters, err = lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
+    pos = np.array(pos)
+    for u in body.units:
+        for c in u.points:
+            want = np.linalg.norm(g[c] - g[u.head])
+            got = np.linalg.norm(pos[c] - pos[u.head])
+            assert abs(got / want - 1) < 1e-6, f"{body.names[u.bone]}: length off by {got / want - 1:.2e}"
+        if len(u.points) > 1:   # clusters keep their whole shape
+            idx = [u.head, *u.points]
+            dg = np.linalg.norm(g[idx][:, None] - g[idx][None], axis=-1)
+            dp = np.linalg.norm(pos[idx][:, None] - pos[idx][None], axis=-1)
+            assert np.abs(dg - dp).max() < 1e-9, f"cluster {body.names[u.bone]} changed shape"
+    for group, parts in body.contacts.items():
+        if group != "pelvis":
+            assert np.linalg.norm(pos[list(parts)] - g[list(parts)], axis=-1).max() < 1e-4, group
+    tether = np.linalg.norm(pos[body.root_particle] - g[body.root_particle])
+    assert tether <= Settings().tether_radius + 1e-12
+
+
+def test_fabrik_leaves_a_solved_body_alone():
+    body, g, _x, gdir, glen, hinge = _perturbed("metarig", 0.0)
+    lim = StrainLimiter(body, Settings())
+    pos, iters, err = lim.solve(g.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
+    assert iters == 1 and np.abs(np.array(pos) - g).max() < 1e-12
+
+
+def test_pin_strength_zero_lets_the_hands_go():
+    body, g, x, gdir, glen, hinge = _perturbed("metarig", 0.03, seed=2)
+    hand = body.contacts["hand.L"][1]
+    held = StrainLimiter(body, Settings()).solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0]
+    free = StrainLimiter(body, Settings(pin_hands=0.0)).solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0]
+    assert np.linalg.norm(np.subtract(held[hand], g[hand])) < 1e-4
+    assert np.linalg.norm(np.subtract(free[hand], g[hand])) > 1e-3, "an unpinned hand is not held"
+
+
+def test_joint_limits_keep_a_knee_from_bending_backwards():
+    body, g, _x, gdir, glen, hinge = _perturbed("metarig", 0.0)
+    s = Settings(contact_feet=False)
+    knee = body.tail_particle[body.bone_index("thigh.L")]
+    ankle = body.tail_particle[body.bone_index("shin.L")]
+    x = g.copy()
+    # Throw the ankle to the far side of the knee's bend: a backward knee.
+    thigh_dir = g[knee] - g[body.head_particle[body.bone_index("thigh.L")]]
+    x[ankle] = g[knee] + 0.4 * thigh_dir / np.linalg.norm(thigh_dir) + np.array([0, 0, 0.3])
+    x[body.tail_particle[body.bone_index("foot.L")]] = x[ankle] + [0, -0.1, 0]
+    x[body.tail_particle[body.bone_index("toe.L")]] = x[ankle] + [0, -0.17, 0]
+    for limits in (True, False):
+        pos = np.array(StrainLimiter(body, s.replace(joint_limits=limits)).solve(
+            x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0])
+        thigh = pos[knee] - pos[body.head_particle[body.bone_index("thigh.L")]]
+        shin = pos[ankle] - pos[knee]
+        axis = hinge[body.unit_of_bone[body.bone_index("shin.L")]]
+        bend = np.dot(np.cross(thigh, shin), axis) / np.linalg.norm(thigh) / np.linalg.norm(shin)
+        if limits:
+            assert bend > -math.sin(math.radians(6)), f"knee bent backwards with limits on ({bend:.3f})"
+        else:
+            assert bend < -0.1, "the test pose should bend the knee backwards without limits"
+
+
+def test_stiffening_is_gaussian_and_never_softens():
+    s = Settings()
+    alpha = np.array([0.05, 0.9])
+    a = effective_stiffness(alpha, np.array([0.0, s.calm_sigma, 10.0]), s)
+    assert np.allclose(a[0], [s.calm_stiffness, 0.9]), "calm vehicle: alpha_calm, but never softer"
+    expect = 0.05 + (s.calm_stiffness - 0.05) * math.exp(-0.5)
+    assert abs(a[1, 0] - expect) < 1e-12
+    assert abs(a[2, 0] - 0.05) < 1e-9, "large accelerations leave alpha as set"
+    off = effective_stiffness(alpha, np.array([0.0]), s.replace(calm_enabled=False))
+    assert np.array_equal(off[0], alpha)
+
+
+def test_catmull_rom_is_exact_for_linear_and_smooth_for_quadratic():
+    fps = 24.0
+    t = np.arange(30) / fps
+    lin = np.stack([3 * t + 1, -2 * t, 0 * t], -1)
+    tk = np.arange(0, t[-1], 1 / 60)
+    assert np.abs(motion.catmull_rom(lin, fps, tk) - np.stack([3 * tk + 1, -2 * tk, 0 * tk], -1)).max() < 1e-12
+    quad = np.stack([0.5 * 8 * t ** 2, 0 * t, 0 * t], -1)
+    acc = motion.acceleration(motion.catmull_rom(quad, fps, tk), 1 / 60, 0.0)[5:-60, 0]
+    assert np.abs(acc - 8).max() < 0.5, "interpolated acceleration must not come as impulses"
+
+
+def test_cuts_split_the_shot():
+    fps = 24
+    pos = np.outer(np.arange(48) / fps * 10, syn.FORWARD)
+    pos[30:] += [50.0, 0, 0]                            # a teleport
+    veh = syn.translation_track(pos)
+    assert motion.segment_starts(veh, 5.0, 45.0) == [0, 30]
+    rot = syn.translation_track(np.outer(np.arange(48) / fps * 10, syn.FORWARD))
+    rot[20:, :3, :3] = _axis_angle([0, 0, 1], math.radians(90))
+    assert motion.segment_starts(rot, 5.0, 45.0) == [0, 20]
+
+
+def test_a_cut_resets_the_body_onto_its_goals():
+    from addon.solver import simulate
+    body, head, _ = body_and_bones("metarig")
+    fps = 24
+    veh = syn.braking_vehicle(fps, duration=3.0)
+    veh[40:, :3, 3] += [100.0, 0, 0]                    # cut while braking hard
+    r = simulate(body, Settings(), syn.static_inputs(body, veh), fps)
+    assert 40 in r.cuts
+    assert np.abs(r.positions[40] - r.goals[40]).max() < 1e-12, "a cut starts on the goals"
+    assert np.abs(r.positions[39] - r.goals[39]).max() > 0.01, "before the cut the body was deflected"
