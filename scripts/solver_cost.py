@@ -1,0 +1,117 @@
+"""Print the solver's cost in ms per frame for the metarig-like rider at the default solver rate.
+
+    .venv/bin/python scripts/solver_cost.py [--frames 1000] [--fps 24] [--repeats 5]
+
+The shot is stop-and-go driving with accelerations up to 8 m/s^2. Figures are the median
+over repeats, split into the per-tick loop (integration + strain limiting) and the rest
+(interpolation, pose out, local bases). Also prints the same FABRIK tick written with numpy
+calls, as the measurement behind the plain-float choice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import numpy as np  # noqa: E402
+
+from addon.solver import Settings, simulate  # noqa: E402
+from addon.solver import synthetic as syn  # noqa: E402
+from addon.solver.strain import StrainLimiter  # noqa: E402
+from addon.solver.timeline import _unit_geometry, goal_points  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--fps", type=float, default=24.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args(argv)
+
+    body = syn.metarig_rider()
+    # Stop-and-go driving: speed 8 (1 + cos t) m/s, accelerations up to 8 m/s^2.
+    t = np.arange(args.frames) / args.fps
+    vehicle = syn.translation_track(np.outer(8.0 * t + 8.0 * np.sin(t), syn.FORWARD))
+    inputs = syn.static_inputs(body, vehicle)
+    settings = Settings()
+
+    totals, loops = [], []
+    for _ in range(args.repeats):
+        res = simulate(body, settings, inputs, args.fps)
+        totals.append(res.stats["seconds_total"])
+        loops.append(res.stats["seconds_loop"])
+    n = args.frames
+    total = statistics.median(totals) * 1000 / n
+    loop = statistics.median(loops) * 1000 / n
+    ticks = res.stats["ticks"]
+    print(f"metarig rider: {body.n_bones} bones, {body.n_particles} particles, {len(body.units)} units; "
+          f"{n} frames at {args.fps:g} fps, solver {settings.solver_rate:g} Hz ({ticks} ticks)")
+    print(f"  whole solver          {total:7.3f} ms/frame")
+    print(f"  per-tick loop         {loop:7.3f} ms/frame  ({loop * n / ticks * 1000:6.1f} us/tick, "
+          f"{res.stats['mean_iterations']:.2f} FABRIK iterations/tick)")
+    print(f"  interpolation, pose   {total - loop:7.3f} ms/frame")
+
+    # The same strain-limiting work, one numpy call per vector operation, for comparison.
+    g = goal_points(body, body.rest[None])
+    xa = body.rest[None][:, [u.bone for u in body.units]][..., :3, 0]
+    gdir, glen, hinge = _unit_geometry(body, g, xa)
+    x = g[0] + np.random.default_rng(0).normal(scale=0.01, size=g[0].shape)
+    lim = StrainLimiter(body, settings.replace(fabrik_iterations=1))
+    full = _time(lambda: lim.solve(x.tolist(), g[0].tolist(), gdir[0].tolist(), glen[0].tolist(), hinge[0].tolist()))
+    plain = _time(lambda: _plain_pass(body, x.tolist(), glen[0].tolist()))
+    vec = _time(lambda: _numpy_pass(body, x, glen[0]))
+    print(f"  one FABRIK iteration of the solver (clusters, limits, contacts): {full:6.1f} us")
+    print(f"  the same two passes over segments only: plain floats {plain:6.1f} us, "
+          f"numpy per vector op {vec:6.1f} us")
+    return 0
+
+
+def _time(fn, n=300):
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def _plain_pass(body, pos, glen):
+    """_numpy_pass in plain float arithmetic."""
+    pos = [tuple(p) for p in pos]
+    units = body.units
+    for i in range(len(units) - 1, -1, -1):
+        u = units[i]
+        h, c = pos[u.head], pos[u.points[0]]
+        dx, dy, dz = h[0] - c[0], h[1] - c[1], h[2] - c[2]
+        k = glen[i] / (dx * dx + dy * dy + dz * dz) ** 0.5
+        pos[u.head] = (c[0] + k * dx, c[1] + k * dy, c[2] + k * dz)
+    for i, u in enumerate(units):
+        h, c = pos[u.head], pos[u.points[0]]
+        dx, dy, dz = c[0] - h[0], c[1] - h[1], c[2] - h[2]
+        k = glen[i] / (dx * dx + dy * dy + dz * dz) ** 0.5
+        pos[u.points[0]] = (h[0] + k * dx, h[1] + k * dy, h[2] + k * dz)
+    return pos
+
+
+def _numpy_pass(body, x, glen):
+    """A backward and forward FABRIK pass over the segment units with numpy vector ops."""
+    pos = x.copy()
+    for i in range(len(body.units) - 1, -1, -1):
+        u = body.units[i]
+        c = u.points[0]
+        d = pos[u.head] - pos[c]
+        pos[u.head] = pos[c] + glen[i] * d / np.linalg.norm(d)
+    for i, u in enumerate(body.units):
+        c = u.points[0]
+        d = pos[c] - pos[u.head]
+        pos[c] = pos[u.head] + glen[i] * d / np.linalg.norm(d)
+    return pos
+
+
+if __name__ == "__main__":
+    sys.exit(main())
