@@ -50,7 +50,8 @@ class Result:
     location (F, B, 3), rotation (F, B, 4) sign-continuous quaternions (w, x, y, z),
     scale (F, B, 3): the bases decomposed.
     cuts: output frame indices where the state was reset (the first frame included).
-    stats: diagnostics (ticks, worst contact error in metres, FABRIK iterations, seconds).
+    stats: diagnostics over all ticks: worst contact error (m), worst relative bone-length and
+    cluster-shape error after strain limiting, FABRIK iterations, seconds spent.
     """
 
     positions: np.ndarray
@@ -129,6 +130,15 @@ def _unit_geometry(body: Body, goal_ticks: np.ndarray, x_axes: np.ndarray):
     return gdir, length, axis
 
 
+def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
+    """Worst relative error of every unit's head-to-point distance against the goal pose's."""
+    heads = np.array([u.head for u in body.units for _ in u.points])
+    pts = np.array([c for u in body.units for c in u.points])
+    got = np.linalg.norm(points[:, pts] - points[:, heads], axis=-1)
+    want = np.linalg.norm(goal[:, pts] - goal[:, heads], axis=-1)
+    return float(np.abs(got / want - 1.0).max())
+
+
 def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) -> Result:
     """Simulate the rider over the given frames and return the baked motion.
 
@@ -157,7 +167,8 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle)
     bounds = starts + [F]
     positions = np.empty_like(goals)
-    stats = {"ticks": 0, "max_contact_error": 0.0, "max_iterations": 0, "mean_iterations": 0.0}
+    stats = {"ticks": 0, "max_contact_error": 0.0, "max_length_error": 0.0, "max_iterations": 0,
+             "mean_iterations": 0.0}
     iter_total = 0
     t_loop = 0.0
     for s, e in zip(bounds[:-1], bounds[1:]):
@@ -195,6 +206,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
             stats["max_contact_error"] = max(stats["max_contact_error"], err)
         t_loop += time.perf_counter() - t0
         stats["ticks"] += K - 1
+        stats["max_length_error"] = max(stats["max_length_error"], _length_error(body, gk + dev, gk))
         # Sample the deviation from the goals at the frame times (linear between ticks) and add
         # it to the exact goals of those frames.
         kf = np.arange(n) / fps / h

@@ -140,6 +140,7 @@ def test_contacts_held_and_values_finite(braking):
         err = np.linalg.norm(r.positions[:, list(parts)] - r.goals[:, list(parts)], axis=-1).max()
         assert err < 1e-3, f"contact {group} drifted {err * 1000:.3f} mm"
     assert r.stats["max_contact_error"] < 1e-3
+    assert r.stats["max_length_error"] < 1e-6, "strain limiting must restore every bone length"
 
 
 def test_baked_bases_rebuild_the_simulated_skeleton(braking):
