@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from addon.solver import Settings, simulate  # noqa: E402
 from addon.solver import synthetic as syn  # noqa: E402
 from addon.solver.strain import StrainLimiter  # noqa: E402
-from addon.solver.timeline import _unit_geometry, goal_points  # noqa: E402
+from addon.solver.pose import joint_points, unit_geometry  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -58,9 +58,9 @@ def main(argv=None) -> int:
     print(f"  interpolation, pose   {total - loop:7.3f} ms/frame")
 
     # The same strain-limiting work, one numpy call per vector operation, for comparison.
-    g = goal_points(body, body.rest[None])
+    g = joint_points(body, body.rest[None])
     xa = body.rest[None][:, [u.bone for u in body.units]][..., :3, 0]
-    gdir, glen, hinge = _unit_geometry(body, g, xa)
+    gdir, glen, hinge = unit_geometry(body, g, xa)
     x = g[0] + np.random.default_rng(0).normal(scale=0.01, size=g[0].shape)
     lim = StrainLimiter(body, settings.replace(fabrik_iterations=1))
     full = _time(lambda: lim.solve(x.tolist(), g[0].tolist(), gdir[0].tolist(), glen[0].tolist(), hinge[0].tolist()))

@@ -5,6 +5,8 @@ Quaternions are (w, x, y, z) like Blender's. Matrices act on column vectors (M @
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -187,3 +189,39 @@ def forward_kinematics(body, basis: np.ndarray) -> np.ndarray:
         else:
             out[:, b] = rest[b] @ basis[:, b]
     return out
+
+
+def joint_points(body, world: np.ndarray) -> np.ndarray:
+    """(F, P, 3) particle positions of a pose given as bone world matrices (F, B, 4, 4).
+
+    A tail is the head plus the bone's Y axis times its rest length (the axis carries the scale).
+    """
+    sim = body.sim_bones
+    out = np.empty((world.shape[0], body.n_particles, 3))
+    m = world[:, sim]
+    heads = m[..., :3, 3]
+    tails = heads + m[..., :3, 1] * body.lengths[sim][None, :, None]
+    out[:, body.tail_particle[sim]] = tails
+    out[:, body.head_particle[sim]] = heads
+    return out
+
+
+def unit_geometry(body, goal_ticks: np.ndarray, x_axes: np.ndarray):
+    """Per tick and unit: goal direction (K, U, 3), length (K, U), hinge axis (K, U, 3).
+
+    The hinge axis is the normal of the goal bend plane, or where the limb is almost straight,
+    the bone's own X axis made perpendicular to the bone.
+    """
+    heads = np.array([u.head for u in body.units])
+    tails = np.array([u.points[0] for u in body.units])
+    parents = np.array([max(u.parent, 0) for u in body.units])
+    vec = goal_ticks[:, tails] - goal_ticks[:, heads]
+    length = np.linalg.norm(vec, axis=-1)
+    gdir = vec / length[..., None]
+    axis = np.cross(gdir[:, parents], gdir)
+    n = np.linalg.norm(axis, axis=-1)
+    fallback = x_axes - np.sum(x_axes * gdir, axis=-1, keepdims=True) * gdir
+    straight = n < math.sin(math.radians(5.0))
+    axis = np.where(straight[..., None], fallback, axis)
+    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-300)
+    return gdir, length, axis

@@ -94,42 +94,6 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
     return F
 
 
-def goal_points(body: Body, world: np.ndarray) -> np.ndarray:
-    """(F, P, 3) particle positions of a pose given as bone world matrices (F, B, 4, 4).
-
-    A tail is the head plus the bone's Y axis times its rest length (the axis carries the scale).
-    """
-    sim = body.sim_bones
-    out = np.empty((world.shape[0], body.n_particles, 3))
-    m = world[:, sim]
-    heads = m[..., :3, 3]
-    tails = heads + m[..., :3, 1] * body.lengths[sim][None, :, None]
-    out[:, body.tail_particle[sim]] = tails
-    out[:, body.head_particle[sim]] = heads
-    return out
-
-
-def _unit_geometry(body: Body, goal_ticks: np.ndarray, x_axes: np.ndarray):
-    """Per tick and unit: goal direction (K, U, 3), length (K, U), hinge axis (K, U, 3).
-
-    The hinge axis is the normal of the goal bend plane, or where the limb is almost straight,
-    the bone's own X axis made perpendicular to the bone.
-    """
-    heads = np.array([u.head for u in body.units])
-    tails = np.array([u.points[0] for u in body.units])
-    parents = np.array([max(u.parent, 0) for u in body.units])
-    vec = goal_ticks[:, tails] - goal_ticks[:, heads]
-    length = np.linalg.norm(vec, axis=-1)
-    gdir = vec / length[..., None]
-    axis = np.cross(gdir[:, parents], gdir)
-    n = np.linalg.norm(axis, axis=-1)
-    fallback = x_axes - np.sum(x_axes * gdir, axis=-1, keepdims=True) * gdir
-    straight = n < math.sin(math.radians(5.0))
-    axis = np.where(straight[..., None], fallback, axis)
-    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-300)
-    return gdir, length, axis
-
-
 def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     """Worst relative error of every unit's head-to-point distance against the goal pose's."""
     heads = np.array([u.head for u in body.units for _ in u.points])
@@ -154,7 +118,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
     goal_world = world
-    goals = goal_points(body, goal_world)
+    goals = pose.joint_points(body, goal_world)
     bone_of_unit = np.array([u.bone for u in body.units])
     x_axes = goal_world[:, bone_of_unit][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
@@ -177,7 +141,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
         K = int(math.ceil(t_end / h - 1e-9)) + 1
         tk = np.arange(K) * h
         gk = motion.catmull_rom(goals[s:e], fps, tk)
-        gdir, glen, hinge = _unit_geometry(body, gk, motion.catmull_rom(x_axes[s:e], fps, tk))
+        gdir, glen, hinge = pose.unit_geometry(body, gk, motion.catmull_rom(x_axes[s:e], fps, tk))
         seat_local = np.linalg.solve(vehicle[s], np.append(goals[s, body.root_particle], 1.0))
         seat = motion.catmull_rom((vehicle[s:e] @ seat_local)[:, :3], fps, tk)
         acc = motion.acceleration(seat, h, settings.accel_smoothing)

@@ -11,7 +11,7 @@ from addon.solver.body import DE_LEVA
 from addon.solver.integrate import effective_stiffness
 from addon.solver.pose import kabsch, make_continuous, matrix_from_quat, quat_from_matrix, shortest_arc
 from addon.solver.strain import StrainLimiter, fit_rotation
-from addon.solver.timeline import _unit_geometry, goal_points
+from addon.solver.pose import joint_points, unit_geometry
 
 from .helpers import body_and_bones
 
@@ -101,9 +101,9 @@ def test_shortest_arc_and_quaternions_round_trip():
 def _perturbed(kind, scale, seed=0):
     body, _, _ = body_and_bones(kind)
     world = body.rest[None]
-    g = goal_points(body, world)
+    g = joint_points(body, world)
     xa = world[:, [u.bone for u in body.units]][..., :3, 0]
-    gdir, glen, hinge = _unit_geometry(body, g, xa)
+    gdir, glen, hinge = unit_geometry(body, g, xa)
     x = g[0] + np.random.default_rng(seed).normal(scale=scale, size=g[0].shape)
     return body, g[0], x, gdir[0], glen[0], hinge[0]
 
