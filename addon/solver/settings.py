@@ -67,6 +67,17 @@ class Settings:
     hinge_max: float = _f(160.0, "deg", 1.0, 180.0, "Largest bend of elbows and knees", group="limits")
     hinge_twist: float = _f(45.0, "deg", 0.0, 90.0, "How far the bend plane of an elbow or knee may turn from the authored one", group="limits")
 
+    # Balance IK (talk section 2): goal poses that keep the centre of mass over the support.
+    balance_enabled: bool = _f(True, "bool", doc="Adapt the authored pose so the centre of mass stays over the support", group="balance")
+    balance_mode: str = _f("SEATED", "enum", doc="SEATED: pelvis on the seat, hands and feet hold. STANDING: feet hold, the body may shift", choices=("SEATED", "STANDING"), group="balance")
+    balance_reference: str = _f("AUTHORED", "enum", doc="Where the centre of mass should be: AUTHORED (where the authored pose has it over the support, upright), CENTROID (centre of the support polygon), CLOSEST (nearest point of the support polygon, only when outside it)", choices=("AUTHORED", "CENTROID", "CLOSEST"), group="balance")
+    com_weight: float = _f(1.0, "fraction", 0.0, 1.0, "How much of the centre of mass's offset from the reference point the balance corrects", group="balance")
+    balance_damping: float = _f(0.02, "m", 1e-4, 1.0, "Damping of the least-squares solve (larger is steadier, less exact)", group="balance")
+    balance_iterations: int = _f(8, "count", 1, 100, "Iterations of the balance solve per frame", group="balance")
+    lean_into_acceleration: float = _f(0.0, "x", 0.0, 1.0, "Balance against gravity minus this share of the vehicle's acceleration, so riders lean into turns", group="balance")
+    posture_weight: float = _f(0.5, "x", 0.0, 1.0, "Pull back toward the authored pose in the balance solve's spare freedom", group="balance")
+    balance_max_shift: float = _f(0.6, "m", 0.0, 10.0, "A frame that would need the centre of mass moved farther keeps its authored pose", group="balance")
+
     def __post_init__(self):
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
@@ -91,6 +102,8 @@ class Settings:
 
 def _check(f: dataclasses.Field, value) -> None:
     meta = f.metadata
+    if f.type in ("str", str) and not meta.get("choices"):
+        return
     if f.type in ("bool", bool):
         if not isinstance(value, bool):
             raise SettingsError(f"settings field {f.name!r} must be true or false, got {value!r}")
@@ -157,7 +170,7 @@ PRESETS: dict[str, dict] = {
     "default": {},
     "rigid": {
         "stiffness_pelvis": 1.0, "stiffness_spine": 1.0, "stiffness_neck_head": 1.0,
-        "stiffness_arms": 1.0, "stiffness_legs": 1.0,
+        "stiffness_arms": 1.0, "stiffness_legs": 1.0, "balance_enabled": False,
     },
 }
 

@@ -73,6 +73,47 @@ def metarig_rider() -> Body:
     return _build(_mirror(L))
 
 
+def standing_rider() -> Body:
+    """A rider standing upright (on a truck bed or the ground), Rigify-metarig topology.
+
+    Feet flat at z = 0 and pointing forward (-Y), arms hanging; the hands hold nothing.
+    """
+    L = [
+        ("spine", None, (0, 0.02, 1.00), (0, 0.01, 1.12), "pelvis", False),
+        ("spine.001", "spine", (0, 0.01, 1.12), (0, 0.015, 1.24), "spine", True),
+        ("spine.002", "spine.001", (0, 0.015, 1.24), (0, 0.02, 1.36), "spine", True),
+        ("spine.003", "spine.002", (0, 0.02, 1.36), (0, 0.03, 1.50), "spine", True),
+        ("spine.004", "spine.003", (0, 0.03, 1.50), (0, 0.02, 1.58), "neck", True),
+        ("spine.005", "spine.004", (0, 0.02, 1.58), (0, 0.01, 1.64), "neck", True),
+        ("spine.006", "spine.005", (0, 0.01, 1.64), (0, 0.01, 1.84), "head", True),
+        ("shoulder.L", "spine.003", (0.02, 0.0, 1.46), (0.17, 0.03, 1.47), "clavicle.L", False),
+        ("upper_arm.L", "shoulder.L", (0.19, 0.03, 1.45), (0.22, 0.04, 1.17), "upper_arm.L", False),
+        ("forearm.L", "upper_arm.L", (0.22, 0.04, 1.17), (0.24, 0.0, 0.92), "forearm.L", True),
+        ("hand.L", "forearm.L", (0.24, 0.0, 0.92), (0.245, -0.01, 0.84), "hand.L", True),
+        ("thigh.L", "spine", (0.10, 0.02, 0.98), (0.11, 0.0, 0.53), "thigh.L", False),
+        ("shin.L", "thigh.L", (0.11, 0.0, 0.53), (0.115, 0.03, 0.09), "shin.L", True),
+        ("foot.L", "shin.L", (0.115, 0.03, 0.09), (0.12, -0.12, 0.02), "foot.L", True),
+        ("toe.L", "foot.L", (0.12, -0.12, 0.02), (0.12, -0.19, 0.02), "toe.L", True),
+    ]
+    return _build(_mirror(L))
+
+
+def rotation_x(angle: float) -> np.ndarray:
+    """4x4 rotation about X by `angle` radians (negative pitches the front, -Y, up)."""
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.eye(4)
+    m[1:3, 1:3] = [[c, -s], [s, c]]
+    return m
+
+
+def rotation_y(angle: float) -> np.ndarray:
+    """4x4 rotation about Y by `angle` radians (positive rolls the left side, +X, down)."""
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.eye(4)
+    m[0, 0], m[0, 2], m[2, 0], m[2, 2] = c, s, -s, c
+    return m
+
+
 def mixamo_rider() -> Body:
     """A seated rider with Mixamo-like names and another topology.
 

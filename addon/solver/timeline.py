@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import motion, pose
+from .balance import BalanceModel
 from .body import Body
 from .errors import InputError
 from .integrate import State, effective_stiffness, particle_stiffness, step
@@ -117,34 +118,49 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     vehicle = np.asarray(inputs.vehicle, float)
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
-    goal_world = world
+    h = settings.tick
+    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle)
+    bounds = starts + [F]
+
+    # The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
+    # the seat (the authored pelvis, fixed in the vehicle's frame) on it and at the frames.
+    authored_root = pose.joint_points(body, world)[:, body.root_particle]
+    clocks = []
+    accel_frames = np.zeros((F, 3))
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        n = e - s
+        K = int(math.ceil((n - 1) / fps / h - 1e-9)) + 1
+        tk = np.arange(K) * h
+        seat_local = np.linalg.solve(vehicle[s], np.append(authored_root[s], 1.0))
+        seat = motion.catmull_rom((vehicle[s:e] @ seat_local)[:, :3], fps, tk)
+        acc = motion.acceleration(seat, h, settings.accel_smoothing)
+        tf = np.arange(n) / fps
+        accel_frames[s:e] = np.stack([np.interp(tf, tk, acc[:, k]) for k in range(3)], -1)
+        clocks.append((s, e, K, tk, acc))
+
+    t_bal = time.perf_counter()
+    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames)
+    t_bal = time.perf_counter() - t_bal
+    goal_world = balanced.world
     goals = pose.joint_points(body, goal_world)
     bone_of_unit = np.array([u.bone for u in body.units])
     x_axes = goal_world[:, bone_of_unit][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
 
-    h = settings.tick
     alpha = particle_stiffness(body, settings)
     mass = settings.body_mass
     gravity = (settings.gravity_scale - 1.0) * motion.GRAVITY
     limiter = StrainLimiter(body, settings)
-    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle)
-    bounds = starts + [F]
     positions = np.empty_like(goals)
     stats = {"ticks": 0, "max_contact_error": 0.0, "max_length_error": 0.0, "max_iterations": 0,
-             "mean_iterations": 0.0}
+             "mean_iterations": 0.0, "balance_iterations": balanced.iterations,
+             "balanced_frames": int(balanced.balanced[pre:].sum())}
     iter_total = 0
     t_loop = 0.0
-    for s, e in zip(bounds[:-1], bounds[1:]):
+    for s, e, K, tk, acc in clocks:
         n = e - s
-        t_end = (n - 1) / fps
-        K = int(math.ceil(t_end / h - 1e-9)) + 1
-        tk = np.arange(K) * h
         gk = motion.catmull_rom(goals[s:e], fps, tk)
         gdir, glen, hinge = pose.unit_geometry(body, gk, motion.catmull_rom(x_axes[s:e], fps, tk))
-        seat_local = np.linalg.solve(vehicle[s], np.append(goals[s, body.root_particle], 1.0))
-        seat = motion.catmull_rom((vehicle[s:e] @ seat_local)[:, :3], fps, tk)
-        acc = motion.acceleration(seat, h, settings.accel_smoothing)
         alpha_k = effective_stiffness(alpha, np.linalg.norm(acc, axis=-1), settings)
         if inputs.user_force is not None:
             force = motion.catmull_rom(np.asarray(inputs.user_force, float)[s:e], fps, tk)
@@ -189,9 +205,11 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     loc, quat, scale = pose.decompose(basis)
     quat = pose.make_continuous(quat, axis=0)
     t2 = time.perf_counter()
+    stats["seconds_balance"] = t_bal
     stats["seconds_loop"] = t_loop
     stats["seconds_pose_out"] = t2 - t1
     stats["seconds_total"] = t2 - t_start
     cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
     return Result(positions=positions, goals=goals, world=new_world, pose=pose_arm, basis=basis,
-                  location=loc, rotation=quat, scale=scale, cuts=cuts, stats=stats)
+                  location=loc, rotation=quat, scale=scale, cuts=cuts, stats=stats,
+                  warnings=balanced.warnings)

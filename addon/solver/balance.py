@@ -1,0 +1,450 @@
+"""Balance IK (talk section 2): goal poses that keep the centre of mass over the support.
+
+The goal pose is the authored pose with joint rotation increments that (a) keep the contacts
+(hands, feet) where the authored pose has them, (b) move the centre of mass (COM), projected on
+the plane perpendicular to gravity, onto the reference point, and (c) stay as close to the
+authored pose as (a) and (b) allow. Contacts have priority; the COM task is solved in their null
+space, and a posture term pulls back toward the authored pose in what freedom is left.
+
+Every joint is a ball joint with increments about the world axes; elbows and knees turn about
+their hinge axis only. The solve depends on the authored pose and the vehicle's motion, not on
+the simulated state, so all frames are solved at once as batched linear algebra.
+
+Masses are de Leva's; each bone's mass sits at its midpoint (a simplification of de Leva's
+segment COM positions, which lie between 40 and 50 % along most segments). Seated, the COM that
+is balanced is that of the body above the seat (the legs rest on the floor and the pedals);
+standing, it is the whole body's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import pose as posemod
+from .body import base_role
+from .motion import GRAVITY
+
+# How much each region turns in the balance solve, relative to the others.
+_MOBILITY = {"neck": 0.3, "head": 0.3}
+_MAX_STEP = 0.2     # rad per joint and iteration
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices: skew(v) @ w == cross(v, w)."""
+    return posemod._skew(v)
+
+
+def rotation_vectors_to_matrices(w: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations exp([w]) of rotation vectors (..., 3), radians."""
+    ang = np.linalg.norm(w, axis=-1)
+    half = 0.5 * ang
+    # sin(half)/ang, with its limit 1/2 at zero
+    k = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
+    q = np.concatenate([np.cos(half)[..., None], w * k[..., None]], axis=-1)
+    return posemod.matrix_from_quat(q)
+
+
+@dataclass(frozen=True)
+class BalanceResult:
+    """world: (F, B, 4, 4) goal-pose bone world matrices. balanced: (F,) frames the solve
+    changed. warnings: messages the caller can show. iterations: iterations run."""
+
+    world: np.ndarray
+    balanced: np.ndarray
+    warnings: tuple
+    iterations: int
+
+
+class BalanceModel:
+    """The static part of the balance solve for one body and one set of settings."""
+
+    def __init__(self, body, settings):
+        self.body = body
+        self.settings = settings
+        units = body.units
+        U = len(units)
+        self.n_units = U
+        sub = np.zeros((U, U), dtype=bool)        # sub[j, b]: unit b is in the subtree of j
+        for b in range(U):
+            j = b
+            while j >= 0:
+                sub[j, b] = True
+                j = units[j].parent
+        self.sub = sub
+        self.standing = settings.balance_mode == "STANDING"
+        mass = body.bone_mass[body.sim_bones].copy()
+        if not self.standing:
+            # Seated, the legs rest on the floor and pedals: balance what sits on the seat.
+            legs = np.array([base_role(body.roles[u.bone]) in ("thigh", "shin", "foot", "toe") for u in units])
+            mass[legs] = 0.0
+        self.mass = mass / mass.sum()
+        self.msub = np.maximum(sub.astype(float) @ self.mass, 1e-12)
+        owner = np.full(body.n_particles, -1)
+        for i, u in enumerate(units):
+            for c in u.points:
+                owner[c] = i
+        self.owner = owner
+
+        hold = []
+        for group, parts in body.contacts.items():
+            role = base_role(group)
+            if (role == "hand" and settings.contact_hands) or (role == "foot" and settings.contact_feet):
+                hold += list(parts)
+        self.contacts = np.array(sorted(set(hold)), dtype=np.int64)
+        self.movers = np.array([sub[:, owner[p]] if owner[p] >= 0 else np.zeros(U, bool)
+                                for p in self.contacts]).reshape(len(self.contacts), U)
+        self.support = self._support_particles()
+
+        mob = np.ones(U)
+        cone = np.full(U, math.pi)
+        limits = {"spine": settings.cone_spine, "neck": settings.cone_neck,
+                  "limb": settings.cone_limb, "extremity": settings.cone_extremity}
+        for i, u in enumerate(units):
+            mob[i] = _MOBILITY.get(base_role(body.roles[u.bone]), 1.0)
+            if settings.joint_limits:
+                cone[i] = math.radians(limits.get(u.limit_group, settings.cone_spine if u.kind == "root" else 180.0))
+        self.mobility = mob
+        self.cone = cone
+        self.hinge = np.array([u.kind == "hinge" for u in units])
+
+    def _support_particles(self) -> np.ndarray:
+        """Particles that span the support polygon: feet (and the seat when seated)."""
+        body, s = self.body, self.settings
+        pts = []
+        for group, parts in body.contacts.items():
+            if base_role(group) == "foot" and s.contact_feet:
+                pts += list(parts)
+        for b, role in enumerate(body.roles):
+            if base_role(role) == "toe" and s.contact_feet:
+                pts.append(int(body.tail_particle[b]))
+        seat = []
+        if not self.standing and s.contact_pelvis:
+            seat.append(body.root_particle)
+            for b, role in enumerate(body.roles):
+                if base_role(role) == "thigh":
+                    seat.append(int(body.head_particle[b]))
+        # The surface the balanced mass rests on: the seat when seated, else the feet.
+        self.base = np.array(sorted(set(seat or pts)), dtype=np.int64)
+        return np.array(sorted(set(pts + seat)), dtype=np.int64)
+
+    # -- quantities of a pose (all batched over frames) -----------------------------------------
+
+    def bone_ends(self, world):
+        """(F, U, 3) heads and tails of the simulated bones."""
+        m = world[:, self.body.sim_bones]
+        heads = m[..., :3, 3]
+        return heads, heads + m[..., :3, 1] * self.body.lengths[self.body.sim_bones][None, :, None]
+
+    def com(self, world) -> np.ndarray:
+        """(F, 3) centre of mass, world, metres."""
+        return self._com(*self.bone_ends(world))
+
+    def com_jacobian(self, world) -> np.ndarray:
+        """(F, 3, 3U) d COM / d theta, Kajita's resolved-momentum form.
+
+        Column (j, k) is (m_j / M) e_k x (c_j - r_j), with m_j and c_j the mass and COM of the
+        whole subtree below joint j, r_j the joint (the bone's head), e_k the world axes.
+        """
+        return self._com_jacobian(*self.bone_ends(world))
+
+    def contact_jacobian(self, world, points) -> np.ndarray:
+        """(F, 3n, 3U) d contact points / d theta: e_k x (p - r_j) for every joint above p."""
+        return self._contact_jacobian(self.bone_ends(world)[0], points)
+
+    def _com(self, heads, tails):
+        return (self.mass[None, None, :] @ (0.5 * (heads + tails)))[:, 0]
+
+    def _com_jacobian(self, heads, tails):
+        c = 0.5 * (heads + tails)
+        csub = ((self.sub * self.mass) @ c) / self.msub[None, :, None]
+        blocks = -self.msub[None, :, None, None] * skew(csub - heads)       # (F, U, 3, 3)
+        return blocks.transpose(0, 2, 1, 3).reshape(len(heads), 3, 3 * self.n_units)
+
+    def _contact_jacobian(self, heads, points):
+        n = len(self.contacts)
+        rel = points[:, :, None, :] - heads[:, None, :, :]                  # (F, n, U, 3)
+        blocks = -self.movers[None, :, :, None, None].astype(float) * skew(rel)
+        return blocks.transpose(0, 1, 3, 2, 4).reshape(len(heads), 3 * n, 3 * self.n_units)
+
+    def rotate_subtrees(self, world, dtheta, dtrans=None) -> np.ndarray:
+        """Apply increments: each simulated bone's subtree turns by exp(dtheta_j) about its head.
+
+        world: (F, B, 4, 4). dtheta: (F, U, 3) rotation vectors, world axes. dtrans: (F, 3)
+        translation of the root simulated bone, or None. Unsimulated bones keep their local
+        transforms. To first order a point p moves by sum_j dtheta_j x (p - r_j) (+ dtrans).
+        """
+        # Each simulated bone b moves rigidly by T_b = T_parent M_b, where M_b turns about b's
+        # head (and, for the root, translates); a bone's new matrix is T_b W_b. No inverses.
+        body = self.body
+        F = len(world)
+        sim = body.sim_bones
+        rot = rotation_vectors_to_matrices(dtheta)                  # (F, U, 3, 3)
+        heads = world[:, sim][..., :3, 3]
+        m = np.broadcast_to(np.eye(4), (F, len(sim), 4, 4)).copy()
+        m[..., :3, :3] = rot
+        m[..., :3, 3] = heads - (rot @ heads[..., None])[..., 0]
+        if dtrans is not None:
+            m[:, 0, :3, 3] += dtrans
+        unit = body.unit_of_bone
+        t = np.empty((F, body.n_bones, 4, 4))
+        eye = np.broadcast_to(np.eye(4), (F, 4, 4))
+        for b in body.order:
+            p = body.parents[b]
+            u = unit[b]
+            if u >= 0:
+                t[:, b] = m[:, u] if p < 0 else t[:, p] @ m[:, u]
+            else:
+                t[:, b] = eye if p < 0 else t[:, p]
+        return t @ world
+
+    # -- the solve ---------------------------------------------------------------------------------
+
+    def solve(self, world, vehicle, accel) -> BalanceResult:
+        """Balance every frame. world: (F, B, 4, 4) authored bone world matrices. vehicle:
+        (F, 4, 4) vehicle world matrices. accel: (F, 3) vehicle acceleration at the seat, m/s^2."""
+        s = self.settings
+        F = len(world)
+        none = np.zeros(F, dtype=bool)
+        if not s.balance_enabled:
+            return BalanceResult(world, none, (), 0)
+        if len(self.support) == 0 or (self.standing and not s.contact_feet):
+            return BalanceResult(world, none, ("balance skipped: no support contact is enabled "
+                                               "(enable the feet, or the pelvis when seated)",), 0)
+        warnings = []
+        g = GRAVITY[None, :] - s.lean_into_acceleration * np.asarray(accel, float)
+        gnorm = np.linalg.norm(g, axis=-1)
+        down = g / np.maximum(gnorm, 1e-12)[:, None]
+        plane = _plane_axes(down)                                           # (F, 2, 3)
+        points0 = posemod.joint_points(self.body, world)
+        targets = points0[:, self.contacts]
+        com0 = self.com(world)
+        ref, bad_support = self._reference(points0, com0, vehicle, plane)
+        here = _mv(plane, com0)
+        ref = here + s.com_weight * (ref - here)
+        want = ref - here
+        shift = np.linalg.norm(want, axis=-1)
+        active = ~bad_support & (gnorm > 1e-6) & (shift > 1e-12)
+        too_far = active & (shift > s.balance_max_shift)
+        if bad_support.any():
+            warnings.append(f"balance skipped on {int(bad_support.sum())} frames: the support polygon "
+                            "is degenerate (the feet and seat points are in a line)")
+        if too_far.any():
+            warnings.append(f"balance skipped on {int(too_far.sum())} frames: the centre of mass would "
+                            f"have to move more than balance_max_shift ({s.balance_max_shift} m)")
+        active &= ~too_far
+        if not active.any():
+            return BalanceResult(world, none, tuple(warnings), 0)
+
+        idx = np.flatnonzero(active)
+        cur = world[idx]
+        tg, pl, rf = targets[idx], plane[idx], ref[idx]
+        U = self.n_units
+        n_free = 3 if self.standing else 0
+        col_w = np.concatenate([np.repeat(self.mobility, 3), np.ones(n_free)])
+        sw = np.sqrt(col_w)
+        theta = np.zeros((len(idx), U, 3))
+        lam2 = s.balance_damping ** 2
+        it = 0
+        for it in range(1, s.balance_iterations + 1):
+            allpts = posemod.joint_points(self.body, cur)
+            pts = allpts[:, self.contacts]
+            heads, tails = self.bone_ends(cur)
+            e1 = (tg - pts).reshape(len(idx), -1)
+            e2 = rf - _mv(pl, self._com(heads, tails))
+            if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-10:
+                break
+            j1 = self._contact_jacobian(heads, pts)
+            j2 = pl @ self._com_jacobian(heads, tails)
+            if n_free:
+                j1 = np.concatenate([j1, np.tile(np.eye(3), (len(self.contacts), 1))[None].repeat(len(idx), 0)], -1)
+                j2 = np.concatenate([j2, pl], -1)
+            hinge_axes = self._hinge_axes(cur, allpts)
+            j1, j2 = _restrict_hinges(j1, self.hinge, hinge_axes), _restrict_hinges(j2, self.hinge, hinge_axes)
+            j1, j2 = j1 * sw, j2 * sw
+            z = np.concatenate([-s.posture_weight * theta.reshape(len(idx), -1),
+                                np.zeros((len(idx), n_free))], -1) / sw
+            step = _prioritised_step(j1, e1, j2, e2, z, lam2) * sw
+            dth = step[:, : 3 * U].reshape(len(idx), U, 3)
+            dth = _project_hinges(dth, self.hinge, hinge_axes)
+            big = np.linalg.norm(dth, axis=-1, keepdims=True)
+            dth = dth * np.minimum(1.0, _MAX_STEP / np.maximum(big, 1e-300))
+            new = theta + dth
+            ang = np.linalg.norm(new, axis=-1)
+            over = ang > self.cone[None, :]
+            if over.any():
+                new = np.where(over[..., None], new * (self.cone[None, :] / np.maximum(ang, 1e-300))[..., None], new)
+                dth = new - theta
+            theta = new
+            cur = self.rotate_subtrees(cur, dth, step[:, 3 * U:] if n_free else None)
+
+        # Never hand on a broken pose: frames that lost a contact or went non-finite keep the
+        # authored pose.
+        err = np.linalg.norm(posemod.joint_points(self.body, cur)[:, self.contacts] - tg, axis=-1)
+        err = err.max(axis=-1) if len(self.contacts) else np.zeros(len(idx))
+        broken = ~np.isfinite(cur).all(axis=(1, 2, 3)) | ~(err < 1e-3)
+        if broken.any():
+            warnings.append(f"balance skipped on {int(broken.sum())} frames: the reference point is out "
+                            "of reach without letting go of a contact")
+        out = world.copy()
+        keep = idx[~broken]
+        out[keep] = cur[~broken]
+        balanced = none.copy()
+        balanced[keep] = True
+        return BalanceResult(out, balanced, tuple(warnings), it)
+
+    def _hinge_axes(self, world, pts) -> np.ndarray:
+        """(F, U, 3) hinge axes of the current pose (zeros where a unit is no hinge)."""
+        xa = world[:, [u.bone for u in self.body.units]][..., :3, 0]
+        xa = xa / np.linalg.norm(xa, axis=-1, keepdims=True)
+        return posemod.unit_geometry(self.body, pts, xa)[2] * self.hinge[None, :, None]
+
+    def _reference(self, points, com, vehicle, plane):
+        """(F, 2) reference point in plane coordinates, and (F,) frames with no usable support."""
+        s = self.settings
+        sup = points[:, self.support]
+        F = len(points)
+        bad = np.zeros(F, dtype=bool)
+        if s.balance_reference == "AUTHORED":
+            # Where the authored COM stands over what carries it (the seat, or the feet),
+            # measured along the vehicle's up axis: on level ground under plain gravity this is
+            # the COM itself, so the authored pose is kept.
+            up = vehicle[:, :3, 2] / np.linalg.norm(vehicle[:, :3, 2], axis=-1, keepdims=True)
+            base = points[:, self.base].mean(axis=1)
+            foot = com - np.sum((com - base) * up, axis=-1, keepdims=True) * up
+            return np.einsum("fij,fj->fi", plane, foot), bad
+        q = np.einsum("fij,fpj->fpi", plane, sup)                          # (F, n, 2)
+        c2 = np.einsum("fij,fj->fi", plane, com)
+        out = np.empty((F, 2))
+        for f in range(F):
+            hull = _convex_hull(q[f])
+            area, centroid = _polygon_centroid(hull)
+            if area < 1e-4:         # under 1 cm^2: no polygon to balance over
+                bad[f] = True
+                out[f] = c2[f]
+            elif s.balance_reference == "CENTROID":
+                out[f] = centroid
+            else:
+                out[f] = c2[f] if _inside(hull, c2[f]) else _closest_on_polygon(hull, c2[f])
+        return out, bad
+
+
+def _plane_axes(down: np.ndarray) -> np.ndarray:
+    """(F, 2, 3) two unit axes spanning the plane perpendicular to each gravity direction."""
+    helper = np.where(np.abs(down[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    a = np.cross(down, helper)
+    a /= np.linalg.norm(a, axis=-1, keepdims=True)
+    b = np.cross(down, a)
+    return np.stack([a, b], axis=1)
+
+
+def _restrict_hinges(j, hinge, axes):
+    """Make hinge joints' three columns act only about their axis: J_j <- J_j a a^T."""
+    if not hinge.any():
+        return j
+    j = j.copy()
+    for u in np.flatnonzero(hinge):
+        a = axes[:, u]                                            # (F, 3)
+        block = j[..., 3 * u: 3 * u + 3]
+        j[..., 3 * u: 3 * u + 3] = (block @ a[:, :, None]) * a[:, None, :]
+    return j
+
+
+def _project_hinges(dth, hinge, axes):
+    if not hinge.any():
+        return dth
+    dth = dth.copy()
+    a = axes[:, hinge]
+    dth[:, hinge] = np.sum(dth[:, hinge] * a, axis=-1, keepdims=True) * a
+    return dth
+
+
+def _pinv(j, lam2):
+    """Damped pseudo-inverse j^T (j j^T + lam2 I)^-1, batched: (F, m, n) -> (F, n, m)."""
+    jt = np.swapaxes(j, -1, -2)
+    return jt @ np.linalg.inv(j @ jt + lam2 * np.eye(j.shape[1]))
+
+
+def _mv(a, v):
+    """Batched matrix-vector product: (F, m, n) x (F, n) -> (F, m)."""
+    return (a @ v[..., None])[..., 0]
+
+
+def _prioritised_step(j1, e1, j2, e2, z, lam2):
+    """Contacts first, the COM in their null space, posture z in what is left. Returns (F, n).
+
+    j1, e1: contact rows; j2, e2: COM rows; z: the posture step. Each task's step is damped
+    least squares (lam2); the null-space projectors use a nearly undamped pseudo-inverse, since
+    a damped one leaks the lower-priority steps into the contacts. A projector
+    I - J^T (J J^T + eps I)^-1 J is a contraction for any eps > 0, so this stays stable when J
+    loses rank.
+    """
+    eps = 1e-12
+    if j1.shape[1]:
+        d1 = _mv(_pinv(j1, lam2), e1)
+        q1 = _pinv(j1, eps)
+
+        def null1(v):
+            return v - _mv(q1, _mv(j1, v))
+
+        j2n = j2 - (j2 @ q1) @ j1                                   # J2 N1
+    else:
+        d1 = np.zeros(z.shape)
+        j2n = j2
+
+        def null1(v):
+            return v
+    d2 = null1(_mv(_pinv(j2n, lam2), e2 - _mv(j2, d1)))
+    zp = null1(z)
+    zp = null1(zp - _mv(_pinv(j2n, eps), _mv(j2n, zp)))
+    return d1 + d2 + zp
+
+
+def _convex_hull(p: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull of 2-D points (n, 2) (Andrew's monotone chain)."""
+    pts = sorted(map(tuple, np.round(p, 12)))
+    if len(pts) <= 2:
+        return np.array(pts)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for q in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 0:
+            lower.pop()
+        lower.append(q)
+    for q in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 0:
+            upper.pop()
+        upper.append(q)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _polygon_centroid(poly: np.ndarray):
+    """Area and area centroid of a simple polygon (n, 2); area 0 when degenerate."""
+    if len(poly) < 3:
+        return 0.0, poly.mean(axis=0) if len(poly) else np.zeros(2)
+    x, y = poly[:, 0], poly[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    c = x * yn - xn * y
+    area = 0.5 * c.sum()
+    if abs(area) < 1e-12:
+        return 0.0, poly.mean(axis=0)
+    return abs(area), np.array([((x + xn) * c).sum(), ((y + yn) * c).sum()]) / (6.0 * area)
+
+
+def _inside(poly: np.ndarray, p: np.ndarray) -> bool:
+    e = np.roll(poly, -1, axis=0) - poly
+    rel = p - poly
+    return bool(np.all(e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0] >= 0))
+
+
+def _closest_on_polygon(poly: np.ndarray, p: np.ndarray) -> np.ndarray:
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
+    c = a + t[:, None] * ab
+    return c[np.argmin(np.sum((c - p) ** 2, axis=1))]
