@@ -2,7 +2,8 @@
 
     .venv/bin/python scripts/solver_cost.py [--frames 1000] [--fps 24] [--repeats 5]
 
-The shot is stop-and-go driving with accelerations up to 8 m/s^2. Figures are the median
+The shot is stop-and-go driving with accelerations up to 8 m/s^2 on level ground (the balance IK
+leaves it alone); the balance IK is timed apart on the same frames on slopes. Figures are the median
 over repeats, split into the per-tick loop (integration + strain limiting) and the rest
 (interpolation, pose out, local bases). Also prints the same FABRIK tick written with numpy
 calls, as the measurement behind the plain-float choice.
@@ -56,6 +57,26 @@ def main(argv=None) -> int:
     print(f"  per-tick loop         {loop:7.3f} ms/frame  ({loop * n / ticks * 1000:6.1f} us/tick, "
           f"{res.stats['mean_iterations']:.2f} FABRIK iterations/tick)")
     print(f"  interpolation, pose   {total - loop:7.3f} ms/frame")
+
+    # The balance IK on shots that need it every frame: seated on a 10 degree side slope, and
+    # standing on a 15 degree slope (it costs nothing on frames already in balance).
+    from addon.solver.balance import BalanceModel
+    for label, make, tilt, extra in (
+            ("seated, 10 deg side slope", syn.metarig_rider, syn.rotation_y(np.radians(10)), {}),
+            ("standing, 15 deg slope", syn.standing_rider, syn.rotation_x(np.radians(-15)),
+             {"balance_mode": "STANDING", "contact_hands": False})):
+        rider = make()
+        veh = vehicle @ tilt
+        inp = syn.static_inputs(rider, veh)
+        world = inp.armature[:, None] @ inp.pose
+        model = BalanceModel(rider, settings.replace(**extra))
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            res = model.solve(world, veh, np.zeros((n, 3)))
+            times.append(time.perf_counter() - t0)
+        print(f"  balance IK, {label}: {statistics.median(times) * 1000 / n:6.3f} ms/frame "
+              f"({int(res.balanced.sum())}/{n} frames balanced, {res.iterations} iterations)")
 
     # The same strain-limiting work, one numpy call per vector operation, for comparison.
     g = joint_points(body, body.rest[None])

@@ -109,6 +109,15 @@ class BalanceModel:
         self.mobility = mob
         self.cone = cone
         self.hinge = np.array([u.kind == "hinge" for u in units])
+        # Seated, the pelvis keeps its place on the seat and the legs (massless here) keep
+        # their pose, so they and the feet's contacts drop out of the solve.
+        active = np.ones(U, dtype=bool)
+        if not self.standing:
+            active[0] = False
+            active[[base_role(body.roles[u.bone]) in ("thigh", "shin", "foot", "toe") for u in units]] = False
+        self.active = np.flatnonzero(active)
+        moved = self.movers[:, self.active].any(axis=1) if len(self.contacts) else np.zeros(0, bool)
+        self.solve_contacts = np.flatnonzero(moved)
 
     def _support_particles(self) -> np.ndarray:
         """Particles that span the support polygon: feet (and the seat when seated)."""
@@ -143,7 +152,7 @@ class BalanceModel:
         return self._com(*self.bone_ends(world))
 
     def com_jacobian(self, world) -> np.ndarray:
-        """(F, 3, 3U) d COM / d theta, Kajita's resolved-momentum form.
+        """(F, 3, 3U) d COM / d theta (every unit), Kajita's resolved-momentum form.
 
         Column (j, k) is (m_j / M) e_k x (c_j - r_j), with m_j and c_j the mass and COM of the
         whole subtree below joint j, r_j the joint (the bone's head), e_k the world axes.
@@ -157,17 +166,19 @@ class BalanceModel:
     def _com(self, heads, tails):
         return (self.mass[None, None, :] @ (0.5 * (heads + tails)))[:, 0]
 
-    def _com_jacobian(self, heads, tails):
+    def _com_jacobian(self, heads, tails, units=None):
+        units = np.arange(self.n_units) if units is None else units
         c = 0.5 * (heads + tails)
-        csub = ((self.sub * self.mass) @ c) / self.msub[None, :, None]
-        blocks = -self.msub[None, :, None, None] * skew(csub - heads)       # (F, U, 3, 3)
-        return blocks.transpose(0, 2, 1, 3).reshape(len(heads), 3, 3 * self.n_units)
+        msub = self.msub[units]
+        csub = ((self.sub[units] * self.mass) @ c) / msub[None, :, None]
+        return _cross_columns(msub[None, :, None] * (csub - heads[:, units]))
 
-    def _contact_jacobian(self, heads, points):
-        n = len(self.contacts)
-        rel = points[:, :, None, :] - heads[:, None, :, :]                  # (F, n, U, 3)
-        blocks = -self.movers[None, :, :, None, None].astype(float) * skew(rel)
-        return blocks.transpose(0, 1, 3, 2, 4).reshape(len(heads), 3 * n, 3 * self.n_units)
+    def _contact_jacobian(self, heads, points, contacts=None, units=None):
+        contacts = np.arange(len(self.contacts)) if contacts is None else contacts
+        units = np.arange(self.n_units) if units is None else units
+        rel = points[:, contacts, None, :] - heads[:, None, units, :]      # (F, n, U, 3)
+        rel = rel * self.movers[contacts][:, units][None, :, :, None]
+        return _contact_blocks(rel)
 
     def rotate_subtrees(self, world, dtheta, dtrans=None) -> np.ndarray:
         """Apply increments: each simulated bone's subtree turns by exp(dtheta_j) about its head.
@@ -240,45 +251,47 @@ class BalanceModel:
 
         idx = np.flatnonzero(active)
         cur = world[idx]
-        tg, pl, rf = targets[idx], plane[idx], ref[idx]
-        U = self.n_units
+        pl, rf = plane[idx], ref[idx]
+        act, cons = self.active, self.solve_contacts
+        tg = targets[idx][:, cons]
+        A, nf = len(act), len(idx)
         n_free = 3 if self.standing else 0
-        col_w = np.concatenate([np.repeat(self.mobility, 3), np.ones(n_free)])
-        sw = np.sqrt(col_w)
-        theta = np.zeros((len(idx), U, 3))
+        sw = np.sqrt(np.concatenate([np.repeat(self.mobility[act], 3), np.ones(n_free)]))
+        hinge, cone = self.hinge[act], self.cone[act]
+        theta = np.zeros((nf, A, 3))
+        full = np.zeros((nf, self.n_units, 3))
         lam2 = s.balance_damping ** 2
         it = 0
         for it in range(1, s.balance_iterations + 1):
             allpts = posemod.joint_points(self.body, cur)
-            pts = allpts[:, self.contacts]
+            pts = allpts[:, self.contacts[cons]]
             heads, tails = self.bone_ends(cur)
-            e1 = (tg - pts).reshape(len(idx), -1)
+            e1 = (tg - pts).reshape(nf, -1)
             e2 = rf - _mv(pl, self._com(heads, tails))
-            if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-10:
+            if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-6:     # a micron
                 break
-            j1 = self._contact_jacobian(heads, pts)
-            j2 = pl @ self._com_jacobian(heads, tails)
+            j1 = self._contact_jacobian(heads, pts, cons, act)
+            j2 = pl @ self._com_jacobian(heads, tails, act)
             if n_free:
-                j1 = np.concatenate([j1, np.tile(np.eye(3), (len(self.contacts), 1))[None].repeat(len(idx), 0)], -1)
+                j1 = np.concatenate([j1, np.broadcast_to(np.tile(np.eye(3), (len(cons), 1)), (nf, 3 * len(cons), 3))], -1)
                 j2 = np.concatenate([j2, pl], -1)
-            hinge_axes = self._hinge_axes(cur, allpts)
-            j1, j2 = _restrict_hinges(j1, self.hinge, hinge_axes), _restrict_hinges(j2, self.hinge, hinge_axes)
-            j1, j2 = j1 * sw, j2 * sw
-            z = np.concatenate([-s.posture_weight * theta.reshape(len(idx), -1),
-                                np.zeros((len(idx), n_free))], -1) / sw
+            axes = self._hinge_axes(cur, allpts)[:, act]
+            j1, j2 = _restrict_hinges(j1, hinge, axes) * sw, _restrict_hinges(j2, hinge, axes) * sw
+            z = np.concatenate([-s.posture_weight * theta.reshape(nf, -1), np.zeros((nf, n_free))], -1) / sw
             step = _prioritised_step(j1, e1, j2, e2, z, lam2) * sw
-            dth = step[:, : 3 * U].reshape(len(idx), U, 3)
-            dth = _project_hinges(dth, self.hinge, hinge_axes)
+            dth = _project_hinges(step[:, : 3 * A].reshape(nf, A, 3), hinge, axes)
             big = np.linalg.norm(dth, axis=-1, keepdims=True)
             dth = dth * np.minimum(1.0, _MAX_STEP / np.maximum(big, 1e-300))
             new = theta + dth
             ang = np.linalg.norm(new, axis=-1)
-            over = ang > self.cone[None, :]
+            over = ang > cone[None, :]
             if over.any():
-                new = np.where(over[..., None], new * (self.cone[None, :] / np.maximum(ang, 1e-300))[..., None], new)
+                new = np.where(over[..., None], new * (cone[None, :] / np.maximum(ang, 1e-300))[..., None], new)
                 dth = new - theta
             theta = new
-            cur = self.rotate_subtrees(cur, dth, step[:, 3 * U:] if n_free else None)
+            full[:, act] = dth
+            cur = self.rotate_subtrees(cur, full, step[:, 3 * A:] if n_free else None)
+        tg = targets[idx]
 
         # Never hand on a broken pose: frames that lost a contact or went non-finite keep the
         # authored pose.
@@ -329,6 +342,28 @@ class BalanceModel:
             else:
                 out[f] = c2[f] if _inside(hull, c2[f]) else _closest_on_polygon(hull, c2[f])
         return out, bad
+
+
+def _cross_columns(v: np.ndarray) -> np.ndarray:
+    """(F, 3, 3U) the columns e_k x v_j for vectors v (F, U, 3): block j is -skew(v_j)."""
+    F, U = v.shape[:2]
+    out = np.zeros((F, 3, U, 3))
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    out[:, 0, :, 1], out[:, 0, :, 2] = z, -y
+    out[:, 1, :, 0], out[:, 1, :, 2] = -z, x
+    out[:, 2, :, 0], out[:, 2, :, 1] = y, -x
+    return out.reshape(F, 3, 3 * U)
+
+
+def _contact_blocks(rel: np.ndarray) -> np.ndarray:
+    """(F, 3n, 3U) from (F, n, U, 3) lever arms: block (i, j) is -skew(rel_ij)."""
+    F, n, U = rel.shape[:3]
+    out = np.zeros((F, n, 3, U, 3))
+    x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
+    out[:, :, 0, :, 1], out[:, :, 0, :, 2] = z, -y
+    out[:, :, 1, :, 0], out[:, :, 1, :, 2] = -z, x
+    out[:, :, 2, :, 0], out[:, :, 2, :, 1] = y, -x
+    return out.reshape(F, 3 * n, 3 * U)
 
 
 def _plane_axes(down: np.ndarray) -> np.ndarray:
