@@ -26,6 +26,7 @@ import numpy as np
 from . import pose as posemod
 from .body import base_role
 from .motion import GRAVITY
+from .strain import SEGMENT_CONE
 
 # How much each region turns in the balance solve, relative to the others.
 _MOBILITY = {"neck": 0.3, "head": 0.3}
@@ -101,7 +102,8 @@ class BalanceModel:
         mob = np.ones(U)
         cone = np.full(U, math.pi)
         limits = {"spine": settings.cone_spine, "neck": settings.cone_neck,
-                  "limb": settings.cone_limb, "extremity": settings.cone_extremity}
+                  "limb": settings.cone_limb, "extremity": settings.cone_extremity,
+                  "segment": SEGMENT_CONE}
         for i, u in enumerate(units):
             mob[i] = _MOBILITY.get(base_role(body.roles[u.bone]), 1.0)
             if settings.joint_limits:

@@ -165,8 +165,6 @@ class Body:
         for i, r in enumerate(roles):
             if r and r not in ROLES:
                 raise BodyError(f"bone {names[i]!r} has unknown role {r!r}; roles are: {', '.join(ROLES)}")
-            if r and side_of(r) and roles.count(r) > 1:
-                raise BodyError(f"role {r!r} is given to more than one bone ({names[i]!r} and others)")
 
         order = _topological_order(names, parents)
         if rest_matrices is None:
@@ -191,6 +189,17 @@ class Body:
             raise BodyError("the simulated bones must form one tree, but "
                             + " and ".join(repr(names[b]) for b in sim_roots[:3])
                             + " have no simulated parent; give the pelvis role to their common root")
+        for b in order:
+            r = roles[b]
+            if r and side_of(r) and roles.count(r) > 1:
+                # A sided role may continue down a chain (Rigify splits limb bones in two), but
+                # not sit on two separate bones.
+                firsts = [i for i in range(B) if roles[i] == r and
+                          (sim_parent[i] < 0 or roles[sim_parent[i]] != r)]
+                if len(firsts) > 1 or base_role(r) in ("hand", "foot"):
+                    others = [names[i] for i in range(B) if roles[i] == r and i != b]
+                    raise BodyError(f"role {r!r} is given to more than one bone ({names[b]!r} and "
+                                    f"{others[0]!r}); a role may only continue down one chain")
         root = sim_roots[0]
         if base_role(roles[root]) != "pelvis":
             raise BodyError(f"the root of the simulated bones, {names[root]!r}, has role "
@@ -230,6 +239,8 @@ class Body:
             role = base_role(roles[b])
             if sim_parent[b] < 0:
                 kind, group = "root", ""
+            elif roles[sim_parent[b]] == roles[b] and side_of(roles[b]):
+                kind, group = "cone", "segment"      # the second half of a split limb bone
             elif role in HINGE_ROLES:
                 kind, group = "hinge", ""
             else:

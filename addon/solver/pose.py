@@ -225,3 +225,60 @@ def unit_geometry(body, goal_ticks: np.ndarray, x_axes: np.ndarray):
     axis = np.where(straight[..., None], fallback, axis)
     axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-300)
     return gdir, length, axis
+
+
+def _axis_rotation(axis: str, angle: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    z, o = np.zeros_like(angle), np.ones_like(angle)
+    rows = {"X": [[o, z, z], [z, c, -s], [z, s, c]],
+            "Y": [[c, z, s], [z, o, z], [-s, z, c]],
+            "Z": [[c, -s, z], [s, c, z], [z, z, o]]}[axis]
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+def matrix_from_euler(e: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3, 3) from Euler angles (..., 3) (x, y, z) in Blender's order: 'XYZ' turns about
+    X first, so R = Rz Ry Rx."""
+    rot = {a: _axis_rotation(a, e[..., "XYZ".index(a)]) for a in "XYZ"}
+    return rot[order[2]] @ rot[order[1]] @ rot[order[0]]
+
+
+def euler_from_matrix(m: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3) Euler angles (x, y, z) of rotation matrices for a Blender rotation order."""
+    i, j, k = ("XYZ".index(a) for a in order)
+    # R = R_k R_j R_i: an even permutation of XYZ has sign +1.
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    sj = np.clip(-sign * m[..., k, i], -1.0, 1.0)
+    a_j = np.arcsin(sj)
+    cj = np.sqrt(np.maximum(1.0 - sj * sj, 0.0))
+    regular = cj > 1e-9
+    a_i = np.where(regular, np.arctan2(sign * m[..., k, j], m[..., k, k]), np.arctan2(-sign * m[..., j, k], m[..., j, j]))
+    a_k = np.where(regular, np.arctan2(sign * m[..., j, i], m[..., i, i]), 0.0)
+    out = np.empty(m.shape[:-2] + (3,))
+    out[..., i], out[..., j], out[..., k] = a_i, a_j, a_k
+    return out
+
+
+def compatible_eulers(e: np.ndarray, order: str) -> np.ndarray:
+    """Make a time series of Euler angles (F, ..., 3) continuous: each frame takes, of its two
+    equivalent solutions and their 2 pi shifts, the one nearest the previous frame."""
+    e = np.array(e, float)
+    i, j, k = ("XYZ".index(a) for a in order)
+    for f in range(1, len(e)):
+        prev = e[f - 1]
+        alt = e[f].copy()
+        alt[..., i] += np.pi
+        alt[..., j] = np.pi - alt[..., j]
+        alt[..., k] += np.pi
+        best = None
+        for cand in (e[f], alt):
+            cand = prev + (cand - prev + np.pi) % (2 * np.pi) - np.pi
+            dist = np.abs(cand - prev).sum(axis=-1)
+            if best is None:
+                best, bd = cand, dist
+            else:
+                better = dist < bd
+                best = np.where(better[..., None], cand, best)
+                bd = np.minimum(dist, bd)
+        e[f] = best
+    return e

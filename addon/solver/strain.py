@@ -29,6 +29,8 @@ import math
 from .body import base_role
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+# Cone limit (degrees) of the second half of a limb bone split in two: it stays almost in line.
+SEGMENT_CONE = 10.0
 
 
 def mat_vec(r, v):
@@ -144,7 +146,8 @@ class StrainLimiter:
             if u.parent >= 0:
                 self.has_children[u.parent] = True
         cone = {"spine": settings.cone_spine, "neck": settings.cone_neck,
-                "limb": settings.cone_limb, "extremity": settings.cone_extremity}
+                "limb": settings.cone_limb, "extremity": settings.cone_extremity,
+                "segment": SEGMENT_CONE}
         self.limits = settings.joint_limits
         self.cone_cos = [math.cos(math.radians(cone.get(u.limit_group, 180.0))) for u in units]
         self.cone_sin = [math.sin(math.radians(cone.get(u.limit_group, 180.0))) for u in units]

@@ -1,0 +1,280 @@
+"""bake(scene, armature, vehicle, settings) -> BakeReport: the one bake path.
+
+The command line, the operators and the tests all call `bake`. It samples the authored
+animation (with any previous bake taken off first), runs the solver, and writes the result into
+a new action with its own slot, assigned to the armature:
+
+- simulated bones get rotation keys on every frame in their own rotation mode (quaternions
+  sign-continuous, Euler angles compatible frame to frame), and location keys where their head
+  is free to move (not connected);
+- every other curve of the authored action (unsimulated bones such as fingers and face,
+  custom properties, the object's own transform) is copied over unchanged, so those bones keep
+  their authored motion and stay editable. NLA tracks are left as they are: the baked action
+  plays on top of them, as the authored one did;
+- constraints on simulated bones are muted (their effect is already in the sampled pose) and
+  named in a warning; revert unmutes them.
+
+The authored action is never modified. It gets a fake user while a bake is assigned, so it is
+not lost on save. A re-bake replaces the previous baked action; revert restores the authored
+action and removes the bake. On any error the scene is left as it was.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import bpy
+import numpy as np
+
+from ..solver import RidealongError, Settings, simulate
+from ..solver.timeline import FrameInputs
+from . import keys, rig_mapping, sampling
+
+BAKED_TAG = "ridealong_bake"      # ID property on the baked action itself
+
+
+class BakeError(RidealongError):
+    """A bad bake request: the message names the object, bone, frame or setting at fault."""
+
+
+@dataclass
+class BakeReport:
+    armature: str
+    vehicle: str
+    action: str
+    frame_start: int
+    frame_end: int
+    frames: int
+    bones_keyed: int
+    family: str
+    roles: dict
+    missing_roles: list
+    warnings: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+    solver: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def frame_range(scene, frame_start=None, frame_end=None):
+    start = scene.frame_start if frame_start is None else int(frame_start)
+    end = scene.frame_end if frame_end is None else int(frame_end)
+    if end < start:
+        raise BakeError(f"the frame range {start}:{end} is empty or reversed; the end must not come "
+                        "before the start")
+    return start, end
+
+
+def check_objects(armature, vehicle):
+    if armature is None:
+        raise BakeError("no rider chosen: pick the armature to bake")
+    if vehicle is None:
+        raise BakeError("no vehicle chosen: pick the object the rider rides")
+    if armature.type != "ARMATURE":
+        raise BakeError(f"the rider {armature.name!r} is a {armature.type.lower()} object, not an armature")
+    if vehicle == armature:
+        raise BakeError(f"the vehicle and the rider are the same object ({armature.name!r}); "
+                        "pick the vehicle the armature rides")
+    if armature.mode == "EDIT" or (bpy.context.object == armature and bpy.context.mode == "EDIT_ARMATURE"):
+        raise BakeError(f"the armature {armature.name!r} is in Edit Mode; leave Edit Mode to bake")
+    if len(armature.data.bones) == 0:
+        raise BakeError(f"the armature {armature.name!r} has no bones")
+
+
+def is_baked(armature) -> bool:
+    act = armature.get(keys.BAKED)
+    return act is not None and keys.assigned(armature)[0] == act
+
+
+def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
+         progress=None) -> BakeReport:
+    """Bake the rider's secondary motion over [frame_start, frame_end] (the scene range by
+    default). progress(fraction, stage) is called along the way. Raises BakeError (or another
+    RidealongError) with the scene unchanged."""
+    check_objects(armature, vehicle)
+    start, end = frame_range(scene, frame_start, frame_end)
+    if not isinstance(settings, Settings):
+        raise BakeError("settings must be a ridealong Settings object")
+    t0 = time.perf_counter()
+    report_progress = progress or (lambda fraction, stage: None)
+
+    mapping = rig_mapping.detect(armature)
+    if "pelvis" not in mapping.found:
+        raise BakeError(f"no pelvis found on {armature.name!r} ({mapping.family} mapping); "
+                        "map the roles by hand (the pelvis at least)")
+    body = sampling.rest_body(armature, mapping.roles)
+    bones = armature.data.bones
+    odd = [bones[int(b)].name for b in body.sim_bones
+           if not bones[int(b)].use_inherit_rotation or bones[int(b)].inherit_scale != "FULL"]
+    if odd:
+        raise BakeError("simulated bones must inherit their parent's rotation and scale, but "
+                        + ", ".join(repr(n) for n in odd[:5]) + " do not; change Inherit Rotation / "
+                        "Inherit Scale on them or leave them out of the mapping")
+
+    prev_action, prev_slot = keys.assigned(armature)
+    prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
+    baked_before = armature.get(keys.BAKED)
+    rebake = baked_before is not None and prev_action == baked_before
+    if rebake:
+        authored = armature.get(keys.AUTHORED)
+        authored_slot = armature.get(keys.AUTHORED_SLOT, "")
+    else:
+        authored, authored_slot = prev_action, prev_slot_id
+    muted_before = _muted(armature)
+    new_action = None
+    try:
+        # Sample the authored animation: the authored action, the constraints as they were.
+        keys.assign(armature, authored, authored_slot)
+        _set_mutes(armature, muted_before, False)
+        pre = settings.preroll_frames
+        frames = np.arange(start - pre, end + 1)
+        report_progress(0.0, "sampling")
+        t1 = time.perf_counter()
+        vehicle_m, armature_m, pose_m = sampling.sample(
+            scene, armature, vehicle, frames, lambda i, n: report_progress(0.4 * i / n, "sampling"))
+        t2 = time.perf_counter()
+        report_progress(0.4, "simulating")
+        fps = scene.render.fps / scene.render.fps_base
+        result = simulate(body, settings, FrameInputs(vehicle_m, armature_m, pose_m), fps)
+        t3 = time.perf_counter()
+        report_progress(0.8, "writing keys")
+        constrained = _active_constraints(armature, body)
+        new_action, bones_keyed = _write_action(armature, body, result, np.arange(start, end + 1),
+                                                authored, authored_slot)
+        t4 = time.perf_counter()
+    except BaseException:
+        if new_action is not None:
+            bpy.data.actions.remove(new_action)
+        keys.assign(armature, prev_action, prev_slot_id)
+        _set_mutes(armature, muted_before, True)
+        raise
+
+    # Commit: nothing below can fail on good data.
+    keys.assign(armature, new_action)
+    _set_mutes(armature, constrained, True)
+    if not rebake:
+        armature[keys.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
+    if authored is not None:
+        authored.use_fake_user = True          # unassigned, it must still be saved
+        armature[keys.AUTHORED] = authored
+    elif keys.AUTHORED in armature.keys():
+        del armature[keys.AUTHORED]
+    armature[keys.AUTHORED_SLOT] = authored_slot or ""
+    armature[keys.BAKED] = new_action
+    armature[keys.MUTED] = "\n".join(constrained)
+    if baked_before is not None and baked_before != new_action and baked_before.name in bpy.data.actions:
+        bpy.data.actions.remove(baked_before)
+    report_progress(1.0, "done")
+
+    warnings = list(result.warnings)
+    if mapping.missing:
+        warnings.insert(0, "roles not found: " + ", ".join(mapping.missing)
+                        + " (map them by hand if the rig has them)")
+    if constrained:
+        warnings.append("constraints on simulated bones were muted (their effect is baked in): "
+                        + ", ".join(c.replace("\t", ": ") for c in constrained))
+    drivers = _transform_drivers(armature, body)
+    if drivers:
+        warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
+    return BakeReport(
+        armature=armature.name, vehicle=vehicle.name, action=new_action.name,
+        frame_start=start, frame_end=end, frames=end - start + 1, bones_keyed=bones_keyed,
+        family=mapping.family, roles={r: list(b) for r, b in mapping.found.items()},
+        missing_roles=list(mapping.missing), warnings=warnings,
+        seconds={"sampling": t2 - t1, "solver": t3 - t2, "keys": t4 - t3, "total": time.perf_counter() - t0},
+        solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()})
+
+
+def revert(armature) -> bool:
+    """Give the armature its authored action back and remove the bake. False if not baked."""
+    if keys.BAKED not in armature.keys():
+        return False
+    authored = armature.get(keys.AUTHORED)
+    keys.assign(armature, authored, armature.get(keys.AUTHORED_SLOT, ""))
+    _set_mutes(armature, _muted(armature), False)
+    if authored is not None:
+        authored.use_fake_user = bool(armature.get(keys.FAKE_USER, False))
+    baked = armature.get(keys.BAKED)
+    for key in (keys.AUTHORED, keys.AUTHORED_SLOT, keys.BAKED, keys.MUTED, keys.FAKE_USER):
+        if key in armature.keys():
+            del armature[key]
+    if baked is not None and baked.name in bpy.data.actions:
+        bpy.data.actions.remove(baked)
+    return True
+
+
+def _write_action(armature, body, result, frames, authored, authored_slot):
+    """The baked action: simulated channels from the result, the rest copied from `authored`."""
+    action, fcurves = keys.new_action(armature, f"{armature.name}_ridealong")
+    action[BAKED_TAG] = True
+    pbones = armature.pose.bones
+    bones = armature.data.bones
+    done_paths = set()
+    keyed = 0
+    ff = frames.astype(np.float32)
+    for b in body.sim_bones:
+        b = int(b)
+        name = body.names[b]
+        base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
+        path, vals = keys.rotation_channels(pbones[name].rotation_mode, result.rotation[:, b])
+        for i in range(vals.shape[1]):
+            keys.write_curve(fcurves, base + path, i, name, ff, vals[:, i])
+        done_paths.update(base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle"))
+        if not bones[name].use_connect:
+            for i in range(3):
+                keys.write_curve(fcurves, base + "location", i, name, ff, result.location[:, b, i])
+            done_paths.add(base + "location")
+        if np.abs(result.scale[:, b] - 1.0).max() > 1e-6:
+            for i in range(3):
+                keys.write_curve(fcurves, base + "scale", i, name, ff, result.scale[:, b, i])
+            done_paths.add(base + "scale")
+        keyed += 1
+    slot = None
+    if authored is not None and keys.SLOTTED:
+        slot = next((s for s in authored.slots if s.identifier == authored_slot), None)
+    for fc in keys.fcurves_of(authored, slot):
+        if fc.data_path not in done_paths:
+            keys.copy_curve(fc, fcurves)
+    return action, keyed
+
+
+def _active_constraints(armature, body):
+    out = []
+    for b in body.sim_bones:
+        pb = armature.pose.bones[body.names[int(b)]]
+        for c in pb.constraints:
+            if not c.mute and c.influence > 0:
+                out.append(f"{pb.name}\t{c.name}")
+    return out
+
+
+def _muted(armature):
+    text = armature.get(keys.MUTED, "")
+    return [e for e in str(text).split("\n") if e]
+
+
+def _set_mutes(armature, entries, mute):
+    for entry in entries:
+        bone, _, name = entry.partition("\t")
+        pb = armature.pose.bones.get(bone)
+        c = pb.constraints.get(name) if pb is not None else None
+        if c is not None:
+            c.mute = mute
+
+
+def _transform_drivers(armature, body):
+    ad = armature.animation_data
+    if ad is None:
+        return []
+    sim = {body.names[int(b)] for b in body.sim_bones}
+    out = []
+    for d in ad.drivers:
+        path = d.data_path
+        if path.startswith('pose.bones["') and path.split('"]', 1)[1].lstrip(".") in (
+                "location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale"):
+            bone = path[len('pose.bones["'):].split('"]', 1)[0]
+            if bone in sim:
+                out.append(f"{bone} {path.split('.')[-1]}[{d.array_index}]")
+    return out

@@ -1,0 +1,175 @@
+"""A demo shot built from code: a car that brakes hard, a seated Rigify-metarig driver.
+
+The driver is Blender's own human metarig (face and fingers included), posed seated with the
+hands on the wheel and the feet on the pedals, parented to the car. The car is simple geometry
+(floor, seat, dashboard, steering wheel) whose motion is keyed on every frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+
+from ..solver import pose as posemod
+from ..solver.synthetic import braking_distance
+
+# Desired directions (armature space; the rig faces -Y, +X is its left) of the seated pose.
+SEATED = {
+    "spine.001": (0.0, 0.08, 1.0), "spine.002": (0.0, 0.06, 1.0),
+    "thigh": (0.0, -0.97, -0.1), "shin": (0.0, -0.35, -0.94), "foot": (0.0, -0.8, -0.6),
+    "toe": (0.0, -1.0, 0.0), "upper_arm": (0.15, -0.75, -0.6), "forearm": (-0.05, -0.85, 0.3),
+    "hand": (0.0, -0.95, 0.2),
+}
+SEAT_HEIGHT = 0.45
+
+
+def ensure_rigify():
+    import addon_utils
+    addon_utils.enable("rigify", default_set=True)
+
+
+def add_metarig(name="rider"):
+    """Blender's human metarig, as an armature object named `name`."""
+    ensure_rigify()
+    bpy.ops.object.armature_human_metarig_add()
+    arm = bpy.context.active_object
+    arm.name = name
+    arm.data.name = name
+    return arm
+
+
+def pose_seated(arm):
+    """Give the metarig a seated pose through its local bases; returns armature-space matrices."""
+    bones = arm.data.bones
+    names = [b.name for b in bones]
+    parents = [names.index(b.parent.name) if b.parent else -1 for b in bones]
+    rest = np.array([np.array(b.matrix_local) for b in bones])
+    lengths = np.array([b.length for b in bones])
+    order = _order(parents)
+    pose = rest.copy()
+    for b in order:
+        p = parents[b]
+        if p >= 0:
+            local = np.linalg.solve(rest[p], rest[b])
+            pose[b] = pose[p] @ local
+        name = names[b]
+        key = name if name in SEATED else name.rsplit(".", 1)[0] if name.endswith((".L", ".R")) else None
+        if key in SEATED:
+            want = np.array(SEATED[key], float)
+            if name.endswith(".R"):
+                want[0] = -want[0]
+            want /= np.linalg.norm(want)
+            cur = pose[b][:3, 1] / np.linalg.norm(pose[b][:3, 1])
+            r = posemod.shortest_arc(cur, want)
+            pose[b][:3, :3] = r @ pose[b][:3, :3]
+    basis = np.empty_like(pose)
+    for b in range(len(bones)):
+        p = parents[b]
+        if p >= 0:
+            basis[b] = np.linalg.solve(np.linalg.solve(rest[p], rest[b]), np.linalg.solve(pose[p], pose[b]))
+        else:
+            basis[b] = np.linalg.solve(rest[b], pose[b])
+    for b, pb in enumerate(arm.pose.bones):
+        pb.rotation_mode = "QUATERNION"
+        q = posemod.quat_from_matrix(basis[b][:3, :3])
+        pb.rotation_quaternion = tuple(q)
+        pb.location = tuple(basis[b][:3, 3])
+    tails = pose[:, :3, 3] + pose[:, :3, 1] * lengths[:, None]
+    return pose, tails, names
+
+
+def _order(parents):
+    kids = [[] for _ in parents]
+    roots = []
+    for i, p in enumerate(parents):
+        (kids[p] if p >= 0 else roots).append(i)
+    out, stack = [], roots[::-1]
+    while stack:
+        b = stack.pop()
+        out.append(b)
+        stack.extend(kids[b][::-1])
+    return out
+
+
+def _box(name, center, size, parent=None):
+    cx, cy, cz = center
+    sx, sy, sz = (s / 2 for s in size)
+    verts = [(cx + x * sx, cy + y * sy, cz + z * sz) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    return _mesh(name, verts, faces, parent)
+
+
+def _ring(name, center, radius, normal, parent=None, tube=0.015, n=24, m=6):
+    normal = np.asarray(normal, float) / np.linalg.norm(normal)
+    a = np.cross(normal, [1.0, 0, 0])
+    a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-6 else np.array([0, 1.0, 0])
+    b = np.cross(normal, a)
+    verts, faces = [], []
+    for i in range(n):
+        t = 2 * math.pi * i / n
+        d = math.cos(t) * a + math.sin(t) * b
+        for j in range(m):
+            s = 2 * math.pi * j / m
+            verts.append(tuple(np.asarray(center) + radius * d + tube * (math.cos(s) * d + math.sin(s) * normal)))
+    for i in range(n):
+        for j in range(m):
+            i2, j2 = (i + 1) % n, (j + 1) % m
+            faces.append((i * m + j, i2 * m + j, i2 * m + j2, i * m + j2))
+    return _mesh(name, verts, faces, parent)
+
+
+def _mesh(name, verts, faces, parent):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], faces)
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    if parent is not None:
+        ob.parent = parent
+    return ob
+
+
+def build_braking_scene(fps=24, duration=5.0, v0=14.0, decel=8.0, t_brake=1.0, rider_name="rider",
+                        car_name="car"):
+    """Build the shot in the current (empty) scene; returns (car, rider)."""
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = int(fps), 1.0
+    frames = int(round(duration * fps)) + 1
+    scene.frame_start, scene.frame_end = 1, frames
+    scene.frame_set(1)
+
+    car = _box(car_name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    rider = add_metarig(rider_name)
+    rider.parent = car
+    _pose, tails, names = pose_seated(rider)
+    pelvis_z = rider.data.bones["spine"].head_local.z
+    rider.location = (0.0, 0.0, SEAT_HEIGHT + 0.08 - pelvis_z)
+    offset = np.array(rider.location)
+    _box("seat", (0, 0.05, SEAT_HEIGHT / 2), (0.5, 0.5, SEAT_HEIGHT), car)
+    hands = np.array([tails[names.index("forearm.L")], tails[names.index("forearm.R")]]) + offset
+    center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0])
+    radius = float(np.linalg.norm(hands[0] - hands[1]) / 2)
+    _ring("steering_wheel", center, radius, (0.0, 0.9, -0.45), car)
+    feet = np.array([tails[names.index("shin.L")], tails[names.index("shin.R")]]) + offset
+    _box("dashboard", (0, feet[0][1] - 0.25, 0.35), (1.5, 0.3, 0.6), car)
+    for side, f in zip("LR", feet):
+        _box(f"pedal.{side}", (f[0], f[1] - 0.1, max(f[2] - 0.1, 0.08)), (0.1, 0.04, 0.2), car)
+
+    # The authored pose: keyed once on the rider's pose bones.
+    for pb in rider.pose.bones:
+        pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
+        pb.keyframe_insert("location", frame=1, group=pb.name)
+    rider.animation_data.action.name = "rider_seated"
+
+    # The car's motion, keyed on every frame.
+    t = (np.arange(frames)) / fps
+    y = -braking_distance(t, v0, decel, t_brake)
+    for i, f in enumerate(range(1, frames + 1)):
+        car.location = (0.0, float(y[i]), 0.0)
+        car.keyframe_insert("location", index=1, frame=f)
+    car.animation_data.action.name = "car_braking"
+    scene.frame_set(1)
+    bpy.context.view_layer.update()
+    return car, rider

@@ -1,0 +1,151 @@
+"""Arrays -> Action, and everything that differs between Blender versions.
+
+Blender 4.4 brought slotted actions (an action holds slots; curves live in a channelbag per
+slot) and 5.0 removed the old ``action.fcurves``. All version checks are here, as tuples.
+Keys are written in bulk: ``keyframe_points.add`` then ``foreach_set``.
+
+What the armature remembers (ID properties on the object, so they survive save and reload):
+``ridealong_authored``  the authored action (None if it had none), ``ridealong_authored_slot``
+its slot identifier, ``ridealong_fake_user`` whether it had a fake user before, ``ridealong_baked``
+the baked action, ``ridealong_muted`` the constraints the bake muted ("bone\\tconstraint").
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..solver import pose as posemod
+
+VERSION = tuple(bpy.app.version)
+SLOTTED = VERSION >= (4, 4, 0)
+LEGACY_FCURVES = VERSION < (5, 0, 0)
+
+AUTHORED = "ridealong_authored"
+AUTHORED_SLOT = "ridealong_authored_slot"
+FAKE_USER = "ridealong_fake_user"
+BAKED = "ridealong_baked"
+MUTED = "ridealong_muted"
+
+
+def assigned(obj):
+    """(action, slot) assigned to an object, either may be None."""
+    ad = obj.animation_data
+    if ad is None:
+        return None, None
+    return ad.action, (ad.action_slot if SLOTTED else None)
+
+
+def assign(obj, action, slot_identifier=None):
+    """Assign an action (and its slot by identifier, or the first suitable one)."""
+    if action is None:
+        if obj.animation_data is not None:
+            obj.animation_data.action = None
+        return
+    ad = obj.animation_data or obj.animation_data_create()
+    ad.action = action
+    if SLOTTED:
+        slot = None
+        if slot_identifier:
+            slot = next((s for s in action.slots if s.identifier == slot_identifier), None)
+        if slot is None:
+            slot = next((s for s in action.slots if s.target_id_type in ("OBJECT", "UNSPECIFIED")), None)
+        if slot is not None:
+            ad.action_slot = slot
+
+
+def fcurves_of(action, slot=None):
+    """The F-curves of an action's slot (its channelbag), or of a legacy action; may be empty."""
+    if action is None:
+        return []
+    if not SLOTTED:
+        return action.fcurves
+    from bpy_extras import anim_utils
+    if slot is None:
+        slot = next((s for s in action.slots if s.target_id_type in ("OBJECT", "UNSPECIFIED")), None)
+    if slot is None:
+        return action.fcurves if LEGACY_FCURVES else []
+    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    return bag.fcurves if bag is not None else []
+
+
+def new_action(obj, name):
+    """A new action with one slot for `obj`; returns (action, fcurves collection)."""
+    action = bpy.data.actions.new(name)
+    if not SLOTTED:
+        return action, action.fcurves
+    from bpy_extras import anim_utils
+    slot = action.slots.new(id_type="OBJECT", name=obj.name)
+    bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    return action, bag.fcurves
+
+
+def slot_identifier(action, obj):
+    if not SLOTTED or action is None:
+        return ""
+    _act, slot = assigned(obj)
+    return slot.identifier if slot is not None else ""
+
+
+def write_curve(fcurves, data_path, index, group, frames, values):
+    """One F-curve with a key per frame, written in bulk. frames, values: (F,)."""
+    fc = _new_curve(fcurves, data_path, index, group)
+    n = len(frames)
+    fc.keyframe_points.add(n)
+    co = np.empty(2 * n, dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    fc.keyframe_points.foreach_set("co", co)
+    fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
+    fc.update()
+    return fc
+
+
+_LINEAR = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+
+
+def _new_curve(fcurves, data_path, index, group):
+    # A channelbag's curves take `group_name`; a legacy action's take `action_group`.
+    fn = fcurves.bl_rna.functions.get("new")
+    if fn is not None and "group_name" in fn.parameters.keys():
+        return fcurves.new(data_path, index=index, group_name=group)
+    return fcurves.new(data_path, index=index, action_group=group)
+
+
+def copy_curve(src, fcurves):
+    """Copy an F-curve (keys, handles, interpolation, extrapolation) into another collection."""
+    fc = _new_curve(fcurves, src.data_path, src.array_index, src.group.name if src.group else "")
+    n = len(src.keyframe_points)
+    fc.keyframe_points.add(n)
+    for prop, dtype, width in (("co", np.float32, 2), ("handle_left", np.float32, 2),
+                               ("handle_right", np.float32, 2), ("interpolation", np.int32, 1),
+                               ("handle_left_type", np.int32, 1), ("handle_right_type", np.int32, 1),
+                               ("easing", np.int32, 1)):
+        buf = np.empty(n * width, dtype=dtype)
+        src.keyframe_points.foreach_get(prop, buf)
+        fc.keyframe_points.foreach_set(prop, buf)
+    fc.extrapolation = src.extrapolation
+    fc.update()
+    return fc
+
+
+def curve_keys(fc) -> np.ndarray:
+    """(n, 2) frames and values of an F-curve's keys."""
+    n = len(fc.keyframe_points)
+    buf = np.empty(2 * n, dtype=np.float32)
+    fc.keyframe_points.foreach_get("co", buf)
+    return buf.reshape(n, 2)
+
+
+def rotation_channels(mode: str, quat: np.ndarray):
+    """(data_path suffix, (F, n) values) for a bone's rotation mode from quaternions (F, 4)."""
+    if mode == "QUATERNION":
+        return "rotation_quaternion", quat
+    if mode == "AXIS_ANGLE":
+        q = quat * np.where(quat[:, :1] < 0, -1.0, 1.0)
+        angle = 2.0 * np.arccos(np.clip(q[:, 0], -1.0, 1.0))
+        s = np.sqrt(np.maximum(1.0 - q[:, 0] ** 2, 0.0))
+        axis = np.where(s[:, None] > 1e-9, q[:, 1:] / np.maximum(s, 1e-12)[:, None], [0.0, 1.0, 0.0])
+        return "rotation_axis_angle", np.concatenate([angle[:, None], axis], axis=1)
+    e = posemod.euler_from_matrix(posemod.matrix_from_quat(quat), mode)
+    return "rotation_euler", posemod.compatible_eulers(e, mode)

@@ -1,0 +1,203 @@
+"""Bake a rider's secondary motion from the command line.
+
+With the bpy module:
+    .venv/bin/python scripts/bake.py IN.blend --armature NAME --vehicle NAME --output OUT.blend
+With a Blender binary:
+    blender -b IN.blend --python scripts/bake.py -- --armature NAME --vehicle NAME --output OUT.blend
+
+Options: --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
+--in-place (write back to IN.blend), --list-settings, --list-presets.
+Exit 0 on success; on bad input a one-line message on stderr, exit 2, and no file written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+EXIT_BAD_INPUT = 2
+EXIT_FAILED = 1
+
+
+class CliError(Exception):
+    """Bad input: printed as one line, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):          # one line, not usage + error
+        raise CliError(message)
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="bake.py", description="Bake Ridealong secondary motion into a .blend file.")
+    ap.add_argument("input", nargs="?", help="the .blend file to read (omit when Blender already opened it)")
+    ap.add_argument("--armature", help="name of the rider's armature object")
+    ap.add_argument("--vehicle", help="name of the vehicle object")
+    ap.add_argument("--output", help="where to save the baked file")
+    ap.add_argument("--in-place", action="store_true", help="save over the input file")
+    ap.add_argument("--frames", metavar="START:END", help="frame range (default: the scene's)")
+    ap.add_argument("--preset", default="default", help="settings preset (default: default)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override one settings field (repeatable)")
+    ap.add_argument("--report", metavar="FILE.json", help="write the bake report as JSON")
+    ap.add_argument("--list-settings", action="store_true", help="list every settings field and exit")
+    ap.add_argument("--list-presets", action="store_true", help="list the presets and exit")
+    return ap
+
+
+def script_args(argv):
+    """Arguments meant for this script: after '--' under a Blender binary, else argv[1:]."""
+    if "--" in argv:
+        return argv[argv.index("--") + 1:]
+    return argv[1:]
+
+
+def build_settings(preset_name, sets):
+    from addon.solver.errors import SettingsError
+    from addon.solver.settings import parse_value, preset
+    changes = {}
+    try:
+        for item in sets:
+            if "=" not in item:
+                raise CliError(f"--set needs FIELD=VALUE, got {item!r}")
+            name, value = item.split("=", 1)
+            changes[name.strip()] = parse_value(name.strip(), value)
+        return preset(preset_name, **changes)
+    except SettingsError as e:
+        raise CliError(str(e)) from None
+
+
+def parse_frames(text):
+    if text is None:
+        return None, None
+    try:
+        a, b = text.split(":")
+        start, end = int(a), int(b)
+    except ValueError:
+        raise CliError(f"--frames must be START:END with whole numbers, got {text!r}") from None
+    if end < start:
+        raise CliError(f"--frames {text} is empty or reversed: the end must not come before the start")
+    return start, end
+
+
+def list_settings():
+    from addon.solver.settings import describe_fields
+    for f in describe_fields():
+        rng = f"one of {', '.join(f['choices'])}" if f["choices"] else (
+            f"{f['min']}..{f['max']}" if f["min"] is not None else f["type"])
+        print(f"{f['name']:24} {f['unit']:9} default {str(f['default']):10} {rng:18} {f['doc']}")
+
+
+def list_presets():
+    from addon.solver.settings import PRESETS
+    for name, changes in sorted(PRESETS.items()):
+        print(f"{name:12} " + (", ".join(f"{k}={v}" for k, v in changes.items()) or "the defaults"))
+
+
+def run(args) -> dict:
+    """Do the bake described by parsed args; returns the report as a dict."""
+    import bpy
+
+    from addon.blender.bake import bake
+    from addon.solver.errors import RidealongError
+
+    settings = build_settings(args.preset, args.sets)
+    start, end = parse_frames(args.frames)
+    if not args.armature:
+        raise CliError("--armature NAME is required")
+    if not args.vehicle:
+        raise CliError("--vehicle NAME is required")
+
+    if args.input:
+        path = os.path.abspath(args.input)
+        if not os.path.isfile(path):
+            raise CliError(f"input file not found: {args.input}")
+        try:
+            bpy.ops.wm.open_mainfile(filepath=path)
+        except RuntimeError as e:
+            raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
+    else:
+        path = bpy.data.filepath
+        if not path:
+            raise CliError("no input file: give IN.blend, or run inside Blender on an opened file")
+    if args.in_place:
+        if args.output and os.path.abspath(args.output) != path:
+            raise CliError("--in-place writes to the input file; drop --output or --in-place")
+        out = path
+    else:
+        if not args.output:
+            raise CliError("--output OUT.blend is required (or --in-place to overwrite the input)")
+        out = os.path.abspath(args.output)
+        if out == path:
+            raise CliError("--output is the input file; pass --in-place to overwrite it")
+        if not os.path.isdir(os.path.dirname(out)):
+            raise CliError(f"output folder does not exist: {os.path.dirname(out)}")
+
+    arm = bpy.data.objects.get(args.armature)
+    if arm is None:
+        raise CliError(f"no object named {args.armature!r} in {os.path.basename(path)}")
+    veh = bpy.data.objects.get(args.vehicle)
+    if veh is None:
+        raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
+    scene = bpy.context.scene
+    try:
+        report = bake(scene, arm, veh, settings, start, end)
+    except (RidealongError, ValueError) as e:
+        raise CliError(str(e)) from None
+
+    # Save through a temporary file in the same folder, so a failed save leaves nothing behind.
+    fd, tmp = tempfile.mkstemp(suffix=".blend", dir=os.path.dirname(out))
+    os.close(fd)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=True)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        for extra in (tmp + "1",):
+            if os.path.exists(extra):
+                os.remove(extra)
+    data = report.to_dict()
+    data["output"] = out
+    if args.report:
+        with open(args.report, "w") as fh:
+            json.dump(data, fh, indent=2)
+    return data
+
+
+def main(argv=None) -> int:
+    argv = sys.argv if argv is None else argv
+    try:
+        args = parser().parse_args(script_args(argv))
+        if args.list_settings:
+            list_settings()
+            return 0
+        if args.list_presets:
+            list_presets()
+            return 0
+        data = run(args)
+    except CliError as e:
+        print(f"bake.py: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as e:  # noqa: BLE001 - the CLI's last line of defence: one line, no traceback
+        from addon.solver.errors import RidealongError
+        print(f"bake.py: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT if isinstance(e, RidealongError) else EXIT_FAILED
+    s = data["seconds"]
+    print(f"baked {data['armature']} on {data['vehicle']}: frames {data['frame_start']}-{data['frame_end']}, "
+          f"{data['bones_keyed']} bones, {data['family']} mapping, {s['total']:.2f} s "
+          f"(sampling {s['sampling']:.2f}, solver {s['solver']:.2f}, keys {s['keys']:.2f}) -> {data['output']}")
+    for w in data["warnings"]:
+        print(f"warning: {w}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
