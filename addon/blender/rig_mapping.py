@@ -181,11 +181,17 @@ def _from_tree(bones) -> list:
     def size(i):
         return 1 + sum(size(c) for c in kids[i])
 
+    scale = max(float(np.linalg.norm(tail - head, axis=1).max()), 1e-9)
+
+    def continuing(i):
+        """Children that start where bone i ends (a chain goes on through them)."""
+        return [c for c in kids[i] if bones[c].use_connect or np.linalg.norm(head[c] - tail[i]) < 1e-3 * scale]
+
     def chain(i):
-        """Follow the biggest child down from bone i."""
+        """Follow the biggest continuing child on from bone i."""
         out = [i]
-        while kids[out[-1]]:
-            out.append(max(kids[out[-1]], key=size))
+        while continuing(out[-1]):
+            out.append(max(continuing(out[-1]), key=size))
         return out
 
     def branches(i):
@@ -209,7 +215,7 @@ def _from_tree(bones) -> list:
     ups = [c for c in br if c not in downs]
     for leg in downs:
         side = _side(names[leg], head[leg][0])
-        for role, b in zip(("thigh", "shin", "foot", "toe"), _limb(leg, kids, size)):
+        for role, b in zip(("thigh", "shin", "foot", "toe"), _limb(leg, continuing, size)):
             roles[b] = role + side
     if not ups:
         return roles
@@ -234,20 +240,26 @@ def _from_tree(bones) -> list:
             roles[neck[0]] = "head"
         for arm in arms:
             side = _side(names[arm], head[arm][0])
-            limb = _limb(arm, kids, size)
+            limb = _limb(arm, kids.get, size, continuing)
             parts = ("clavicle", "upper_arm", "forearm", "hand") if len(limb) >= 4 else ("upper_arm", "forearm", "hand")
             for role, bb in zip(parts, limb):
                 roles[bb] = role + side
     return roles
 
 
-def _limb(start, kids, size) -> list:
-    """Bones along a limb: follow the biggest child, stopping before a split into fingers."""
+def _limb(start, children_of, size, continuing=None) -> list:
+    """Bones along a limb, at most four: follow the biggest child, stopping before a split into
+    fingers. An arm may start with a clavicle that does not end where the upper arm starts, so
+    only the first step may take a child that does not continue the chain."""
     out = [start]
-    while kids[out[-1]] and len(out) < 4:
-        children = kids[out[-1]]
-        if len(children) > 2:      # a hand splitting into fingers ends the limb
+    while len(out) < 4:
+        children = children_of(out[-1])
+        if not children or len(children) > 2:      # a hand splitting into fingers ends the limb
             break
+        if continuing is not None and len(out) > 1:
+            children = continuing(out[-1])
+            if not children:
+                break
         out.append(max(children, key=size))
     return out
 
