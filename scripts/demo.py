@@ -1,10 +1,13 @@
-"""The main job on a bundled sample: a seated rider in a car that brakes hard.
+"""The main job on a bundled sample: bake a seated driver in a car that brakes hard.
 
-Until the Blender bake lands, this runs the solver on the synthetic Rigify-metarig driver,
-prints the head's forward excursion relative to the car over time as a text chart, and writes
-the curve to out/demo_braking.csv.
+Builds the shot from code (Blender's Rigify human metarig, posed seated with the hands on the
+wheel, parented to a car that brakes at 8 m/s^2 from 14 m/s), saves it as
+out/demo_braking.blend, bakes it through the command line's own code path into
+out/demo_braking_baked.blend (with out/demo_braking_report.json), then reads the baked file
+back and prints how far the head moved relative to the car, as a text chart, and writes the
+curve to out/demo_braking.csv. Open the baked file in Blender and play it.
 
-    make demo            (or: .venv/bin/python scripts/demo.py [--fps 24])
+    make demo            (or: .venv/bin/python scripts/demo.py [--out DIR])
 """
 
 from __future__ import annotations
@@ -16,70 +19,79 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
-import numpy as np  # noqa: E402
 
-from addon.solver import Settings, simulate  # noqa: E402
-from addon.solver import synthetic as syn  # noqa: E402
+def head_and_hands(path, frames):
+    """Head tail and hand positions relative to the car, per frame, from a saved file."""
+    import bpy
+    import numpy as np
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rider, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
+    out = np.empty((len(frames), 3, 3))
+    for i, f in enumerate(frames):
+        scene.frame_set(f)
+        inv = np.linalg.inv(np.array(car.matrix_world)) @ np.array(rider.matrix_world)
+        for j, (bone, end) in enumerate((("spine.006", "tail"), ("hand.L", "head"), ("hand.R", "head"))):
+            p = getattr(rider.pose.bones[bone], end)
+            out[i, j] = (inv @ np.append(np.array(p), 1.0))[:3]
+    return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fps", type=float, default=24.0, help="scene frame rate (default 24)")
     ap.add_argument("--out", default=os.path.join(ROOT, "out"), help="output folder (default out/)")
     args = ap.parse_args(argv)
-
-    v0, decel, t_brake = 14.0, 8.0, 1.0
-    body = syn.metarig_rider()
-    vehicle = syn.braking_vehicle(args.fps, duration=5.0, v0=v0, decel=decel, t_brake=t_brake)
-    on = simulate(body, Settings(), syn.static_inputs(body, vehicle), args.fps)
-    off = simulate(body, Settings(calm_enabled=False), syn.static_inputs(body, vehicle), args.fps)
-
-    head = body.tail_particle[body.bone_index("spine.006")]
-    chest = body.tail_particle[body.bone_index("spine.003")]
-
-    def forward(result, particle):
-        sim = syn.relative_to_vehicle(result.positions, vehicle)[:, particle]
-        goal = syn.relative_to_vehicle(result.goals, vehicle)[:, particle]
-        return (sim - goal) @ syn.FORWARD
-
-    t = np.arange(len(vehicle)) / args.fps
-    speed = np.gradient(syn.braking_distance(t, v0, decel, t_brake), t)
-    fh, fc, fh_off = forward(on, head), forward(on, chest), forward(off, head)
-
-    print(f"Ridealong demo: {v0:g} m/s car braking at {decel:g} m/s^2 from t = {t_brake:g} s "
-          f"to a stop at t = {t_brake + v0 / decel:.2f} s; {args.fps:g} fps, solver at "
-          f"{Settings().solver_rate:g} Hz, {body.n_particles} particles.")
-    print("Head excursion forward of the authored pose, relative to the car (cm);"
-          " '|' marks zero, each '#' is 0.5 cm.\n")
-    print("   t (s)  speed   head  chest  head, no stiffening")
-    step = max(1, int(round(args.fps / 8)))
-    for i in range(0, len(t), step):
-        bar = _bar(fh[i])
-        print(f"  {t[i]:5.2f}  {speed[i]:5.1f}  {100 * fh[i]:5.1f}  {100 * fc[i]:5.1f}  "
-              f"{100 * fh_off[i]:5.1f}   {bar}")
-    after = t > t_brake + v0 / decel
-    print(f"\nPeak head excursion {100 * fh.max():.1f} cm at t = {t[fh.argmax()]:.2f} s; "
-          f"rebound after the stop {100 * max(0.0, -fh[after].min()):.2f} cm "
-          f"(without stiffening {100 * max(0.0, -fh_off[after].min()):.2f} cm).")
-    print(f"Worst contact error {1000 * on.stats['max_contact_error']:.3f} mm; "
-          f"solver {1000 * on.stats['seconds_total'] / len(t):.2f} ms per frame.")
-
     os.makedirs(args.out, exist_ok=True)
+
+    import bpy
+    import numpy as np
+
+    import bake as bake_cli
+    from addon.blender import demo_scene
+
+    src = os.path.join(args.out, "demo_braking.blend")
+    dst = os.path.join(args.out, "demo_braking_baked.blend")
+    report = os.path.join(args.out, "demo_braking_report.json")
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    v0, decel, t_brake = 14.0, 8.0, 1.0
+    demo_scene.build_braking_scene(v0=v0, decel=decel, t_brake=t_brake)
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    fps = scene.render.fps
+    bpy.ops.wm.save_as_mainfile(filepath=src, compress=True)
+
+    code = bake_cli.main(["bake.py", src, "--armature", "rider", "--vehicle", "car",
+                          "--output", dst, "--report", report])
+    if code != 0:
+        return code
+
+    before = head_and_hands(src, frames)
+    after = head_and_hands(dst, frames)
+    forward = -(after[:, 0, 1] - before[:, 0, 1])          # the car drives along -Y
+    hands = np.linalg.norm(after[:, 1:] - before[:, 1:], axis=-1).max()
+    t = (np.array(frames) - frames[0]) / fps
+    t_stop = t_brake + v0 / decel
+    print(f"\nHead excursion forward of the authored pose, relative to the car (cm); the car brakes "
+          f"at t = {t_brake:g} s and stops at t = {t_stop:.2f} s. '|' is zero, each '#' 0.5 cm.\n")
+    step = max(1, int(round(fps / 8)))
+    for i in range(0, len(t), step):
+        n = min(int(round(abs(forward[i]) * 200)), 30)
+        bar = (" " * (30 - n) + "#" * n + "|") if forward[i] < 0 else (" " * 30 + "|" + "#" * n)
+        print(f"  t {t[i]:5.2f} s  {100 * forward[i]:6.2f}  {bar}")
+    after_stop = t > t_stop
+    print(f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; rebound after the "
+          f"stop {100 * max(0.0, -forward[after_stop].min()):.2f} cm; hands off the wheel at most "
+          f"{1000 * hands:.3f} mm.")
     path = os.path.join(args.out, "demo_braking.csv")
-    with open(path, "w", newline="") as fh_csv:
-        w = csv.writer(fh_csv)
-        w.writerow(["time_s", "speed_m_s", "head_forward_m", "chest_forward_m", "head_forward_no_stiffening_m"])
-        for row in zip(t, speed, fh, fc, fh_off):
-            w.writerow([f"{v:.6f}" for v in row])
-    print(f"Wrote {os.path.relpath(path, ROOT)}")
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frame", "time_s", "head_forward_m"])
+        for f, ti, x in zip(frames, t, forward):
+            w.writerow([f, f"{ti:.4f}", f"{x:.6f}"])
+    for p in (src, dst, report, path):
+        print("wrote", os.path.relpath(p, ROOT))
     return 0
-
-
-def _bar(x: float) -> str:
-    n = int(round(abs(x) * 200))
-    n = min(n, 30)
-    return (" " * (30 - n) + "#" * n + "|") if x < 0 else (" " * 30 + "|" + "#" * n)
 
 
 if __name__ == "__main__":

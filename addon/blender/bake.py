@@ -207,7 +207,7 @@ def revert(armature) -> bool:
 
 def _write_action(armature, body, result, frames, authored, authored_slot):
     """The baked action: simulated channels from the result, the rest copied from `authored`."""
-    action, fcurves = keys.new_action(armature, f"{armature.name}_ridealong")
+    action, bag = keys.new_action(armature, f"{armature.name}_ridealong")
     action[BAKED_TAG] = True
     pbones = armature.pose.bones
     bones = armature.data.bones
@@ -220,15 +220,15 @@ def _write_action(armature, body, result, frames, authored, authored_slot):
         base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
         path, vals = keys.rotation_channels(pbones[name].rotation_mode, result.rotation[:, b])
         for i in range(vals.shape[1]):
-            keys.write_curve(fcurves, base + path, i, name, ff, vals[:, i])
+            keys.write_curve(bag, base + path, i, name, ff, vals[:, i])
         done_paths.update(base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle"))
         if not bones[name].use_connect:
             for i in range(3):
-                keys.write_curve(fcurves, base + "location", i, name, ff, result.location[:, b, i])
+                keys.write_curve(bag, base + "location", i, name, ff, result.location[:, b, i])
             done_paths.add(base + "location")
         if np.abs(result.scale[:, b] - 1.0).max() > 1e-6:
             for i in range(3):
-                keys.write_curve(fcurves, base + "scale", i, name, ff, result.scale[:, b, i])
+                keys.write_curve(bag, base + "scale", i, name, ff, result.scale[:, b, i])
             done_paths.add(base + "scale")
         keyed += 1
     slot = None
@@ -236,7 +236,7 @@ def _write_action(armature, body, result, frames, authored, authored_slot):
         slot = next((s for s in authored.slots if s.identifier == authored_slot), None)
     for fc in keys.fcurves_of(authored, slot):
         if fc.data_path not in done_paths:
-            keys.copy_curve(fc, fcurves)
+            keys.copy_curve(fc, bag)
     return action, keyed
 
 

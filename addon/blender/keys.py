@@ -70,14 +70,19 @@ def fcurves_of(action, slot=None):
 
 
 def new_action(obj, name):
-    """A new action with one slot for `obj`; returns (action, fcurves collection)."""
+    """A new action with one slot for `obj`; returns (action, channelbag). Before slotted
+    actions the action itself stands for the channelbag (both have .fcurves and .groups)."""
     action = bpy.data.actions.new(name)
     if not SLOTTED:
-        return action, action.fcurves
-    from bpy_extras import anim_utils
+        return action, action
     slot = action.slots.new(id_type="OBJECT", name=obj.name)
-    bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
-    return action, bag.fcurves
+    from bpy_extras import anim_utils
+    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
+    if ensure is not None:                       # 5.0 and later
+        return action, ensure(action, slot)
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return action, strip.channelbag(slot, ensure=True)
 
 
 def slot_identifier(action, obj):
@@ -87,9 +92,9 @@ def slot_identifier(action, obj):
     return slot.identifier if slot is not None else ""
 
 
-def write_curve(fcurves, data_path, index, group, frames, values):
+def write_curve(bag, data_path, index, group, frames, values):
     """One F-curve with a key per frame, written in bulk. frames, values: (F,)."""
-    fc = _new_curve(fcurves, data_path, index, group)
+    fc = _new_curve(bag, data_path, index, group)
     n = len(frames)
     fc.keyframe_points.add(n)
     co = np.empty(2 * n, dtype=np.float32)
@@ -104,17 +109,22 @@ def write_curve(fcurves, data_path, index, group, frames, values):
 _LINEAR = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
 
 
-def _new_curve(fcurves, data_path, index, group):
-    # A channelbag's curves take `group_name`; a legacy action's take `action_group`.
-    fn = fcurves.bl_rna.functions.get("new")
-    if fn is not None and "group_name" in fn.parameters.keys():
+def _new_curve(bag, data_path, index, group):
+    fcurves = bag.fcurves
+    params = fcurves.bl_rna.functions["new"].parameters.keys()
+    if "group_name" in params:                  # 5.0 and later channelbags
         return fcurves.new(data_path, index=index, group_name=group)
-    return fcurves.new(data_path, index=index, action_group=group)
+    if "action_group" in params:                # legacy actions
+        return fcurves.new(data_path, index=index, action_group=group)
+    fc = fcurves.new(data_path, index=index)    # 4.4 and 4.5 channelbags
+    if group:
+        fc.group = bag.groups.get(group) or bag.groups.new(group)
+    return fc
 
 
-def copy_curve(src, fcurves):
-    """Copy an F-curve (keys, handles, interpolation, extrapolation) into another collection."""
-    fc = _new_curve(fcurves, src.data_path, src.array_index, src.group.name if src.group else "")
+def copy_curve(src, bag):
+    """Copy an F-curve (keys, handles, interpolation, extrapolation) into a channelbag."""
+    fc = _new_curve(bag, src.data_path, src.array_index, src.group.name if src.group else "")
     n = len(src.keyframe_points)
     fc.keyframe_points.add(n)
     for prop, dtype, width in (("co", np.float32, 2), ("handle_left", np.float32, 2),
