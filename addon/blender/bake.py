@@ -15,8 +15,9 @@ a new action with its own slot, assigned to the armature:
   named in a warning; revert unmutes them.
 
 The authored action is never modified. It gets a fake user while a bake is assigned, so it is
-not lost on save. A re-bake replaces the previous baked action; revert restores the authored
-action and removes the bake. On any error the scene is left as it was.
+not lost on save. A re-bake replaces the previous baked action. revert() restores the authored
+action and keeps the bake for comparison (apply() shows it again); clear() deletes it. On any
+error, or a cancelled modal bake, the scene is left as it was.
 """
 
 from __future__ import annotations
@@ -89,18 +90,34 @@ def is_baked(armature) -> bool:
 
 
 def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
-         progress=None) -> BakeReport:
+         progress=None, manual_map=None) -> BakeReport:
     """Bake the rider's secondary motion over [frame_start, frame_end] (the scene range by
     default). progress(fraction, stage) is called along the way. Raises BakeError (or another
     RidealongError) with the scene unchanged."""
+    gen = bake_steps(scene, armature, vehicle, settings, frame_start, frame_end, manual_map)
+    while True:
+        try:
+            fraction, stage = next(gen)
+        except StopIteration as done:
+            return done.value
+        if progress is not None:
+            progress(fraction, stage)
+
+
+def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
+               manual_map=None):
+    """`bake` as a generator of (fraction, stage); its return value is the BakeReport.
+
+    Closing the generator before it ends (a cancelled modal bake) leaves the scene as it was.
+    manual_map: optional role -> bone name dict that overrides the automatic mapping.
+    """
     check_objects(armature, vehicle)
     start, end = frame_range(scene, frame_start, frame_end)
     if not isinstance(settings, Settings):
         raise BakeError("settings must be a ridealong Settings object")
     t0 = time.perf_counter()
-    report_progress = progress or (lambda fraction, stage: None)
 
-    mapping = rig_mapping.detect(armature)
+    mapping = rig_mapping.detect(armature, manual_map)
     if "pelvis" not in mapping.found:
         raise BakeError(f"no pelvis found on {armature.name!r} ({mapping.family} mapping); "
                         "map the roles by hand (the pelvis at least)")
@@ -116,13 +133,17 @@ def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_e
     prev_action, prev_slot = keys.assigned(armature)
     prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
     baked_before = armature.get(keys.BAKED)
-    rebake = baked_before is not None and prev_action == baked_before
-    if rebake:
-        authored = armature.get(keys.AUTHORED)
-        authored_slot = armature.get(keys.AUTHORED_SLOT, "")
+    stored = armature.get(keys.AUTHORED)
+    if baked_before is not None and prev_action in (baked_before, stored):
+        authored, authored_slot = stored, armature.get(keys.AUTHORED_SLOT, "")
     else:
+        # First bake, or the animator assigned another action since: that one is authored now.
         authored, authored_slot = prev_action, prev_slot_id
-    muted_before = _muted(armature)
+        if keys.FAKE_USER in armature.keys() and stored is not authored:
+            if stored is not None:
+                stored.use_fake_user = bool(armature[keys.FAKE_USER])
+            del armature[keys.FAKE_USER]
+    muted_before = _muted(armature) if is_baked(armature) else []
     new_action = None
     try:
         # Sample the authored animation: the authored action, the constraints as they were.
@@ -130,16 +151,21 @@ def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_e
         _set_mutes(armature, muted_before, False)
         pre = settings.preroll_frames
         frames = np.arange(start - pre, end + 1)
-        report_progress(0.0, "sampling")
+        yield 0.0, "sampling"
         t1 = time.perf_counter()
-        vehicle_m, armature_m, pose_m = sampling.sample(
-            scene, armature, vehicle, frames, lambda i, n: report_progress(0.4 * i / n, "sampling"))
+        sweep = sampling.sample_steps(scene, armature, vehicle, frames)
+        while True:
+            try:
+                yield 0.7 * next(sweep), "sampling"
+            except StopIteration as done:
+                vehicle_m, armature_m, pose_m, force = done.value
+                break
         t2 = time.perf_counter()
-        report_progress(0.4, "simulating")
+        yield 0.7, "simulating"
         fps = scene.render.fps / scene.render.fps_base
-        result = simulate(body, settings, FrameInputs(vehicle_m, armature_m, pose_m), fps)
+        result = simulate(body, settings, FrameInputs(vehicle_m, armature_m, pose_m, force), fps)
         t3 = time.perf_counter()
-        report_progress(0.8, "writing keys")
+        yield 0.9, "writing keys"
         constrained = _active_constraints(armature, body)
         new_action, bones_keyed = _write_action(armature, body, result, np.arange(start, end + 1),
                                                 authored, authored_slot)
@@ -154,7 +180,7 @@ def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_e
     # Commit: nothing below can fail on good data.
     keys.assign(armature, new_action)
     _set_mutes(armature, constrained, True)
-    if not rebake:
+    if keys.FAKE_USER not in armature.keys():
         armature[keys.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
     if authored is not None:
         authored.use_fake_user = True          # unassigned, it must still be saved
@@ -166,7 +192,7 @@ def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_e
     armature[keys.MUTED] = "\n".join(constrained)
     if baked_before is not None and baked_before != new_action and baked_before.name in bpy.data.actions:
         bpy.data.actions.remove(baked_before)
-    report_progress(1.0, "done")
+    yield 1.0, "done"
 
     warnings = list(result.warnings)
     if mapping.missing:
@@ -187,13 +213,40 @@ def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_e
         solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()})
 
 
+def has_bake(armature) -> bool:
+    return armature.get(keys.BAKED) is not None
+
+
 def revert(armature) -> bool:
-    """Give the armature its authored action back and remove the bake. False if not baked."""
-    if keys.BAKED not in armature.keys():
+    """Give the armature its authored action back; the bake is kept (apply() shows it again,
+    clear() deletes it). False if there is nothing to revert."""
+    if not is_baked(armature):
         return False
     authored = armature.get(keys.AUTHORED)
     keys.assign(armature, authored, armature.get(keys.AUTHORED_SLOT, ""))
     _set_mutes(armature, _muted(armature), False)
+    armature[keys.BAKED].use_fake_user = True
+    return True
+
+
+def apply(armature) -> bool:
+    """Show the kept bake again after a revert. False if there is none or it is shown."""
+    if not has_bake(armature) or is_baked(armature):
+        return False
+    baked = armature[keys.BAKED]
+    baked.use_fake_user = False
+    keys.assign(armature, baked)
+    _set_mutes(armature, _muted(armature), True)
+    return True
+
+
+def clear(armature) -> bool:
+    """Remove the bake: the authored action comes back with its fake-user state, the muted
+    constraints are unmuted, the baked action is deleted. False if there is no bake."""
+    if not has_bake(armature):
+        return False
+    revert(armature)
+    authored = armature.get(keys.AUTHORED)
     if authored is not None:
         authored.use_fake_user = bool(armature.get(keys.FAKE_USER, False))
     baked = armature.get(keys.BAKED)

@@ -109,11 +109,16 @@ def _family_roles(names: list, fam: dict) -> dict:
     return out
 
 
-def detect(arm_obj) -> Mapping:
-    """The role of every bone of an armature object, with what was found and what is missing."""
+def detect(arm_obj, manual=None) -> Mapping:
+    """The role of every bone of an armature object, with what was found and what is missing.
+
+    manual: role -> bone name; when omitted, the armature data's `ridealong_roles` ID property
+    is used if present. Either way a manual map replaces the automatic one.
+    """
     bones = arm_obj.data.bones
     names = [b.name for b in bones]
-    manual = arm_obj.data.get(MANUAL_KEY)
+    if not manual:
+        manual = arm_obj.data.get(MANUAL_KEY)
     if manual:
         roles = [""] * len(names)
         for role, bone in dict(manual).items():

@@ -32,17 +32,27 @@ def rest_body(arm_obj, roles) -> Body:
                       connected=connected, rest_matrices=rest.reshape(B, 4, 4).transpose(0, 2, 1))
 
 
-def sample(scene, arm_obj, vehicle_obj, frames, progress=None):
-    """Evaluate each frame and return (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, B, 4, 4)).
+def sample(scene, arm_obj, vehicle_obj, frames):
+    """Evaluate each frame and return (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, B, 4, 4),
+    user_force (F, 3) or None). pose holds PoseBone.matrix (armature space, after constraints)."""
+    gen = sample_steps(scene, arm_obj, vehicle_obj, frames)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as done:
+            return done.value
 
-    pose holds PoseBone.matrix (armature space, after constraints). progress(i, n) is called
-    every few frames.
-    """
+
+def sample_steps(scene, arm_obj, vehicle_obj, frames, every=10):
+    """`sample` as a generator that yields the share of frames done every `every` frames, so a
+    modal operator can show progress and cancel; closing it restores the current frame."""
     F = len(frames)
     B = len(arm_obj.pose.bones)
     vehicle = np.empty((F, 4, 4))
     armature = np.empty((F, 4, 4))
     pose = np.empty((F, B, 16), dtype=np.float32)
+    props = getattr(arm_obj, "ridealong", None)
+    force = np.zeros((F, 3)) if props is not None and _is_animated(arm_obj, "ridealong.user_force") else None
     frame0, sub0 = scene.frame_current, scene.frame_subframe
     view_layer = bpy.context.view_layer
     try:
@@ -54,8 +64,20 @@ def sample(scene, arm_obj, vehicle_obj, frames, progress=None):
             vehicle[i] = np.array(veh.matrix_world)
             armature[i] = np.array(arm.matrix_world)
             arm.pose.bones.foreach_get("matrix", pose[i].reshape(-1))
-            if progress is not None and i % 25 == 0:
-                progress(i, F)
+            if force is not None:
+                force[i] = tuple(arm_obj.ridealong.user_force)
+            if i % every == every - 1:
+                yield (i + 1) / F
     finally:
         scene.frame_set(frame0, subframe=sub0)
-    return vehicle, armature, pose.reshape(F, B, 4, 4).transpose(0, 1, 3, 2).astype(np.float64)
+    return vehicle, armature, pose.reshape(F, B, 4, 4).transpose(0, 1, 3, 2).astype(np.float64), force
+
+
+def _is_animated(obj, path) -> bool:
+    ad = obj.animation_data
+    if ad is None:
+        return False
+    from . import keys
+    action, slot = keys.assigned(obj)
+    curves = list(keys.fcurves_of(action, slot)) if action is not None else []
+    return any(fc.data_path == path for fc in curves) or any(d.data_path == path for d in ad.drivers)

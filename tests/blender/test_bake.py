@@ -109,9 +109,16 @@ def test_authored_action_is_kept_reverted_and_rebaked_cleanly(demo_file):
     assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before), \
         "the authored action was modified"
     assert bk.revert(rider)
-    assert keys.assigned(rider)[0] == authored and not baked_actions()
-    assert not authored.use_fake_user, "revert gives the authored action its fake-user state back"
+    assert keys.assigned(rider)[0] == authored and len(baked_actions()) == 1, "revert keeps the bake"
     assert not bk.revert(rider), "nothing left to revert"
+    assert bk.apply(rider) and keys.assigned(rider)[0] == baked_actions()[0], "the kept bake comes back"
+    bk.revert(rider)
+    bk.bake(scene, rider, car, Settings(), 1, 40)
+    assert len(baked_actions()) == 1, "baking after a revert replaces the kept bake"
+    assert bk.clear(rider)
+    assert keys.assigned(rider)[0] == authored and not baked_actions()
+    assert not authored.use_fake_user, "clearing gives the authored action its fake-user state back"
+    assert not bk.clear(rider), "nothing left to clear"
 
 
 def test_unsimulated_bones_keep_their_authored_curves(demo_file):
@@ -143,6 +150,8 @@ def test_constraint_on_a_simulated_bone_is_baked_and_muted(demo_file):
     assert np.abs(baked - constrained).max() < 1e-4, "the constrained (visual) pose must be baked"
     bk.revert(rider)
     assert not c.mute, "revert unmutes what the bake muted"
+    bk.apply(rider)
+    assert c.mute, "showing the bake again mutes them again"
 
 
 @pytest.mark.parametrize("parented", [True, False])
