@@ -39,11 +39,11 @@ def parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="bake.py", description="Bake Ridealong secondary motion into a .blend file.")
     ap.add_argument("input", nargs="?", help="the .blend file to read (omit when Blender already opened it)")
     ap.add_argument("--armature", help="name of the rider's armature object")
-    ap.add_argument("--vehicle", help="name of the vehicle object")
+    ap.add_argument("--vehicle", help="name of the vehicle object (default: the rider's saved vehicle)")
     ap.add_argument("--output", help="where to save the baked file")
     ap.add_argument("--in-place", action="store_true", help="save over the input file")
     ap.add_argument("--frames", metavar="START:END", help="frame range (default: the scene's)")
-    ap.add_argument("--preset", default="default", help="settings preset (default: default)")
+    ap.add_argument("--preset", help="settings preset (default: the rider's saved settings)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE",
                     help="override one settings field (repeatable)")
     ap.add_argument("--report", metavar="FILE.json", help="write the bake report as JSON")
@@ -59,9 +59,11 @@ def script_args(argv):
     return argv[1:]
 
 
-def build_settings(preset_name, sets):
+def build_settings(preset_name, sets, base=None):
+    """Settings from a preset (or `base`, the rider's saved settings, when no preset is named),
+    with --set overrides on top."""
     from addon.solver.errors import SettingsError
-    from addon.solver.settings import parse_value, preset
+    from addon.solver.settings import Settings, parse_value, preset
     changes = {}
     try:
         for item in sets:
@@ -69,7 +71,9 @@ def build_settings(preset_name, sets):
                 raise CliError(f"--set needs FIELD=VALUE, got {item!r}")
             name, value = item.split("=", 1)
             changes[name.strip()] = parse_value(name.strip(), value)
-        return preset(preset_name, **changes)
+        if preset_name is not None:
+            return preset(preset_name, **changes)
+        return (base or Settings()).replace(**changes)
     except SettingsError as e:
         raise CliError(str(e)) from None
 
@@ -108,12 +112,13 @@ def run(args) -> dict:
     from addon.blender.bake import bake
     from addon.solver.errors import RidealongError
 
-    settings = build_settings(args.preset, args.sets)
+    from addon.blender import properties
+    build_settings(args.preset, args.sets)          # bad settings fail before any file is read
     start, end = parse_frames(args.frames)
     if not args.armature:
         raise CliError("--armature NAME is required")
-    if not args.vehicle:
-        raise CliError("--vehicle NAME is required")
+    if not hasattr(bpy.types.Object, "ridealong"):
+        properties.register()                       # to read the settings saved on the rider
 
     if args.input:
         path = os.path.abspath(args.input)
@@ -143,12 +148,20 @@ def run(args) -> dict:
     arm = bpy.data.objects.get(args.armature)
     if arm is None:
         raise CliError(f"no object named {args.armature!r} in {os.path.basename(path)}")
-    veh = bpy.data.objects.get(args.vehicle)
-    if veh is None:
-        raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
+    if args.vehicle:
+        veh = bpy.data.objects.get(args.vehicle)
+        if veh is None:
+            raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
+    else:
+        veh = arm.ridealong.vehicle if arm.type == "ARMATURE" else None
+        if veh is None:
+            raise CliError(f"--vehicle NAME is required: {args.armature!r} has no vehicle saved")
     scene = bpy.context.scene
     try:
-        report = bake(scene, arm, veh, settings, start, end)
+        saved = properties.to_settings(arm.ridealong) if arm.type == "ARMATURE" else None
+        settings = build_settings(args.preset, args.sets, saved)
+        report = bake(scene, arm, veh, settings, start, end,
+                      manual_map=properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None)
     except (RidealongError, ValueError) as e:
         raise CliError(str(e)) from None
 

@@ -1,15 +1,15 @@
-"""The Blender layer: the only package that imports bpy. Operators and panels come later."""
+"""The Blender layer: the only package that imports bpy."""
 
-_classes: list = []
+from . import operators, panels, properties
+
+_MODULES = (properties, operators, panels)
 
 
 def register():
-    import bpy
-    for cls in _classes:
-        bpy.utils.register_class(cls)
+    for m in _MODULES:
+        m.register()
 
 
 def unregister():
-    import bpy
-    for cls in reversed(_classes):
-        bpy.utils.unregister_class(cls)
+    for m in reversed(_MODULES):
+        m.unregister()

@@ -168,10 +168,29 @@ def parse_value(name: str, text: str):
 # Presets: overrides on top of the defaults. `rigid` reproduces the authored animation exactly.
 PRESETS: dict[str, dict] = {
     "default": {},
+    "car_driver": {},
+    "car_passenger": {"contact_hands": False, "stiffness_arms": 0.1},
+    "motorbike_rider": {"stiffness_spine": 0.08, "stiffness_neck_head": 0.06,
+                        "lean_into_acceleration": 1.0, "tether_radius": 0.03},
+    "tractor_driver": {"stiffness_pelvis": 0.15, "stiffness_spine": 0.06, "tether_radius": 0.08},
+    "speedboat_passenger": {"contact_hands": False, "stiffness_spine": 0.05, "stiffness_arms": 0.1,
+                            "tether_radius": 0.06},
+    "truck_bed_standing": {"balance_mode": "STANDING", "contact_hands": False, "contact_pelvis": False,
+                           "stiffness_pelvis": 0.1, "stiffness_legs": 0.3},
     "rigid": {
         "stiffness_pelvis": 1.0, "stiffness_spine": 1.0, "stiffness_neck_head": 1.0,
         "stiffness_arms": 1.0, "stiffness_legs": 1.0, "balance_enabled": False,
     },
+}
+PRESET_DOCS = {
+    "default": "The defaults: a seated driver",
+    "car_driver": "Seated, hands on the wheel, feet on the pedals",
+    "car_passenger": "Seated, hands free, feet on the floor",
+    "motorbike_rider": "Hands on the bars, feet on the pegs, leaning into turns",
+    "tractor_driver": "Seated on rough ground: the hips move on the seat",
+    "speedboat_passenger": "Seated, hands free, over waves",
+    "truck_bed_standing": "Standing on a truck bed or deck: feet hold, the body balances",
+    "rigid": "Stiffness 1, balance off: the authored animation exactly",
 }
 
 

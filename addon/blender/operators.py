@@ -1,0 +1,321 @@
+"""Thin operators: poll messages, progress, cancel, errors -> self.report. The work is in bake.py."""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+from bl_operators.presets import AddPresetBase
+from bpy.props import EnumProperty, StringProperty
+
+from ..solver.errors import RidealongError
+from ..solver.settings import PRESET_DOCS, PRESETS, preset
+from . import bake as bake_mod
+from . import properties, rig_mapping
+
+PRESET_SUBDIR = "ridealong"
+_MAPPING_CACHE: dict = {}
+
+
+def rider(context):
+    """The armature being worked on: the active object, if it is an armature."""
+    obj = context.active_object if hasattr(context, "active_object") else None
+    return obj if obj is not None and obj.type == "ARMATURE" else None
+
+
+def mapping_status(arm):
+    """The mapping the bake would use (cached per armature and manual map, for drawing)."""
+    props = arm.ridealong
+    manual = properties.manual_map(props)
+    key = (arm.as_pointer(), len(arm.data.bones), tuple(sorted((manual or {}).items())))
+    hit = _MAPPING_CACHE.get(key)
+    if hit is None:
+        try:
+            hit = rig_mapping.detect(arm, manual)
+        except ValueError as e:
+            hit = e
+        if len(_MAPPING_CACHE) > 64:
+            _MAPPING_CACHE.clear()
+        _MAPPING_CACHE[key] = hit
+    return hit
+
+
+def _poll_rider(cls, context):
+    arm = rider(context)
+    if arm is None:
+        cls.poll_message_set("Make the rider's armature the active object")
+        return None
+    return arm
+
+
+class RIDEALONG_OT_bake(bpy.types.Operator):
+    """Simulate the rider's secondary motion on the vehicle and bake it as keys (Esc cancels)"""
+
+    bl_idname = "ridealong.bake"
+    bl_label = "Bake Ride"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        if context.mode not in ("OBJECT", "POSE"):
+            cls.poll_message_set("Switch to Object or Pose Mode to bake")
+            return False
+        if arm.ridealong.vehicle is None:
+            cls.poll_message_set("Choose the vehicle in the Ridealong panel")
+            return False
+        m = mapping_status(arm)
+        if isinstance(m, Exception):
+            cls.poll_message_set(f"Fix the manual mapping: {m}")
+            return False
+        if "pelvis" not in m.found:
+            cls.poll_message_set("The mapping has no pelvis: detect the mapping or map the roles by hand")
+            return False
+        return True
+
+    def _start(self, context):
+        arm = rider(context)
+        props = arm.ridealong
+        start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
+        return bake_mod.bake_steps(context.scene, arm, props.vehicle, properties.to_settings(props),
+                                   start, end, properties.manual_map(props))
+
+    def _finish(self, report):
+        self.report({"INFO"}, f"Baked {report.frames} frames of {report.armature} "
+                              f"({report.bones_keyed} bones) in {report.seconds['total']:.2f} s")
+        for w in report.warnings:
+            self.report({"WARNING"}, w)
+
+    def execute(self, context):
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            gen = self._start(context)
+            while True:
+                try:
+                    fraction, _stage = next(gen)
+                    wm.progress_update(int(100 * fraction))
+                except StopIteration as done:
+                    self._finish(done.value)
+                    return {"FINISHED"}
+        except (RidealongError, ValueError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._gen = self._start(context)
+        except (RidealongError, ValueError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._gen.close()          # the bake puts everything back as it was
+            self._end(context)
+            self.report({"WARNING"}, "Bake cancelled; the scene is as it was")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"RUNNING_MODAL"}
+        deadline = time.perf_counter() + 0.05
+        try:
+            while time.perf_counter() < deadline:
+                fraction, stage = next(self._gen)
+                context.window_manager.progress_update(int(100 * fraction))
+                context.workspace.status_text_set(f"Ridealong: {stage} {100 * fraction:.0f} %  (Esc cancels)")
+        except StopIteration as done:
+            self._end(context)
+            self._finish(done.value)
+            return {"FINISHED"}
+        except (RidealongError, ValueError) as e:
+            self._end(context)
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"RUNNING_MODAL"}
+
+
+class RIDEALONG_OT_revert(bpy.types.Operator):
+    """Show the authored animation again; the bake is kept (Show Bake brings it back)"""
+
+    bl_idname = "ridealong.revert"
+    bl_label = "Revert to Authored"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        if not bake_mod.is_baked(arm):
+            cls.poll_message_set("The authored animation is already shown")
+            return False
+        return True
+
+    def execute(self, context):
+        bake_mod.revert(rider(context))
+        return {"FINISHED"}
+
+
+class RIDEALONG_OT_show_bake(bpy.types.Operator):
+    """Show the kept bake again after a revert"""
+
+    bl_idname = "ridealong.show_bake"
+    bl_label = "Show Bake"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        if not bake_mod.has_bake(arm):
+            cls.poll_message_set("Nothing baked on this rider yet")
+            return False
+        if bake_mod.is_baked(arm):
+            cls.poll_message_set("The bake is already shown")
+            return False
+        return True
+
+    def execute(self, context):
+        bake_mod.apply(rider(context))
+        return {"FINISHED"}
+
+
+class RIDEALONG_OT_clear(bpy.types.Operator):
+    """Delete the bake and give the rider its authored animation back"""
+
+    bl_idname = "ridealong.clear"
+    bl_label = "Clear Bake"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        if not bake_mod.has_bake(arm):
+            cls.poll_message_set("Nothing baked on this rider")
+            return False
+        return True
+
+    def execute(self, context):
+        bake_mod.clear(rider(context))
+        return {"FINISHED"}
+
+
+class RIDEALONG_OT_detect_mapping(bpy.types.Operator):
+    """Find the body roles from the bone names (or the bone tree) and fill the role list"""
+
+    bl_idname = "ridealong.detect_mapping"
+    bl_label = "Detect Mapping"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_rider(cls, context) is not None
+
+    def execute(self, context):
+        arm = rider(context)
+        props = arm.ridealong
+        m = rig_mapping.detect(arm)
+        props.roles.clear()
+        for role, bones in m.found.items():
+            for b in bones:
+                item = props.roles.add()
+                item.role, item.bone = role, b
+        _MAPPING_CACHE.clear()
+        if m.missing:
+            self.report({"WARNING"}, f"{m.family}: missing " + ", ".join(m.missing))
+        else:
+            self.report({"INFO"}, f"{m.family}: every role found")
+        return {"FINISHED"}
+
+
+class RIDEALONG_OT_apply_preset(bpy.types.Operator):
+    """Set every Ridealong setting of the rider to a shipped preset"""
+
+    bl_idname = "ridealong.apply_preset"
+    bl_label = "Apply Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: EnumProperty(name="Preset", items=[(n, n.replace("_", " ").title(), PRESET_DOCS[n]) for n in PRESETS])
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_rider(cls, context) is not None
+
+    def execute(self, context):
+        props = rider(context).ridealong
+        properties.set_from_settings(props, preset(self.name))
+        props.preset_name = self.name
+        return {"FINISHED"}
+
+
+class RIDEALONG_MT_presets(bpy.types.Menu):
+    """Shipped presets, then the user's own (saved with Blender's preset system)"""
+
+    bl_label = "Ridealong Presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_operator = "script.execute_preset"
+
+    def draw(self, context):
+        layout = self.layout
+        for n in PRESETS:
+            if n != "default":
+                layout.operator(RIDEALONG_OT_apply_preset.bl_idname, text=n.replace("_", " ").title()).name = n
+        paths = bpy.utils.preset_paths(PRESET_SUBDIR)
+        if paths:
+            layout.separator()
+            self.path_menu(paths, self.preset_operator, props_default={"menu_idname": self.bl_idname},
+                           filter_ext=lambda ext: ext.lower() == ".py")
+
+
+def _preset_values():
+    names = [n for n in properties.RIDEALONG_PG_settings.__annotations__
+             if n not in ("vehicle", "roles", "active_role", "use_scene_range", "frame_start",
+                          "frame_end", "use_manual_map", "preset_name")]
+    return ["props." + n for n in names]
+
+
+class RIDEALONG_OT_preset_add(AddPresetBase, bpy.types.Operator):
+    """Save the rider's Ridealong settings as a preset, or remove the chosen one"""
+
+    bl_idname = "ridealong.preset_add"
+    bl_label = "Add Ridealong Preset"
+    preset_menu = "RIDEALONG_MT_presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_defines = ["props = bpy.context.active_object.ridealong"]
+    preset_values = _preset_values()
+
+
+CLASSES = (RIDEALONG_OT_bake, RIDEALONG_OT_revert, RIDEALONG_OT_show_bake, RIDEALONG_OT_clear,
+           RIDEALONG_OT_detect_mapping, RIDEALONG_OT_apply_preset, RIDEALONG_MT_presets,
+           RIDEALONG_OT_preset_add)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
+    _MAPPING_CACHE.clear()

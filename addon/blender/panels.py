@@ -1,0 +1,222 @@
+"""Draw code only: the Ridealong tab of the 3D View sidebar and the Pose menu entries."""
+
+from __future__ import annotations
+
+import bpy
+
+from . import bake as bake_mod
+from .operators import RIDEALONG_MT_presets, mapping_status, rider
+
+CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
+
+
+class _Base:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Ridealong"
+
+    @classmethod
+    def poll(cls, context):
+        return rider(context) is not None
+
+
+class RIDEALONG_PT_main(_Base, bpy.types.Panel):
+    bl_label = "Ridealong"
+
+    @classmethod
+    def poll(cls, context):
+        return True
+
+    def draw(self, context):
+        layout = self.layout
+        arm = rider(context)
+        if arm is None:
+            layout.label(text="Make the rider's armature active", icon="INFO")
+            return
+        props = arm.ridealong
+        layout.label(text=arm.name, icon="ARMATURE_DATA")
+        layout.prop(props, "vehicle")
+        row = layout.row(align=True)
+        row.prop(props, "use_scene_range")
+        if not props.use_scene_range:
+            row.prop(props, "frame_start")
+            row.prop(props, "frame_end")
+        row = layout.row(align=True)
+        row.menu(RIDEALONG_MT_presets.__name__, text=props.preset_name.replace("_", " ").title())
+        row.operator("ridealong.preset_add", text="", icon="ADD")
+        row.operator("ridealong.preset_add", text="", icon="REMOVE").remove_active = True
+        layout.operator("ridealong.bake", icon="RENDER_ANIMATION")
+        row = layout.row(align=True)
+        row.operator("ridealong.revert", icon="LOOP_BACK")
+        row.operator("ridealong.show_bake", icon="HIDE_OFF")
+        row.operator("ridealong.clear", icon="TRASH")
+        if bake_mod.is_baked(arm):
+            layout.label(text=f"Showing the bake: {arm.animation_data.action.name}", icon="CHECKMARK")
+        elif bake_mod.has_bake(arm):
+            layout.label(text="Showing the authored animation (a bake is kept)", icon="ACTION")
+        else:
+            layout.label(text="Not baked yet", icon="ACTION")
+
+
+class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):
+    bl_label = "Stiffness"
+    bl_parent_id = "RIDEALONG_PT_main"
+
+    def draw(self, context):
+        props = rider(context).ridealong
+        col = self.layout.column(align=True)
+        for region in ("pelvis", "spine", "neck_head", "arms", "legs"):
+            col.prop(props, "stiffness_" + region, text=region.replace("_", " and ").title(), slider=True)
+
+
+class RIDEALONG_PT_calm(_Base, bpy.types.Panel):
+    bl_label = "Oscillation Removal"
+    bl_parent_id = "RIDEALONG_PT_main"
+
+    def draw_header(self, context):
+        self.layout.prop(rider(context).ridealong, "calm_enabled", text="")
+
+    def draw(self, context):
+        props = rider(context).ridealong
+        col = self.layout.column()
+        col.active = props.calm_enabled
+        col.prop(props, "calm_stiffness", slider=True)
+        col.prop(props, "calm_sigma")
+        col.prop(props, "accel_smoothing")
+
+
+class RIDEALONG_PT_balance(_Base, bpy.types.Panel):
+    bl_label = "Balance"
+    bl_parent_id = "RIDEALONG_PT_main"
+
+    def draw_header(self, context):
+        self.layout.prop(rider(context).ridealong, "balance_enabled", text="")
+
+    def draw(self, context):
+        props = rider(context).ridealong
+        col = self.layout.column()
+        col.active = props.balance_enabled
+        col.row().prop(props, "balance_mode", expand=True)
+        col.prop(props, "lean_into_acceleration", slider=True)
+        col.prop(props, "balance_reference")
+        col.prop(props, "com_weight", slider=True)
+
+
+class RIDEALONG_PT_contacts(_Base, bpy.types.Panel):
+    bl_label = "Contacts"
+    bl_parent_id = "RIDEALONG_PT_main"
+
+    def draw(self, context):
+        arm = rider(context)
+        props = arm.ridealong
+        layout = self.layout
+        for part, pin in (("hands", "pin_hands"), ("feet", "pin_feet"), ("pelvis", "pin_pelvis")):
+            row = layout.row(align=True)
+            row.prop(props, "contact_" + part, text=part.title())
+            sub = row.row(align=True)
+            sub.active = getattr(props, "contact_" + part)
+            sub.prop(props, pin, text="Pin", slider=True)
+        layout.prop(props, "tether_radius")
+        m = mapping_status(arm)
+        if isinstance(m, Exception):
+            return
+        box = layout.box()
+        for role in CONTACT_ROLES:
+            row = box.row()
+            row.label(text=role)
+            entry = next((r for r in props.roles if r.role == role), None) if props.use_manual_map else None
+            if entry is not None:
+                row.prop_search(entry, "bone", arm.data, "bones", text="")
+            else:
+                bones = m.found.get(role)
+                row.alert = not bones
+                row.label(text=bones[0] if bones else "not found")
+        if not props.use_manual_map:
+            box.label(text="Turn on Manual Mapping to choose other bones", icon="INFO")
+
+
+class RIDEALONG_UL_roles(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.prop(item, "role", text="")
+        row.prop_search(item, "bone", context.active_object.data, "bones", text="")
+
+
+class RIDEALONG_PT_mapping(_Base, bpy.types.Panel):
+    bl_label = "Mapping"
+    bl_parent_id = "RIDEALONG_PT_main"
+
+    def draw(self, context):
+        arm = rider(context)
+        props = arm.ridealong
+        layout = self.layout
+        m = mapping_status(arm)
+        if isinstance(m, Exception):
+            row = layout.row()
+            row.alert = True
+            row.label(text=str(m), icon="ERROR")
+        else:
+            layout.label(text=f"{m.family}: {sum(1 for r in m.roles if r)} bones simulated",
+                         icon="CHECKMARK" if not m.missing else "INFO")
+            if m.missing:
+                col = layout.column(align=True)
+                col.alert = True
+                for role in m.missing:
+                    col.label(text=f"{role} not found", icon="ERROR")
+                layout.label(text="Detect Mapping, then map the missing roles by hand")
+        row = layout.row(align=True)
+        row.operator("ridealong.detect_mapping", icon="VIEWZOOM")
+        row.prop(props, "use_manual_map")
+        if props.use_manual_map:
+            layout.template_list("RIDEALONG_UL_roles", "", props, "roles", props, "active_role", rows=4)
+
+
+class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "RIDEALONG_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        props = rider(context).ridealong
+        layout = self.layout
+        layout.use_property_split = True
+        col = layout.column(heading="Solver")
+        for name in ("solver_rate", "fabrik_iterations", "fabrik_tolerance", "preroll_frames",
+                     "cut_distance", "cut_angle"):
+            col.prop(props, name)
+        col = layout.column(heading="Forces")
+        for name in ("gravity_scale", "body_mass", "user_force"):
+            col.prop(props, name)
+        col = layout.column(heading="Joint limits")
+        col.prop(props, "joint_limits")
+        sub = col.column()
+        sub.active = props.joint_limits
+        for name in ("cone_spine", "cone_neck", "cone_limb", "cone_extremity", "hinge_max", "hinge_twist"):
+            sub.prop(props, name)
+        col = layout.column(heading="Balance solve")
+        for name in ("balance_damping", "balance_iterations", "posture_weight", "balance_max_shift"):
+            col.prop(props, name)
+
+
+def draw_pose_menu(self, context):
+    layout = self.layout
+    layout.separator()
+    layout.operator("ridealong.bake", icon="RENDER_ANIMATION")
+    layout.operator("ridealong.revert")
+    layout.operator("ridealong.clear")
+
+
+CLASSES = (RIDEALONG_PT_main, RIDEALONG_PT_stiffness, RIDEALONG_PT_calm, RIDEALONG_PT_balance,
+           RIDEALONG_PT_contacts, RIDEALONG_UL_roles, RIDEALONG_PT_mapping, RIDEALONG_PT_advanced)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.VIEW3D_MT_pose.append(draw_pose_menu)
+
+
+def unregister():
+    bpy.types.VIEW3D_MT_pose.remove(draw_pose_menu)
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

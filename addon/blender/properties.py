@@ -1,0 +1,134 @@
+"""PropertyGroups (user settings only) and to_settings().
+
+The settings properties are generated from the solver's Settings fields (name, default, range,
+tooltip with unit), so there is one list of settings. They live on the armature object as
+``object.ridealong`` and are saved with the .blend file. The three user-force fields are one
+animatable vector here (``user_force``): its value at each frame is sampled by the bake.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+                       FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
+
+from ..solver.body import ROLES
+from ..solver.settings import Settings, describe_fields
+
+_FORCE = ("user_force_x", "user_force_y", "user_force_z")
+
+
+def _tooltip(f):
+    unit = f" ({f['unit']})" if f["unit"] not in ("bool", "enum", "", "x", "count", "fraction") else ""
+    return f["doc"] + unit
+
+
+def _setting_property(f):
+    doc = _tooltip(f)
+    label = f["name"].replace("_", " ").capitalize()
+    if f["type"] == "bool":
+        return BoolProperty(name=label, description=doc, default=f["default"], options=set())
+    if f["choices"]:
+        items = [(c, c.title(), "") for c in f["choices"]]
+        return EnumProperty(name=label, description=doc, items=items, default=f["default"], options=set())
+    if f["type"] == "int":
+        return IntProperty(name=label, description=doc, default=f["default"], min=f["min"], max=f["max"],
+                           options=set())
+    kw = {}
+    if f["unit"] == "m":
+        kw["subtype"], kw["unit"] = "DISTANCE", "LENGTH"
+    elif f["unit"] == "deg":
+        label = label.replace(" deg", "")
+    return FloatProperty(name=label, description=doc, default=f["default"], min=f["min"], max=f["max"],
+                         precision=4 if f["max"] is not None and f["max"] <= 1 else 3, options=set(), **kw)
+
+
+class RIDEALONG_PG_role(bpy.types.PropertyGroup):
+    """One entry of the manual mapping: a body role and the bone that plays it."""
+
+    role: EnumProperty(name="Role", items=[(r, r, "") for r in ROLES], description="Body role")
+    bone: StringProperty(name="Bone", description="The bone that plays this role")
+
+
+def _vehicle_poll(self, obj):
+    return obj != self.id_data
+
+
+def _build_settings_group():
+    ann = {}
+    for f in describe_fields():
+        if f["name"] not in _FORCE:
+            ann[f["name"]] = _setting_property(f)
+    ann["user_force"] = FloatVectorProperty(
+        name="User force", size=3, subtype="XYZ", default=(0.0, 0.0, 0.0),
+        description="Extra whole-body force in newtons, world axes; keyframe it for a push or a gust")
+    ann["vehicle"] = PointerProperty(name="Vehicle", type=bpy.types.Object, poll=_vehicle_poll,
+                                     description="The object the rider rides", options=set())
+    ann["use_scene_range"] = BoolProperty(name="Scene range", default=True, options=set(),
+                                          description="Bake the scene's frame range")
+    ann["frame_start"] = IntProperty(name="Start", default=1, options=set(), description="First frame to bake")
+    ann["frame_end"] = IntProperty(name="End", default=250, options=set(), description="Last frame to bake")
+    ann["use_manual_map"] = BoolProperty(name="Manual mapping", default=False, options=set(),
+                                         description="Use the role list below instead of the automatic mapping")
+    ann["roles"] = CollectionProperty(type=RIDEALONG_PG_role)
+    ann["active_role"] = IntProperty(options=set())
+    ann["preset_name"] = StringProperty(name="Preset", default="default", options=set(),
+                                        description="The preset last applied")
+    return type("RIDEALONG_PG_settings", (bpy.types.PropertyGroup,), {
+        "__annotations__": ann,
+        "__doc__": "Ridealong settings of one rider, saved with the file",
+    })
+
+
+RIDEALONG_PG_settings = _build_settings_group()
+
+
+def to_settings(props) -> Settings:
+    """The solver's Settings from a rider's properties (the user force at the current frame)."""
+    values = {}
+    for f in describe_fields():
+        name = f["name"]
+        if name in _FORCE:
+            values[name] = _decimal(props.user_force[_FORCE.index(name)])
+        else:
+            v = getattr(props, name)
+            values[name] = _decimal(v) if f["type"] == "float" else v
+    return Settings(**values)
+
+
+def _decimal(v) -> float:
+    """Blender keeps float properties in single precision; 7 significant digits give back the
+    value that was typed (0.05, not 0.0500000007), so a saved default equals Settings()'s."""
+    return float(f"{float(v):.7g}")
+
+
+def set_from_settings(props, settings: Settings):
+    """Write Settings into a rider's properties."""
+    for f in describe_fields():
+        name = f["name"]
+        if name in _FORCE:
+            props.user_force[_FORCE.index(name)] = getattr(settings, name)
+        else:
+            setattr(props, name, getattr(settings, name))
+
+
+def manual_map(props):
+    """role -> bone of the manual mapping, or None when it is off or empty."""
+    if not props.use_manual_map or not len(props.roles):
+        return None
+    return {r.role: r.bone for r in props.roles if r.bone}
+
+
+CLASSES = (RIDEALONG_PG_role, RIDEALONG_PG_settings)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.ridealong = PointerProperty(type=RIDEALONG_PG_settings)
+
+
+def unregister():
+    del bpy.types.Object.ridealong
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
