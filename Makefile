@@ -5,8 +5,11 @@
 PYTHON ?= $(shell sh scripts/find_python.sh 3.13)
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
+# The Blender 4.5 LTS variant: Python 3.11 and requirements-4.5.txt.
+PYTHON45 ?= $(shell sh scripts/find_python.sh 3.11)
+VENV45   ?= .venv-45
 
-.PHONY: venv test test-solver demo clean
+.PHONY: venv test test-solver test-45 demo extension clean
 
 venv: $(VENV)/.installed
 
@@ -20,11 +23,24 @@ $(VENV)/.installed: requirements.txt
 test: venv
 	$(PY) -m pytest -q tests
 
+$(VENV45)/.installed: requirements-4.5.txt
+	@test -n "$(PYTHON45)" || { echo "No Python 3.11 found; set PYTHON45=..."; exit 1; }
+	$(PYTHON45) -m venv $(VENV45)
+	$(VENV45)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV45)/bin/python -m pip install --quiet -r requirements-4.5.txt
+	@touch $@
+
+test-45: $(VENV45)/.installed
+	$(VENV45)/bin/python -m pytest -q tests
+
 test-solver: venv
 	$(PY) -m pytest -q tests/solver
 
 demo: venv
 	$(PY) scripts/demo.py
 
+extension: venv
+	$(PY) scripts/build_extension.py
+
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) $(VENV45) out .pytest_cache

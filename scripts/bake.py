@@ -109,16 +109,28 @@ def run(args) -> dict:
     """Do the bake described by parsed args; returns the report as a dict."""
     import bpy
 
-    from addon.blender.bake import bake
-    from addon.solver.errors import RidealongError
-
     from addon.blender import properties
     build_settings(args.preset, args.sets)          # bad settings fail before any file is read
     start, end = parse_frames(args.frames)
     if not args.armature:
         raise CliError("--armature NAME is required")
-    if not hasattr(bpy.types.Object, "ridealong"):
-        properties.register()                       # to read the settings saved on the rider
+    # Register the settings properties (to read those saved on the rider) for this bake only:
+    # Blender 4.5 hangs at exit if they are left registered.
+    own = not hasattr(bpy.types.Object, "ridealong")
+    if own:
+        properties.register()
+    try:
+        return _bake_file(args, start, end, properties)
+    finally:
+        if own:
+            properties.unregister()
+
+
+def _bake_file(args, start, end, properties):
+    import bpy
+
+    from addon.blender.bake import bake
+    from addon.solver.errors import RidealongError
 
     if args.input:
         path = os.path.abspath(args.input)

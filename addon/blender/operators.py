@@ -1,6 +1,5 @@
 """Thin operators: poll messages, progress, cancel, errors -> self.report. The work is in bake.py."""
 
-from __future__ import annotations
 
 import time
 
@@ -14,6 +13,7 @@ from . import bake as bake_mod
 from . import properties, rig_mapping
 
 PRESET_SUBDIR = "ridealong"
+_PRESET_ITEMS = [(n, n.replace("_", " ").title(), PRESET_DOCS[n]) for n in PRESETS]
 _MAPPING_CACHE: dict = {}
 
 
@@ -255,7 +255,7 @@ class RIDEALONG_OT_apply_preset(bpy.types.Operator):
     bl_label = "Apply Preset"
     bl_options = {"REGISTER", "UNDO"}
 
-    name: EnumProperty(name="Preset", items=[(n, n.replace("_", " ").title(), PRESET_DOCS[n]) for n in PRESETS])
+    name: EnumProperty(name="Preset", items=_PRESET_ITEMS)
 
     @classmethod
     def poll(cls, context):

@@ -1,6 +1,5 @@
 """Draw code only: the Ridealong tab of the 3D View sidebar and the Pose menu entries."""
 
-from __future__ import annotations
 
 import bpy
 

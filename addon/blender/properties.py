@@ -6,7 +6,6 @@ tooltip with unit), so there is one list of settings. They live on the armature 
 animatable vector here (``user_force``): its value at each frame is sampled by the bake.
 """
 
-from __future__ import annotations
 
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
@@ -16,6 +15,7 @@ from ..solver.body import ROLES
 from ..solver.settings import Settings, describe_fields
 
 _FORCE = ("user_force_x", "user_force_y", "user_force_z")
+_ROLE_ITEMS = [(r, r, "") for r in ROLES]
 
 
 def _tooltip(f):
@@ -46,7 +46,7 @@ def _setting_property(f):
 class RIDEALONG_PG_role(bpy.types.PropertyGroup):
     """One entry of the manual mapping: a body role and the bone that plays it."""
 
-    role: EnumProperty(name="Role", items=[(r, r, "") for r in ROLES], description="Body role")
+    role: EnumProperty(name="Role", items=_ROLE_ITEMS, description="Body role")
     bone: StringProperty(name="Bone", description="The bone that plays this role")
 
 

@@ -1,0 +1,73 @@
+"""The extension zip: built and validated with Blender's tool, installed into isolated user
+resources, enabled, and used through bpy.ops.ridealong (in its own process)."""
+
+import json
+import os
+import subprocess
+import sys
+
+from .conftest import ROOT
+
+CHILD = r'''
+import json, sys
+import bpy, addon_utils
+zip_path, out = sys.argv[1], sys.argv[2]
+res = {}
+res["install"] = list(bpy.ops.extensions.package_install_files(
+    filepath=zip_path, repo="user_default", enable_on_install=True))
+res["module"] = [m for m in bpy.context.preferences.addons.keys() if m.endswith("ridealong")]
+sys.path.insert(0, sys.argv[3])
+from addon.blender import demo_scene          # scene building only; the operators are the installed ones
+bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=False)
+car, rider = demo_scene.build_braking_scene(duration=1.5)
+bpy.context.view_layer.objects.active = rider
+authored = rider.animation_data.action
+rider.ridealong.vehicle = car
+res["bake"] = list(bpy.ops.ridealong.bake())
+res["baked_action"] = rider.animation_data.action.name
+res["revert"] = list(bpy.ops.ridealong.revert())
+res["reverted_to_authored"] = rider.animation_data.action == authored
+res["show"] = list(bpy.ops.ridealong.show_bake())
+res["clear"] = list(bpy.ops.ridealong.clear())
+res["cleared"] = rider.animation_data.action == authored and "rider_ridealong" not in bpy.data.actions
+presets = {}
+for item in bpy.ops.ridealong.apply_preset.get_rna_type().properties["name"].enum_items:
+    presets[item.identifier] = list(bpy.ops.ridealong.apply_preset(name=item.identifier))
+res["presets"] = presets
+res["preset_add"] = list(bpy.ops.ridealong.preset_add(name="my rider"))
+import os
+res["user_preset_files"] = sorted(os.listdir(bpy.utils.preset_paths("ridealong")[0]))
+mod = res["module"][0]
+for _ in range(2):
+    addon_utils.disable(mod)
+    res.setdefault("after_disable", []).append(
+        [hasattr(bpy.types.Object, "ridealong"), "RIDEALONG_PT_main" in dir(bpy.types)])
+    addon_utils.enable(mod)
+    res.setdefault("after_enable", []).append(hasattr(bpy.types.Object, "ridealong"))
+json.dump(res, open(out, "w"))
+'''
+
+
+def test_zip_builds_installs_and_works(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import build_extension
+    zip_path = build_extension.build(str(tmp_path / "dist"))
+    assert os.path.isfile(zip_path) and zip_path.endswith(".zip")
+    child = tmp_path / "child.py"
+    child.write_text(CHILD)
+    out = tmp_path / "result.json"
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    p = subprocess.run([sys.executable, str(child), zip_path, str(out), ROOT], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads(out.read_text())
+    assert res["install"] == ["FINISHED"] and res["module"] == ["bl_ext.user_default.ridealong"]
+    assert res["bake"] == ["FINISHED"] and res["baked_action"] == "rider_ridealong"
+    assert res["revert"] == ["FINISHED"] and res["reverted_to_authored"]
+    assert res["show"] == ["FINISHED"] and res["clear"] == ["FINISHED"] and res["cleared"]
+    assert set(res["presets"]) >= {"car_driver", "car_passenger", "motorbike_rider", "tractor_driver",
+                                   "speedboat_passenger", "truck_bed_standing", "rigid"}
+    assert all(v == ["FINISHED"] for v in res["presets"].values())
+    assert res["preset_add"] == ["FINISHED"] and res["user_preset_files"] == ["my_rider.py"]
+    assert res["after_disable"] == [[False, False], [False, False]], "disabling must leave nothing behind"
+    assert res["after_enable"] == [True, True]

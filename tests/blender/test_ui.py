@@ -1,0 +1,148 @@
+"""The add-on in Blender: registration, settings on the armature, operators and their polls."""
+
+import bpy
+import pytest
+
+import addon
+from addon.blender import bake as bk
+from addon.blender import demo_scene, keys
+from addon.solver.settings import PRESETS, Settings, preset
+
+from .helpers import baked_actions, build_armature
+
+
+@pytest.fixture
+def registered(fresh):
+    addon.register()
+    yield
+    addon.unregister()
+
+
+def _leftovers():
+    """What registration leaves in Blender: classes, the property, the Pose menu entry."""
+    from addon.blender import panels
+    names = [n for n in dir(bpy.types) if n.startswith("RIDEALONG_")]
+    if hasattr(bpy.types.Object, "ridealong"):
+        names.append("Object.ridealong")
+    if panels.draw_pose_menu in getattr(bpy.types.VIEW3D_MT_pose.draw, "_draw_funcs", []):
+        names.append("Pose menu entry")
+    return names
+
+
+def test_register_and_unregister_twice_leave_nothing(fresh):
+    assert not _leftovers()
+    for _ in range(2):
+        addon.register()
+        assert hasattr(bpy.types.Object, "ridealong") and "RIDEALONG_PT_main" in dir(bpy.types)
+        assert addon.blender.panels.draw_pose_menu in bpy.types.VIEW3D_MT_pose.draw._draw_funcs
+        addon.unregister()
+        assert not _leftovers(), _leftovers()
+
+
+def test_settings_survive_save_and_reload(registered, tmp_path):
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    props = rider.ridealong
+    props.vehicle = car
+    props.stiffness_spine = 0.123
+    props.balance_mode = "STANDING"
+    props.calm_enabled = False
+    props.user_force = (10.0, 0.0, -5.0)
+    props.use_manual_map = True
+    item = props.roles.add()
+    item.role, item.bone = "hand.L", "hand.L"
+    path = str(tmp_path / "saved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    props = bpy.data.objects["rider"].ridealong
+    assert props.vehicle == bpy.data.objects["car"]
+    assert abs(props.stiffness_spine - 0.123) < 1e-6 and props.balance_mode == "STANDING"
+    assert not props.calm_enabled and tuple(props.user_force) == (10.0, 0.0, -5.0)
+    assert props.use_manual_map and props.roles[0].role == "hand.L" and props.roles[0].bone == "hand.L"
+    s = addon.blender.properties.to_settings(props)
+    assert s.stiffness_spine == 0.123 and s.user_force_x == 10.0 and s.balance_mode == "STANDING"
+
+
+def test_default_properties_give_default_settings(registered):
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    assert addon.blender.properties.to_settings(rider.ridealong) == Settings()
+
+
+def _activate(obj):
+    bpy.context.view_layer.objects.active = obj
+
+
+def _poll_error(op):
+    with pytest.raises(RuntimeError) as info:
+        op()
+    return str(info.value)
+
+
+def test_polls_say_what_is_missing(registered):
+    ops = bpy.ops.ridealong
+    assert "armature the active object" in _poll_error(ops.bake)
+    assert "armature the active object" in _poll_error(ops.detect_mapping)
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    _activate(rider)
+    assert "Choose the vehicle" in _poll_error(ops.bake)
+    assert "already shown" in _poll_error(ops.revert)
+    assert "Nothing baked" in _poll_error(ops.clear)
+    assert "Nothing baked" in _poll_error(ops.show_bake)
+    odd = build_armature("odd", [("a", None, (0, 0, 0), (0, 0, 1), False), ("b", "a", (0, 0, 1), (0, 0, 2), True)])
+    odd.ridealong.vehicle = car
+    _activate(odd)
+    assert "no pelvis" in _poll_error(ops.bake)
+    _activate(rider)
+    rider.ridealong.vehicle = car
+    rider.ridealong.use_manual_map = True
+    bad = rider.ridealong.roles.add()
+    bad.role, bad.bone = "pelvis", "no such bone"
+    assert "manual mapping" in _poll_error(ops.bake)
+
+
+def test_bake_revert_show_clear_through_the_operators(registered):
+    car, rider = demo_scene.build_braking_scene(duration=1.0)
+    _activate(rider)
+    authored = keys.assigned(rider)[0]
+    rider.ridealong.vehicle = car
+    rider.ridealong.use_scene_range = False
+    rider.ridealong.frame_start, rider.ridealong.frame_end = 3, 20
+    assert bpy.ops.ridealong.bake() == {"FINISHED"}
+    baked = keys.assigned(rider)[0]
+    assert baked != authored and len(keys.fcurves_of(baked)[0].keyframe_points) in (18, 1)
+    spine = [fc for fc in keys.fcurves_of(baked) if fc.data_path == 'pose.bones["spine.006"].rotation_quaternion']
+    assert len(spine[0].keyframe_points) == 18, "the custom frame range must be used"
+    assert bpy.ops.ridealong.revert() == {"FINISHED"} and keys.assigned(rider)[0] == authored
+    assert bpy.ops.ridealong.show_bake() == {"FINISHED"} and keys.assigned(rider)[0] == baked
+    assert bpy.ops.ridealong.clear() == {"FINISHED"} and keys.assigned(rider)[0] == authored
+    assert not baked_actions()
+
+
+def test_bake_operator_reports_errors_without_a_traceback(registered):
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    _activate(rider)
+    rider.ridealong.vehicle = car
+    rider.ridealong.use_scene_range = False
+    rider.ridealong.frame_start, rider.ridealong.frame_end = 30, 10
+    with pytest.raises(RuntimeError, match="reversed"):
+        bpy.ops.ridealong.bake()
+    assert keys.assigned(rider)[0].name == "rider_seated" and not baked_actions()
+
+
+def test_detect_mapping_fills_the_role_list(registered):
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    _activate(rider)
+    assert bpy.ops.ridealong.detect_mapping() == {"FINISHED"}
+    roles = {r.role: r.bone for r in rider.ridealong.roles}
+    assert roles["pelvis"] == "spine" and roles["foot.R"] == "foot.R" and len(rider.ridealong.roles) == 23
+
+
+def test_every_shipped_preset_applies(registered):
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    _activate(rider)
+    props = rider.ridealong
+    for name in PRESETS:
+        props.stiffness_legs = 0.77                     # every preset must reset what it does not set
+        assert bpy.ops.ridealong.apply_preset(name=name) == {"FINISHED"}
+        assert addon.blender.properties.to_settings(props) == preset(name), name
+        assert props.preset_name == name
