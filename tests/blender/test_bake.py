@@ -253,3 +253,20 @@ def test_cli_lists_settings_and_presets():
     assert len(rows) == len(Settings.__dataclass_fields__)
     code, out, _e = run_cli("--list-presets")
     assert code == 0 and "rigid" in out
+
+
+def test_cancelling_a_bake_midway_leaves_the_scene_as_it_was(demo_file):
+    """What Esc does in the modal operator: close the bake generator part way."""
+    rider, car, scene = _open(demo_file)
+    bk.bake(scene, rider, car, Settings(), 1, 30)
+    shown = keys.assigned(rider)[0]
+    scene.frame_set(17)
+    names = set(bpy.data.actions.keys())
+    steps = bk.bake_steps(scene, rider, car, Settings(stiffness_arms=0.3))
+    for fraction, stage in steps:
+        if stage == "sampling" and fraction > 0.2:
+            break
+    steps.close()
+    assert scene.frame_current == 17, "the current frame must come back"
+    assert keys.assigned(rider)[0] == shown and set(bpy.data.actions.keys()) == names
+    assert bk.is_baked(rider)
