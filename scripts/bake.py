@@ -8,6 +8,11 @@ With a Blender binary:
 Options: --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
 --in-place (write back to IN.blend), --list-settings, --list-presets.
 Exit 0 on success; on bad input a one-line message on stderr, exit 2, and no file written.
+
+Batch: --batch MANIFEST.json|.toml bakes a list of shots, each in its own process (--jobs N at
+once), prints a line per shot, goes on past a failed shot, and ends with a summary; exit 1 if
+any shot failed. A shot has input, armature, output, and optionally vehicle, preset, settings
+(a table of field = value), frames ("START:END"), report; paths are relative to the manifest.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE",
                     help="override one settings field (repeatable)")
     ap.add_argument("--report", metavar="FILE.json", help="write the bake report as JSON")
+    ap.add_argument("--batch", metavar="MANIFEST", help="bake the shots listed in a JSON or TOML file")
+    ap.add_argument("--jobs", type=int, default=1, help="shots baked at once in --batch (default 1)")
     ap.add_argument("--list-settings", action="store_true", help="list every settings field and exit")
     ap.add_argument("--list-presets", action="store_true", help="list the presets and exit")
     return ap
@@ -197,6 +204,86 @@ def _bake_file(args, start, end, properties):
     return data
 
 
+def load_manifest(path):
+    """The shots of a batch manifest: a JSON list (or {"shots": [...]}) or TOML [[shots]]."""
+    if not os.path.isfile(path):
+        raise CliError(f"batch manifest not found: {path}")
+    try:
+        if path.lower().endswith(".toml"):
+            import tomllib
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        else:
+            with open(path) as fh:
+                data = json.load(fh)
+    except (ValueError, OSError) as e:
+        raise CliError(f"cannot read batch manifest {path}: {e}") from None
+    shots = data.get("shots") if isinstance(data, dict) else data
+    if not isinstance(shots, list) or not shots:
+        raise CliError(f"batch manifest {path} lists no shots (expected a list, or 'shots')")
+    return shots
+
+
+def shot_command(shot, base):
+    """The command line baking one shot, or a CliError naming what the shot lacks."""
+    if not isinstance(shot, dict):
+        raise CliError("a shot must be a table of input, armature, output ...")
+    missing = [k for k in ("input", "armature", "output") if not shot.get(k)]
+    if missing:
+        raise CliError("the shot has no " + ", ".join(missing))
+    here = lambda p: p if os.path.isabs(p) else os.path.join(base, p)  # noqa: E731
+    args = [here(shot["input"]), "--armature", str(shot["armature"]), "--output", here(shot["output"])]
+    if shot.get("vehicle"):
+        args += ["--vehicle", str(shot["vehicle"])]
+    if shot.get("preset"):
+        args += ["--preset", str(shot["preset"])]
+    if shot.get("frames"):
+        args += ["--frames", str(shot["frames"])]
+    if shot.get("report"):
+        args += ["--report", here(shot["report"])]
+    for k, v in (shot.get("settings") or {}).items():
+        args += ["--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
+    if "--" in sys.argv:                      # under a Blender binary: run Blender again
+        import bpy
+        return [bpy.app.binary_path, "-b", "--factory-startup", "--python", os.path.abspath(__file__), "--", *args]
+    return [sys.executable, os.path.abspath(__file__), *args]
+
+
+def run_batch(manifest, jobs):
+    import subprocess
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+    shots = load_manifest(manifest)
+    base = os.path.dirname(os.path.abspath(manifest))
+    n = len(shots)
+
+    def label(i, shot):
+        name = shot.get("name") if isinstance(shot, dict) else None
+        return name or (os.path.basename(str(shot.get("input", f"shot {i + 1}"))) if isinstance(shot, dict) else f"shot {i + 1}")
+
+    def one(i):
+        shot = shots[i]
+        t0 = time.perf_counter()
+        try:
+            cmd = shot_command(shot, base)
+        except CliError as e:
+            return i, False, str(e), 0.0
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        msg = [ln for ln in p.stderr.splitlines() if ln.startswith("bake.py: error:")]
+        text = msg[-1][len("bake.py: error: "):] if msg else (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]
+        return i, p.returncode == 0, "" if p.returncode == 0 else text, time.perf_counter() - t0
+
+    results = {}
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        for i, ok, text, seconds in pool.map(one, range(n)):
+            results[i] = (ok, text)
+            status = f"ok in {seconds:.1f} s -> {shots[i].get('output')}" if ok else f"FAILED: {text}"
+            print(f"[{i + 1}/{n}] {label(i, shots[i])}: {status}", flush=True)
+    failed = [label(i, shots[i]) for i in range(n) if not results[i][0]]
+    print(f"batch: {n - len(failed)} baked, {len(failed)} failed" + (f" ({', '.join(failed)})" if failed else ""))
+    return 1 if failed else 0
+
+
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
     try:
@@ -207,6 +294,10 @@ def main(argv=None) -> int:
         if args.list_presets:
             list_presets()
             return 0
+        if args.batch:
+            if args.jobs < 1:
+                raise CliError("--jobs must be 1 or more")
+            return run_batch(args.batch, args.jobs)
         data = run(args)
     except CliError as e:
         print(f"bake.py: error: {e}", file=sys.stderr)

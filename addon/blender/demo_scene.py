@@ -40,44 +40,101 @@ def add_metarig(name="rider"):
     return arm
 
 
-def pose_seated(arm):
-    """Give the metarig a seated pose through its local bases; returns armature-space matrices."""
+def pose_seated(arm, directions=None):
+    """Pose the metarig through its local bases so the named bones point along the given
+    armature-space directions (SEATED by default; '.R' mirrors a side role's X); returns the
+    armature-space pose matrices, the bone tails and the bone names."""
+    directions = SEATED if directions is None else directions
     bones = arm.data.bones
     names = [b.name for b in bones]
     parents = [names.index(b.parent.name) if b.parent else -1 for b in bones]
     rest = np.array([np.array(b.matrix_local) for b in bones])
     lengths = np.array([b.length for b in bones])
-    order = _order(parents)
     pose = rest.copy()
-    for b in order:
+    for b in _order(parents):
         p = parents[b]
         if p >= 0:
-            local = np.linalg.solve(rest[p], rest[b])
-            pose[b] = pose[p] @ local
+            pose[b] = pose[p] @ np.linalg.solve(rest[p], rest[b])
         name = names[b]
-        key = name if name in SEATED else name.rsplit(".", 1)[0] if name.endswith((".L", ".R")) else None
-        if key in SEATED:
-            want = np.array(SEATED[key], float)
+        key = name if name in directions else name.rsplit(".", 1)[0] if name.endswith((".L", ".R")) else None
+        if key in directions:
+            want = np.array(directions[key], float)
             if name.endswith(".R"):
                 want[0] = -want[0]
             want /= np.linalg.norm(want)
             cur = pose[b][:3, 1] / np.linalg.norm(pose[b][:3, 1])
-            r = posemod.shortest_arc(cur, want)
-            pose[b][:3, :3] = r @ pose[b][:3, :3]
-    basis = np.empty_like(pose)
-    for b in range(len(bones)):
+            pose[b][:3, :3] = posemod.shortest_arc(cur, want) @ pose[b][:3, :3]
+    for b, pb in enumerate(arm.pose.bones):
         p = parents[b]
         if p >= 0:
-            basis[b] = np.linalg.solve(np.linalg.solve(rest[p], rest[b]), np.linalg.solve(pose[p], pose[b]))
+            basis = np.linalg.solve(np.linalg.solve(rest[p], rest[b]), np.linalg.solve(pose[p], pose[b]))
         else:
-            basis[b] = np.linalg.solve(rest[b], pose[b])
-    for b, pb in enumerate(arm.pose.bones):
+            basis = np.linalg.solve(rest[b], pose[b])
         pb.rotation_mode = "QUATERNION"
-        q = posemod.quat_from_matrix(basis[b][:3, :3])
-        pb.rotation_quaternion = tuple(q)
-        pb.location = tuple(basis[b][:3, 3])
+        pb.rotation_quaternion = tuple(posemod.quat_from_matrix(basis[:3, :3]))
+        pb.location = tuple(basis[:3, 3])
     tails = pose[:, :3, 3] + pose[:, :3, 1] * lengths[:, None]
     return pose, tails, names
+
+
+MANNEQUIN_BONES = {"spine": 0.30, "spine.001": 0.28, "spine.002": 0.30, "spine.003": 0.34,
+                   "spine.004": 0.08, "spine.005": 0.08, "spine.006": 0.18,
+                   "shoulder": 0.07, "upper_arm": 0.09, "forearm": 0.07, "hand": 0.06,
+                   "thigh": 0.14, "shin": 0.10, "foot": 0.08, "toe": 0.07}
+
+
+def add_mannequin(arm, name=None):
+    """A simple box-per-bone mesh skinned rigidly to the metarig (armatures do not render)."""
+    verts, faces, groups = [], [], []
+    for bone in arm.data.bones:
+        if bone.name in MANNEQUIN_BONES:
+            key = bone.name
+        elif bone.name.endswith((".L", ".R")) and bone.name[:-2] in MANNEQUIN_BONES:
+            key = bone.name[:-2]
+        else:
+            continue
+        width = MANNEQUIN_BONES[key]
+        m = np.array(bone.matrix_local)
+        depth = width * (0.6 if key.startswith("spine") and key != "spine.006" else 1.0)
+        base = len(verts)
+        for y in (0.0, bone.length):
+            for x in (-0.5, 0.5):
+                for z in (-0.5, 0.5):
+                    p = m @ np.array([x * width, y, z * depth, 1.0])
+                    verts.append(tuple(p[:3]))
+        faces += [tuple(base + i for i in f) for f in
+                  ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))]
+        groups.append((bone.name, range(base, base + 8)))
+    me = bpy.data.meshes.new(name or arm.name + "_mannequin")
+    me.from_pydata(verts, [], faces)
+    me.update()
+    ob = bpy.data.objects.new(name or arm.name + "_mannequin", me)
+    bpy.context.scene.collection.objects.link(ob)
+    ob.parent = arm
+    for bone_name, idx in groups:
+        vg = ob.vertex_groups.new(name=bone_name)
+        vg.add(list(idx), 1.0, "REPLACE")
+    mod = ob.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm
+    return ob
+
+
+def add_camera_and_light(target, offset=(4.0, 0.6, 1.3), look_at=(0.0, -0.2, 0.9), lens=35.0):
+    """A camera riding with `target` (parented, so the rider stays in frame) and a sun."""
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    scene.collection.objects.link(cam)
+    cam.data.lens = lens
+    cam.parent = target
+    cam.location = offset
+    d = np.asarray(look_at, float) - np.asarray(offset, float)
+    d /= np.linalg.norm(d)
+    cam.rotation_euler = (math.acos(-d[2]) if abs(d[2]) < 1 else 0.0, 0.0, math.atan2(d[0], -d[1]) + math.pi)
+    scene.camera = cam
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    scene.collection.objects.link(sun)
+    sun.rotation_euler = (0.7, 0.2, 0.6)
+    return cam, sun
 
 
 def _order(parents):

@@ -1,0 +1,310 @@
+"""Build blend_samples/ from code: six shots, each reproducing a case of the talk.
+
+    .venv/bin/python scripts/make_samples.py [--out blend_samples] [--only NAME]
+
+Every sample has a modelled vehicle (simple boxes with a seat and a wheel, handlebar or bed),
+a rider built from Blender's Rigify human metarig (face and fingers kept) with a box mannequin
+skinned to it so it renders, an authored pose for that vehicle, a camera riding with the vehicle,
+a sun, and the vehicle's motion keyed on every frame. The list of shots (file, armature,
+vehicle, preset, frames to check) is written to blend_samples/samples.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import numpy as np  # noqa: E402
+
+FPS = 24
+G = 9.81
+
+SEATED = {"spine.001": (0.0, 0.08, 1.0), "spine.002": (0.0, 0.06, 1.0),
+          "thigh": (0.0, -0.97, -0.1), "shin": (0.0, -0.35, -0.94), "foot": (0.0, -0.8, -0.6),
+          "toe": (0.0, -1.0, 0.0), "upper_arm": (0.15, -0.75, -0.6), "forearm": (-0.05, -0.85, 0.3),
+          "hand": (0.0, -0.95, 0.2)}
+PASSENGER = dict(SEATED, upper_arm=(0.12, -0.25, -0.96), forearm=(0.02, -0.95, -0.25), hand=(0.0, -0.9, -0.4))
+MOTORBIKE = {"spine.001": (0.0, -0.35, 1.0), "spine.002": (0.0, -0.45, 1.0), "spine.003": (0.0, -0.35, 1.0),
+             "spine.004": (0.0, -0.2, 1.0), "thigh": (0.05, -0.8, -0.45), "shin": (0.0, 0.35, -0.94),
+             "foot": (0.0, -0.75, -0.65), "toe": (0.0, -1.0, 0.0), "upper_arm": (0.25, -0.75, -0.45),
+             "forearm": (0.05, -0.97, -0.1), "hand": (0.0, -1.0, 0.0)}
+STANDING = {"upper_arm": (0.15, 0.02, -1.0), "forearm": (0.08, -0.25, -1.0), "hand": (0.02, -0.2, -1.0)}
+
+
+def smoothstep(t, a, b):
+    x = np.clip((np.asarray(t, float) - a) / (b - a), 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def key_transform(obj, frames, loc, rot):
+    """Key location and rotation_euler (XYZ) of `obj` on every frame, in bulk."""
+    import bpy
+    from addon.blender import keys
+    obj.rotation_mode = "XYZ"
+    obj.animation_data_create()
+    action, bag = keys.new_action(obj, obj.name + "_motion")
+    ff = np.asarray(frames, np.float32)
+    for i in range(3):
+        keys.write_curve(bag, "location", i, "Object Transforms", ff, loc[:, i])
+        keys.write_curve(bag, "rotation_euler", i, "Object Transforms", ff, rot[:, i])
+    keys.assign(obj, action)
+    bpy.context.view_layer.update()
+
+
+def integrate_path(t, speed, yaw, pitch):
+    """Positions of a vehicle driving forward (-Y when yaw = 0) at speed(t) along yaw(t) with
+    its nose pitched by pitch(t) (negative = nose up, climbing)."""
+    dt = np.diff(t, prepend=t[0])
+    heading = np.stack([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), -np.sin(pitch)], -1)
+    return np.cumsum(heading * (speed * dt)[:, None], axis=0)
+
+
+def new_scene(seconds):
+    import bpy
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = FPS, 1.0
+    n = int(round(seconds * FPS)) + 1
+    scene.frame_start, scene.frame_end = 1, n
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "STUDIO"
+    scene.display.shading.color_type = "OBJECT"
+    scene.view_settings.view_transform = "Standard"
+    scene.render.resolution_x, scene.render.resolution_y = 320, 240
+    scene.render.resolution_percentage = 100
+    return scene, np.arange(n) / FPS, np.arange(1, n + 1)
+
+
+def ground(size=400.0):
+    from addon.blender.demo_scene import _box
+    g = _box("ground", (0, 0, -0.02), (size, size, 0.04))
+    g.color = (0.45, 0.5, 0.42, 1)
+    return g
+
+
+def seated_rider(vehicle, directions, seat_height, name="rider"):
+    """A posed metarig on `vehicle` with its mannequin; returns (rider, bone tails in vehicle space)."""
+    from addon.blender import demo_scene
+    rider = demo_scene.add_metarig(name)
+    rider.parent = vehicle
+    _pose, tails, names = demo_scene.pose_seated(rider, directions)
+    pelvis_z = rider.data.bones["spine"].head_local.z
+    rider.location = (0.0, 0.0, seat_height + 0.08 - pelvis_z)
+    for pb in rider.pose.bones:
+        pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
+        pb.keyframe_insert("location", frame=1, group=pb.name)
+    rider.animation_data.action.name = name + "_authored"
+    man = demo_scene.add_mannequin(rider)
+    man.color = (0.85, 0.55, 0.35, 1)
+    offset = np.array(rider.location)
+    return rider, {n: t + offset for n, t in zip(names, tails)}
+
+
+def car(name="car", seat_height=0.45):
+    from addon.blender.demo_scene import _box
+    body = _box(name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    body.color = (0.25, 0.35, 0.6, 1)
+    _box(name + "_seat", (0, 0.05, seat_height / 2), (0.5, 0.5, seat_height), body)
+    return body
+
+
+def wheel_and_pedals(vehicle, tails, name):
+    from addon.blender.demo_scene import _box, _ring
+    hands = np.array([tails["forearm.L"], tails["forearm.R"]])
+    center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0])
+    _ring(name + "_wheel", center, float(np.linalg.norm(hands[0] - hands[1]) / 2), (0.0, 0.9, -0.45), vehicle)
+    _box(name + "_column", (0, center[1] - 0.25, center[2] - 0.25), (0.05, 0.5, 0.05), vehicle)
+    feet = np.array([tails["shin.L"], tails["shin.R"]])
+    _box(name + "_dashboard", (0, feet[0][1] - 0.3, 0.35), (1.5, 0.3, 0.6), vehicle)
+
+
+def sample_car_crash():
+    """A car at 50 km/h hits a wall and stops within 0.15 s (talk figure 1)."""
+    scene, t, frames = new_scene(3.0)
+    ground()
+    v0, t_hit, stop = 50 / 3.6, 1.0, 0.15
+    a = v0 / stop
+    tb = np.clip(t - t_hit, 0, stop)
+    d = v0 * np.minimum(t, t_hit) + v0 * tb - 0.5 * a * tb ** 2
+    veh = car()
+    rider, tails = seated_rider(veh, SEATED, 0.45)
+    wheel_and_pedals(veh, tails, "car")
+    from addon.blender.demo_scene import _box, add_camera_and_light
+    wall = _box("wall", (0, -d[-1] - 2.35, 1.0), (6.0, 0.4, 2.0))
+    wall.color = (0.6, 0.6, 0.6, 1)
+    key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
+    add_camera_and_light(veh)
+    return {"shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
+            "check_frames": [20, 27, 32, 40, 60]}
+
+
+def sample_rough_terrain():
+    """A tractor over bumps: the hips leave the seat (talk figure 2)."""
+    scene, t, frames = new_scene(4.0)
+    ground()
+    from addon.blender.demo_scene import _box, add_camera_and_light
+    veh = car("tractor", seat_height=0.7)
+    veh.color = (0.7, 0.25, 0.15, 1)
+    for x in (-0.9, 0.9):
+        for y, r in ((-1.6, 0.35), (0.6, 0.65)):
+            _box(f"tractor_tyre_{x}_{y}", (x, y, r - 0.5), (0.35, 2 * r, 2 * r), veh).color = (0.1, 0.1, 0.1, 1)
+    rider, tails = seated_rider(veh, SEATED, 0.7)
+    wheel_and_pedals(veh, tails, "tractor")
+    z = 0.5 + 0.07 * np.sin(2 * math.pi * 1.3 * t) + 0.04 * np.sin(2 * math.pi * 2.9 * t + 1.0)
+    pitch = 0.06 * np.sin(2 * math.pi * 1.3 * t + 0.6)
+    roll = 0.05 * np.sin(2 * math.pi * 0.9 * t)
+    loc = np.stack([0 * t, -3.0 * t, z], -1)
+    key_transform(veh, frames, loc, np.stack([pitch, roll, 0 * t], -1))
+    add_camera_and_light(veh, offset=(4.5, 0.6, 1.6), look_at=(0, -0.2, 1.2))
+    return {"shots": [{"armature": "rider", "vehicle": "tractor", "preset": "tractor_driver"}],
+            "check_frames": [10, 30, 50, 70, 90]}
+
+
+def sample_slopes():
+    """A rider standing on a flatbed up a 15 degree slope, down it and across a side slope, and
+    the same rider standing on sloped ground (talk figure 3)."""
+    scene, t, frames = new_scene(8.0)
+    ground()
+    from addon.blender.demo_scene import _box, add_camera_and_light, add_mannequin, add_metarig, pose_seated
+    bed = _box("flatbed", (0, 0, 0.45), (2.2, 4.0, 0.1))
+    bed.color = (0.3, 0.45, 0.3, 1)
+    _box("flatbed_cab", (0, -2.8, 1.0), (2.2, 1.5, 1.6), bed)
+    ang = math.radians(15)
+    pitch = -ang * (smoothstep(t, 1.0, 1.6) - smoothstep(t, 3.0, 3.6)) + ang * (
+        smoothstep(t, 4.0, 4.6) - smoothstep(t, 5.4, 6.0))
+    roll = math.radians(10) * smoothstep(t, 6.0, 6.6)
+    loc = integrate_path(t, np.full_like(t, 3.0), 0 * t, pitch) + [0, 0, 0.0]
+    rider = add_metarig("rider")
+    rider.parent = bed
+    rider.location = (0.0, 0.3, 0.5)
+    pose_seated(rider, STANDING)
+    for pb in rider.pose.bones:
+        pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
+    rider.animation_data.action.name = "rider_authored"
+    add_mannequin(rider).color = (0.85, 0.55, 0.35, 1)
+    key_transform(bed, frames, loc, np.stack([pitch, roll, 0 * t], -1))
+
+    slope = _box("slope_ground", (0, 0, -0.05), (3.0, 3.0, 0.1))
+    slope.color = (0.5, 0.45, 0.35, 1)
+    slope.location = (4.0, 6.0, 0.8)
+    slope.rotation_euler = (-ang, 0.0, 0.0)
+    walker = add_metarig("rider_ground")
+    walker.parent = slope
+    pose_seated(walker, STANDING)
+    for pb in walker.pose.bones:
+        pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
+    walker.animation_data.action.name = "rider_ground_authored"
+    add_mannequin(walker).color = (0.35, 0.55, 0.85, 1)
+    add_camera_and_light(bed, offset=(6.0, 1.0, 2.2), look_at=(0, 0.3, 1.3))
+    return {"shots": [{"armature": "rider", "vehicle": "flatbed", "preset": "truck_bed_standing"},
+                      {"armature": "rider_ground", "vehicle": "slope_ground", "preset": "truck_bed_standing"}],
+            "check_frames": [10, 60, 120, 170]}
+
+
+def sample_motorbike():
+    """A motorbike rider through S-bends, leaning into the turns."""
+    scene, t, frames = new_scene(6.0)
+    ground()
+    from addon.blender.demo_scene import _box, add_camera_and_light
+    bike = _box("motorbike", (0, -0.35, 0.45), (0.3, 1.5, 0.45))
+    bike.color = (0.7, 0.1, 0.1, 1)
+    for y in (-1.05, 0.4):
+        _box(f"motorbike_tyre_{y}", (0, y, 0.32), (0.12, 0.64, 0.64), bike).color = (0.1, 0.1, 0.1, 1)
+    rider, tails = seated_rider(bike, MOTORBIKE, 0.7)
+    hands = np.array([tails["forearm.L"], tails["forearm.R"]])
+    c = hands.mean(axis=0)
+    _box("motorbike_bars", (c[0], c[1] - 0.02, c[2] - 0.02), (float(abs(hands[0][0] - hands[1][0])) + 0.1, 0.04, 0.04), bike)
+    for side in ("L", "R"):
+        a = tails[f"shin.{side}"]
+        _box(f"motorbike_peg.{side}", (a[0], a[1], a[2] - 0.08), (0.12, 0.06, 0.03), bike)
+    speed = 12.0
+    rate = 0.45 * np.sin(2 * math.pi * t / 3.0) * smoothstep(t, 0.5, 1.0)
+    yaw = np.cumsum(rate) / FPS
+    bank = np.arctan2(speed * rate, G)
+    loc = integrate_path(t, np.full_like(t, speed), yaw, 0 * t)
+    key_transform(bike, frames, loc, np.stack([0 * t, bank, yaw], -1))
+    add_camera_and_light(bike, offset=(0.3, 4.5, 1.4), look_at=(0, -0.2, 1.1))
+    return {"shots": [{"armature": "rider", "vehicle": "motorbike", "preset": "motorbike_rider"}],
+            "check_frames": [30, 50, 70, 100, 130]}
+
+
+def sample_speedboat():
+    """A passenger over waves (pitch and heave)."""
+    scene, t, frames = new_scene(5.0)
+    from addon.blender.demo_scene import _box, add_camera_and_light
+    water = _box("water", (0, 0, -0.2), (400, 400, 0.04))
+    water.color = (0.2, 0.35, 0.55, 1)
+    hull = _box("speedboat", (0, -0.6, 0.1), (1.8, 4.5, 0.5))
+    hull.color = (0.9, 0.9, 0.9, 1)
+    _box("speedboat_seat", (0, 0.05, 0.35), (0.6, 0.5, 0.3), hull)
+    rider, tails = seated_rider(hull, PASSENGER, 0.5)
+    _box("speedboat_screen", (0, -1.2, 0.8), (1.6, 0.05, 0.5), hull)
+    z = 0.22 * np.sin(2 * math.pi * 0.7 * t)
+    pitch = 0.09 * np.sin(2 * math.pi * 0.7 * t + 1.2)
+    roll = 0.035 * np.sin(2 * math.pi * 0.45 * t)
+    loc = integrate_path(t, np.full_like(t, 10.0), 0 * t, 0 * t) + np.stack([0 * t, 0 * t, z], -1)
+    key_transform(hull, frames, loc, np.stack([pitch, roll, 0 * t], -1))
+    add_camera_and_light(hull, offset=(4.0, 0.8, 1.5))
+    return {"shots": [{"armature": "rider", "vehicle": "speedboat", "preset": "speedboat_passenger"}],
+            "check_frames": [15, 35, 55, 80, 110]}
+
+
+def sample_city_braking():
+    """A car pulling away, braking at a light, pulling away again."""
+    scene, t, frames = new_scene(10.0)
+    ground()
+    speed = (2.5 * (np.clip(t, 0.5, 4.5) - 0.5) - 5.0 * (np.clip(t, 6.0, 8.0) - 6.0)
+             + 2.5 * (np.clip(t, 9.0, 10.0) - 9.0))
+    veh = car()
+    rider, tails = seated_rider(veh, SEATED, 0.45)
+    wheel_and_pedals(veh, tails, "car")
+    from addon.blender.demo_scene import add_camera_and_light
+    d = np.cumsum(speed) / FPS
+    key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
+    add_camera_and_light(veh)
+    return {"shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
+            "check_frames": [20, 60, 150, 185, 200, 235]}
+
+
+SAMPLES = {
+    "car_crash": sample_car_crash,
+    "rough_terrain": sample_rough_terrain,
+    "slopes": sample_slopes,
+    "motorbike": sample_motorbike,
+    "speedboat": sample_speedboat,
+    "city_braking": sample_city_braking,
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.join(ROOT, "blend_samples"))
+    ap.add_argument("--only", action="append", choices=sorted(SAMPLES))
+    args = ap.parse_args(argv)
+    import bpy
+    os.makedirs(args.out, exist_ok=True)
+    manifest = {}
+    for name in args.only or SAMPLES:
+        info = SAMPLES[name]()
+        info["file"] = f"{name}.blend"
+        info["doc"] = SAMPLES[name].__doc__.strip()
+        bpy.context.scene.frame_set(1)
+        bpy.ops.wm.save_as_mainfile(filepath=os.path.join(args.out, info["file"]), compress=True)
+        manifest[name] = info
+        print(f"{name}: {info['file']}, frames {bpy.context.scene.frame_start}-{bpy.context.scene.frame_end}")
+    path = os.path.join(args.out, "samples.json")
+    if args.only and os.path.exists(path):
+        manifest = {**json.load(open(path)), **manifest}
+    with open(path, "w") as fh:
+        json.dump({k: manifest[k] for k in SAMPLES if k in manifest}, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
