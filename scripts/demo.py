@@ -1,11 +1,11 @@
-"""The main job on a bundled sample: bake a seated driver in a car that brakes hard.
+"""The main job on a bundled sample: bake the car crash and show what moved.
 
-Builds the shot from code (Blender's Rigify human metarig, posed seated with the hands on the
-wheel, parented to a car that brakes at 8 m/s^2 from 14 m/s), saves it as
-out/demo_braking.blend, bakes it through the command line's own code path into
-out/demo_braking_baked.blend (with out/demo_braking_report.json), then reads the baked file
-back and prints how far the head moved relative to the car, as a text chart, and writes the
-curve to out/demo_braking.csv. Open the baked file in Blender and play it.
+Bakes blend_samples/car_crash.blend (a seated Rigify-metarig driver in a car that hits a wall
+at 50 km/h) through the command line's own code path into out/car_crash_baked.blend (report in
+out/car_crash_report.json), renders the authored and the baked shot with Workbench at several
+frames into the contact sheet out/car_crash_contact_sheet.png (top row authored, bottom row
+baked, frames left to right), and prints how far the head moved relative to the car as a text
+chart (out/car_crash_head.csv). Open the baked file in Blender and play it.
 
     make demo            (or: .venv/bin/python scripts/demo.py [--out DIR])
 """
@@ -38,58 +38,75 @@ def head_and_hands(path, frames):
     return out
 
 
+SHEET_FRAMES = (20, 25, 27, 29, 32, 36, 44, 60)
+
+
+def contact_sheet(src, dst, out_dir, frames):
+    """Render both files at `frames` and tile them: authored on top, baked below."""
+    import numpy as np
+    import OpenImageIO as oiio
+
+    import render_check
+    import bpy
+    rows = []
+    for label, path in (("authored", src), ("baked", dst)):
+        bpy.ops.wm.open_mainfile(filepath=path)
+        paths = render_check.render_frames(label, frames, os.path.join(out_dir, "frames"))
+        rows.append(np.concatenate([oiio.ImageBuf(p).get_pixels(oiio.FLOAT)[..., :3] for p in paths], axis=1))
+    gap = np.ones((6,) + rows[0].shape[1:], dtype=rows[0].dtype)
+    sheet = np.concatenate([rows[0], gap, rows[1]], axis=0)
+    buf = oiio.ImageBuf(oiio.ImageSpec(sheet.shape[1], sheet.shape[0], 3, oiio.FLOAT))
+    buf.set_pixels(oiio.ROI(), sheet)
+    path = os.path.join(out_dir, "car_crash_contact_sheet.png")
+    buf.write(path)
+    return path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "out"), help="output folder (default out/)")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
 
-    import bpy
     import numpy as np
 
     import bake as bake_cli
-    from addon.blender import demo_scene
 
-    src = os.path.join(args.out, "demo_braking.blend")
-    dst = os.path.join(args.out, "demo_braking_baked.blend")
-    report = os.path.join(args.out, "demo_braking_report.json")
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    v0, decel, t_brake = 14.0, 8.0, 1.0
-    demo_scene.build_braking_scene(v0=v0, decel=decel, t_brake=t_brake)
+    src = os.path.join(ROOT, "blend_samples", "car_crash.blend")
+    dst = os.path.join(args.out, "car_crash_baked.blend")
+    report = os.path.join(args.out, "car_crash_report.json")
+    code = bake_cli.main(["bake.py", src, "--armature", "rider", "--vehicle", "car",
+                          "--preset", "car_driver", "--output", dst, "--report", report])
+    if code != 0:
+        return code
+    import bpy
+    bpy.ops.wm.open_mainfile(filepath=src)
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, scene.frame_end + 1))
     fps = scene.render.fps
-    bpy.ops.wm.save_as_mainfile(filepath=src, compress=True)
-
-    code = bake_cli.main(["bake.py", src, "--armature", "rider", "--vehicle", "car",
-                          "--output", dst, "--report", report])
-    if code != 0:
-        return code
-
     before = head_and_hands(src, frames)
     after = head_and_hands(dst, frames)
     forward = -(after[:, 0, 1] - before[:, 0, 1])          # the car drives along -Y
     hands = np.linalg.norm(after[:, 1:] - before[:, 1:], axis=-1).max()
     t = (np.array(frames) - frames[0]) / fps
-    t_stop = t_brake + v0 / decel
-    print(f"\nHead excursion forward of the authored pose, relative to the car (cm); the car brakes "
-          f"at t = {t_brake:g} s and stops at t = {t_stop:.2f} s. '|' is zero, each '#' 0.5 cm.\n")
-    step = max(1, int(round(fps / 8)))
-    for i in range(0, len(t), step):
-        n = min(int(round(abs(forward[i]) * 200)), 30)
-        bar = (" " * (30 - n) + "#" * n + "|") if forward[i] < 0 else (" " * 30 + "|" + "#" * n)
-        print(f"  t {t[i]:5.2f} s  {100 * forward[i]:6.2f}  {bar}")
-    after_stop = t > t_stop
-    print(f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; rebound after the "
-          f"stop {100 * max(0.0, -forward[after_stop].min()):.2f} cm; hands off the wheel at most "
-          f"{1000 * hands:.3f} mm.")
-    path = os.path.join(args.out, "demo_braking.csv")
+    t_hit = 1.0
+    print(f"\nHead excursion forward of the authored pose, relative to the car (cm); the car hits "
+          f"the wall at t = {t_hit:g} s and stops 0.15 s later. '|' is zero, each '#' 1 cm.\n")
+    for i in range(0, len(t), 2):
+        n = min(int(round(abs(forward[i]) * 100)), 40)
+        bar = (" " * (20 - min(n, 20)) + "#" * min(n, 20) + "|") if forward[i] < 0 else (" " * 20 + "|" + "#" * n)
+        print(f"  t {t[i]:5.2f} s  {100 * forward[i]:6.1f}  {bar}")
+    print(f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; hands off the wheel "
+          f"at most {1000 * hands:.3f} mm.")
+    sheet = contact_sheet(src, dst, args.out, SHEET_FRAMES)
+    print("contact sheet: top row authored, bottom row baked, frames " + ", ".join(map(str, SHEET_FRAMES)))
+    path = os.path.join(args.out, "car_crash_head.csv")
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["frame", "time_s", "head_forward_m"])
         for f, ti, x in zip(frames, t, forward):
             w.writerow([f, f"{ti:.4f}", f"{x:.6f}"])
-    for p in (src, dst, report, path):
+    for p in (dst, report, sheet, path):
         print("wrote", os.path.relpath(p, ROOT))
     return 0
 

@@ -126,7 +126,23 @@ def fit_rotation(a, r, iterations=20, eps=1e-10):
         if ang > 1.0:        # keep far-off steps modest; the next step corrects
             wx, wy, wz, ang = wx / ang, wy / ang, wz / ang, 1.0
         r = mat_mul(axis_angle(wx / ang, wy / ang, wz / ang, ang), r)
-    return r
+    return orthonormal(r)
+
+
+def orthonormal(r):
+    """The nearest rotation to a slightly drifted one (Gram-Schmidt on the columns). The warm
+    start is composed with small rotations tick after tick, and rounding would otherwise let it
+    drift away from a rotation over a long shot."""
+    x0, x1, x2 = r[0], r[3], r[6]
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / n, x1 / n, x2 / n
+    y0, y1, y2 = r[1], r[4], r[7]
+    k = x0 * y0 + x1 * y1 + x2 * y2
+    y0, y1, y2 = y0 - k * x0, y1 - k * x1, y2 - k * x2
+    n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    y0, y1, y2 = y0 / n, y1 / n, y2 / n
+    z0, z1, z2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+    return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
 class StrainLimiter:
@@ -173,22 +189,24 @@ class StrainLimiter:
         """Forget the warm starts (at the start and after a cut)."""
         self.warm = [_IDENT] * self.n_units
 
-    def solve(self, x, goal, goal_dir, seg_len, hinge_axis):
+    def solve(self, x, goal, goal_dir, seg_len, hinge_axis, hold=False):
         """Strain-limit positions `x` for one tick; returns (positions, iterations, contact error).
 
         x, goal: P lists of 3 floats (world, m): integrated and goal positions.
         goal_dir, seg_len: per unit, the goal direction head -> tail (unit) and its length (m).
         hinge_axis: per unit, the goal-pose hinge axis (unit, perpendicular to goal_dir); used by
-        hinge units only.
+        hinge units only. hold: keep the contacts and the pelvis where x has them (no pull
+        toward the goals), to restore lengths of an already solved pose.
         """
         heads, points, parents, kinds = self.heads, self.points, self.parents, self.kinds
         U, P = self.n_units, self.n_particles
         targets = {}
         for j, pin in self.pins:
             xj, gj = x[j], goal[j]
+            pin = 0.0 if hold else pin
             targets[j] = (xj[0] + pin * (gj[0] - xj[0]), xj[1] + pin * (gj[1] - xj[1]),
                           xj[2] + pin * (gj[2] - xj[2]))
-        xr, gr, pp = x[self.root], goal[self.root], self.pin_pelvis
+        xr, gr, pp = x[self.root], goal[self.root], 0.0 if hold else self.pin_pelvis
         base = [xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2])]
         if self.tether is not None:
             dx, dy, dz = base[0] - gr[0], base[1] - gr[1], base[2] - gr[2]

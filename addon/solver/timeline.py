@@ -104,6 +104,30 @@ def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     return float(np.abs(got / want - 1.0).max())
 
 
+def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-5) -> int:
+    """Give interpolated frames their exact bone lengths back, in place; returns how many.
+
+    Between ticks the deviation is interpolated linearly, which shortens bones that turn fast
+    (a crash), and the baked rotations would carry that error down the chain into the hands.
+    Frames whose lengths drift by more than `tolerance` (relative) are strain-limited again,
+    holding the contacts and the pelvis where the ticks put them.
+    """
+    heads = np.array([u.head for u in body.units for _ in u.points])
+    pts = np.array([c for u in body.units for c in u.points])
+    got = np.linalg.norm(positions[:, pts] - positions[:, heads], axis=-1)
+    want = np.linalg.norm(goals[:, pts] - goals[:, heads], axis=-1)
+    bad = np.flatnonzero(np.abs(got / want - 1.0).max(axis=1) > tolerance)
+    if not len(bad):
+        return 0
+    limiter = StrainLimiter(body, settings)
+    gdir, glen, hinge = pose.unit_geometry(body, goals[bad], x_axes[bad])
+    for i, f in enumerate(bad):
+        solved, _it, _err = limiter.solve(positions[f].tolist(), goals[f].tolist(), gdir[i].tolist(),
+                                          glen[i].tolist(), hinge[i].tolist(), hold=True)
+        positions[f] = solved
+    return len(bad)
+
+
 def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) -> Result:
     """Simulate the rider over the given frames and return the baked motion.
 
@@ -194,6 +218,8 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
         w = (kf - k0)[:, None, None]
         k1 = np.minimum(k0 + 1, K - 1)
         positions[s:e] = goals[s:e] + (1 - w) * dev[k0] + w * dev[k1]
+        stats["frames_restored"] = stats.get("frames_restored", 0) + _restore_frames(
+            body, settings, positions[s:e], goals[s:e], x_axes[s:e])
     stats["mean_iterations"] = iter_total / max(stats["ticks"], 1)
 
     out = slice(pre, F)

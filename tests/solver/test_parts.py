@@ -215,3 +215,17 @@ def test_a_cut_resets_the_body_onto_its_goals():
     assert 40 in r.cuts
     assert np.abs(r.positions[40] - r.goals[40]).max() < 1e-12, "a cut starts on the goals"
     assert np.abs(r.positions[39] - r.goals[39]).max() > 0.01, "before the cut the body was deflected"
+
+
+def test_rotation_fit_returns_a_rotation_from_a_drifted_warm_start():
+    """The warm start is reused and composed tick after tick, so rounding makes it drift; a fit
+    already at its optimum (no Newton step taken) must still hand back a proper rotation."""
+    rng = np.random.default_rng(21)
+    src = rng.normal(size=(3, 3)) * [1.0, 0.05, 0.05]      # a nearly collinear cluster
+    best = _axis_angle([0.3, 1.0, -0.2], 0.4)
+    dst = src @ best.T
+    a = (dst - dst.mean(0)).T @ (src - src.mean(0))
+    drifted = best @ (np.eye(3) + 2e-6 * rng.normal(size=(3, 3)))
+    m = np.array(fit_rotation(a.ravel().tolist(), tuple(drifted.ravel()))).reshape(3, 3)
+    assert np.abs(m @ m.T - np.eye(3)).max() < 1e-12 and abs(np.linalg.det(m) - 1) < 1e-12
+    assert np.abs(m - best).max() < 1e-5

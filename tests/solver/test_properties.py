@@ -223,3 +223,24 @@ def test_random_stiffness_and_a_crash_stay_bounded(kind):
         dev = np.linalg.norm(r.positions - r.goals, axis=-1).max()
         assert dev < 2.0, f"trial {trial}: a joint flew {dev:.2f} m from its goal"
         assert r.stats["max_contact_error"] < 1e-3, f"trial {trial}: hands or feet let go in the crash"
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_crash_at_24_fps_keeps_hands_and_lengths_at_the_frames(kind):
+    """Between ticks fast-turning bones shorten; the frames must still hold the contacts."""
+    body, _head, _ = body_and_bones(kind)
+    fps = 24
+    t = np.arange(int(2.0 * fps) + 1) / fps
+    v0, pulse = 13.9, 0.15
+    a = v0 / pulse
+    tb = np.clip(t - 0.5, 0, pulse)
+    d = v0 * np.minimum(t, 0.5) + v0 * tb - 0.5 * a * tb ** 2
+    veh = syn.translation_track(d[:, None] * syn.FORWARD)
+    r = run(body, veh, fps)
+    hands = [p for g, parts in body.contacts.items() if g.startswith("hand") for p in parts]
+    err = np.linalg.norm(r.positions[:, hands] - r.goals[:, hands], axis=-1).max()
+    assert err < 1e-3, f"hands {err * 1000:.2f} mm off the wheel at a frame"
+    sim = body.sim_bones
+    heads = r.world[:, sim][..., :3, 3]
+    assert np.abs(heads - r.positions[:, body.head_particle[sim]]).max() < 1e-6, \
+        "the baked skeleton must pass through the particles"
