@@ -121,10 +121,11 @@ def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, f
     if "pelvis" not in mapping.found:
         raise BakeError(f"no pelvis found on {armature.name!r} ({mapping.family} mapping); "
                         "map the roles by hand (the pelvis at least)")
-    body = sampling.rest_body(armature, mapping.roles)
+    subset = sampling.needed_bones(armature, mapping.roles)
+    body = sampling.rest_body(armature, mapping.roles, subset)
     bones = armature.data.bones
-    odd = [bones[int(b)].name for b in body.sim_bones
-           if not bones[int(b)].use_inherit_rotation or bones[int(b)].inherit_scale != "FULL"]
+    odd = [body.names[b] for b in body.sim_bones
+           if not bones[body.names[b]].use_inherit_rotation or bones[body.names[b]].inherit_scale != "FULL"]
     if odd:
         raise BakeError("simulated bones must inherit their parent's rotation and scale, but "
                         + ", ".join(repr(n) for n in odd[:5]) + " do not; change Inherit Rotation / "
@@ -153,7 +154,7 @@ def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, f
         frames = np.arange(start - pre, end + 1)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_steps(scene, armature, vehicle, frames)
+        sweep = sampling.sample_steps(scene, armature, vehicle, frames, subset)
         while True:
             try:
                 yield 0.7 * next(sweep), "sampling"

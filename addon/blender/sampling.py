@@ -13,13 +13,29 @@ import numpy as np
 from ..solver.body import Body
 
 
-def rest_body(arm_obj, roles) -> Body:
-    """The solver's Body from an armature's rest bones (armature space) and their roles."""
+def needed_bones(arm_obj, roles) -> np.ndarray:
+    """Indices (armature order) of the simulated bones and their ancestors: all the solver
+    needs. Other bones (fingers, face) keep their authored curves and are left out, which keeps
+    the per-frame arrays small."""
+    bones = arm_obj.data.bones
+    index = {b.name: i for i, b in enumerate(bones)}
+    keep = set()
+    for i, r in enumerate(roles):
+        if r:
+            b = bones[i]
+            while b is not None and index[b.name] not in keep:
+                keep.add(index[b.name])
+                b = b.parent
+    return np.array(sorted(keep), dtype=np.int64)
+
+
+def rest_body(arm_obj, roles, subset=None) -> Body:
+    """The solver's Body from an armature's rest bones (armature space) and their roles.
+
+    subset: bone indices to keep (closed under parents, e.g. needed_bones()); all by default.
+    """
     bones = arm_obj.data.bones
     B = len(bones)
-    names = [b.name for b in bones]
-    index = {n: i for i, n in enumerate(names)}
-    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
     heads = np.empty(3 * B)
     tails = np.empty(3 * B)
     bones.foreach_get("head_local", heads)
@@ -28,14 +44,20 @@ def rest_body(arm_obj, roles) -> Body:
     bones.foreach_get("use_connect", connected)
     rest = np.empty(16 * B)
     bones.foreach_get("matrix_local", rest)
-    return Body.build(names, parents, heads.reshape(B, 3), tails.reshape(B, 3), roles,
-                      connected=connected, rest_matrices=rest.reshape(B, 4, 4).transpose(0, 2, 1))
+    keep = np.arange(B) if subset is None else np.asarray(subset)
+    where = {int(b): i for i, b in enumerate(keep)}
+    names = [bones[int(b)].name for b in keep]
+    parents = [where[bones.find(bones[int(b)].parent.name)] if bones[int(b)].parent else -1 for b in keep]
+    return Body.build(names, parents, heads.reshape(B, 3)[keep], tails.reshape(B, 3)[keep],
+                      [roles[int(b)] for b in keep], connected=connected[keep],
+                      rest_matrices=rest.reshape(B, 4, 4).transpose(0, 2, 1)[keep])
 
 
-def sample(scene, arm_obj, vehicle_obj, frames):
+def sample(scene, arm_obj, vehicle_obj, frames, subset=None):
     """Evaluate each frame and return (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, B, 4, 4),
-    user_force (F, 3) or None). pose holds PoseBone.matrix (armature space, after constraints)."""
-    gen = sample_steps(scene, arm_obj, vehicle_obj, frames)
+    user_force (F, 3) or None). pose holds PoseBone.matrix (armature space, after constraints)
+    of the bones in `subset` (all by default)."""
+    gen = sample_steps(scene, arm_obj, vehicle_obj, frames, subset)
     while True:
         try:
             next(gen)
@@ -43,14 +65,16 @@ def sample(scene, arm_obj, vehicle_obj, frames):
             return done.value
 
 
-def sample_steps(scene, arm_obj, vehicle_obj, frames, every=10):
+def sample_steps(scene, arm_obj, vehicle_obj, frames, subset=None, every=10):
     """`sample` as a generator that yields the share of frames done every `every` frames, so a
     modal operator can show progress and cancel; closing it restores the current frame."""
     F = len(frames)
     B = len(arm_obj.pose.bones)
+    keep = np.arange(B) if subset is None else np.asarray(subset)
     vehicle = np.empty((F, 4, 4))
     armature = np.empty((F, 4, 4))
-    pose = np.empty((F, B, 16), dtype=np.float32)
+    pose = np.empty((F, len(keep), 4, 4))
+    buf = np.empty((B, 16), dtype=np.float32)
     props = getattr(arm_obj, "ridealong", None)
     force = np.zeros((F, 3)) if props is not None and _is_animated(arm_obj, "ridealong.user_force") else None
     frame0, sub0 = scene.frame_current, scene.frame_subframe
@@ -63,14 +87,15 @@ def sample_steps(scene, arm_obj, vehicle_obj, frames, every=10):
             arm = arm_obj.evaluated_get(dg)
             vehicle[i] = np.array(veh.matrix_world)
             armature[i] = np.array(arm.matrix_world)
-            arm.pose.bones.foreach_get("matrix", pose[i].reshape(-1))
+            arm.pose.bones.foreach_get("matrix", buf.reshape(-1))
+            pose[i] = buf[keep].reshape(-1, 4, 4).transpose(0, 2, 1)
             if force is not None:
                 force[i] = tuple(arm_obj.ridealong.user_force)
             if i % every == every - 1:
                 yield (i + 1) / F
     finally:
         scene.frame_set(frame0, subframe=sub0)
-    return vehicle, armature, pose.reshape(F, B, 4, 4).transpose(0, 1, 3, 2).astype(np.float64), force
+    return vehicle, armature, pose, force
 
 
 def _is_animated(obj, path) -> bool:

@@ -44,11 +44,15 @@ def catmull_rom(values: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray
     pad = np.concatenate([(2 * v[0] - v[1])[None], v, (2 * v[-1] - v[-2])[None],
                           (3 * v[-1] - 2 * v[-2])[None]])
     s = np.asarray(times, float) * fps
-    i = np.clip(np.floor(s).astype(np.int64), 0, F - 1)
-    u = (s - i).reshape((-1,) + (1,) * (v.ndim - 1))
-    p0, p1, p2, p3 = pad[i], pad[i + 1], pad[i + 2], pad[i + 3]
-    return 0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2
-                  + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3)
+    out = np.empty((len(s),) + v.shape[1:])
+    for c in range(0, len(s), 1024):          # in blocks: the temporaries stay small
+        sc = s[c:c + 1024]
+        i = np.clip(np.floor(sc).astype(np.int64), 0, F - 1)
+        u = (sc - i).reshape((-1,) + (1,) * (v.ndim - 1))
+        p0, p1, p2, p3 = pad[i], pad[i + 1], pad[i + 2], pad[i + 3]
+        out[c:c + 1024] = 0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2
+                                 + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3)
+    return out
 
 
 def acceleration(points: np.ndarray, h: float, smoothing: float) -> np.ndarray:

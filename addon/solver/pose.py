@@ -198,9 +198,8 @@ def joint_points(body, world: np.ndarray) -> np.ndarray:
     """
     sim = body.sim_bones
     out = np.empty((world.shape[0], body.n_particles, 3))
-    m = world[:, sim]
-    heads = m[..., :3, 3]
-    tails = heads + m[..., :3, 1] * body.lengths[sim][None, :, None]
+    heads = world[..., :3, 3][:, sim]          # views first, so only the columns are copied
+    tails = heads + world[..., :3, 1][:, sim] * body.lengths[sim][None, :, None]
     out[:, body.tail_particle[sim]] = tails
     out[:, body.head_particle[sim]] = heads
     return out

@@ -46,8 +46,9 @@ class Result:
     """The simulated motion at the output frames (preroll frames dropped).
 
     positions, goals: (F, P, 3) simulated and goal particle positions, world, metres.
-    world: (F, B, 4, 4) new bone world matrices. pose: (F, B, 4, 4) the same in armature space.
-    basis: (F, B, 4, 4) local bases (PoseBone.matrix_basis).
+    armature: (F, 4, 4) the armature's world matrices. pose: (F, B, 4, 4) new bone matrices in
+    armature space (world, derived, gives them in world space).
+    basis (derived): (F, B, 4, 4) local bases (PoseBone.matrix_basis).
     location (F, B, 3), rotation (F, B, 4) sign-continuous quaternions (w, x, y, z),
     scale (F, B, 3): the bases decomposed.
     cuts: output frame indices where the state was reset (the first frame included).
@@ -57,15 +58,26 @@ class Result:
 
     positions: np.ndarray
     goals: np.ndarray
-    world: np.ndarray
+    armature: np.ndarray
     pose: np.ndarray
-    basis: np.ndarray
     location: np.ndarray
     rotation: np.ndarray
     scale: np.ndarray
     cuts: tuple
     stats: dict = field(default_factory=dict)
     warnings: tuple = ()
+
+    body: Body | None = None
+
+    @property
+    def basis(self) -> np.ndarray:
+        """(F, B, 4, 4) local bases (PoseBone.matrix_basis), derived from pose."""
+        return pose.local_bases(self.body, self.pose)
+
+    @property
+    def world(self) -> np.ndarray:
+        """(F, B, 4, 4) new bone world matrices (the armature's world matrix times pose)."""
+        return self.armature[:, None] @ self.pose
 
 
 def _validate(body: Body, inputs: FrameInputs, fps) -> int:
@@ -93,6 +105,9 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
         if uf.shape != (F, 3) or not np.isfinite(uf).all():
             raise InputError(f"user_force must be finite with shape ({F}, 3)")
     return F
+
+
+_BLOCK = 256        # ticks per block of plain-list inputs in the per-tick loop
 
 
 def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
@@ -148,7 +163,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
 
     # The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
     # the seat (the authored pelvis, fixed in the vehicle's frame) on it and at the frames.
-    authored_root = pose.joint_points(body, world)[:, body.root_particle]
+    authored_root = world[:, body.sim_bones[0], :3, 3]
     clocks = []
     accel_frames = np.zeros((F, 3))
     for s, e in zip(bounds[:-1], bounds[1:]):
@@ -183,8 +198,14 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     t_loop = 0.0
     for s, e, K, tk, acc in clocks:
         n = e - s
-        gk = motion.catmull_rom(goals[s:e], fps, tk)
-        gdir, glen, hinge = pose.unit_geometry(body, gk, motion.catmull_rom(x_axes[s:e], fps, tk))
+        seg_goals, seg_axes = goals[s:e], x_axes[s:e]
+
+        def block(ticks):
+            """Goals and unit geometry at some ticks: made a block at a time, so memory stays
+            flat however long the shot."""
+            g = motion.catmull_rom(seg_goals, fps, tk[ticks])
+            return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]))
+
         alpha_k = effective_stiffness(alpha, np.linalg.norm(acc, axis=-1), settings)
         if inputs.user_force is not None:
             force = motion.catmull_rom(np.asarray(inputs.user_force, float)[s:e], fps, tk)
@@ -193,24 +214,32 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
         ext = gravity + force / mass
 
         dev = np.zeros((K,) + goals.shape[1:])
-        state = State(gk[0].copy(), (gk[1] - gk[0]) / h if K > 1 else np.zeros_like(gk[0]))
+        g01 = block(slice(0, 2))[0]
+        state = State(g01[0].copy(), (g01[1] - g01[0]) / h if K > 1 else np.zeros_like(g01[0]))
         limiter.reset()
-        gk_list, gdir_list, glen_list, hinge_list = gk.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
         t0 = time.perf_counter()
         for k in range(1, K):
-            before = step(state, gk[k], alpha_k[k], ext[k], h)
-            solved, iters, err = limiter.solve(state.positions.tolist(), gk_list[k], gdir_list[k],
-                                               glen_list[k], hinge_list[k])
+            j = (k - 1) % _BLOCK
+            if j == 0:
+                b = slice(k, min(k + _BLOCK, K))
+                gk, gdir, glen, hinge = block(b)
+                # The loop reads plain lists (see strain.py).
+                gk_list, gdir_list, glen_list, hinge_list = gk.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
+            before = step(state, gk[j], alpha_k[k], ext[k], h)
+            solved, iters, err = limiter.solve(state.positions.tolist(), gk_list[j], gdir_list[j],
+                                               glen_list[j], hinge_list[j])
             x_new = np.array(solved)
             state.velocities = (x_new - before) / h
             state.positions = x_new
-            dev[k] = x_new - gk[k]
+            dev[k] = x_new - gk[j]
             iter_total += iters
             stats["max_iterations"] = max(stats["max_iterations"], iters)
             stats["max_contact_error"] = max(stats["max_contact_error"], err)
+            if j == len(gk) - 1:
+                stats["max_length_error"] = max(stats["max_length_error"],
+                                                _length_error(body, gk + dev[b], gk))
         t_loop += time.perf_counter() - t0
         stats["ticks"] += K - 1
-        stats["max_length_error"] = max(stats["max_length_error"], _length_error(body, gk + dev, gk))
         # Sample the deviation from the goals at the frame times (linear between ticks) and add
         # it to the exact goals of those frames.
         kf = np.arange(n) / fps / h
@@ -224,11 +253,17 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
 
     out = slice(pre, F)
     goal_world, goals, positions = goal_world[out], goals[out], positions[out]
+    arm_out = armature[out]
     t1 = time.perf_counter()
-    new_world = pose.pose_from_particles(body, goal_world, positions, goals)
-    pose_arm = np.linalg.solve(armature[out][:, None], new_world)
-    basis = pose.local_bases(body, pose_arm)
-    loc, quat, scale = pose.decompose(basis)
+    Fo, B = goal_world.shape[:2]
+    pose_arm = np.empty((Fo, B, 4, 4))
+    loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
+    for c in range(0, Fo, _BLOCK):
+        # Pose out a block of frames at a time, for flat memory on long shots.
+        sl = slice(c, c + _BLOCK)
+        world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
+        pose_arm[sl] = np.linalg.solve(arm_out[sl][:, None], world_c)
+        loc[sl], quat[sl], scale[sl] = pose.decompose(pose.local_bases(body, pose_arm[sl]))
     quat = pose.make_continuous(quat, axis=0)
     t2 = time.perf_counter()
     stats["seconds_balance"] = t_bal
@@ -236,6 +271,6 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     stats["seconds_pose_out"] = t2 - t1
     stats["seconds_total"] = t2 - t_start
     cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
-    return Result(positions=positions, goals=goals, world=new_world, pose=pose_arm, basis=basis,
+    return Result(positions=positions, goals=goals, armature=arm_out, pose=pose_arm, body=body,
                   location=loc, rotation=quat, scale=scale, cuts=cuts, stats=stats,
                   warnings=balanced.warnings)

@@ -1,0 +1,145 @@
+"""Benchmark the bake against Blender's own Bake Action, every row measured in the same run.
+
+    .venv/bin/python scripts/bench.py [--frames 250,1000,4000] [--riders 1,4] [--memory 10000]
+
+Scenes: the Rigify-metarig driver (159 pose bones, 23 simulated) in a car doing stop-and-go
+(accelerations up to 8 m/s^2), and the same car with four riders. For each, over each frame
+count: Ridealong's bake split into sampling, balance IK, particles and strain limiting (the
+per-tick loop), pose out and keys; the time of bpy.ops.nla.bake (visual keying, all pose bones
+of the same armatures, same frames); the ratio; the solver's ms per frame and rider. Then how
+the cost grows with frames and riders, and the extra memory of a --memory frames bake (the peak
+of memory allocated during it, by tracemalloc, in a separate untimed run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import os
+import sys
+import time
+import tracemalloc
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+
+import numpy as np  # noqa: E402
+
+SEATS = ((0.0, 0.0), (0.7, 0.0), (0.0, 1.0), (0.7, 1.0))
+
+
+def build(frames, riders):
+    """The stop-and-go car with `riders` seated metarig riders; returns (car, [armatures])."""
+    import bpy
+
+    from addon.blender import demo_scene
+    from make_samples import SEATED, key_transform
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    scene.frame_start, scene.frame_end = 1, frames
+    car = demo_scene._box("car", (0, 0, 0.05), (2.4, 4.0, 0.1))
+    arms = []
+    for i in range(riders):
+        arm = demo_scene.add_metarig(f"rider{i}")
+        arm.parent = car
+        demo_scene.pose_seated(arm, SEATED)
+        arm.location = (SEATS[i][0], SEATS[i][1], 0.53 - arm.data.bones["spine"].head_local.z)
+        for pb in arm.pose.bones:
+            pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
+        arms.append(arm)
+    t = np.arange(frames) / 24.0
+    d = 8.0 * t + 8.0 * np.sin(t)
+    key_transform(car, np.arange(1, frames + 1), np.outer(d, [0, -1, 0]), np.zeros((frames, 3)))
+    return car, arms
+
+
+def ridealong(car, arms, frames, trace=False):
+    """Bake every rider; returns seconds per part (summed over riders), and with trace=True the
+    tracemalloc peak (traced runs are much slower, so they are not timed)."""
+    import bpy
+
+    from addon.blender.bake import bake
+    from addon.solver import Settings
+    gc.collect()
+    if trace:
+        tracemalloc.start()
+    t0 = time.perf_counter()
+    parts = {"sampling": 0.0, "balance": 0.0, "particles": 0.0, "pose out": 0.0, "keys": 0.0}
+    for arm in arms:
+        rep = bake(bpy.context.scene, arm, car, Settings(), 1, frames)
+        parts["sampling"] += rep.seconds["sampling"]
+        parts["balance"] += rep.solver["seconds_balance"]
+        parts["particles"] += rep.solver["seconds_loop"]
+        parts["pose out"] += rep.solver["seconds_pose_out"]
+        parts["keys"] += rep.seconds["keys"]
+    parts["total"] = time.perf_counter() - t0
+    peak = 0
+    if trace:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return parts, peak
+
+
+def nla_bake(arms, frames):
+    import bpy
+    for a in bpy.context.view_layer.objects:
+        a.select_set(False)
+    for a in arms:
+        a.select_set(True)
+    bpy.context.view_layer.objects.active = arms[0]
+    t0 = time.perf_counter()
+    bpy.ops.nla.bake(frame_start=1, frame_end=frames, only_selected=False, visual_keying=True,
+                     bake_types={"POSE"}, use_current_action=False)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", default="250,1000,4000")
+    ap.add_argument("--riders", default="1,4")
+    ap.add_argument("--memory", type=int, default=10000, help="frames of the memory check (0: skip)")
+    args = ap.parse_args(argv)
+    frame_counts = [int(x) for x in args.frames.split(",")]
+    rider_counts = [int(x) for x in args.riders.split(",")]
+    import bpy
+    print(f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}; times in seconds")
+    head = (f"{'riders':>6} {'frames':>6} | {'sampling':>8} {'balance':>7} {'particles':>9} {'pose out':>8} "
+            f"{'keys':>6} {'total':>7} | {'nla.bake':>8} {'ratio':>5} | {'solver ms/f/rider':>17}")
+    print(head)
+    print("-" * len(head))
+    rows = {}
+    for riders in rider_counts:
+        for frames in frame_counts:
+            car, arms = build(frames, riders)
+            parts, _ = ridealong(car, arms, frames)
+            car, arms = build(frames, riders)
+            nla = nla_bake(arms, frames)
+            solver = (parts["balance"] + parts["particles"] + parts["pose out"]) * 1000 / frames / riders
+            rows[(riders, frames)] = (parts["total"], nla, solver)
+            print(f"{riders:>6} {frames:>6} | {parts['sampling']:8.3f} {parts['balance']:7.3f} "
+                  f"{parts['particles']:9.3f} {parts['pose out']:8.3f} {parts['keys']:6.3f} {parts['total']:7.3f} | "
+                  f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f}", flush=True)
+    print()
+    for riders in rider_counts:
+        if len(frame_counts) > 1:
+            a, b = frame_counts[0], frame_counts[-1]
+            grow = rows[(riders, b)][0] / rows[(riders, a)][0]
+            print(f"{riders} rider(s): {b} frames cost {grow:.2f}x {a} frames ({b / a:.0f}x the frames)")
+    if len(rider_counts) > 1:
+        for frames in frame_counts:
+            a, b = rider_counts[0], rider_counts[-1]
+            grow = rows[(b, frames)][0] / rows[(a, frames)][0]
+            print(f"{frames} frames: {b} riders ({b * 23} simulated bones) cost {grow:.2f}x {a} rider "
+                  f"({a * 23} bones)")
+    if args.memory:
+        car, arms = build(args.memory, 1)
+        _parts, peak = ridealong(car, arms, args.memory, trace=True)
+        print(f"extra memory of a {args.memory}-frame bake of one rider: {peak / 2 ** 20:.1f} MB (tracemalloc peak)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
