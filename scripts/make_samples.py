@@ -25,10 +25,8 @@ import numpy as np  # noqa: E402
 FPS = 24
 G = 9.81
 
-SEATED = {"spine.001": (0.0, 0.08, 1.0), "spine.002": (0.0, 0.06, 1.0),
-          "thigh": (0.0, -0.97, -0.1), "shin": (0.0, -0.35, -0.94), "foot": (0.0, -0.8, -0.6),
-          "toe": (0.0, -1.0, 0.0), "upper_arm": (0.15, -0.75, -0.6), "forearm": (-0.05, -0.85, 0.3),
-          "hand": (0.0, -0.95, 0.2)}
+from addon.blender.demo_scene import SEATED  # noqa: E402  (the driver's pose, shared with the demo scene)
+
 PASSENGER = dict(SEATED, upper_arm=(0.12, -0.25, -0.96), forearm=(0.02, -0.95, -0.25), hand=(0.0, -0.9, -0.4))
 MOTORBIKE = {"spine.001": (0.0, -0.35, 1.0), "spine.002": (0.0, -0.45, 1.0), "spine.003": (0.0, -0.35, 1.0),
              "spine.004": (0.0, -0.2, 1.0), "thigh": (0.05, -0.8, -0.45), "shin": (0.0, 0.35, -0.94),

@@ -151,73 +151,74 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
 
-class RIDEALONG_OT_revert(bpy.types.Operator):
+class _BakeStateOperator:
+    """Revert / Show / Clear: an action on the rider's bake, allowed when `refusal` is None."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    @staticmethod
+    def refusal(arm):
+        return None
+
+    @staticmethod
+    def act(arm):
+        raise NotImplementedError
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        why = cls.refusal(arm)
+        if why:
+            cls.poll_message_set(why)
+            return False
+        return True
+
+    def execute(self, context):
+        self.act(rider(context))
+        return {"FINISHED"}
+
+
+class RIDEALONG_OT_revert(_BakeStateOperator, bpy.types.Operator):
     """Show the authored animation again; the bake is kept (Show Bake brings it back)"""
 
     bl_idname = "ridealong.revert"
     bl_label = "Revert to Authored"
-    bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        arm = _poll_rider(cls, context)
-        if arm is None:
-            return False
-        if not bake_mod.is_baked(arm):
-            cls.poll_message_set("The authored animation is already shown")
-            return False
-        return True
+    @staticmethod
+    def refusal(arm):
+        return None if bake_mod.is_baked(arm) else "The authored animation is already shown"
 
-    def execute(self, context):
-        bake_mod.revert(rider(context))
-        return {"FINISHED"}
+    act = staticmethod(bake_mod.revert)
 
 
-class RIDEALONG_OT_show_bake(bpy.types.Operator):
+class RIDEALONG_OT_show_bake(_BakeStateOperator, bpy.types.Operator):
     """Show the kept bake again after a revert"""
 
     bl_idname = "ridealong.show_bake"
     bl_label = "Show Bake"
-    bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        arm = _poll_rider(cls, context)
-        if arm is None:
-            return False
+    @staticmethod
+    def refusal(arm):
         if not bake_mod.has_bake(arm):
-            cls.poll_message_set("Nothing baked on this rider yet")
-            return False
-        if bake_mod.is_baked(arm):
-            cls.poll_message_set("The bake is already shown")
-            return False
-        return True
+            return "Nothing baked on this rider yet"
+        return "The bake is already shown" if bake_mod.is_baked(arm) else None
 
-    def execute(self, context):
-        bake_mod.apply(rider(context))
-        return {"FINISHED"}
+    act = staticmethod(bake_mod.apply)
 
 
-class RIDEALONG_OT_clear(bpy.types.Operator):
+class RIDEALONG_OT_clear(_BakeStateOperator, bpy.types.Operator):
     """Delete the bake and give the rider its authored animation back"""
 
     bl_idname = "ridealong.clear"
     bl_label = "Clear Bake"
-    bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        arm = _poll_rider(cls, context)
-        if arm is None:
-            return False
-        if not bake_mod.has_bake(arm):
-            cls.poll_message_set("Nothing baked on this rider")
-            return False
-        return True
+    @staticmethod
+    def refusal(arm):
+        return None if bake_mod.has_bake(arm) else "Nothing baked on this rider"
 
-    def execute(self, context):
-        bake_mod.clear(rider(context))
-        return {"FINISHED"}
+    act = staticmethod(bake_mod.clear)
 
 
 class RIDEALONG_OT_detect_mapping(bpy.types.Operator):

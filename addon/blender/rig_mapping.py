@@ -19,6 +19,10 @@ MANUAL_KEY = "ridealong_roles"
 # Role -> candidate bone names, per family. '{S}' is the side in the family's own spelling.
 _LIMBS_RIGIFY = {"clavicle": "shoulder{S}", "upper_arm": "upper_arm{S}", "forearm": "forearm{S}",
                  "hand": "hand{S}", "thigh": "thigh{S}", "shin": "shin{S}", "foot": "foot{S}", "toe": "toe{S}"}
+# Mixamo and BVH/CMU skeletons share their limb names.
+_LIMBS_LEFT_RIGHT = {"clavicle": "{S}Shoulder", "upper_arm": "{S}Arm", "forearm": "{S}ForeArm",
+                     "hand": "{S}Hand", "thigh": "{S}UpLeg", "shin": "{S}Leg", "foot": "{S}Foot",
+                     "toe": "{S}ToeBase"}
 FAMILIES = {
     "rigify_metarig": {
         "sides": (".L", ".R"),
@@ -39,9 +43,7 @@ FAMILIES = {
         "sides": ("Left", "Right"), "prefix": True,
         "pelvis": ["Hips"], "spine": ["Spine", "Spine1", "Spine2", "Spine3"],
         "neck": ["Neck", "Neck1"], "head": ["Head"],
-        "limbs": {"clavicle": "{S}Shoulder", "upper_arm": "{S}Arm", "forearm": "{S}ForeArm",
-                  "hand": "{S}Hand", "thigh": "{S}UpLeg", "shin": "{S}Leg", "foot": "{S}Foot",
-                  "toe": "{S}ToeBase"},
+        "limbs": _LIMBS_LEFT_RIGHT,
     },
     "unreal": {
         "sides": ("_l", "_r"),
@@ -55,9 +57,7 @@ FAMILIES = {
         "sides": ("Left", "Right"),
         "pelvis": ["Hips"], "spine": ["LowerBack", "Spine", "Spine1", "Spine2", "Chest", "Chest2"],
         "neck": ["Neck", "Neck1"], "head": ["Head"],
-        "limbs": {"clavicle": "{S}Shoulder", "upper_arm": "{S}Arm", "forearm": "{S}ForeArm",
-                  "hand": "{S}Hand", "thigh": "{S}UpLeg", "shin": "{S}Leg", "foot": "{S}Foot",
-                  "toe": "{S}ToeBase"},
+        "limbs": _LIMBS_LEFT_RIGHT,
     },
 }
 # Roles a good mapping should have; a missing one is reported (the bake still runs).

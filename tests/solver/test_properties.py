@@ -7,7 +7,7 @@ from addon.solver import Settings, preset, simulate, timeline
 from addon.solver import synthetic as syn
 from addon.solver.pose import forward_kinematics, matrix_from_quat
 
-from .helpers import body_and_bones, forward_excursion, pull_away_vehicle, run, steady_lag
+from .helpers import body_and_bones, crash_vehicle, forward_excursion, pull_away_vehicle, run, steady_lag
 
 KINDS = ["metarig", "mixamo"]
 V0, DECEL, T_BRAKE = 14.0, 8.0, 1.0
@@ -203,13 +203,7 @@ def test_same_input_same_output_bit_for_bit(kind):
 def test_random_stiffness_and_a_crash_stay_bounded(kind):
     body, head, _ = body_and_bones(kind)
     fps = 60
-    t = np.arange(int(2.0 * fps) + 1) / fps
-    # 50 km/h into a wall: a 30 g pulse over 0.1 s, then standing still.
-    v0, pulse = 13.9, 0.1
-    a = v0 / pulse
-    d = np.where(t < 0.5, v0 * t, v0 * 0.5 + v0 * np.clip(t - 0.5, 0, pulse)
-                 - 0.5 * a * np.clip(t - 0.5, 0, pulse) ** 2)
-    veh = syn.translation_track(d[:, None] * syn.FORWARD)
+    veh = crash_vehicle(fps, v0=29.4, pulse=0.1)    # METHOD property 9: 30 g for 0.1 s (106 km/h)
     rng = np.random.default_rng(7)
     trials = [Settings()]
     for _ in range(3):
@@ -230,12 +224,7 @@ def test_a_crash_at_24_fps_keeps_hands_and_lengths_at_the_frames(kind):
     """Between ticks fast-turning bones shorten; the frames must still hold the contacts."""
     body, _head, _ = body_and_bones(kind)
     fps = 24
-    t = np.arange(int(2.0 * fps) + 1) / fps
-    v0, pulse = 13.9, 0.15
-    a = v0 / pulse
-    tb = np.clip(t - 0.5, 0, pulse)
-    d = v0 * np.minimum(t, 0.5) + v0 * tb - 0.5 * a * tb ** 2
-    veh = syn.translation_track(d[:, None] * syn.FORWARD)
+    veh = crash_vehicle(fps, pulse=0.15)
     r = run(body, veh, fps)
     hands = [p for g, parts in body.contacts.items() if g.startswith("hand") for p in parts]
     err = np.linalg.norm(r.positions[:, hands] - r.goals[:, hands], axis=-1).max()
