@@ -12,6 +12,7 @@ vehicle, preset, frames to check) is written to blend_samples/samples.json.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import os
@@ -291,7 +292,7 @@ def main(argv=None) -> int:
     for name in args.only or SAMPLES:
         info = SAMPLES[name]()
         info["file"] = f"{name}.blend"
-        info["doc"] = SAMPLES[name].__doc__.strip()
+        info["doc"] = inspect.cleandoc(SAMPLES[name].__doc__)   # the same text on every Python
         bpy.context.scene.frame_set(1)
         bpy.ops.wm.save_as_mainfile(filepath=os.path.join(args.out, info["file"]), compress=True)
         manifest[name] = info
