@@ -57,19 +57,19 @@ def build(frames, riders):
 
 
 def ridealong(car, arms, frames, trace=False):
-    """Bake every rider; returns seconds per part (summed over riders), and with trace=True the
+    """Bake every rider (one frame sweep for all); returns seconds per part (summed over
+    riders), and with trace=True the
     tracemalloc peak (traced runs are much slower, so they are not timed)."""
     import bpy
 
-    from addon.blender.bake import bake
+    from addon.blender.bake import bake_many
     from addon.solver import Settings
     gc.collect()
     if trace:
         tracemalloc.start()
     t0 = time.perf_counter()
     parts = {"sampling": 0.0, "balance": 0.0, "particles": 0.0, "pose out": 0.0, "keys": 0.0}
-    for arm in arms:
-        rep = bake(bpy.context.scene, arm, car, Settings(), 1, frames)
+    for rep in bake_many(bpy.context.scene, [(arm, car, Settings()) for arm in arms], 1, frames):
         parts["sampling"] += rep.seconds["sampling"]
         parts["balance"] += rep.solver["seconds_balance"]
         parts["particles"] += rep.solver["seconds_loop"]

@@ -111,107 +111,171 @@ def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, f
     Closing the generator before it ends (a cancelled modal bake) leaves the scene as it was.
     manual_map: optional role -> bone name dict that overrides the automatic mapping.
     """
-    check_objects(armature, vehicle)
+    reports = yield from bake_many_steps(scene, [(armature, vehicle, settings, manual_map)],
+                                         frame_start, frame_end)
+    return reports[0]
+
+
+def bake_many(scene, riders, frame_start=None, frame_end=None, progress=None) -> list:
+    """Bake several riders with one frame sweep: riders is a list of (armature, vehicle,
+    settings) or (armature, vehicle, settings, manual_map). Same keys as baking each alone,
+    at the cost of one sweep. Returns one BakeReport per rider; on error nothing changes."""
+    gen = bake_many_steps(scene, [tuple(r) + (None,) * (4 - len(r)) for r in riders], frame_start, frame_end)
+    while True:
+        try:
+            fraction, stage = next(gen)
+        except StopIteration as done:
+            return done.value
+        if progress is not None:
+            progress(fraction, stage)
+
+
+def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
+    """The bake of several (armature, vehicle, settings, manual_map) riders as a generator of
+    (fraction, stage) returning their reports. All riders are sampled in one sweep."""
     start, end = frame_range(scene, frame_start, frame_end)
-    if not isinstance(settings, Settings):
-        raise BakeError("settings must be a ridealong Settings object")
+    names = [r[0].name if r[0] is not None else None for r in riders]
+    if len(set(names)) != len(names):
+        raise BakeError("the same rider is listed twice")
     t0 = time.perf_counter()
-
-    mapping = rig_mapping.detect(armature, manual_map)
-    if "pelvis" not in mapping.found:
-        raise BakeError(f"no pelvis found on {armature.name!r} ({mapping.family} mapping); "
-                        "map the roles by hand (the pelvis at least)")
-    subset = sampling.needed_bones(armature, mapping.roles)
-    body = sampling.rest_body(armature, mapping.roles, subset)
-    bones = armature.data.bones
-    odd = [body.names[b] for b in body.sim_bones
-           if not bones[body.names[b]].use_inherit_rotation or bones[body.names[b]].inherit_scale != "FULL"]
-    if odd:
-        raise BakeError("simulated bones must inherit their parent's rotation and scale, but "
-                        + ", ".join(repr(n) for n in odd[:5]) + " do not; change Inherit Rotation / "
-                        "Inherit Scale on them or leave them out of the mapping")
-
-    prev_action, prev_slot = keys.assigned(armature)
-    prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
-    baked_before = armature.get(keys.BAKED)
-    stored = armature.get(keys.AUTHORED)
-    if baked_before is not None and prev_action in (baked_before, stored):
-        authored, authored_slot = stored, armature.get(keys.AUTHORED_SLOT, "")
-    else:
-        # First bake, or the animator assigned another action since: that one is authored now.
-        authored, authored_slot = prev_action, prev_slot_id
-        if keys.FAKE_USER in armature.keys() and stored is not authored:
-            if stored is not None:
-                stored.use_fake_user = bool(armature[keys.FAKE_USER])
-            del armature[keys.FAKE_USER]
-    muted_before = _muted(armature) if is_baked(armature) else []
-    new_action = None
+    jobs = [_Rider(arm, veh, settings, manual) for arm, veh, settings, manual in riders]
+    pre = max(j.settings.preroll_frames for j in jobs)
+    frames = np.arange(start - pre, end + 1)
+    started = []
     try:
-        # Sample the authored animation: the authored action, the constraints as they were.
-        keys.assign(armature, authored, authored_slot)
-        _set_mutes(armature, muted_before, False)
-        pre = settings.preroll_frames
-        frames = np.arange(start - pre, end + 1)
+        for j in jobs:
+            j.begin()
+            started.append(j)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_steps(scene, armature, vehicle, frames, subset)
+        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.subset) for j in jobs], frames)
         while True:
             try:
                 yield 0.7 * next(sweep), "sampling"
             except StopIteration as done:
-                vehicle_m, armature_m, pose_m, force = done.value
+                sampled = done.value
                 break
         t2 = time.perf_counter()
-        yield 0.7, "simulating"
         fps = scene.render.fps / scene.render.fps_base
-        result = simulate(body, settings, FrameInputs(vehicle_m, armature_m, pose_m, force), fps)
+        for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
+            yield 0.7 + 0.2 * n / len(jobs), "simulating"
+            cut = slice(pre - j.settings.preroll_frames, None)     # each rider's own preroll
+            j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut], None if force is None else force[cut]), fps)
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
-        constrained = _active_constraints(armature, body)
-        new_action, bones_keyed = _write_action(armature, body, result, np.arange(start, end + 1),
-                                                authored, authored_slot)
+        for j in jobs:
+            j.write(np.arange(start, end + 1))
         t4 = time.perf_counter()
     except BaseException:
-        if new_action is not None:
-            bpy.data.actions.remove(new_action)
-        keys.assign(armature, prev_action, prev_slot_id)
-        _set_mutes(armature, muted_before, True)
+        for j in started:
+            j.rollback()
         raise
-
-    # Commit: nothing below can fail on good data.
-    keys.assign(armature, new_action)
-    _set_mutes(armature, constrained, True)
-    if keys.FAKE_USER not in armature.keys():
-        armature[keys.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
-    if authored is not None:
-        authored.use_fake_user = True          # unassigned, it must still be saved
-        armature[keys.AUTHORED] = authored
-    elif keys.AUTHORED in armature.keys():
-        del armature[keys.AUTHORED]
-    armature[keys.AUTHORED_SLOT] = authored_slot or ""
-    armature[keys.BAKED] = new_action
-    armature[keys.MUTED] = "\n".join(constrained)
-    if baked_before is not None and baked_before != new_action and baked_before.name in bpy.data.actions:
-        bpy.data.actions.remove(baked_before)
+    for j in jobs:                     # commit: nothing below can fail on good data
+        j.commit()
     yield 1.0, "done"
+    share = 1.0 / len(jobs)
+    seconds = {"sampling": (t2 - t1) * share, "keys": (t4 - t3) * share,
+               "total": (time.perf_counter() - t0) * share}
+    return [j.report(start, end, dict(seconds, solver=j.solver_seconds)) for j in jobs]
 
-    warnings = list(result.warnings)
-    if mapping.missing:
-        warnings.insert(0, "roles not found: " + ", ".join(mapping.missing)
-                        + " (map them by hand if the rig has them)")
-    if constrained:
-        warnings.append("constraints on simulated bones were muted (their effect is baked in): "
-                        + ", ".join(c.replace("\t", ": ") for c in constrained))
-    drivers = _transform_drivers(armature, body)
-    if drivers:
-        warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
-    return BakeReport(
-        armature=armature.name, vehicle=vehicle.name, action=new_action.name,
-        frame_start=start, frame_end=end, frames=end - start + 1, bones_keyed=bones_keyed,
-        family=mapping.family, roles={r: list(b) for r, b in mapping.found.items()},
-        missing_roles=list(mapping.missing), warnings=warnings,
-        seconds={"sampling": t2 - t1, "solver": t3 - t2, "keys": t4 - t3, "total": time.perf_counter() - t0},
-        solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()})
+
+class _Rider:
+    """One rider's part of a bake: its mapping and body, the state to restore, its result."""
+
+    def __init__(self, armature, vehicle, settings, manual_map):
+        check_objects(armature, vehicle)
+        if not isinstance(settings, Settings):
+            raise BakeError("settings must be a ridealong Settings object")
+        self.armature, self.vehicle, self.settings = armature, vehicle, settings
+        self.mapping = rig_mapping.detect(armature, manual_map)
+        if "pelvis" not in self.mapping.found:
+            raise BakeError(f"no pelvis found on {armature.name!r} ({self.mapping.family} mapping); "
+                            "map the roles by hand (the pelvis at least)")
+        self.subset = sampling.needed_bones(armature, self.mapping.roles)
+        self.body = body = sampling.rest_body(armature, self.mapping.roles, self.subset)
+        bones = armature.data.bones
+        odd = [body.names[b] for b in body.sim_bones
+               if not bones[body.names[b]].use_inherit_rotation or bones[body.names[b]].inherit_scale != "FULL"]
+        if odd:
+            raise BakeError("simulated bones must inherit their parent's rotation and scale, but "
+                            + ", ".join(repr(n) for n in odd[:5]) + " do not; change Inherit Rotation / "
+                            "Inherit Scale on them or leave them out of the mapping")
+        self.new_action = None
+
+    def begin(self):
+        """Put the authored animation on for sampling (the authored action, constraints on)."""
+        arm = self.armature
+        prev_action, prev_slot = keys.assigned(arm)
+        self.prev_action = prev_action
+        self.prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
+        self.baked_before = arm.get(keys.BAKED)
+        stored = arm.get(keys.AUTHORED)
+        if self.baked_before is not None and prev_action in (self.baked_before, stored):
+            self.authored, self.authored_slot = stored, arm.get(keys.AUTHORED_SLOT, "")
+        else:
+            # First bake, or the animator assigned another action since: that one is authored now.
+            self.authored, self.authored_slot = prev_action, self.prev_slot_id
+            if keys.FAKE_USER in arm.keys() and stored is not self.authored:
+                if stored is not None:
+                    stored.use_fake_user = bool(arm[keys.FAKE_USER])
+                del arm[keys.FAKE_USER]
+        self.muted_before = _muted(arm) if is_baked(arm) else []
+        keys.assign(arm, self.authored, self.authored_slot)
+        _set_mutes(arm, self.muted_before, False)
+
+    def solve(self, inputs, fps):
+        t = time.perf_counter()
+        self.result = simulate(self.body, self.settings, inputs, fps)
+        self.solver_seconds = time.perf_counter() - t
+
+    def write(self, frames):
+        self.constrained = _active_constraints(self.armature, self.body)
+        self.new_action, self.bones_keyed = _write_action(self.armature, self.body, self.result, frames,
+                                                          self.authored, self.authored_slot)
+
+    def rollback(self):
+        if self.new_action is not None:
+            bpy.data.actions.remove(self.new_action)
+            self.new_action = None
+        keys.assign(self.armature, self.prev_action, self.prev_slot_id)
+        _set_mutes(self.armature, self.muted_before, True)
+
+    def commit(self):
+        arm, authored = self.armature, self.authored
+        keys.assign(arm, self.new_action)
+        _set_mutes(arm, self.constrained, True)
+        if keys.FAKE_USER not in arm.keys():
+            arm[keys.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
+        if authored is not None:
+            authored.use_fake_user = True          # unassigned, it must still be saved
+            arm[keys.AUTHORED] = authored
+        elif keys.AUTHORED in arm.keys():
+            del arm[keys.AUTHORED]
+        arm[keys.AUTHORED_SLOT] = self.authored_slot or ""
+        arm[keys.BAKED] = self.new_action
+        arm[keys.MUTED] = "\n".join(self.constrained)
+        old = self.baked_before
+        if old is not None and old != self.new_action and old.name in bpy.data.actions:
+            bpy.data.actions.remove(old)
+
+    def report(self, start, end, seconds):
+        mapping, result = self.mapping, self.result
+        warnings = list(result.warnings)
+        if mapping.missing:
+            warnings.insert(0, "roles not found: " + ", ".join(mapping.missing)
+                            + " (map them by hand if the rig has them)")
+        if self.constrained:
+            warnings.append("constraints on simulated bones were muted (their effect is baked in): "
+                            + ", ".join(c.replace("\t", ": ") for c in self.constrained))
+        drivers = _transform_drivers(self.armature, self.body)
+        if drivers:
+            warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
+        return BakeReport(
+            armature=self.armature.name, vehicle=self.vehicle.name, action=self.new_action.name,
+            frame_start=start, frame_end=end, frames=end - start + 1, bones_keyed=self.bones_keyed,
+            family=mapping.family, roles={r: list(b) for r, b in mapping.found.items()},
+            missing_roles=list(mapping.missing), warnings=warnings, seconds=seconds,
+            solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()})
 
 
 def has_bake(armature) -> bool:

@@ -68,34 +68,50 @@ def sample(scene, arm_obj, vehicle_obj, frames, subset=None):
 def sample_steps(scene, arm_obj, vehicle_obj, frames, subset=None, every=10):
     """`sample` as a generator that yields the share of frames done every `every` frames, so a
     modal operator can show progress and cancel; closing it restores the current frame."""
+    many = sample_many_steps(scene, [(arm_obj, vehicle_obj, subset)], frames, every)
+    while True:
+        try:
+            yield next(many)
+        except StopIteration as done:
+            return done.value[0]
+
+
+def sample_many_steps(scene, riders, frames, every=10):
+    """One frame sweep for several riders: riders is a list of (armature, vehicle, subset).
+    Every frame is evaluated once however many riders read it; returns one
+    (vehicle, armature, pose, user_force) tuple per rider, as `sample` does."""
     F = len(frames)
-    B = len(arm_obj.pose.bones)
-    keep = np.arange(B) if subset is None else np.asarray(subset)
-    vehicle = np.empty((F, 4, 4))
-    armature = np.empty((F, 4, 4))
-    pose = np.empty((F, len(keep), 4, 4))
-    buf = np.empty((B, 16), dtype=np.float32)
-    props = getattr(arm_obj, "ridealong", None)
-    force = np.zeros((F, 3)) if props is not None and _is_animated(arm_obj, "ridealong.user_force") else None
+    out = []
+    for arm_obj, vehicle_obj, subset in riders:
+        B = len(arm_obj.pose.bones)
+        keep = np.arange(B) if subset is None else np.asarray(subset)
+        props = getattr(arm_obj, "ridealong", None)
+        animated = props is not None and _is_animated(arm_obj, "ridealong.user_force")
+        out.append({"arm": arm_obj, "veh": vehicle_obj, "keep": keep,
+                    "buf": np.empty((B, 16), dtype=np.float32),
+                    "vehicle": np.empty((F, 4, 4)), "armature": np.empty((F, 4, 4)),
+                    "pose": np.empty((F, len(keep), 4, 4)),
+                    "force": np.zeros((F, 3)) if animated else None})
     frame0, sub0 = scene.frame_current, scene.frame_subframe
     view_layer = bpy.context.view_layer
     try:
         for i, f in enumerate(frames):
             scene.frame_set(int(f))
             dg = view_layer.depsgraph
-            veh = vehicle_obj.evaluated_get(dg)
-            arm = arm_obj.evaluated_get(dg)
-            vehicle[i] = np.array(veh.matrix_world)
-            armature[i] = np.array(arm.matrix_world)
-            arm.pose.bones.foreach_get("matrix", buf.reshape(-1))
-            pose[i] = buf[keep].reshape(-1, 4, 4).transpose(0, 2, 1)
-            if force is not None:
-                force[i] = tuple(arm_obj.ridealong.user_force)
+            for r in out:
+                veh = r["veh"].evaluated_get(dg)
+                arm = r["arm"].evaluated_get(dg)
+                r["vehicle"][i] = np.array(veh.matrix_world)
+                r["armature"][i] = np.array(arm.matrix_world)
+                arm.pose.bones.foreach_get("matrix", r["buf"].reshape(-1))
+                r["pose"][i] = r["buf"][r["keep"]].reshape(-1, 4, 4).transpose(0, 2, 1)
+                if r["force"] is not None:
+                    r["force"][i] = tuple(r["arm"].ridealong.user_force)
             if i % every == every - 1:
                 yield (i + 1) / F
     finally:
         scene.frame_set(frame0, subframe=sub0)
-    return vehicle, armature, pose, force
+    return [(r["vehicle"], r["armature"], r["pose"], r["force"]) for r in out]
 
 
 def _is_animated(obj, path) -> bool:

@@ -270,3 +270,28 @@ def test_cancelling_a_bake_midway_leaves_the_scene_as_it_was(demo_file):
     assert scene.frame_current == 17, "the current frame must come back"
     assert keys.assigned(rider)[0] == shown and set(bpy.data.actions.keys()) == names
     assert bk.is_baked(rider)
+
+
+def test_riders_baked_in_one_sweep_get_the_keys_of_separate_bakes(tmp_path):
+    import sys
+
+    from .conftest import ROOT
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import bench
+    car, arms = bench.build(40, 2)
+    path = str(tmp_path / "two.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = bpy.context.scene
+    reports = bk.bake_many(scene, [(a, car, Settings(stiffness_arms=0.1)) for a in arms])
+    assert [r.armature for r in reports] == ["rider0", "rider1"]
+    together = [action_keys(keys.assigned(a)[0]) for a in arms]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    car = bpy.data.objects["car"]
+    for i, name in enumerate(("rider0", "rider1")):
+        arm = bpy.data.objects[name]
+        bk.bake(bpy.context.scene, arm, car, Settings(stiffness_arms=0.1))
+        alone = action_keys(keys.assigned(arm)[0])
+        assert alone.keys() == together[i].keys()
+        assert all(np.array_equal(alone[k], together[i][k]) for k in alone), f"{name} differs"
+    with pytest.raises(bk.BakeError, match="twice"):
+        bk.bake_many(bpy.context.scene, [(arm, car, Settings()), (arm, car, Settings())])
