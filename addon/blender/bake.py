@@ -94,14 +94,7 @@ def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_e
     """Bake the rider's secondary motion over [frame_start, frame_end] (the scene range by
     default). progress(fraction, stage) is called along the way. Raises BakeError (or another
     RidealongError) with the scene unchanged."""
-    gen = bake_steps(scene, armature, vehicle, settings, frame_start, frame_end, manual_map)
-    while True:
-        try:
-            fraction, stage = next(gen)
-        except StopIteration as done:
-            return done.value
-        if progress is not None:
-            progress(fraction, stage)
+    return bake_many(scene, [(armature, vehicle, settings, manual_map)], frame_start, frame_end, progress)[0]
 
 
 def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
