@@ -45,7 +45,7 @@ def build(frames, riders):
     for i in range(riders):
         arm = demo_scene.add_metarig(f"rider{i}")
         arm.parent = car
-        demo_scene.pose_seated(arm, SEATED)
+        demo_scene.pose_by_directions(arm, SEATED)
         arm.location = (SEATS[i][0], SEATS[i][1], 0.53 - arm.data.bones["spine"].head_local.z)
         for pb in arm.pose.bones:
             pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)

@@ -92,7 +92,7 @@ def seated_rider(vehicle, directions, seat_height, name="rider"):
     from addon.blender import demo_scene
     rider = demo_scene.add_metarig(name)
     rider.parent = vehicle
-    _pose, tails, names = demo_scene.pose_seated(rider, directions)
+    _pose, tails, names = demo_scene.pose_by_directions(rider, directions)
     pelvis_z = rider.data.bones["spine"].head_local.z
     rider.location = (0.0, 0.0, seat_height + 0.08 - pelvis_z)
     for pb in rider.pose.bones:
@@ -170,7 +170,7 @@ def sample_slopes():
     the same rider standing on sloped ground (talk figure 3)."""
     scene, t, frames = new_scene(8.0)
     ground()
-    from addon.blender.demo_scene import _box, add_camera_and_light, add_mannequin, add_metarig, pose_seated
+    from addon.blender.demo_scene import _box, add_camera_and_light, add_mannequin, add_metarig, pose_by_directions
     bed = _box("flatbed", (0, 0, 0.45), (2.2, 4.0, 0.1))
     bed.color = (0.3, 0.45, 0.3, 1)
     _box("flatbed_cab", (0, -2.8, 1.0), (2.2, 1.5, 1.6), bed)
@@ -182,7 +182,7 @@ def sample_slopes():
     rider = add_metarig("rider")
     rider.parent = bed
     rider.location = (0.0, 0.3, 0.5)
-    pose_seated(rider, STANDING)
+    pose_by_directions(rider, STANDING)
     for pb in rider.pose.bones:
         pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
     rider.animation_data.action.name = "rider_authored"
@@ -195,7 +195,7 @@ def sample_slopes():
     slope.rotation_euler = (-ang, 0.0, 0.0)
     walker = add_metarig("rider_ground")
     walker.parent = slope
-    pose_seated(walker, STANDING)
+    pose_by_directions(walker, STANDING)
     for pb in walker.pose.bones:
         pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
     walker.animation_data.action.name = "rider_ground_authored"

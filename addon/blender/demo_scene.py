@@ -40,7 +40,7 @@ def add_metarig(name="rider"):
     return arm
 
 
-def pose_seated(arm, directions=None):
+def pose_by_directions(arm, directions=None):
     """Pose the metarig through its local bases so the named bones point along the given
     armature-space directions (SEATED by default; '.R' mirrors a side role's X); returns the
     armature-space pose matrices, the bone tails and the bone names."""
@@ -200,7 +200,7 @@ def build_braking_scene(fps=24, duration=5.0, v0=14.0, decel=8.0, t_brake=1.0, r
     car = _box(car_name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     rider = add_metarig(rider_name)
     rider.parent = car
-    _pose, tails, names = pose_seated(rider)
+    _pose, tails, names = pose_by_directions(rider)
     pelvis_z = rider.data.bones["spine"].head_local.z
     rider.location = (0.0, 0.0, SEAT_HEIGHT + 0.08 - pelvis_z)
     offset = np.array(rider.location)

@@ -85,13 +85,6 @@ def new_action(obj, name):
     return action, strip.channelbag(slot, ensure=True)
 
 
-def slot_identifier(action, obj):
-    if not SLOTTED or action is None:
-        return ""
-    _act, slot = assigned(obj)
-    return slot.identifier if slot is not None else ""
-
-
 def write_curve(bag, data_path, index, group, frames, values):
     """One F-curve with a key per frame, written in bulk. frames, values: (F,)."""
     fc = _new_curve(bag, data_path, index, group)

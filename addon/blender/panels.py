@@ -68,33 +68,39 @@ class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):
             col.prop(props, "stiffness_" + region, text=region.replace("_", " and ").title(), slider=True)
 
 
-class RIDEALONG_PT_calm(_Base, bpy.types.Panel):
-    bl_label = "Oscillation Removal"
+class _Toggled(_Base):
+    """A section switched on and off by a checkbox in its header (the `toggle` setting)."""
+
     bl_parent_id = "RIDEALONG_PT_main"
+    toggle = ""
 
     def draw_header(self, context):
-        self.layout.prop(rider(context).ridealong, "calm_enabled", text="")
+        self.layout.prop(rider(context).ridealong, self.toggle, text="")
 
-    def draw(self, context):
+    def column(self, context):
         props = rider(context).ridealong
         col = self.layout.column()
-        col.active = props.calm_enabled
+        col.active = getattr(props, self.toggle)
+        return props, col
+
+
+class RIDEALONG_PT_calm(_Toggled, bpy.types.Panel):
+    bl_label = "Oscillation Removal"
+    toggle = "calm_enabled"
+
+    def draw(self, context):
+        props, col = self.column(context)
         col.prop(props, "calm_stiffness", slider=True)
         col.prop(props, "calm_sigma")
         col.prop(props, "accel_smoothing")
 
 
-class RIDEALONG_PT_balance(_Base, bpy.types.Panel):
+class RIDEALONG_PT_balance(_Toggled, bpy.types.Panel):
     bl_label = "Balance"
-    bl_parent_id = "RIDEALONG_PT_main"
-
-    def draw_header(self, context):
-        self.layout.prop(rider(context).ridealong, "balance_enabled", text="")
+    toggle = "balance_enabled"
 
     def draw(self, context):
-        props = rider(context).ridealong
-        col = self.layout.column()
-        col.active = props.balance_enabled
+        props, col = self.column(context)
         col.row().prop(props, "balance_mode", expand=True)
         col.prop(props, "lean_into_acceleration", slider=True)
         col.prop(props, "balance_reference")

@@ -33,11 +33,6 @@ _MOBILITY = {"neck": 0.3, "head": 0.3}
 _MAX_STEP = 0.2     # rad per joint and iteration
 
 
-def skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) cross-product matrices: skew(v) @ w == cross(v, w)."""
-    return posemod._skew(v)
-
-
 def rotation_vectors_to_matrices(w: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations exp([w]) of rotation vectors (..., 3), radians."""
     ang = np.linalg.norm(w, axis=-1)

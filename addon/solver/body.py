@@ -120,13 +120,6 @@ class Body:
         except ValueError:
             raise BodyError(f"no bone named {name!r} in the body") from None
 
-    def role_bone(self, role: str) -> int:
-        """Index of the (first) bone with this role, -1 if none."""
-        for i, r in enumerate(self.roles):
-            if r == role:
-                return i
-        return -1
-
     @staticmethod
     def build(names, parents, heads, tails, roles, connected=None, rest_matrices=None,
               bone_masses=None) -> "Body":

@@ -118,11 +118,6 @@ def decompose(m: np.ndarray):
     return loc, quat_from_matrix(rot), scale
 
 
-def rigid_inverse(m: np.ndarray) -> np.ndarray:
-    """Inverse of (..., 4, 4) affine matrices (general 3x3 part)."""
-    return np.linalg.inv(m)
-
-
 def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, goal_points: np.ndarray):
     """New bone world matrices (F, B, 4, 4) from simulated particles.
 
