@@ -111,11 +111,61 @@ def decompose(m: np.ndarray):
     rs = m[..., :3, :3]
     scale = np.linalg.norm(rs, axis=-2)
     rot = rs / scale[..., None, :]
-    neg = np.linalg.det(rot) < 0
+    neg = np.einsum("...i,...i->...", np.cross(rot[..., :, 0], rot[..., :, 1]), rot[..., :, 2]) < 0
     if np.any(neg):        # a mirrored basis: put the reflection in the X scale
         scale[neg, 0] *= -1
         rot[neg, :, 0] *= -1
     return loc, quat_from_matrix(rot), scale
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) inverses of affine matrices (last row 0 0 0 1), by the 3x3 adjugate: one
+    batch of elementwise operations instead of a LAPACK call per matrix. A singular matrix
+    gives non-finite entries (see _bone_inverse)."""
+    a = m[..., :3, :3]
+    c00 = a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1]
+    c01 = a[..., 0, 2] * a[..., 2, 1] - a[..., 0, 1] * a[..., 2, 2]
+    c02 = a[..., 0, 1] * a[..., 1, 2] - a[..., 0, 2] * a[..., 1, 1]
+    c10 = a[..., 1, 2] * a[..., 2, 0] - a[..., 1, 0] * a[..., 2, 2]
+    c11 = a[..., 0, 0] * a[..., 2, 2] - a[..., 0, 2] * a[..., 2, 0]
+    c12 = a[..., 0, 2] * a[..., 1, 0] - a[..., 0, 0] * a[..., 1, 2]
+    c20 = a[..., 1, 0] * a[..., 2, 1] - a[..., 1, 1] * a[..., 2, 0]
+    c21 = a[..., 0, 1] * a[..., 2, 0] - a[..., 0, 0] * a[..., 2, 1]
+    c22 = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    det = a[..., 0, 0] * c00 + a[..., 0, 1] * c10 + a[..., 0, 2] * c20
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_det = 1.0 / det
+    out = np.zeros(m.shape)
+    r = out[..., :3, :3]
+    for (i, j), c in zip(((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)),
+                         (c00, c01, c02, c10, c11, c12, c20, c21, c22)):
+        r[..., i, j] = c * inv_det
+    t = m[..., :3, 3]
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", r, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def _bone_inverse(body, m: np.ndarray, what: str) -> np.ndarray:
+    """affine_inverse of (F, B, 4, 4) bone matrices, or an InputError naming the first bone
+    whose matrix cannot be inverted (a bone scaled to zero)."""
+    out = affine_inverse(m)
+    bad = np.argwhere(~np.isfinite(out).all(axis=(-2, -1)))
+    if len(bad):
+        from .errors import InputError
+        f, b = bad[0]
+        raise InputError(f"the {what} matrix of bone {body.names[b]!r} cannot be inverted at frame {f} "
+                         "(a bone scaled to zero?)")
+    return out
+
+
+def _depth_levels(body):
+    """Bones grouped by depth (roots first), for forward kinematics a level at a time."""
+    depth = np.zeros(body.n_bones, dtype=np.int64)
+    for b in body.order:
+        p = body.parents[b]
+        depth[b] = depth[p] + 1 if p >= 0 else 0
+    return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
 
 
 def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, goal_points: np.ndarray):
@@ -130,28 +180,35 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     """
     F, B = goal_world.shape[:2]
     delta = np.broadcast_to(np.eye(3), (F, B, 3, 3)).copy()
+    seg = [u for u in body.units if len(u.points) == 1]
+    if seg:
+        heads = [u.head for u in seg]
+        tails = [u.points[0] for u in seg]
+        g = goal_points[:, tails] - goal_points[:, heads]
+        s = sim_points[:, tails] - sim_points[:, heads]
+        delta[:, [u.bone for u in seg]] = shortest_arc(g / np.linalg.norm(g, axis=-1, keepdims=True),
+                                                       s / np.linalg.norm(s, axis=-1, keepdims=True))
     for unit in body.units:
-        idx = (unit.head,) + unit.points
-        if len(unit.points) == 1:
-            g = goal_points[:, unit.points[0]] - goal_points[:, unit.head]
-            s = sim_points[:, unit.points[0]] - sim_points[:, unit.head]
-            delta[:, unit.bone] = shortest_arc(g / np.linalg.norm(g, axis=-1, keepdims=True),
-                                               s / np.linalg.norm(s, axis=-1, keepdims=True))
-        else:
+        if len(unit.points) > 1:
+            idx = (unit.head,) + unit.points
             delta[:, unit.bone] = kabsch(goal_points[:, idx], sim_points[:, idx])
+    parents = np.asarray(body.parents)
+    has_parent = parents >= 0
+    # Every bone's authored transform relative to its parent.
+    local = goal_world.copy()
+    child = np.flatnonzero(has_parent)
+    local[:, child] = _bone_inverse(body, goal_world, "goal")[:, parents[child]] @ goal_world[:, child]
     out = np.empty_like(goal_world)
+    sim = np.asarray(body.unit_of_bone) >= 0
     root_bone = body.sim_bones[0]
-    for b in body.order:
-        p = body.parents[b]
-        if p >= 0:
-            local = np.linalg.solve(goal_world[:, p], goal_world[:, b])
-            out[:, b] = out[:, p] @ local
-        else:
-            out[:, b] = goal_world[:, b]
-        if body.unit_of_bone[b] >= 0:
-            out[:, b, :3, :3] = delta[:, b] @ goal_world[:, b, :3, :3]
-            if b == root_bone:
-                out[:, b, :3, 3] = sim_points[:, body.head_particle[b]]
+    for level in _depth_levels(body):        # parents before children
+        lp = level[has_parent[level]]
+        out[:, level[~has_parent[level]]] = goal_world[:, level[~has_parent[level]]]
+        out[:, lp] = out[:, parents[lp]] @ local[:, lp]
+        ls = level[sim[level]]
+        out[:, ls, :3, :3] = delta[:, ls] @ goal_world[:, ls, :3, :3]
+        if root_bone in level:
+            out[:, root_bone, :3, 3] = sim_points[:, body.head_particle[root_bone]]
     return out
 
 
@@ -161,16 +218,16 @@ def local_bases(body, pose: np.ndarray) -> np.ndarray:
     basis = (rest_parent^-1 rest)^-1 pose_parent^-1 pose; for a bone with no parent,
     basis = rest^-1 pose. Assumes every bone inherits its parent's rotation and scale.
     """
-    out = np.empty_like(pose)
     rest = body.rest
-    for b in range(body.n_bones):
-        p = body.parents[b]
-        if p >= 0:
-            rel_rest = np.linalg.solve(rest[p], rest[b])
-            out[:, b] = np.linalg.solve(rel_rest, np.linalg.solve(pose[:, p], pose[:, b]))
-        else:
-            out[:, b] = np.linalg.solve(rest[b], pose[:, b])
-    return out
+    parents = np.asarray(body.parents)
+    child = np.flatnonzero(parents >= 0)
+    # rest^-1 rest_parent, constant per bone (rest^-1 for a bone with no parent)
+    rest_inv = affine_inverse(rest)
+    fixed = rest_inv.copy()
+    fixed[child] = rest_inv[child] @ rest[parents[child]]
+    rel = pose.copy()
+    rel[:, child] = _bone_inverse(body, pose, "pose")[:, parents[child]] @ pose[:, child]
+    return fixed[None] @ rel
 
 
 def forward_kinematics(body, basis: np.ndarray) -> np.ndarray:
@@ -200,11 +257,13 @@ def joint_points(body, world: np.ndarray) -> np.ndarray:
     return out
 
 
-def unit_geometry(body, goal_ticks: np.ndarray, x_axes: np.ndarray):
+def unit_geometry(body, goal_ticks: np.ndarray, x_axes: np.ndarray, hinges=None):
     """Per tick and unit: goal direction (K, U, 3), length (K, U), hinge axis (K, U, 3).
 
     The hinge axis is the normal of the goal bend plane, or where the limb is almost straight,
-    the bone's own X axis made perpendicular to the bone.
+    the bone's own X axis made perpendicular to the bone. x_axes: (K, U, 3) the units' bone X
+    axes; with `hinges` (unit indices), only those units' axes are made, from (K, len(hinges), 3)
+    x_axes, and the axis array has that shape.
     """
     heads = np.array([u.head for u in body.units])
     tails = np.array([u.points[0] for u in body.units])
@@ -212,9 +271,11 @@ def unit_geometry(body, goal_ticks: np.ndarray, x_axes: np.ndarray):
     vec = goal_ticks[:, tails] - goal_ticks[:, heads]
     length = np.linalg.norm(vec, axis=-1)
     gdir = vec / length[..., None]
-    axis = np.cross(gdir[:, parents], gdir)
+    sel = np.arange(len(body.units)) if hinges is None else np.asarray(hinges, dtype=np.int64)
+    own = gdir[:, sel]
+    axis = np.cross(gdir[:, parents[sel]], own)
     n = np.linalg.norm(axis, axis=-1)
-    fallback = x_axes - np.sum(x_axes * gdir, axis=-1, keepdims=True) * gdir
+    fallback = x_axes - np.sum(x_axes * own, axis=-1, keepdims=True) * own
     straight = n < math.sin(math.radians(5.0))
     axis = np.where(straight[..., None], fallback, axis)
     axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-300)

@@ -13,10 +13,20 @@ One iteration:
   cluster fits its goal shape to its points (best-fit rotation) and proposes the fitted head.
 - forward (root to tips): the pelvis sits at its tethered base; each unit keeps its head where
   the parent put it and turns (shortest arc for a segment, best-fit rotation for a cluster)
-  toward the desired positions; joint limits are projected here.
+  toward the desired positions; joint limits are projected here. A two-bone limb whose end is
+  a contact (upper arm and forearm to a held wrist, thigh and shin to a planted ankle) is
+  placed so that it reaches the contact exactly: the elbow or knee goes on its circle of
+  solutions at the point nearest where FABRIK would put it (the simulation's bend side; the
+  goal pose's side when the limb is almost straight). Plain FABRIK converges on such a limb
+  only linearly; with the reach, one iteration holds hands and feet in ordinary driving.
 Iterate until every contact is within tolerance or the iteration cap. Contacts win over joint
-limits: if the limits keep a contact out of reach for a third of the iterations, the rest run without
-them (a crash can fold an arm past its limit rather than let go of the wheel).
+limits: if the limits keep a contact out of reach for a third of the iterations, the rest run
+without them, from the integrated positions again (a crash can fold an arm past its limit rather
+than let go of the wheel; restarting keeps the elbow on the side the simulation had it, where
+continuing from the limited passes could flip it).
+
+The cluster fit of the backward pass only proposes a head position for the next pass, so it
+takes one Newton step from the warm start; the forward pass fits to convergence.
 
 This runs once per solver tick for a couple of dozen joints, which is too short for numpy's
 per-call cost, so it is written as plain float arithmetic on lists.
@@ -29,6 +39,11 @@ import math
 from .body import base_role
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+# Below this sine of the angle between a limb's first segment and the line to its contact, the
+# two-bone reach takes the bend side from the goal pose (see _two_bone).
+_STRAIGHT = 0.1
+# Levenberg shifts tried in turn by fit_rotation (fractions of |tr M|).
+_SHIFTS = (1e-9, 1e-3, 0.05, 0.5, 2.0)
 # Cone limit (degrees) of the second half of a limb bone split in two: it stays almost in line.
 SEGMENT_CONE = 10.0
 
@@ -72,7 +87,7 @@ def arc(a, b):
             k * vx * vz - vy, k * vy * vz + vx, c + k * vz * vz)
 
 
-def fit_rotation(a, r, iterations=20, eps=1e-10):
+def fit_rotation(a, r, iterations=20, eps=1e-10, settle=1e-3, exact=True):
     """Rotation R maximising trace(R^T A): the Kabsch optimum, by damped Newton steps.
 
     A: row-major 3x3 cross-covariance sum w (target)(shape)^T. R: warm start (the previous
@@ -80,30 +95,33 @@ def fit_rotation(a, r, iterations=20, eps=1e-10):
     g = sum_k (R e_k) x (A e_k), and its Hessian is tr(M) I - sym(M); the Newton step solves
     that system, shifted (Levenberg) just enough to be positive definite: a nearly collinear
     cluster leaves one axis weak, and far from the optimum the Hessian can be indefinite; a large
-    shift tends to the step of Mueller et al. 2016, g / |tr(M)|. The result is always a proper
-    rotation; the tests check it against the SVD solution.
+    shift tends to the step of Mueller et al. 2016, g / |tr(M)|. An undamped step shorter than
+    `settle` (rad) is the last one: Newton converges quadratically, so the step after it would
+    be of order settle^2. The result is a proper rotation (exact=True: re-orthonormalised, for
+    a warm start kept tick after tick; exact=False: as composed from r, which is good to rounding
+    when r is); the tests check it against the SVD solution.
     """
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
     for _ in range(iterations):
-        r0, r1, r2 = (r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8])
-        a0, a1, a2 = (a[0], a[3], a[6]), (a[1], a[4], a[7]), (a[2], a[5], a[8])
-        gx = (r0[1] * a0[2] - r0[2] * a0[1]) + (r1[1] * a1[2] - r1[2] * a1[1]) + (r2[1] * a2[2] - r2[2] * a2[1])
-        gy = (r0[2] * a0[0] - r0[0] * a0[2]) + (r1[2] * a1[0] - r1[0] * a1[2]) + (r2[2] * a2[0] - r2[0] * a2[2])
-        gz = (r0[0] * a0[1] - r0[1] * a0[0]) + (r1[0] * a1[1] - r1[1] * a1[0]) + (r2[0] * a2[1] - r2[1] * a2[0])
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
+        # g = sum over columns k of (R e_k) x (A e_k)
+        gx = (r3 * a6 - r6 * a3) + (r4 * a7 - r7 * a4) + (r5 * a8 - r8 * a5)
+        gy = (r6 * a0 - r0 * a6) + (r7 * a1 - r1 * a7) + (r8 * a2 - r2 * a8)
+        gz = (r0 * a3 - r3 * a0) + (r1 * a4 - r4 * a1) + (r2 * a5 - r5 * a2)
         # M = A R^T, symmetric part
-        m00 = a[0] * r[0] + a[1] * r[1] + a[2] * r[2]
-        m11 = a[3] * r[3] + a[4] * r[4] + a[5] * r[5]
-        m22 = a[6] * r[6] + a[7] * r[7] + a[8] * r[8]
-        m01 = 0.5 * (a[0] * r[3] + a[1] * r[4] + a[2] * r[5] + a[3] * r[0] + a[4] * r[1] + a[5] * r[2])
-        m02 = 0.5 * (a[0] * r[6] + a[1] * r[7] + a[2] * r[8] + a[6] * r[0] + a[7] * r[1] + a[8] * r[2])
-        m12 = 0.5 * (a[3] * r[6] + a[4] * r[7] + a[5] * r[8] + a[6] * r[3] + a[7] * r[4] + a[8] * r[5])
-        tr = m00 + m11 + m22
-        if abs(tr) < 1e-300:
+        m00 = a0 * r0 + a1 * r1 + a2 * r2
+        m11 = a3 * r3 + a4 * r4 + a5 * r5
+        m22 = a6 * r6 + a7 * r7 + a8 * r8
+        b01 = -0.5 * (a0 * r3 + a1 * r4 + a2 * r5 + a3 * r0 + a4 * r1 + a5 * r2)
+        b02 = -0.5 * (a0 * r6 + a1 * r7 + a2 * r8 + a6 * r0 + a7 * r1 + a8 * r2)
+        b12 = -0.5 * (a3 * r6 + a4 * r7 + a5 * r8 + a6 * r3 + a7 * r4 + a8 * r5)
+        tr = abs(m00 + m11 + m22)
+        if tr < 1e-300:
             return r
         # H = [[h00, b01, b02], [b01, h11, b12], [b02, b12, h22]], inverted by its adjugate.
         # Levenberg damping: the smallest of a few shifts that makes H positive definite.
-        b01, b02, b12 = -m01, -m02, -m12
-        for mu in (1e-9, 1e-3, 0.05, 0.5, 2.0):
-            d = (1.0 + mu) * abs(tr)
+        for mu in _SHIFTS:
+            d = (1.0 + mu) * tr
             h00, h11, h22 = d - m00, d - m11, d - m22
             c00 = h11 * h22 - b12 * b12
             c01 = b02 * b12 - b01 * h22
@@ -125,8 +143,20 @@ def fit_rotation(a, r, iterations=20, eps=1e-10):
             break
         if ang > 1.0:        # keep far-off steps modest; the next step corrects
             wx, wy, wz, ang = wx / ang, wy / ang, wz / ang, 1.0
-        r = mat_mul(axis_angle(wx / ang, wy / ang, wz / ang, ang), r)
-    return orthonormal(r)
+        # r <- exp(w) r, with exp(w) by Rodrigues' formula
+        inv = 1.0 / ang
+        kx, ky, kz = wx * inv, wy * inv, wz * inv
+        c, s = math.cos(ang), math.sin(ang)
+        t = 1.0 - c
+        e0, e1, e2 = t * kx * kx + c, t * kx * ky - s * kz, t * kx * kz + s * ky
+        e3, e4, e5 = t * kx * ky + s * kz, t * ky * ky + c, t * ky * kz - s * kx
+        e6, e7, e8 = t * kx * kz - s * ky, t * ky * kz + s * kx, t * kz * kz + c
+        r = (e0 * r0 + e1 * r3 + e2 * r6, e0 * r1 + e1 * r4 + e2 * r7, e0 * r2 + e1 * r5 + e2 * r8,
+             e3 * r0 + e4 * r3 + e5 * r6, e3 * r1 + e4 * r4 + e5 * r7, e3 * r2 + e4 * r5 + e5 * r8,
+             e6 * r0 + e7 * r3 + e8 * r6, e6 * r1 + e7 * r4 + e8 * r7, e6 * r2 + e7 * r5 + e8 * r8)
+        if ang < settle and mu == _SHIFTS[0]:
+            break
+    return orthonormal(r) if exact else r
 
 
 def orthonormal(r):
@@ -145,6 +175,51 @@ def orthonormal(r):
     return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
+def _cone(d, ref, cc, sn):
+    """Unit direction d moved onto the cone of half-angle acos(cc) (sn its sine) about ref."""
+    c = d[0] * ref[0] + d[1] * ref[1] + d[2] * ref[2]
+    px, py, pz = d[0] - c * ref[0], d[1] - c * ref[1], d[2] - c * ref[2]
+    n = math.sqrt(px * px + py * py + pz * pz)
+    if n < 1e-12:
+        px, py, pz = (0.0, -ref[2], ref[1]) if abs(ref[0]) < 0.9 else (-ref[2], 0.0, ref[0])
+        n = math.sqrt(px * px + py * py + pz * pz)
+    s = sn / n
+    return (cc * ref[0] + s * px, cc * ref[1] + s * py, cc * ref[2] + s * pz)
+
+
+def _two_bone(ph, dvec, target, l1, l2, joint_goal, head_goal):
+    """Direction of the first of two segments from ph so that the second reaches the target.
+
+    The joint between them goes on its circle of solutions at the point nearest the FABRIK
+    direction dvec, which keeps the bend side the simulation gave. A limb almost straight has
+    lost its bend side, so there the side of the goal pose (joint_goal - head_goal) takes over,
+    smoothly, below about 6 degrees. An unreachable target leaves dvec as it is (FABRIK
+    iterates as usual).
+    """
+    ex, ey, ez = target[0] - ph[0], target[1] - ph[1], target[2] - ph[2]
+    dd = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if not (abs(l1 - l2) < dd < l1 + l2):
+        return dvec
+    ex, ey, ez = ex / dd, ey / dd, ez / dd
+    k = dvec[0] * ex + dvec[1] * ey + dvec[2] * ez
+    wx, wy, wz = dvec[0] - k * ex, dvec[1] - k * ey, dvec[2] - k * ez
+    wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if wn < _STRAIGHT:
+        gx, gy, gz = joint_goal[0] - head_goal[0], joint_goal[1] - head_goal[1], joint_goal[2] - head_goal[2]
+        k = gx * ex + gy * ey + gz * ez
+        gx, gy, gz = gx - k * ex, gy - k * ey, gz - k * ez
+        gn = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if gn > 1e-9:
+            f = (1.0 - wn / _STRAIGHT) * _STRAIGHT / gn
+            wx, wy, wz = wx + f * gx, wy + f * gy, wz + f * gz
+            wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if wn < 1e-9:
+            return dvec
+    a = (dd * dd + l1 * l1 - l2 * l2) / (2.0 * dd)
+    r = math.sqrt(max(l1 * l1 - a * a, 0.0)) / wn
+    return ((a * ex + r * wx) / l1, (a * ey + r * wy) / l1, (a * ez + r * wz) / l1)
+
+
 class StrainLimiter:
     """Multi-chain FABRIK for one body, with per-unit warm starts kept across ticks."""
 
@@ -155,6 +230,7 @@ class StrainLimiter:
         self.points = [u.points for u in units]
         self.parents = [u.parent for u in units]
         self.kinds = [u.kind for u in units]
+        self.clusters = [i for i, u in enumerate(units) if len(u.points) > 1]
         self.root = body.root_particle
         self.n_particles = body.n_particles
         self.has_children = [False] * len(units)
@@ -169,7 +245,10 @@ class StrainLimiter:
         self.cone_sin = [math.sin(math.radians(cone.get(u.limit_group, 180.0))) for u in units]
         self.hinge_max = math.radians(settings.hinge_max)
         self.hinge_twist = math.radians(settings.hinge_twist)
-        self.hinge_slack = math.radians(5.0)
+        self.cos_slack = math.cos(math.radians(5.0))     # "authored straight" within 5 degrees
+        self.cos_twist = math.cos(self.hinge_twist)
+        self.cos_hinge_max = math.cos(self.hinge_max)
+        self.hinges = [i for i, u in enumerate(units) if u.kind == "hinge" and u.parent >= 0]
         # Contacts: (particle, pin strength) for enabled groups with a non-zero pin.
         pins = []
         for group, parts in body.contacts.items():
@@ -179,6 +258,26 @@ class StrainLimiter:
             elif role == "foot" and settings.contact_feet and settings.pin_feet > 0:
                 pins += [(p, settings.pin_feet) for p in parts]
         self.pins = sorted(set(pins))
+        # Two-bone reaches: a segment u whose tail (not a contact itself) is the head of exactly
+        # one unit v, a segment whose tail is a contact (upper arm and forearm to a held wrist, thigh and shin to a
+        # planted ankle). reach[u] = (v, contact particle).
+        pinned = {j for j, _pin in self.pins}
+        self.reach = [None] * len(units)
+        for i, u in enumerate(units):
+            if len(u.points) != 1 or u.points[0] in pinned:
+                continue
+            below = [k for k, w in enumerate(units) if w.head == u.points[0]]
+            if len(below) == 1 and len(units[below[0]].points) == 1 and units[below[0]].points[0] in pinned:
+                self.reach[i] = (below[0], units[below[0]].points[0])
+        # The passes' view of each unit: (unit, head, or in the backward pass -1 for a unit that
+        # proposes no head position, points, the tail of a segment or -1 for a cluster, ...).
+        # A contact's desired position is its target whatever its children propose, so a unit
+        # whose head is a contact (a hand, a toe) proposes nothing.
+        self.backward = [(i, u.head if u.parent >= 0 and u.head not in pinned else -1, u.points,
+                          u.points[0] if len(u.points) == 1 else -1)
+                         for i, u in reversed(list(enumerate(units)))]
+        self.forward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1, u.parent,
+                         self.reach[i], self.has_children[i], u.kind == "cone") for i, u in enumerate(units)]
         self.tether = settings.tether_radius if settings.contact_pelvis else None
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
@@ -198,56 +297,84 @@ class StrainLimiter:
         hinge units only. hold: keep the contacts and the pelvis where x has them (no pull
         toward the goals), to restore lengths of an already solved pose.
         """
-        heads, points, parents, kinds = self.heads, self.points, self.parents, self.kinds
+        heads, points, parents = self.heads, self.points, self.parents
+        cone_cos, cone_sin = self.cone_cos, self.cone_sin
         U, P = self.n_units, self.n_particles
-        targets = {}
+        targets = [None] * P
+        pinned = []
         for j, pin in self.pins:
             xj, gj = x[j], goal[j]
             pin = 0.0 if hold else pin
             targets[j] = (xj[0] + pin * (gj[0] - xj[0]), xj[1] + pin * (gj[1] - xj[1]),
                           xj[2] + pin * (gj[2] - xj[2]))
+            pinned.append(j)
         xr, gr, pp = x[self.root], goal[self.root], 0.0 if hold else self.pin_pelvis
-        base = [xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2])]
+        base = (xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2]))
         if self.tether is not None:
             dx, dy, dz = base[0] - gr[0], base[1] - gr[1], base[2] - gr[2]
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
             if n > self.tether:
                 s = self.tether / n
-                base = [gr[0] + dx * s, gr[1] + dy * s, gr[2] + dz * s]
+                base = (gr[0] + dx * s, gr[1] + dy * s, gr[2] + dz * s)
+
+        # The goal shape of every cluster at this tick: its points' offsets from its head (the
+        # forward fit), and the same offsets less their mean over the head and the points (the
+        # backward fit, which moves the head too).
+        offsets, centred = [None] * U, [None] * U
+        for u in self.clusters:
+            gh = goal[heads[u]]
+            offs = [(goal[c][0] - gh[0], goal[c][1] - gh[1], goal[c][2] - gh[2]) for c in points[u]]
+            n = len(offs) + 1.0
+            mx = sum(o[0] for o in offs) / n
+            my = sum(o[1] for o in offs) / n
+            mz = sum(o[2] for o in offs) / n
+            offsets[u] = offs
+            centred[u] = ([(o[0] - mx, o[1] - my, o[2] - mz) for o in offs], (-mx, -my, -mz))
+
+        # The authored bend side of every hinge at this tick (see _limit).
+        side = [None] * U
+        for u in self.hinges:
+            hx, hy, hz = hinge_axis[u]
+            gx, gy, gz = goal_dir[parents[u]]
+            bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
+            bn = math.sqrt(bx * bx + by * by + bz * bz)
+            if bn >= 1e-9:
+                side[u] = (bx / bn, by / bn, bz / bn)
 
         pos = [tuple(p) for p in x]
         rots = [_IDENT] * U
         warm = self.warm
+        warm_start = warm[:]
         err = 0.0
         iteration = 0
         limits = self.limits
         for iteration in range(1, self.iterations + 1):
             # Contacts come first: when the limits still leave a contact out of reach after a
-            # third of the iterations, the rest run without them.
+            # third of the iterations, the rest run without them, from the start again (the
+            # limited passes may have bent a limb where the simulation did not, and would
+            # hand that bend side on).
             if limits and iteration > max(1, self.iterations // 3) and err > self.tolerance:
                 limits = False
-            # Backward: tips to root.
-            desired = [None] * P
+                pos = [tuple(p) for p in x]
+                warm[:] = warm_start
+            # Backward: tips to root. desired[c] starts as the contact target, if any.
+            desired = targets[:]
             csum = [None] * P
             ccount = [0] * P
-            for u in range(U - 1, -1, -1):
-                pts = points[u]
+            for u, h, pts, tail in self.backward:
                 for c in pts:
-                    t = targets.get(c)
-                    if t is None:
+                    if desired[c] is None:
                         n = ccount[c]
                         if n:
                             s = csum[c]
-                            t = (s[0] / n, s[1] / n, s[2] / n)
+                            desired[c] = (s[0] / n, s[1] / n, s[2] / n) if n > 1 else s
                         else:
-                            t = pos[c]
-                    desired[c] = t
-                if parents[u] < 0:
+                            desired[c] = pos[c]
+                if h < 0:
                     continue
-                h = heads[u]
                 ph = pos[h]
-                if len(pts) == 1:
-                    d = desired[pts[0]]
+                if tail >= 0:
+                    d = desired[tail]
                     dx, dy, dz = ph[0] - d[0], ph[1] - d[1], ph[2] - d[2]
                     n = math.sqrt(dx * dx + dy * dy + dz * dz)
                     L = seg_len[u]
@@ -258,7 +385,7 @@ class StrainLimiter:
                         k = L / n
                         cand = (d[0] + k * dx, d[1] + k * dy, d[2] + k * dz)
                 else:
-                    cand = self._fit_cluster_head(u, ph, pts, desired, goal, warm)
+                    cand = self._fit_cluster_head(u, ph, pts, desired, centred[u], warm[u])
                 s = csum[h]
                 if s is None:
                     csum[h] = cand
@@ -267,15 +394,11 @@ class StrainLimiter:
                 ccount[h] += 1
 
             # Forward: root to tips.
-            pos[self.root] = tuple(base)
-            for u in range(U):
-                h = heads[u]
+            pos[self.root] = base
+            for u, h, pts, tail, pu, rch, keep_rot, cone in self.forward:
                 ph = pos[h]
-                pts = points[u]
-                pu = parents[u]
-                if len(pts) == 1:
-                    c = pts[0]
-                    d = desired[c]
+                if tail >= 0:
+                    d = desired[tail]
                     g = goal_dir[u]
                     dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
                     n = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -283,38 +406,48 @@ class StrainLimiter:
                         dvec = mat_vec(rots[pu], g) if pu >= 0 else g
                     else:
                         dvec = (dx / n, dy / n, dz / n)
+                    if rch is not None:
+                        dvec = _two_bone(ph, dvec, targets[rch[1]], seg_len[u], seg_len[rch[0]], goal[tail], goal[h])
                     if limits and pu >= 0:
-                        dvec = self._limit(u, dvec, g, rots[pu], goal_dir, hinge_axis)
+                        if cone:
+                            r0, r1, r2, r3, r4, r5, r6, r7, r8 = rots[pu]
+                            ref = (r0 * g[0] + r1 * g[1] + r2 * g[2], r3 * g[0] + r4 * g[1] + r5 * g[2],
+                                   r6 * g[0] + r7 * g[1] + r8 * g[2])
+                            if dvec[0] * ref[0] + dvec[1] * ref[1] + dvec[2] * ref[2] < cone_cos[u]:
+                                dvec = _cone(dvec, ref, cone_cos[u], cone_sin[u])
+                        else:
+                            dvec = self._limit(u, dvec, g, rots[pu], goal_dir, side)
                     L = seg_len[u]
-                    pos[c] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
-                    if self.has_children[u]:
+                    pos[tail] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
+                    if keep_rot:
                         rots[u] = arc(g, dvec)
                 else:
-                    gh = goal[h]
-                    offs = [(goal[c][0] - gh[0], goal[c][1] - gh[1], goal[c][2] - gh[2]) for c in pts]
-                    a = [0.0] * 9
+                    offs = offsets[u]
+                    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
                     for c, o in zip(pts, offs):
                         d = desired[c]
                         tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-                        a[0] += tx * o[0]; a[1] += tx * o[1]; a[2] += tx * o[2]
-                        a[3] += ty * o[0]; a[4] += ty * o[1]; a[5] += ty * o[2]
-                        a[6] += tz * o[0]; a[7] += tz * o[1]; a[8] += tz * o[2]
-                    r = fit_rotation(a, warm[u])
+                        ox, oy, oz = o
+                        a0 += tx * ox; a1 += tx * oy; a2 += tx * oz
+                        a3 += ty * ox; a4 += ty * oy; a5 += ty * oz
+                        a6 += tz * ox; a7 += tz * oy; a8 += tz * oz
+                    r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u])
                     if limits and pu >= 0:
                         g = goal_dir[u]
                         cur = mat_vec(r, g)
-                        lim = self._limit(u, cur, g, rots[pu], goal_dir, hinge_axis)
+                        lim = self._limit(u, cur, g, rots[pu], goal_dir, side)
                         if lim is not cur:
                             r = mat_mul(arc(cur, lim), r)
                     warm[u] = r
                     rots[u] = r
-                    for c, o in zip(pts, offs):
-                        ro = mat_vec(r, o)
-                        pos[c] = (ph[0] + ro[0], ph[1] + ro[1], ph[2] + ro[2])
+                    r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
+                    for c, (ox, oy, oz) in zip(pts, offs):
+                        pos[c] = (ph[0] + r0 * ox + r1 * oy + r2 * oz, ph[1] + r3 * ox + r4 * oy + r5 * oz,
+                                  ph[2] + r6 * ox + r7 * oy + r8 * oz)
 
             err = 0.0
-            for j, t in targets.items():
-                p = pos[j]
+            for j in pinned:
+                p, t = pos[j], targets[j]
                 e = (p[0] - t[0]) ** 2 + (p[1] - t[1]) ** 2 + (p[2] - t[2]) ** 2
                 if e > err:
                     err = e
@@ -323,77 +456,66 @@ class StrainLimiter:
                 break
         return pos, iteration, err
 
-    def _fit_cluster_head(self, u, ph, pts, desired, goal, warm):
-        """Backward pass of a cluster: fit its goal shape to its current head and desired points."""
-        h = self.heads[u]
-        tg = [ph] + [desired[c] for c in pts]
-        gs = [goal[h]] + [goal[c] for c in pts]
-        n = len(tg)
-        cdx = sum(p[0] for p in tg) / n; cdy = sum(p[1] for p in tg) / n; cdz = sum(p[2] for p in tg) / n
-        cgx = sum(p[0] for p in gs) / n; cgy = sum(p[1] for p in gs) / n; cgz = sum(p[2] for p in gs) / n
-        a = [0.0] * 9
-        for t, g in zip(tg, gs):
-            tx, ty, tz = t[0] - cdx, t[1] - cdy, t[2] - cdz
-            ox, oy, oz = g[0] - cgx, g[1] - cgy, g[2] - cgz
-            a[0] += tx * ox; a[1] += tx * oy; a[2] += tx * oz
-            a[3] += ty * ox; a[4] += ty * oy; a[5] += ty * oz
-            a[6] += tz * ox; a[7] += tz * oy; a[8] += tz * oz
-        r = fit_rotation(a, warm[u])
-        gh = goal[h]
-        ro = mat_vec(r, (gh[0] - cgx, gh[1] - cgy, gh[2] - cgz))
-        return (cdx + ro[0], cdy + ro[1], cdz + ro[2])
+    @staticmethod
+    def _fit_cluster_head(u, ph, pts, desired, centred, warm):
+        """Backward pass of a cluster: fit its goal shape to its current head and desired points
+        and return where the fit puts the head. centred: the goal offsets of the points and of
+        the head from the goal centroid (they sum to zero, so the targets need no centring)."""
+        offs, head_off = centred
+        sx = sy = sz = 0.0
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
+        for c, o in zip(pts, offs):
+            d = desired[c]
+            tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
+            sx += tx; sy += ty; sz += tz
+            ox, oy, oz = o
+            a0 += tx * ox; a1 += tx * oy; a2 += tx * oz
+            a3 += ty * ox; a4 += ty * oy; a5 += ty * oz
+            a6 += tz * ox; a7 += tz * oy; a8 += tz * oz
+        r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm, iterations=1, exact=False)
+        n = len(pts) + 1.0
+        ro = mat_vec(r, head_off)
+        return (ph[0] + sx / n + ro[0], ph[1] + sy / n + ro[1], ph[2] + sz / n + ro[2])
 
-    def _limit(self, u, d, gdir, rp, goal_dir, hinge_axis):
+    def _limit(self, u, d, gdir, rp, goal_dir, side):
         """Project direction d of unit u into its joint limit relative to the parent's rotation rp.
 
         Returns d itself (the same object) when it is already inside the limit.
         """
         ref = mat_vec(rp, gdir)
         if self.kinds[u] == "cone":
-            c = d[0] * ref[0] + d[1] * ref[1] + d[2] * ref[2]
             cc = self.cone_cos[u]
-            if c >= cc:
+            if d[0] * ref[0] + d[1] * ref[1] + d[2] * ref[2] >= cc:
                 return d
-            px, py, pz = d[0] - c * ref[0], d[1] - c * ref[1], d[2] - c * ref[2]
-            n = math.sqrt(px * px + py * py + pz * pz)
-            if n < 1e-12:
-                px, py, pz = (0.0, -ref[2], ref[1]) if abs(ref[0]) < 0.9 else (-ref[2], 0.0, ref[0])
-                n = math.sqrt(px * px + py * py + pz * pz)
-            s = self.cone_sin[u] / n
-            return (cc * ref[0] + s * px, cc * ref[1] + s * py, cc * ref[2] + s * pz)
+            return _cone(d, ref, cc, self.cone_sin[u])
         # Hinge (elbow, knee): the bend angle is at most hinge_max, and the bend plane may turn
         # about the parent bone (the upper arm's or thigh's twist) by at most hinge_twist from
         # the authored plane, so the joint never bends backwards. A limb authored straight has
-        # no bend side, so either side is allowed.
+        # no bend side, so either side is allowed. side[u]: the authored bend side in the goal
+        # pose (perpendicular to the parent, in the authored plane). Inside the limit no angle
+        # is computed: the tests on the cosines are the same tests.
+        bs = side[u]
+        if bs is None:
+            return d
         pd = mat_vec(rp, goal_dir[self.parents[u]])
-        ax = mat_vec(rp, hinge_axis[u])
         c = d[0] * pd[0] + d[1] * pd[1] + d[2] * pd[2]
         px, py, pz = d[0] - c * pd[0], d[1] - c * pd[1], d[2] - c * pd[2]
         sn = math.sqrt(px * px + py * py + pz * pz)
-        theta = math.atan2(sn, c)
         if sn < 1e-9:
             return d
-        nx, ny, nz = px / sn, py / sn, pz / sn
-        # authored bend side: perpendicular to the parent, in the authored plane
-        bx, by, bz = ax[1] * pd[2] - ax[2] * pd[1], ax[2] * pd[0] - ax[0] * pd[2], ax[0] * pd[1] - ax[1] * pd[0]
-        bn = math.sqrt(bx * bx + by * by + bz * bz)
-        if bn < 1e-9:
-            return d
-        bx, by, bz = bx / bn, by / bn, bz / bn
+        bx, by, bz = mat_vec(rp, bs)
         cx, cy, cz = pd[1] * bz - pd[2] * by, pd[2] * bx - pd[0] * bz, pd[0] * by - pd[1] * bx
-        cos_phi = nx * bx + ny * by + nz * bz
-        sin_phi = nx * cx + ny * cy + nz * cz
-        rc = ref[0] * pd[0] + ref[1] * pd[1] + ref[2] * pd[2]
-        straight = math.acos(max(-1.0, min(1.0, rc))) < self.hinge_slack
-        if straight and cos_phi < 0:
+        cos_phi = (px * bx + py * by + pz * bz) / sn
+        sin_phi = (px * cx + py * cy + pz * cz) / sn
+        if cos_phi < 0 and ref[0] * pd[0] + ref[1] * pd[1] + ref[2] * pd[2] > self.cos_slack:
+            # authored straight: bending to the other side is just as allowed
             bx, by, bz, cx, cy, cz = -bx, -by, -bz, -cx, -cy, -cz
             cos_phi, sin_phi = -cos_phi, -sin_phi
-        phi = math.atan2(sin_phi, cos_phi)
-        tw = self.hinge_twist
-        if abs(phi) <= tw and theta <= self.hinge_max:
+        if cos_phi >= self.cos_twist and c >= self.cos_hinge_max:
             return d
-        phi = min(max(phi, -tw), tw)
-        theta = min(theta, self.hinge_max)
+        tw = self.hinge_twist
+        phi = min(max(math.atan2(sin_phi, cos_phi), -tw), tw)
+        theta = min(math.atan2(sn, c), self.hinge_max)
         cp, sp = math.cos(phi), math.sin(phi)
         nx, ny, nz = cp * bx + sp * cx, cp * by + sp * cy, cp * bz + sp * cz
         ct, st = math.cos(theta), math.sin(theta)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from itertools import chain
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -135,10 +136,11 @@ def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-5) ->
     if not len(bad):
         return 0
     limiter = StrainLimiter(body, settings)
-    gdir, glen, hinge = pose.unit_geometry(body, goals[bad], x_axes[bad])
+    gdir, glen, hinge = pose.unit_geometry(body, goals[bad], x_axes[bad], limiter.hinges)
     for i, f in enumerate(bad):
         solved, _it, _err = limiter.solve(positions[f].tolist(), goals[f].tolist(), gdir[i].tolist(),
-                                          glen[i].tolist(), hinge[i].tolist(), hold=True)
+                                          glen[i].tolist(), dict(zip(limiter.hinges, hinge[i].tolist())),
+                                          hold=True)
         positions[f] = solved
     return len(bad)
 
@@ -182,14 +184,16 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     t_bal = time.perf_counter() - t_bal
     goal_world = balanced.world
     goals = pose.joint_points(body, goal_world)
-    bone_of_unit = np.array([u.bone for u in body.units])
-    x_axes = goal_world[:, bone_of_unit][..., :3, 0]
+    limiter = StrainLimiter(body, settings)
+    # The bone X axes of the hinge units (their bend axis where the limb is straight).
+    hinges = limiter.hinges
+    P = body.n_particles
+    x_axes = goal_world[:, [body.units[u].bone for u in hinges]][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
 
     alpha = particle_stiffness(body, settings)
     mass = settings.body_mass
     gravity = (settings.gravity_scale - 1.0) * motion.GRAVITY
-    limiter = StrainLimiter(body, settings)
     positions = np.empty_like(goals)
     stats = {"ticks": 0, "max_contact_error": 0.0, "max_length_error": 0.0, "max_iterations": 0,
              "mean_iterations": 0.0, "balance_iterations": balanced.iterations,
@@ -204,7 +208,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
             """Goals and unit geometry at some ticks: made a block at a time, so memory stays
             flat however long the shot."""
             g = motion.catmull_rom(seg_goals, fps, tk[ticks])
-            return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]))
+            return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]), hinges)
 
         alpha_k = effective_stiffness(alpha, np.linalg.norm(acc, axis=-1), settings)
         if inputs.user_force is not None:
@@ -227,8 +231,8 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
                 gk_list, gdir_list, glen_list, hinge_list = gk.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
             before = step(state, gk[j], alpha_k[k], ext[k], h)
             solved, iters, err = limiter.solve(state.positions.tolist(), gk_list[j], gdir_list[j],
-                                               glen_list[j], hinge_list[j])
-            x_new = np.array(solved)
+                                               glen_list[j], dict(zip(hinges, hinge_list[j])))
+            x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
             state.velocities = (x_new - before) / h
             state.positions = x_new
             dev[k] = x_new - gk[j]
@@ -258,11 +262,15 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     Fo, B = goal_world.shape[:2]
     pose_arm = np.empty((Fo, B, 4, 4))
     loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
+    arm_inv = pose.affine_inverse(arm_out)
+    if not np.isfinite(arm_inv).all():
+        raise InputError(f"the armature matrix of frame {int(np.argwhere(~np.isfinite(arm_inv))[0][0])} "
+                         "cannot be inverted (scaled to zero?)")
     for c in range(0, Fo, _BLOCK):
         # Pose out a block of frames at a time, for flat memory on long shots.
         sl = slice(c, c + _BLOCK)
         world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
-        pose_arm[sl] = np.linalg.solve(arm_out[sl][:, None], world_c)
+        pose_arm[sl] = arm_inv[sl][:, None] @ world_c
         loc[sl], quat[sl], scale[sl] = pose.decompose(pose.local_bases(body, pose_arm[sl]))
     quat = pose.make_continuous(quat, axis=0)
     t2 = time.perf_counter()

@@ -229,3 +229,79 @@ def test_rotation_fit_returns_a_rotation_from_a_drifted_warm_start():
     m = np.array(fit_rotation(a.ravel().tolist(), tuple(drifted.ravel()))).reshape(3, 3)
     assert np.abs(m @ m.T - np.eye(3)).max() < 1e-12 and abs(np.linalg.det(m) - 1) < 1e-12
     assert np.abs(m - best).max() < 1e-5
+
+
+def _bend_side(p, a, b, c):
+    """Unit offset of joint b from the line a-c, (3,)."""
+    ax = (p[c] - p[a]) / np.linalg.norm(p[c] - p[a])
+    off = (p[b] - p[a]) - np.dot(p[b] - p[a], ax) * ax
+    return off / np.linalg.norm(off)
+
+
+def _limbs_to_contacts(body):
+    """(first unit, second unit) of every two-bone limb whose end is a contact."""
+    pinned = {p for group, parts in body.contacts.items() if group != "pelvis" for p in parts}
+    out = []
+    for i, u in enumerate(body.units):
+        below = [k for k, w in enumerate(body.units) if len(u.points) == 1 and w.head == u.points[0]]
+        if len(below) == 1 and u.points[0] not in pinned and len(body.units[below[0]].points) == 1 \
+                and body.units[below[0]].points[0] in pinned:
+            out.append((i, below[0]))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["metarig", "mixamo"])
+def test_one_pass_reaches_every_held_limb_and_keeps_the_simulated_bend_side(kind):
+    """A limb held at its end (arm to a wrist on the wheel, leg to an ankle on a pedal) is placed
+    by a two-bone reach in the root-to-tip pass: one FABRIK iteration already holds the contacts,
+    and the elbow or knee stays on the side the integrated positions put it."""
+    body, g, x, gdir, glen, hinge = _perturbed(kind, 0.01, seed=5)
+    limbs = _limbs_to_contacts(body)
+    assert len(limbs) == 4, "two arms and two legs end at contacts"
+    lim = StrainLimiter(body, Settings(fabrik_iterations=1, joint_limits=False))
+    pos, iters, err = lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
+    pos = np.array(pos)
+    assert iters == 1 and err < 1e-9, f"contacts off by {err:.2e} m after one pass"
+    for u, v in limbs:
+        a, b, c = body.units[u].head, body.units[v].head, body.units[v].points[0]
+        assert np.dot(_bend_side(pos, a, b, c), _bend_side(x, a, b, c)) > 0.9, body.names[body.units[v].bone]
+    # Plain FABRIK (the same passes without the reach) needs more than one iteration here.
+    lim.reach = [None] * lim.n_units
+    lim.forward = [f[:5] + (None,) + f[6:] for f in lim.forward]
+    assert lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[2] > 1e-6
+
+
+def test_a_straightened_limb_bends_to_the_side_of_the_goal_pose():
+    """An arm pulled straight has no bend side of its own; when it has to bend again, it bends
+    the way the goal pose does, not the way rounding happens to point."""
+    body, g, _x, gdir, glen, hinge = _perturbed("metarig", 0.0)
+    (u, v), *_ = _limbs_to_contacts(body)
+    a, b, c = body.units[u].head, body.units[v].head, body.units[v].points[0]
+    x = g.copy()
+    # Straighten the limb in the integrated positions: the middle joint onto the line a-c.
+    ax = (g[c] - g[a]) / np.linalg.norm(g[c] - g[a])
+    noise = np.cross(ax, _bend_side(g, a, b, c))          # a quarter turn from the goal's side
+    x[b] = g[a] + np.dot(g[b] - g[a], ax) * ax + 1e-6 * noise
+    lim = StrainLimiter(body, Settings(joint_limits=False))
+    pos = np.array(lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0])
+    side = _bend_side(pos, a, b, c)
+    assert np.dot(side, _bend_side(g, a, b, c)) > 0.95 and abs(np.dot(side, noise)) < 0.2
+
+
+def test_dropping_the_joint_limits_starts_again_from_the_integrated_positions():
+    """When the limits keep a contact out of reach, the iterations left run without them from the
+    integrated positions, so the answer is the unlimited solve's, not a bend the limited passes
+    invented (on the old way, continuing from them, a reach behind the shoulder threw the elbow
+    up by 16 cm)."""
+    body, g, x, gdir, glen, hinge = _perturbed("metarig", 0.005)
+    goal = g.copy()
+    wrist, tip = body.contacts["hand.L"]
+    shoulder = body.units[_limbs_to_contacts(body)[0][0]].head
+    goal[wrist] = g[shoulder] + [0.0, 0.35, 0.25]          # behind the shoulder, in reach
+    goal[tip] = goal[wrist] + (g[tip] - g[wrist])
+    args = (x.tolist(), goal.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
+    limited = StrainLimiter(body, Settings())
+    pos, iters, err = limited.solve(*args)
+    assert iters > Settings().fabrik_iterations // 3, "the limits must have kept the hand away"
+    free, _it, _err = StrainLimiter(body, Settings(joint_limits=False)).solve(*args)
+    assert err < 1e-4 and np.array_equal(np.array(pos), np.array(free))
