@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .body import base_role
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -175,6 +177,19 @@ def orthonormal(r):
     return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
+def _inside_cone(d, parent_dir, bend, cc):
+    """A sufficient test that direction d is inside its cone (cosine cc) about ref = R g, where
+    R is the shortest arc taking the parent's goal direction to parent_dir and g the unit's goal
+    direction, without making R: R keeps angles, so angle(d, ref) <= angle(d, parent_dir) +
+    angle(goal parent, g) (the triangle inequality on the sphere). bend: cos and sin of the
+    second angle. False means: test exactly."""
+    c1 = d[0] * parent_dir[0] + d[1] * parent_dir[1] + d[2] * parent_dir[2]
+    s1 = 1.0 - c1 * c1
+    s1 = math.sqrt(s1) if s1 > 0.0 else 0.0
+    c2, s2 = bend
+    return c1 * c2 - s1 * s2 >= cc and s1 * c2 + c1 * s2 >= 0.0
+
+
 def _cone(d, ref, cc, sn):
     """Unit direction d moved onto the cone of half-angle acos(cc) (sn its sine) about ref."""
     c = d[0] * ref[0] + d[1] * ref[1] + d[2] * ref[2]
@@ -187,12 +202,13 @@ def _cone(d, ref, cc, sn):
     return (cc * ref[0] + s * px, cc * ref[1] + s * py, cc * ref[2] + s * pz)
 
 
-def _two_bone(ph, dvec, target, l1, l2, joint_goal, head_goal):
+def _two_bone(ph, dvec, target, l1, l2, joint_goal):
     """Direction of the first of two segments from ph so that the second reaches the target.
 
     The joint between them goes on its circle of solutions at the point nearest the FABRIK
     direction dvec, which keeps the bend side the simulation gave. A limb almost straight has
-    lost its bend side, so there the side of the goal pose (joint_goal - head_goal) takes over,
+    lost its bend side, so there the side of the goal pose (joint_goal: the goal joint's offset
+    from the goal head) takes over,
     smoothly, below about 6 degrees. An unreachable target leaves dvec as it is (FABRIK
     iterates as usual).
     """
@@ -205,7 +221,7 @@ def _two_bone(ph, dvec, target, l1, l2, joint_goal, head_goal):
     wx, wy, wz = dvec[0] - k * ex, dvec[1] - k * ey, dvec[2] - k * ez
     wn = math.sqrt(wx * wx + wy * wy + wz * wz)
     if wn < _STRAIGHT:
-        gx, gy, gz = joint_goal[0] - head_goal[0], joint_goal[1] - head_goal[1], joint_goal[2] - head_goal[2]
+        gx, gy, gz = joint_goal
         k = gx * ex + gy * ey + gz * ez
         gx, gy, gz = gx - k * ex, gy - k * ey, gz - k * ez
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
@@ -233,10 +249,6 @@ class StrainLimiter:
         self.clusters = [i for i, u in enumerate(units) if len(u.points) > 1]
         self.root = body.root_particle
         self.n_particles = body.n_particles
-        self.has_children = [False] * len(units)
-        for u in units:
-            if u.parent >= 0:
-                self.has_children[u.parent] = True
         cone = {"spine": settings.cone_spine, "neck": settings.cone_neck,
                 "limb": settings.cone_limb, "extremity": settings.cone_extremity,
                 "segment": SEGMENT_CONE}
@@ -273,11 +285,16 @@ class StrainLimiter:
         # proposes no head position, points, the tail of a segment or -1 for a cluster, ...).
         # A contact's desired position is its target whatever its children propose, so a unit
         # whose head is a contact (a hand, a toe) proposes nothing.
+        self.reach_units = [i for i, r in enumerate(self.reach) if r is not None]
         self.backward = [(i, u.head if u.parent >= 0 and u.head not in pinned else -1, u.points,
                           u.points[0] if len(u.points) == 1 else -1)
                          for i, u in reversed(list(enumerate(units)))]
+        seg_parent = [u.parent >= 0 and len(units[u.parent].points) == 1 for u in units]
         self.forward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1, u.parent,
-                         self.reach[i], self.has_children[i], u.kind == "cone") for i, u in enumerate(units)]
+                         self.reach[i], seg_parent[i], u.kind == "cone") for i, u in enumerate(units)]
+        # Cone units below a segment: the cheap test of _inside_cone needs the angle between the
+        # two goal directions.
+        self.bent = [i for i, u in enumerate(units) if seg_parent[i] and u.kind == "cone"]
         self.tether = settings.tether_radius if settings.contact_pelvis else None
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
@@ -293,22 +310,73 @@ class StrainLimiter:
 
         x, goal: P lists of 3 floats (world, m): integrated and goal positions.
         goal_dir, seg_len: per unit, the goal direction head -> tail (unit) and its length (m).
-        hinge_axis: per unit, the goal-pose hinge axis (unit, perpendicular to goal_dir); used by
-        hinge units only. hold: keep the contacts and the pelvis where x has them (no pull
-        toward the goals), to restore lengths of an already solved pose.
+        hinge_axis: the goal-pose hinge axes (unit, perpendicular to goal_dir), indexed by unit;
+        only the hinge units' entries are read. hold: keep the contacts and the pelvis where x
+        has them (no pull toward the goals), to restore lengths of an already solved pose.
         """
+        hinge = np.array([[hinge_axis[u] for u in self.hinges]], float).reshape(1, len(self.hinges), 3)
+        row = self.prepare(np.array([goal], float), np.array([goal_dir], float),
+                           np.array([seg_len], float), hinge)
+        return self.solve_row(x, row.tolist()[0], hold)
+
+    def prepare(self, goals, goal_dir, seg_len, hinge_axes):
+        """What solve_row reads of the goal pose, for K ticks at once: a (K, N) array (its rows,
+        as lists, are the ticks' inputs; one flat list a tick is much cheaper to make than
+        nested ones).
+
+        goals: (K, P, 3); goal_dir: (K, U, 3); seg_len: (K, U); hinge_axes: (K, H, 3) for the
+        hinge units (self.hinges) in order.
+        """
+        K = len(goals)
+        parts = [goal_dir.reshape(K, -1), seg_len.reshape(K, -1),
+                 goals[:, [j for j, _pin in self.pins]].reshape(K, -1), goals[:, self.root]]
+        # The goal shape of every cluster: its points' offsets from its head (the forward fit),
+        # the same offsets less their mean over the head and the points, and the head's (the
+        # backward fit, which moves the head too).
+        for u in self.clusters:
+            offs = goals[:, list(self.points[u])] - goals[:, self.heads[u]][:, None]
+            mean = offs.sum(axis=1) / (len(self.points[u]) + 1.0)
+            parts += [offs.reshape(K, -1), (offs - mean[:, None]).reshape(K, -1), -mean]
+        # The authored bend side of every hinge (see _limit): hinge axis x parent direction,
+        # unit, or zero where the two are parallel.
+        if self.hinges:
+            h = hinge_axes
+            g = goal_dir[:, [self.parents[u] for u in self.hinges]]
+            b = np.stack([h[..., 1] * g[..., 2] - h[..., 2] * g[..., 1], h[..., 2] * g[..., 0] - h[..., 0] * g[..., 2],
+                          h[..., 0] * g[..., 1] - h[..., 1] * g[..., 0]], -1)
+            n = np.sqrt(b[..., 0] * b[..., 0] + b[..., 1] * b[..., 1] + b[..., 2] * b[..., 2])
+            ok = n >= 1e-9
+            b = np.where(ok[..., None], b / np.where(ok, n, 1.0)[..., None], 0.0)
+            parts.append(b.reshape(K, -1))
+        # The goal pose's joint of every two-bone reach, from the reach's first head.
+        for u in self.reach_units:
+            parts.append(goals[:, self.points[u][0]] - goals[:, self.heads[u]])
+        # Cosine and sine of the goal angle between each unit of self.bent and its parent.
+        if self.bent:
+            a, b = goal_dir[:, [self.parents[u] for u in self.bent]], goal_dir[:, self.bent]
+            c = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
+            parts.append(np.stack([c, np.sqrt(1.0 - c * c)], -1).reshape(K, -1))
+        return np.concatenate(parts, axis=1)
+
+    def solve_row(self, x, row, hold=False):
+        """`solve` for one tick of `prepare`'s output (a flat list of floats)."""
         heads, points, parents = self.heads, self.points, self.parents
         cone_cos, cone_sin = self.cone_cos, self.cone_sin
         U, P = self.n_units, self.n_particles
+        goal_dir = [row[i:i + 3] for i in range(0, 3 * U, 3)]
+        seg_len = row[3 * U:4 * U]
+        o = 4 * U
         targets = [None] * P
         pinned = []
         for j, pin in self.pins:
-            xj, gj = x[j], goal[j]
+            xj = x[j]
+            gx, gy, gz = row[o:o + 3]
+            o += 3
             pin = 0.0 if hold else pin
-            targets[j] = (xj[0] + pin * (gj[0] - xj[0]), xj[1] + pin * (gj[1] - xj[1]),
-                          xj[2] + pin * (gj[2] - xj[2]))
+            targets[j] = (xj[0] + pin * (gx - xj[0]), xj[1] + pin * (gy - xj[1]), xj[2] + pin * (gz - xj[2]))
             pinned.append(j)
-        xr, gr, pp = x[self.root], goal[self.root], 0.0 if hold else self.pin_pelvis
+        xr, gr, pp = x[self.root], row[o:o + 3], 0.0 if hold else self.pin_pelvis
+        o += 3
         base = (xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2]))
         if self.tether is not None:
             dx, dy, dz = base[0] - gr[0], base[1] - gr[1], base[2] - gr[2]
@@ -316,32 +384,29 @@ class StrainLimiter:
             if n > self.tether:
                 s = self.tether / n
                 base = (gr[0] + dx * s, gr[1] + dy * s, gr[2] + dz * s)
-
-        # The goal shape of every cluster at this tick: its points' offsets from its head (the
-        # forward fit), and the same offsets less their mean over the head and the points (the
-        # backward fit, which moves the head too).
         offsets, centred = [None] * U, [None] * U
         for u in self.clusters:
-            gh = goal[heads[u]]
-            offs = [(goal[c][0] - gh[0], goal[c][1] - gh[1], goal[c][2] - gh[2]) for c in points[u]]
-            n = len(offs) + 1.0
-            mx = sum(o[0] for o in offs) / n
-            my = sum(o[1] for o in offs) / n
-            mz = sum(o[2] for o in offs) / n
-            offsets[u] = offs
-            centred[u] = ([(o[0] - mx, o[1] - my, o[2] - mz) for o in offs], (-mx, -my, -mz))
-
-        # The authored bend side of every hinge at this tick (see _limit).
+            n = 3 * len(points[u])
+            offsets[u] = [row[k:k + 3] for k in range(o, o + n, 3)]
+            centred[u] = ([row[k:k + 3] for k in range(o + n, o + 2 * n, 3)], row[o + 2 * n:o + 2 * n + 3])
+            o += 2 * n + 3
         side = [None] * U
         for u in self.hinges:
-            hx, hy, hz = hinge_axis[u]
-            gx, gy, gz = goal_dir[parents[u]]
-            bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
-            bn = math.sqrt(bx * bx + by * by + bz * bz)
-            if bn >= 1e-9:
-                side[u] = (bx / bn, by / bn, bz / bn)
+            b = row[o:o + 3]
+            o += 3
+            if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0:
+                side[u] = b
+        joint_goal = [None] * U
+        for u in self.reach_units:
+            joint_goal[u] = row[o:o + 3]
+            o += 3
+        bend = [None] * U
+        for u in self.bent:
+            bend[u] = (row[o], row[o + 1])
+            o += 2
+        dirs = [None] * U
 
-        pos = [tuple(p) for p in x]
+        pos = list(x)             # its entries are replaced, never changed in place
         rots = [_IDENT] * U
         warm = self.warm
         warm_start = warm[:]
@@ -355,7 +420,7 @@ class StrainLimiter:
             # hand that bend side on).
             if limits and iteration > max(1, self.iterations // 3) and err > self.tolerance:
                 limits = False
-                pos = [tuple(p) for p in x]
+                pos = list(x)
                 warm[:] = warm_start
             # Backward: tips to root. desired[c] starts as the contact target, if any.
             desired = targets[:]
@@ -393,9 +458,11 @@ class StrainLimiter:
                     csum[h] = (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2])
                 ccount[h] += 1
 
-            # Forward: root to tips.
+            # Forward: root to tips. A segment's rotation (the shortest arc from its goal
+            # direction) is made only when a child needs it: a cone child first tries the
+            # cheap sufficient test of _inside_cone.
             pos[self.root] = base
-            for u, h, pts, tail, pu, rch, keep_rot, cone in self.forward:
+            for u, h, pts, tail, pu, rch, seg_parent, cone in self.forward:
                 ph = pos[h]
                 if tail >= 0:
                     d = desired[tail]
@@ -403,24 +470,33 @@ class StrainLimiter:
                     dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
                     n = math.sqrt(dx * dx + dy * dy + dz * dz)
                     if n < 1e-12:
-                        dvec = mat_vec(rots[pu], g) if pu >= 0 else g
+                        if pu >= 0:
+                            rp = rots[pu]
+                            if rp is None:
+                                rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
+                            dvec = mat_vec(rp, g)
+                        else:
+                            dvec = g
                     else:
                         dvec = (dx / n, dy / n, dz / n)
                     if rch is not None:
-                        dvec = _two_bone(ph, dvec, targets[rch[1]], seg_len[u], seg_len[rch[0]], goal[tail], goal[h])
-                    if limits and pu >= 0:
+                        dvec = _two_bone(ph, dvec, targets[rch[1]], seg_len[u], seg_len[rch[0]], joint_goal[u])
+                    if limits and pu >= 0 and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u])):
+                        rp = rots[pu]
+                        if rp is None:
+                            rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
                         if cone:
-                            r0, r1, r2, r3, r4, r5, r6, r7, r8 = rots[pu]
+                            r0, r1, r2, r3, r4, r5, r6, r7, r8 = rp
                             ref = (r0 * g[0] + r1 * g[1] + r2 * g[2], r3 * g[0] + r4 * g[1] + r5 * g[2],
                                    r6 * g[0] + r7 * g[1] + r8 * g[2])
                             if dvec[0] * ref[0] + dvec[1] * ref[1] + dvec[2] * ref[2] < cone_cos[u]:
                                 dvec = _cone(dvec, ref, cone_cos[u], cone_sin[u])
                         else:
-                            dvec = self._limit(u, dvec, g, rots[pu], goal_dir, side)
+                            dvec = self._limit(u, dvec, g, rp, goal_dir, side)
                     L = seg_len[u]
                     pos[tail] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
-                    if keep_rot:
-                        rots[u] = arc(g, dvec)
+                    dirs[u] = dvec
+                    rots[u] = None
                 else:
                     offs = offsets[u]
                     a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
@@ -435,9 +511,13 @@ class StrainLimiter:
                     if limits and pu >= 0:
                         g = goal_dir[u]
                         cur = mat_vec(r, g)
-                        lim = self._limit(u, cur, g, rots[pu], goal_dir, side)
-                        if lim is not cur:
-                            r = mat_mul(arc(cur, lim), r)
+                        if not (seg_parent and cone and _inside_cone(cur, dirs[pu], bend[u], cone_cos[u])):
+                            rp = rots[pu]
+                            if rp is None:
+                                rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
+                            lim = self._limit(u, cur, g, rp, goal_dir, side)
+                            if lim is not cur:
+                                r = mat_mul(arc(cur, lim), r)
                     warm[u] = r
                     rots[u] = r
                     r0, r1, r2, r3, r4, r5, r6, r7, r8 = r

@@ -137,10 +137,9 @@ def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-5) ->
         return 0
     limiter = StrainLimiter(body, settings)
     gdir, glen, hinge = pose.unit_geometry(body, goals[bad], x_axes[bad], limiter.hinges)
+    rows = limiter.prepare(goals[bad], gdir, glen, hinge).tolist()
     for i, f in enumerate(bad):
-        solved, _it, _err = limiter.solve(positions[f].tolist(), goals[f].tolist(), gdir[i].tolist(),
-                                          glen[i].tolist(), dict(zip(limiter.hinges, hinge[i].tolist())),
-                                          hold=True)
+        solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], hold=True)
         positions[f] = solved
     return len(bad)
 
@@ -228,10 +227,9 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
                 b = slice(k, min(k + _BLOCK, K))
                 gk, gdir, glen, hinge = block(b)
                 # The loop reads plain lists (see strain.py).
-                gk_list, gdir_list, glen_list, hinge_list = gk.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
+                rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
             before = step(state, gk[j], alpha_k[k], ext[k], h)
-            solved, iters, err = limiter.solve(state.positions.tolist(), gk_list[j], gdir_list[j],
-                                               glen_list[j], dict(zip(hinges, hinge_list[j])))
+            solved, iters, err = limiter.solve_row(state.positions.tolist(), rows[j])
             x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
             state.velocities = (x_new - before) / h
             state.positions = x_new
