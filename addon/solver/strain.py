@@ -44,6 +44,9 @@ _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 # Below this sine of the angle between a limb's first segment and the line to its contact, the
 # two-bone reach takes the bend side from the goal pose (see _two_bone).
 _STRAIGHT = 0.1
+# Ticks between re-orthonormalisations of the cluster warm starts (each tick composes them with
+# exact rotations, so they drift by rounding only, about 1e-16 a tick).
+_REORTHONORMALISE = 64
 # Levenberg shifts tried in turn by fit_rotation (fractions of |tr M|).
 _SHIFTS = (1e-9, 1e-3, 0.05, 0.5, 2.0)
 # Cone limit (degrees) of the second half of a limb bone split in two: it stays almost in line.
@@ -281,13 +284,18 @@ class StrainLimiter:
             below = [k for k, w in enumerate(units) if w.head == u.points[0]]
             if len(below) == 1 and len(units[below[0]].points) == 1 and units[below[0]].points[0] in pinned:
                 self.reach[i] = (below[0], units[below[0]].points[0])
-        # The passes' view of each unit: (unit, head, or in the backward pass -1 for a unit that
-        # proposes no head position, points, the tail of a segment or -1 for a cluster, ...).
+        # The passes' view of each unit: (unit, head, points, the tail of a segment or -1 for a
+        # cluster, ...).
         # A contact's desired position is its target whatever its children propose, so a unit
         # whose head is a contact (a hand, a toe) proposes nothing.
         self.reach_units = [i for i, r in enumerate(self.reach) if r is not None]
-        self.backward = [(i, u.head if u.parent >= 0 and u.head not in pinned else -1, u.points,
-                          u.points[0] if len(u.points) == 1 else -1)
+        # mode: 0 proposes nothing, 1 the only unit at its head (the proposal is the head's
+        # desired position), 2 one of several (their centroid is).
+        at_head = [0] * body.n_particles
+        for u in units:
+            at_head[u.head] += 1
+        self.backward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1,
+                          0 if u.parent < 0 or u.head in pinned else 1 if at_head[u.head] == 1 else 2)
                          for i, u in reversed(list(enumerate(units)))]
         seg_parent = [u.parent >= 0 and len(units[u.parent].points) == 1 for u in units]
         self.forward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1, u.parent,
@@ -304,6 +312,7 @@ class StrainLimiter:
     def reset(self):
         """Forget the warm starts (at the start and after a cut)."""
         self.warm = [_IDENT] * self.n_units
+        self.age = 0
 
     def solve(self, x, goal, goal_dir, seg_len, hinge_axis, hold=False):
         """Strain-limit positions `x` for one tick; returns (positions, iterations, contact error).
@@ -409,6 +418,13 @@ class StrainLimiter:
         pos = list(x)             # its entries are replaced, never changed in place
         rots = [_IDENT] * U
         warm = self.warm
+        self.age += 1
+        if self.age >= _REORTHONORMALISE:
+            # The warm starts are composed with small rotations tick after tick; rounding would
+            # let them drift away from rotations over a long shot.
+            self.age = 0
+            for u in self.clusters:
+                warm[u] = orthonormal(warm[u])
         warm_start = warm[:]
         err = 0.0
         iteration = 0
@@ -422,24 +438,26 @@ class StrainLimiter:
                 limits = False
                 pos = list(x)
                 warm[:] = warm_start
-            # Backward: tips to root. desired[c] starts as the contact target, if any.
+            # Backward: tips to root. desired[c] starts as the contact target, if any; a point
+            # heading one unit gets that unit's proposal, one heading several their centroid,
+            # a free end stays where it is.
             desired = targets[:]
-            csum = [None] * P
-            ccount = [0] * P
-            for u, h, pts, tail in self.backward:
-                for c in pts:
-                    if desired[c] is None:
-                        n = ccount[c]
-                        if n:
-                            s = csum[c]
-                            desired[c] = (s[0] / n, s[1] / n, s[2] / n) if n > 1 else s
-                        else:
-                            desired[c] = pos[c]
-                if h < 0:
+            csum = {}
+            for u, h, pts, tail, mode in self.backward:
+                if tail >= 0:
+                    d = desired[tail]
+                    if d is None:
+                        s = csum.get(tail)
+                        d = desired[tail] = pos[tail] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
+                else:
+                    for c in pts:
+                        if desired[c] is None:
+                            s = csum.get(c)
+                            desired[c] = pos[c] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
+                if not mode:
                     continue
                 ph = pos[h]
                 if tail >= 0:
-                    d = desired[tail]
                     dx, dy, dz = ph[0] - d[0], ph[1] - d[1], ph[2] - d[2]
                     n = math.sqrt(dx * dx + dy * dy + dz * dz)
                     L = seg_len[u]
@@ -451,12 +469,12 @@ class StrainLimiter:
                         cand = (d[0] + k * dx, d[1] + k * dy, d[2] + k * dz)
                 else:
                     cand = self._fit_cluster_head(u, ph, pts, desired, centred[u], warm[u])
-                s = csum[h]
-                if s is None:
-                    csum[h] = cand
+                if mode == 1:
+                    desired[h] = cand
                 else:
-                    csum[h] = (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2])
-                ccount[h] += 1
+                    s = csum.get(h)
+                    csum[h] = (cand[0], cand[1], cand[2], 1) if s is None else \
+                        (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2], s[3] + 1)
 
             # Forward: root to tips. A segment's rotation (the shortest arc from its goal
             # direction) is made only when a child needs it: a cone child first tries the
@@ -507,7 +525,7 @@ class StrainLimiter:
                         a0 += tx * ox; a1 += tx * oy; a2 += tx * oz
                         a3 += ty * ox; a4 += ty * oy; a5 += ty * oz
                         a6 += tz * ox; a7 += tz * oy; a8 += tz * oz
-                    r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u])
+                    r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u], exact=False)
                     if limits and pu >= 0:
                         g = goal_dir[u]
                         cur = mat_vec(r, g)
