@@ -124,10 +124,9 @@ def main(argv=None) -> int:
                   f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f}", flush=True)
     print()
     for riders in rider_counts:
-        if len(frame_counts) > 1:
-            a, b = frame_counts[0], frame_counts[-1]
+        for a, b in zip(frame_counts[:-1], frame_counts[1:]):
             grow = rows[(riders, b)][0] / rows[(riders, a)][0]
-            print(f"{riders} rider(s): {b} frames cost {grow:.2f}x {a} frames ({b / a:.0f}x the frames)")
+            print(f"{riders} rider(s): {b} frames cost {grow:.2f}x {a} frames ({b / a:g}x the frames)")
     if len(rider_counts) > 1:
         for frames in frame_counts:
             a, b = rider_counts[0], rider_counts[-1]

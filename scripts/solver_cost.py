@@ -4,7 +4,7 @@
 
 The shot is stop-and-go driving with accelerations up to 8 m/s^2 on level ground (the balance IK
 leaves it alone); the balance IK is timed apart on the same frames on slopes. Figures are the median
-over repeats, split into the per-tick loop (integration + strain limiting) and the rest
+over repeats (and the best, for the whole solver: the machines are shared), split into the per-tick loop (integration + strain limiting) and the rest
 (interpolation, pose out, local bases). Also prints the same FABRIK tick written with numpy
 calls, as the measurement behind the plain-float choice.
 """
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ticks = res.stats["ticks"]
     print(f"metarig rider: {body.n_bones} bones, {body.n_particles} particles, {len(body.units)} units; "
           f"{n} frames at {args.fps:g} fps, solver {settings.solver_rate:g} Hz ({ticks} ticks)")
-    print(f"  whole solver          {total:7.3f} ms/frame")
+    print(f"  whole solver          {total:7.3f} ms/frame  (best of {args.repeats}: {min(totals) * 1000 / n:.3f})")
     print(f"  per-tick loop         {loop:7.3f} ms/frame  ({loop * n / ticks * 1000:6.1f} us/tick, "
           f"{res.stats['mean_iterations']:.2f} FABRIK iterations/tick)")
     print(f"  interpolation, pose   {total - loop:7.3f} ms/frame")

@@ -60,6 +60,14 @@ class BalanceModel:
     def __init__(self, body, settings):
         self.body = body
         self.settings = settings
+        # Bones by depth for rotate_subtrees, each level split into (roots, children) x
+        # (simulated, not simulated).
+        self.parent_of = np.asarray(body.parents)
+        self.unit_of_bone = np.asarray(body.unit_of_bone)
+        self.levels = []
+        for level in posemod.depth_levels(body):
+            root, sim = self.parent_of[level] < 0, self.unit_of_bone[level] >= 0
+            self.levels.append((level[root & sim], level[root & ~sim], level[~root & sim], level[~root & ~sim]))
         units = body.units
         U = len(units)
         self.n_units = U
@@ -196,16 +204,12 @@ class BalanceModel:
         m[..., :3, 3] = heads - (rot @ heads[..., None])[..., 0]
         if dtrans is not None:
             m[:, 0, :3, 3] += dtrans
-        unit = body.unit_of_bone
         t = np.empty((F, body.n_bones, 4, 4))
-        eye = np.broadcast_to(np.eye(4), (F, 4, 4))
-        for b in body.order:
-            p = body.parents[b]
-            u = unit[b]
-            if u >= 0:
-                t[:, b] = m[:, u] if p < 0 else t[:, p] @ m[:, u]
-            else:
-                t[:, b] = eye if p < 0 else t[:, p]
+        for root_sim, root_other, sim_child, other_child in self.levels:     # parents first
+            t[:, root_sim] = m[:, self.unit_of_bone[root_sim]]
+            t[:, root_other] = np.eye(4)
+            t[:, sim_child] = t[:, self.parent_of[sim_child]] @ m[:, self.unit_of_bone[sim_child]]
+            t[:, other_child] = t[:, self.parent_of[other_child]]
         return t @ world
 
     # -- the solve ---------------------------------------------------------------------------------

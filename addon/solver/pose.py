@@ -159,7 +159,7 @@ def _bone_inverse(body, m: np.ndarray, what: str) -> np.ndarray:
     return out
 
 
-def _depth_levels(body):
+def depth_levels(body):
     """Bones grouped by depth (roots first), for forward kinematics a level at a time."""
     depth = np.zeros(body.n_bones, dtype=np.int64)
     for b in body.order:
@@ -201,7 +201,7 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     out = np.empty_like(goal_world)
     sim = np.asarray(body.unit_of_bone) >= 0
     root_bone = body.sim_bones[0]
-    for level in _depth_levels(body):        # parents before children
+    for level in depth_levels(body):        # parents before children
         lp = level[has_parent[level]]
         out[:, level[~has_parent[level]]] = goal_world[:, level[~has_parent[level]]]
         out[:, lp] = out[:, parents[lp]] @ local[:, lp]
