@@ -274,15 +274,17 @@ class StrainLimiter:
                 pins += [(p, settings.pin_feet) for p in parts]
         self.pins = sorted(set(pins))
         # Two-bone reaches: a segment u whose tail (not a contact itself) is the head of exactly
-        # one unit v, a segment whose tail is a contact (upper arm and forearm to a held wrist, thigh and shin to a
-        # planted ankle). reach[u] = (v, contact particle).
+        # one unit v, a hinge segment (forearm, shin) whose tail is a contact: upper arm and
+        # forearm to a held wrist, thigh and shin to a planted ankle. reach[u] = (v, contact).
+        # A limb split in halves (deform rigs) has none and converges by FABRIK iterations.
         pinned = {j for j, _pin in self.pins}
         self.reach = [None] * len(units)
         for i, u in enumerate(units):
             if len(u.points) != 1 or u.points[0] in pinned:
                 continue
             below = [k for k, w in enumerate(units) if w.head == u.points[0]]
-            if len(below) == 1 and len(units[below[0]].points) == 1 and units[below[0]].points[0] in pinned:
+            if len(below) == 1 and units[below[0]].kind == "hinge" and len(units[below[0]].points) == 1 \
+                    and units[below[0]].points[0] in pinned:
                 self.reach[i] = (below[0], units[below[0]].points[0])
         # The passes' view of each unit: (unit, head, points, the tail of a segment or -1 for a
         # cluster, ...).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Body
+from .body import Body, base_role
 from .timeline import FrameInputs
 
 FORWARD = np.array([0.0, -1.0, 0.0])
@@ -49,6 +49,27 @@ def metarig_rider() -> Body:
     shoulders and thighs hang off the chest and pelvis disconnected (the closed loops); a face
     bone and finger bones are present but not simulated. Hands on a wheel, feet on pedals.
     """
+    return _build(_mirror(_metarig_bones()))
+
+
+def split_limb_rider() -> Body:
+    """metarig_rider with every upper arm, forearm, thigh and shin split in two halves, as the
+    deform bones of a generated Rigify rig are (the second half continues the role)."""
+    out, split = [], set()
+    for name, parent, head, tail, role, conn in _metarig_bones():
+        if parent in split:
+            parent += ".001"                     # children hang off the second half
+        if base_role(role) in ("upper_arm", "forearm", "thigh", "shin"):
+            mid = tuple((np.add(head, tail) / 2).tolist())
+            out += [(name, parent, head, mid, role, conn), (name + ".001", name, mid, tail, role, True)]
+            split.add(name)
+        else:
+            out.append((name, parent, head, tail, role, conn))
+    return _build(_mirror(out))
+
+
+def _metarig_bones():
+    """The left half and the middle of metarig_rider: (name, parent, head, tail, role, connected)."""
     L = [
         ("spine", None, (0, 0.05, 0.55), (0, 0.04, 0.68), "pelvis", False),
         ("spine.001", "spine", (0, 0.04, 0.68), (0, 0.045, 0.80), "spine", True),
@@ -70,7 +91,7 @@ def metarig_rider() -> Body:
         ("foot.L", "shin.L", (0.12, -0.47, 0.13), (0.12, -0.60, 0.07), "foot.L", True),
         ("toe.L", "foot.L", (0.12, -0.60, 0.07), (0.12, -0.67, 0.07), "toe.L", True),
     ]
-    return _build(_mirror(L))
+    return L
 
 
 def standing_rider() -> Body:

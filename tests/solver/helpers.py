@@ -1,4 +1,4 @@
-"""Shared scenarios for the solver tests: the two test bodies, vehicle motions, measurements."""
+"""Shared scenarios for the solver tests: the test bodies, vehicle motions, measurements."""
 
 import numpy as np
 
@@ -8,6 +8,7 @@ from addon.solver import synthetic as syn
 BODIES = {
     "metarig": (syn.metarig_rider, "spine.006", "spine.003"),
     "mixamo": (syn.mixamo_rider, "mixamorig:Head", "mixamorig:Spine3"),
+    "split": (syn.split_limb_rider, "spine.006", "spine.003"),
 }
 
 

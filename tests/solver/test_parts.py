@@ -10,7 +10,7 @@ from addon.solver import synthetic as syn
 from addon.solver.body import DE_LEVA
 from addon.solver.integrate import effective_stiffness
 from addon.solver.pose import kabsch, make_continuous, matrix_from_quat, quat_from_matrix, shortest_arc
-from addon.solver.strain import StrainLimiter, fit_rotation
+from addon.solver.strain import SEGMENT_CONE, StrainLimiter, fit_rotation
 from addon.solver.pose import joint_points, unit_geometry
 
 from .helpers import body_and_bones
@@ -305,3 +305,23 @@ def test_dropping_the_joint_limits_starts_again_from_the_integrated_positions():
     assert iters > Settings().fabrik_iterations // 3, "the limits must have kept the hand away"
     free, _it, _err = StrainLimiter(body, Settings(joint_limits=False)).solve(*args)
     assert err < 1e-4 and np.array_equal(np.array(pos), np.array(free))
+
+
+def test_split_limb_halves_stay_in_line_and_hold_their_contacts():
+    """Deform rigs split each limb bone in two. The two-bone reach is for an upper bone and its
+    hinge, so it must not bend a forearm between its halves: they stay within the split-segment
+    cone, and FABRIK iterations still bring the hands and feet to their contacts."""
+    body, g, x, gdir, glen, hinge = _perturbed("split", 0.005, seed=5)
+    lim = StrainLimiter(body, Settings())
+    assert not any(lim.reach), "no two-bone reach across the halves of a split bone"
+    pos, iters, err = lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
+    pos = np.array(pos)
+    assert err < Settings().fabrik_tolerance
+    assert iters <= Settings().fabrik_iterations // 3, "reached with the limits on"
+    for u in body.units:
+        if u.limit_group == "segment":
+            first = body.units[u.parent]
+            a = pos[first.points[0]] - pos[first.head]
+            b = pos[u.points[0]] - pos[u.head]
+            bend = math.degrees(math.acos(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b)))
+            assert bend <= SEGMENT_CONE + 1e-6, f"{body.names[u.bone]} bent {bend:.1f} degrees off its first half"
