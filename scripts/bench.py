@@ -6,7 +6,8 @@ Scenes: the Rigify-metarig driver (159 pose bones, 23 simulated) in a car doing 
 (accelerations up to 8 m/s^2), and the same car with four riders. For each, over each frame
 count: Ridealong's bake split into sampling, balance IK, particles and strain limiting (the
 per-tick loop), pose out and keys; the time of bpy.ops.nla.bake (visual keying, all pose bones
-of the same armatures, same frames); the ratio; the solver's ms per frame and rider. Then how
+of the same armatures, same frames); the ratio; the solver's ms per frame and rider (balance IK,
+particles and strain limiting; and with pose out added). Then how
 the cost grows with frames and riders, and the extra memory of a --memory frames bake (the peak
 of memory allocated during it, by tracemalloc, in a separate untimed run).
 """
@@ -107,7 +108,7 @@ def main(argv=None) -> int:
     import bpy
     print(f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}; times in seconds")
     head = (f"{'riders':>6} {'frames':>6} | {'sampling':>8} {'balance':>7} {'particles':>9} {'pose out':>8} "
-            f"{'keys':>6} {'total':>7} | {'nla.bake':>8} {'ratio':>5} | {'solver ms/f/rider':>17}")
+            f"{'keys':>6} {'total':>7} | {'nla.bake':>8} {'ratio':>5} | {'solver ms/f/rider':>17} {'+ pose out':>10}")
     print(head)
     print("-" * len(head))
     rows = {}
@@ -117,11 +118,13 @@ def main(argv=None) -> int:
             parts, _ = ridealong(car, arms, frames)
             car, arms = build(frames, riders)
             nla = nla_bake(arms, frames)
-            solver = (parts["balance"] + parts["particles"] + parts["pose out"]) * 1000 / frames / riders
+            per = 1000 / frames / riders
+            solver = (parts["balance"] + parts["particles"]) * per
             rows[(riders, frames)] = (parts["total"], nla, solver)
             print(f"{riders:>6} {frames:>6} | {parts['sampling']:8.3f} {parts['balance']:7.3f} "
                   f"{parts['particles']:9.3f} {parts['pose out']:8.3f} {parts['keys']:6.3f} {parts['total']:7.3f} | "
-                  f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f}", flush=True)
+                  f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f} {solver + parts['pose out'] * per:10.3f}",
+                  flush=True)
     print()
     for riders in rider_counts:
         for a, b in zip(frame_counts[:-1], frame_counts[1:]):
