@@ -17,7 +17,8 @@ One iteration:
   a contact (upper arm and forearm to a held wrist, thigh and shin to a planted ankle) is
   placed so that it reaches the contact exactly: the elbow or knee goes on its circle of
   solutions at the point nearest where FABRIK would put it (the simulation's bend side; the
-  goal pose's side when the limb is almost straight). Plain FABRIK converges on such a limb
+  goal pose's side when the limb is almost straight); the halves of a limb bone split in two
+  (deform rigs) are laid in line. Plain FABRIK converges on such a limb
   only linearly; with the reach, one iteration holds hands and feet in ordinary driving.
 Iterate until every contact is within tolerance or the iteration cap. Contacts win over joint
 limits: if the limits keep a contact out of reach for a third of the iterations, the rest run
@@ -242,7 +243,8 @@ def _two_bone(ph, dvec, target, l1, l2, joint_goal):
 class StrainLimiter:
     """Multi-chain FABRIK for one body, with per-unit warm starts kept across ticks."""
 
-    def __init__(self, body, settings):
+    def __init__(self, body, settings, reach=True):
+        """reach=False: plain FABRIK without the two-bone reach (for comparison)."""
         units = body.units
         self.n_units = len(units)
         self.heads = [u.head for u in units]
@@ -273,19 +275,44 @@ class StrainLimiter:
             elif role == "foot" and settings.contact_feet and settings.pin_feet > 0:
                 pins += [(p, settings.pin_feet) for p in parts]
         self.pins = sorted(set(pins))
-        # Two-bone reaches: a segment u whose tail (not a contact itself) is the head of exactly
-        # one unit v, a hinge segment (forearm, shin) whose tail is a contact: upper arm and
-        # forearm to a held wrist, thigh and shin to a planted ankle. reach[u] = (v, contact).
-        # A limb split in halves (deform rigs) has none and converges by FABRIK iterations.
+        # Two-bone reaches: an upper limb bone (upper arm, thigh) whose tail, not a contact itself,
+        # heads exactly one unit, its hinge (forearm, shin), whose tail is a contact: upper arm
+        # and forearm to a held wrist, thigh and shin to a planted ankle. Either bone may be split
+        # in halves (deform rigs: the second half continues the role, a "segment" unit); the
+        # halves are then laid in line. reach[u] = (upper units, lower units, joint, contact),
+        # kept at the first upper unit u.
         pinned = {j for j, _pin in self.pins}
+        heading = {}
+        for k, w in enumerate(units):
+            heading.setdefault(w.head, []).append(k)
+
+        def only_child(k):
+            """The one unit hanging from unit k's tail, or None."""
+            below = heading.get(units[k].points[0], []) if len(units[k].points) == 1 else []
+            return below[0] if len(below) == 1 and units[k].points[0] not in pinned else None
+
         self.reach = [None] * len(units)
-        for i, u in enumerate(units):
-            if len(u.points) != 1 or u.points[0] in pinned:
+        for v, w in enumerate(units):
+            if w.kind != "hinge" or w.parent < 0 or len(units[w.parent].points) != 1 \
+                    or only_child(w.parent) != v:
                 continue
-            below = [k for k, w in enumerate(units) if w.head == u.points[0]]
-            if len(below) == 1 and units[below[0]].kind == "hinge" and len(units[below[0]].points) == 1 \
-                    and units[below[0]].points[0] in pinned:
-                self.reach[i] = (below[0], units[below[0]].points[0])
+            upper = [w.parent]
+            while units[upper[0]].limit_group == "segment" and only_child(units[upper[0]].parent) == upper[0]:
+                upper.insert(0, units[upper[0]].parent)
+            lower = [v]
+            while len(units[lower[-1]].points) == 1 and units[lower[-1]].points[0] not in pinned:
+                nxt = only_child(lower[-1])
+                if nxt is None or units[nxt].limit_group != "segment" or len(units[nxt].points) != 1:
+                    break
+                lower.append(nxt)
+            contact = units[lower[-1]].points[0]
+            if reach and contact in pinned and len(units[lower[-1]].points) == 1:
+                self.reach[upper[0]] = (tuple(upper), tuple(lower), w.head, contact)
+        self.split_reach = any(len(r[0]) > 1 or len(r[1]) > 1 for r in self.reach if r is not None)
+        # Where a unit of a split limb aims in the root-to-tip pass instead of its desired tail
+        # (the joint for the upper halves, the contact for the lower), set per pass; never set
+        # without split limbs.
+        self.no_aims = [None] * len(units)
         # The passes' view of each unit: (unit, head, points, the tail of a segment or -1 for a
         # cluster, ...).
         # A contact's desired position is its target whatever its children propose, so a unit
@@ -361,7 +388,7 @@ class StrainLimiter:
             parts.append(b.reshape(K, -1))
         # The goal pose's joint of every two-bone reach, from the reach's first head.
         for u in self.reach_units:
-            parts.append(goals[:, self.points[u][0]] - goals[:, self.heads[u]])
+            parts.append(goals[:, self.reach[u][2]] - goals[:, self.heads[u]])
         # Cosine and sine of the goal angle between each unit of self.bent and its parent.
         if self.bent:
             a, b = goal_dir[:, [self.parents[u] for u in self.bent]], goal_dir[:, self.bent]
@@ -482,10 +509,11 @@ class StrainLimiter:
             # direction) is made only when a child needs it: a cone child first tries the
             # cheap sufficient test of _inside_cone.
             pos[self.root] = base
+            aim = [None] * U if self.split_reach else self.no_aims
             for u, h, pts, tail, pu, rch, seg_parent, cone in self.forward:
                 ph = pos[h]
                 if tail >= 0:
-                    d = desired[tail]
+                    d = desired[tail] if aim[u] is None else aim[u]
                     g = goal_dir[u]
                     dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
                     n = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -500,7 +528,26 @@ class StrainLimiter:
                     else:
                         dvec = (dx / n, dy / n, dz / n)
                     if rch is not None:
-                        dvec = _two_bone(ph, dvec, targets[rch[1]], seg_len[u], seg_len[rch[0]], joint_goal[u])
+                        upper, lower, joint, contact = rch
+                        t = targets[contact]
+                        if len(upper) == 1 and len(lower) == 1:
+                            dvec = _two_bone(ph, dvec, t, seg_len[u], seg_len[lower[0]], joint_goal[u])
+                        else:
+                            # A split limb: reach for the joint with the halves in line.
+                            d = desired[joint]
+                            dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
+                            n = math.sqrt(dx * dx + dy * dy + dz * dz)
+                            if n >= 1e-12:
+                                pole = (dx / n, dy / n, dz / n)
+                                l1 = sum(seg_len[k] for k in upper)
+                                reached = _two_bone(ph, pole, t, l1, sum(seg_len[k] for k in lower), joint_goal[u])
+                                if reached is not pole:
+                                    dvec = reached
+                                    e = (ph[0] + l1 * dvec[0], ph[1] + l1 * dvec[1], ph[2] + l1 * dvec[2])
+                                    for k in upper[1:]:
+                                        aim[k] = e
+                                    for k in lower[:-1]:
+                                        aim[k] = t
                     if limits and pu >= 0 and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u])):
                         rp = rots[pu]
                         if rp is None:

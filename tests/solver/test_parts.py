@@ -238,45 +238,49 @@ def _bend_side(p, a, b, c):
     return off / np.linalg.norm(off)
 
 
-def _limbs_to_contacts(body):
-    """(first unit, second unit) of every two-bone limb whose end is a contact."""
-    pinned = {p for group, parts in body.contacts.items() if group != "pelvis" for p in parts}
+def _limbs(body):
+    """(shoulder or hip, elbow or knee, wrist or ankle) particles of the four limbs, from the
+    roles (a limb bone split in halves counts once)."""
     out = []
-    for i, u in enumerate(body.units):
-        below = [k for k, w in enumerate(body.units) if len(u.points) == 1 and w.head == u.points[0]]
-        if len(below) == 1 and u.points[0] not in pinned and len(body.units[below[0]].points) == 1 \
-                and body.units[below[0]].points[0] in pinned:
-            out.append((i, below[0]))
+    for side in ("L", "R"):
+        for upper, lower in (("upper_arm", "forearm"), ("thigh", "shin")):
+            up = [u for u in body.units if body.roles[u.bone] == f"{upper}.{side}"]
+            lo = [u for u in body.units if body.roles[u.bone] == f"{lower}.{side}"]
+            out.append((up[0].head, lo[0].head, lo[-1].points[0]))
     return out
 
 
-@pytest.mark.parametrize("kind", ["metarig", "mixamo"])
+@pytest.mark.parametrize("kind", ["metarig", "mixamo", "split"])
 def test_one_pass_reaches_every_held_limb_and_keeps_the_simulated_bend_side(kind):
     """A limb held at its end (arm to a wrist on the wheel, leg to an ankle on a pedal) is placed
     by a two-bone reach in the root-to-tip pass: one FABRIK iteration already holds the contacts,
-    and the elbow or knee stays on the side the integrated positions put it."""
+    the elbow or knee stays on the side the integrated positions put it, and the halves of a
+    split limb bone stay in line."""
     body, g, x, gdir, glen, hinge = _perturbed(kind, 0.01, seed=5)
-    limbs = _limbs_to_contacts(body)
-    assert len(limbs) == 4, "two arms and two legs end at contacts"
     lim = StrainLimiter(body, Settings(fabrik_iterations=1, joint_limits=False))
+    assert sum(r is not None for r in lim.reach) == 4, "two arms and two legs end at contacts"
     pos, iters, err = lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
     pos = np.array(pos)
     assert iters == 1 and err < 1e-9, f"contacts off by {err:.2e} m after one pass"
-    for u, v in limbs:
-        a, b, c = body.units[u].head, body.units[v].head, body.units[v].points[0]
-        assert np.dot(_bend_side(pos, a, b, c), _bend_side(x, a, b, c)) > 0.9, body.names[body.units[v].bone]
+    for a, b, c in _limbs(body):
+        assert np.dot(_bend_side(pos, a, b, c), _bend_side(x, a, b, c)) > 0.9
+    for u in body.units:
+        if u.limit_group == "segment":
+            first = body.units[u.parent]
+            d0 = pos[first.points[0]] - pos[first.head]
+            d1 = pos[u.points[0]] - pos[u.head]
+            assert np.dot(d0, d1) / np.linalg.norm(d0) / np.linalg.norm(d1) > 1 - 1e-12, body.names[u.bone]
     # Plain FABRIK (the same passes without the reach) needs more than one iteration here.
-    lim.reach = [None] * lim.n_units
-    lim.forward = [f[:5] + (None,) + f[6:] for f in lim.forward]
-    assert lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[2] > 1e-6
+    plain = StrainLimiter(body, Settings(fabrik_iterations=1, joint_limits=False), reach=False)
+    assert not any(plain.reach)
+    assert plain.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[2] > 1e-6
 
 
 def test_a_straightened_limb_bends_to_the_side_of_the_goal_pose():
     """An arm pulled straight has no bend side of its own; when it has to bend again, it bends
     the way the goal pose does, not the way rounding happens to point."""
     body, g, _x, gdir, glen, hinge = _perturbed("metarig", 0.0)
-    (u, v), *_ = _limbs_to_contacts(body)
-    a, b, c = body.units[u].head, body.units[v].head, body.units[v].points[0]
+    a, b, c = _limbs(body)[0]
     x = g.copy()
     # Straighten the limb in the integrated positions: the middle joint onto the line a-c.
     ax = (g[c] - g[a]) / np.linalg.norm(g[c] - g[a])
@@ -296,7 +300,7 @@ def test_dropping_the_joint_limits_starts_again_from_the_integrated_positions():
     body, g, x, gdir, glen, hinge = _perturbed("metarig", 0.005)
     goal = g.copy()
     wrist, tip = body.contacts["hand.L"]
-    shoulder = body.units[_limbs_to_contacts(body)[0][0]].head
+    shoulder = _limbs(body)[0][0]
     goal[wrist] = g[shoulder] + [0.0, 0.35, 0.25]          # behind the shoulder, in reach
     goal[tip] = goal[wrist] + (g[tip] - g[wrist])
     args = (x.tolist(), goal.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
@@ -308,12 +312,11 @@ def test_dropping_the_joint_limits_starts_again_from_the_integrated_positions():
 
 
 def test_split_limb_halves_stay_in_line_and_hold_their_contacts():
-    """Deform rigs split each limb bone in two. The two-bone reach is for an upper bone and its
-    hinge, so it must not bend a forearm between its halves: they stay within the split-segment
-    cone, and FABRIK iterations still bring the hands and feet to their contacts."""
+    """Deform rigs split each limb bone in two. With the joint limits on, the reach lays the
+    halves in line (within the split-segment cone) and holds the hands and feet, and does not
+    bend a forearm between its halves."""
     body, g, x, gdir, glen, hinge = _perturbed("split", 0.005, seed=5)
     lim = StrainLimiter(body, Settings())
-    assert not any(lim.reach), "no two-bone reach across the halves of a split bone"
     pos, iters, err = lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
     pos = np.array(pos)
     assert err < Settings().fabrik_tolerance
@@ -323,5 +326,5 @@ def test_split_limb_halves_stay_in_line_and_hold_their_contacts():
             first = body.units[u.parent]
             a = pos[first.points[0]] - pos[first.head]
             b = pos[u.points[0]] - pos[u.head]
-            bend = math.degrees(math.acos(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b)))
+            bend = math.degrees(math.acos(min(1.0, np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b))))
             assert bend <= SEGMENT_CONE + 1e-6, f"{body.names[u.bone]} bent {bend:.1f} degrees off its first half"
