@@ -34,13 +34,20 @@ _MAX_STEP = 0.2     # rad per joint and iteration
 
 
 def rotation_vectors_to_matrices(w: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotations exp([w]) of rotation vectors (..., 3), radians."""
-    ang = np.linalg.norm(w, axis=-1)
+    """(..., 3, 3) rotations exp([w]) of rotation vectors (..., 3), radians: the matrix of the
+    unit quaternion (cos(a/2), sin(a/2) w/a), written out."""
+    ang = np.sqrt(np.sum(w * w, axis=-1))
     half = 0.5 * ang
     # sin(half)/ang, with its limit 1/2 at zero
     k = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
-    q = np.concatenate([np.cos(half)[..., None], w * k[..., None]], axis=-1)
-    return posemod.matrix_from_quat(q)
+    qw = np.cos(half)
+    x, y, z = w[..., 0] * k, w[..., 1] * k, w[..., 2] * k
+    out = np.empty(w.shape[:-1] + (3, 3))
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, qw * x, qw * y, qw * z
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    return out
 
 
 @dataclass(frozen=True)
@@ -60,14 +67,9 @@ class BalanceModel:
     def __init__(self, body, settings):
         self.body = body
         self.settings = settings
-        # Bones by depth for rotate_subtrees, each level split into (roots, children) x
-        # (simulated, not simulated).
         self.parent_of = np.asarray(body.parents)
         self.unit_of_bone = np.asarray(body.unit_of_bone)
-        self.levels = []
-        for level in posemod.depth_levels(body):
-            root, sim = self.parent_of[level] < 0, self.unit_of_bone[level] >= 0
-            self.levels.append((level[root & sim], level[root & ~sim], level[~root & sim], level[~root & ~sim]))
+        self._plans = {}
         units = body.units
         U = len(units)
         self.n_units = U
@@ -185,32 +187,65 @@ class BalanceModel:
         rel = rel * self.movers[contacts][:, units][None, :, :, None]
         return _contact_blocks(rel)
 
-    def rotate_subtrees(self, world, dtheta, dtrans=None) -> np.ndarray:
+    def rotate_subtrees(self, world, dtheta, dtrans=None, moving=None) -> np.ndarray:
         """Apply increments: each simulated bone's subtree turns by exp(dtheta_j) about its head.
 
         world: (F, B, 4, 4). dtheta: (F, U, 3) rotation vectors, world axes. dtrans: (F, 3)
-        translation of the root simulated bone, or None. Unsimulated bones keep their local
-        transforms. To first order a point p moves by sum_j dtheta_j x (p - r_j) (+ dtrans).
+        translation of the root simulated bone, or None. moving: the units whose increments
+        may be non-zero (the others' are taken as zero and cost nothing), or None for all.
+        Unsimulated bones keep their local transforms. To first order a point p moves by
+        sum_j dtheta_j x (p - r_j) (+ dtrans).
         """
         # Each simulated bone b moves rigidly by T_b = T_parent M_b, where M_b turns about b's
         # head (and, for the root, translates); a bone's new matrix is T_b W_b. No inverses.
-        body = self.body
+        # Bones with no moving unit at or above them keep their matrices (T = I).
+        mv = np.arange(self.n_units) if moving is None else np.asarray(moving, dtype=np.int64)
+        if dtrans is not None and 0 not in mv:
+            mv = np.concatenate([[0], mv])
+        levels, still = self._subtree_plan(tuple(mv.tolist()))
         F = len(world)
-        sim = body.sim_bones
-        rot = rotation_vectors_to_matrices(dtheta)                  # (F, U, 3, 3)
+        sim = self.body.sim_bones[mv]
+        rot = rotation_vectors_to_matrices(dtheta[:, mv])               # (F, M, 3, 3)
         heads = world[:, sim][..., :3, 3]
-        m = np.broadcast_to(np.eye(4), (F, len(sim), 4, 4)).copy()
+        m = np.broadcast_to(np.eye(4), (F, len(mv), 4, 4)).copy()
         m[..., :3, :3] = rot
         m[..., :3, 3] = heads - (rot @ heads[..., None])[..., 0]
         if dtrans is not None:
-            m[:, 0, :3, 3] += dtrans
-        t = np.empty((F, body.n_bones, 4, 4))
-        for root_sim, root_other, sim_child, other_child in self.levels:     # parents first
-            t[:, root_sim] = m[:, self.unit_of_bone[root_sim]]
-            t[:, root_other] = np.eye(4)
-            t[:, sim_child] = t[:, self.parent_of[sim_child]] @ m[:, self.unit_of_bone[sim_child]]
-            t[:, other_child] = t[:, self.parent_of[other_child]]
+            m[:, int(np.flatnonzero(mv == 0)[0]), :3, 3] += dtrans
+        t = np.empty((F, self.body.n_bones, 4, 4))
+        t[:, still] = np.eye(4)
+        for top, (below, below_parent, below_slot), (follow, follow_parent) in levels:   # parents first
+            t[:, top[0]] = m[:, top[1]]
+            t[:, below] = t[:, below_parent] @ m[:, below_slot]
+            t[:, follow] = t[:, follow_parent]
         return t @ world
+
+    def _subtree_plan(self, moving: tuple):
+        """For rotate_subtrees, per depth level: moving bones under no moved bone (bones, their
+        slots in `moving`), moving bones under a moved one (bones, parents, slots), and other
+        bones under a moved one (bones, parents); and the bones that do not move."""
+        plan = self._plans.get(moving)
+        if plan is not None:
+            return plan
+        slot = np.full(self.n_units, -1)
+        slot[list(moving)] = np.arange(len(moving))
+        unit = self.unit_of_bone
+        moves = np.zeros(self.body.n_bones, dtype=bool)
+        moves[unit >= 0] = slot[unit[unit >= 0]] >= 0
+        affected = np.zeros(self.body.n_bones, dtype=bool)
+        levels = []
+        for level in posemod.depth_levels(self.body):
+            p = self.parent_of[level]
+            under = np.where(p >= 0, affected[np.maximum(p, 0)], False)
+            top = level[moves[level] & ~under]
+            below = level[moves[level] & under]
+            follow = level[~moves[level] & under]
+            levels.append(((top, slot[unit[top]]), (below, self.parent_of[below], slot[unit[below]]),
+                           (follow, self.parent_of[follow])))
+            affected[level] = moves[level] | under
+        plan = (levels, np.flatnonzero(~affected))
+        self._plans[moving] = plan
+        return plan
 
     # -- the solve ---------------------------------------------------------------------------------
 
@@ -264,9 +299,9 @@ class BalanceModel:
         lam2 = s.balance_damping ** 2
         it = 0
         for it in range(1, s.balance_iterations + 1):
-            allpts = posemod.joint_points(self.body, cur)
-            pts = allpts[:, self.contacts[cons]]
             heads, tails = self.bone_ends(cur)
+            allpts = self._points(heads, tails)
+            pts = allpts[:, self.contacts[cons]]
             e1 = (tg - pts).reshape(nf, -1)
             e2 = rf - _mv(pl, self._com(heads, tails))
             if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-6:     # a micron
@@ -291,7 +326,7 @@ class BalanceModel:
                 dth = new - theta
             theta = new
             full[:, act] = dth
-            cur = self.rotate_subtrees(cur, full, step[:, 3 * A:] if n_free else None)
+            cur = self.rotate_subtrees(cur, full, step[:, 3 * A:] if n_free else None, act)
         tg = targets[idx]
 
         # Never hand on a broken pose: frames that lost a contact or went non-finite keep the
@@ -311,9 +346,22 @@ class BalanceModel:
 
     def _hinge_axes(self, world, pts) -> np.ndarray:
         """(F, U, 3) hinge axes of the current pose (zeros where a unit is no hinge)."""
-        xa = world[:, [u.bone for u in self.body.units]][..., :3, 0]
-        xa = xa / np.linalg.norm(xa, axis=-1, keepdims=True)
-        return posemod.unit_geometry(self.body, pts, xa)[2] * self.hinge[None, :, None]
+        out = np.zeros(pts.shape[:1] + (self.n_units, 3))
+        hinges = np.flatnonzero(self.hinge)
+        if len(hinges):
+            xa = world[:, [self.body.units[u].bone for u in hinges]][..., :3, 0]
+            xa = xa / np.linalg.norm(xa, axis=-1, keepdims=True)
+            out[:, hinges] = posemod.unit_geometry(self.body, pts, xa, hinges)[2]
+        return out
+
+    def _points(self, heads, tails):
+        """(F, P, 3) particle positions from the simulated bones' heads and tails (as
+        pose.joint_points gives them from the bone matrices)."""
+        body = self.body
+        out = np.empty((heads.shape[0], body.n_particles, 3))
+        out[:, body.tail_particle[body.sim_bones]] = tails
+        out[:, body.head_particle[body.sim_bones]] = heads
+        return out
 
     def _reference(self, points, com, vehicle, plane):
         """(F, 2) reference point in plane coordinates, and (F,) frames with no usable support."""
@@ -403,6 +451,13 @@ def _pinv(j, lam2):
     return jt @ np.linalg.inv(j @ jt + lam2 * np.eye(j.shape[1]))
 
 
+def _dls(j, e, lam2):
+    """Damped least-squares step j^T (j j^T + lam2 I)^-1 e, batched: (F, m, n), (F, m) -> (F, n),
+    by a linear solve (cheaper than forming the pseudo-inverse for one right-hand side)."""
+    jt = np.swapaxes(j, -1, -2)
+    return _mv(jt, np.linalg.solve(j @ jt + lam2 * np.eye(j.shape[1]), e[..., None])[..., 0])
+
+
 def _mv(a, v):
     """Batched matrix-vector product: (F, m, n) x (F, n) -> (F, m)."""
     return (a @ v[..., None])[..., 0]
@@ -419,8 +474,11 @@ def _prioritised_step(j1, e1, j2, e2, z, lam2):
     """
     eps = 1e-12
     if j1.shape[1]:
-        d1 = _mv(_pinv(j1, lam2), e1)
-        q1 = _pinv(j1, eps)
+        j1t = np.swapaxes(j1, -1, -2)
+        mm = j1 @ j1t
+        eye = np.eye(j1.shape[1])
+        d1 = _mv(j1t, np.linalg.solve(mm + lam2 * eye, e1[..., None])[..., 0])
+        q1 = j1t @ np.linalg.inv(mm + eps * eye)
 
         def null1(v):
             return v - _mv(q1, _mv(j1, v))
@@ -432,7 +490,7 @@ def _prioritised_step(j1, e1, j2, e2, z, lam2):
 
         def null1(v):
             return v
-    d2 = null1(_mv(_pinv(j2n, lam2), e2 - _mv(j2, d1)))
+    d2 = null1(_dls(j2n, e2 - _mv(j2, d1), lam2))
     zp = null1(z)
     zp = null1(zp - _mv(_pinv(j2n, eps), _mv(j2n, zp)))
     return d1 + d2 + zp
