@@ -5,8 +5,9 @@
 The shot is stop-and-go driving with accelerations up to 8 m/s^2 on level ground (the balance IK
 leaves it alone); the balance IK is timed apart on the same frames on slopes. Figures are the median
 over repeats (and the best, for the whole solver: the machines are shared), split into the per-tick loop (integration + strain limiting) and the rest
-(interpolation, pose out, local bases). Also prints the same FABRIK tick written with numpy
-calls, as the measurement behind the plain-float choice.
+(interpolation, pose out, local bases). Also prints two FABRIK passes written with numpy calls
+against plain floats, for one rider and for many riders at once (numpy over the rider axis),
+as the measurement behind the plain-float choice.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import numpy as np  # noqa: E402
 
 from addon.solver import Settings, simulate  # noqa: E402
 from addon.solver import synthetic as syn  # noqa: E402
-from addon.solver.strain import StrainLimiter  # noqa: E402
 from addon.solver.pose import joint_points, unit_geometry  # noqa: E402
 
 
@@ -83,13 +83,20 @@ def main(argv=None) -> int:
     xa = body.rest[None][:, [u.bone for u in body.units]][..., :3, 0]
     gdir, glen, hinge = unit_geometry(body, g, xa)
     x = g[0] + np.random.default_rng(0).normal(scale=0.01, size=g[0].shape)
-    lim = StrainLimiter(body, settings.replace(fabrik_iterations=1))
-    full = _time(lambda: lim.solve(x.tolist(), g[0].tolist(), gdir[0].tolist(), glen[0].tolist(), hinge[0].tolist()))
     plain = _time(lambda: _plain_pass(body, x.tolist(), glen[0].tolist()))
     vec = _time(lambda: _numpy_pass(body, x, glen[0]))
-    print(f"  one FABRIK iteration of the solver (clusters, limits, contacts): {full:6.1f} us")
-    print(f"  the same two passes over segments only: plain floats {plain:6.1f} us, "
+    print(f"  two FABRIK passes over the segments of one rider: plain floats {plain:6.1f} us, "
           f"numpy per vector op {vec:6.1f} us")
+    # Several riders at once: numpy over the rider axis against plain floats rider by rider.
+    print("  the same passes for R riders at once, us per rider: R, plain floats, numpy over riders")
+    for riders in (1, 4, 16, 64, 256):
+        xs = np.repeat(x[None], riders, axis=0)
+        lens = np.repeat(glen[0][None], riders, axis=0)
+        lists = [(r.tolist(), ln.tolist()) for r, ln in zip(xs, lens)]
+        reps = max(10, 300 // riders)
+        p = _time(lambda: [_plain_pass(body, a, b) for a, b in lists], reps) / riders
+        v = _time(lambda: _numpy_pass_riders(body, xs, lens), reps) / riders
+        print(f"    {riders:4d} {p:8.1f} {v:8.1f}")
     return 0
 
 
@@ -116,6 +123,21 @@ def _plain_pass(body, pos, glen):
         dx, dy, dz = c[0] - h[0], c[1] - h[1], c[2] - h[2]
         k = glen[i] / (dx * dx + dy * dy + dz * dz) ** 0.5
         pos[u.points[0]] = (h[0] + k * dx, h[1] + k * dy, h[2] + k * dz)
+    return pos
+
+
+def _numpy_pass_riders(body, x, glen):
+    """_numpy_pass for R riders at once: x (R, P, 3), glen (R, U)."""
+    pos = x.copy()
+    for i in range(len(body.units) - 1, -1, -1):
+        u = body.units[i]
+        c = u.points[0]
+        d = pos[:, u.head] - pos[:, c]
+        pos[:, u.head] = pos[:, c] + glen[:, i, None] * d / np.linalg.norm(d, axis=-1, keepdims=True)
+    for i, u in enumerate(body.units):
+        c = u.points[0]
+        d = pos[:, c] - pos[:, u.head]
+        pos[:, c] = pos[:, u.head] + glen[:, i, None] * d / np.linalg.norm(d, axis=-1, keepdims=True)
     return pos
 
 
