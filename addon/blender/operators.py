@@ -5,7 +5,7 @@ import time
 
 import bpy
 from bl_operators.presets import AddPresetBase
-from bpy.props import EnumProperty, StringProperty
+from bpy.props import EnumProperty
 
 from ..solver.errors import RidealongError
 from ..solver.settings import PRESET_DOCS, PRESETS, preset

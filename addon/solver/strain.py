@@ -398,7 +398,7 @@ class StrainLimiter:
 
     def solve_row(self, x, row, hold=False):
         """`solve` for one tick of `prepare`'s output (a flat list of floats)."""
-        heads, points, parents = self.heads, self.points, self.parents
+        points = self.points
         cone_cos, cone_sin = self.cone_cos, self.cone_sin
         U, P = self.n_units, self.n_particles
         goal_dir = [row[i:i + 3] for i in range(0, 3 * U, 3)]

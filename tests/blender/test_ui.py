@@ -4,7 +4,6 @@ import bpy
 import pytest
 
 import addon
-from addon.blender import bake as bk
 from addon.blender import demo_scene, keys
 from addon.solver.settings import PRESETS, Settings, preset
 
