@@ -1,6 +1,6 @@
 """Benchmark the bake against Blender's own Bake Action, every row measured in the same run.
 
-    .venv/bin/python scripts/bench.py [--frames 250,1000,4000] [--riders 1,4] [--memory 10000]
+    .venv/bin/python scripts/bench.py [--frames 250,1000,4000] [--riders 1,4] [--memory 10000] [--repeats 2]
 
 Scenes: the Rigify-metarig driver (159 pose bones, 23 simulated) in a car doing stop-and-go
 (accelerations up to 8 m/s^2), and the same car with four riders. For each, over each frame
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import os
 import sys
 import time
@@ -101,6 +102,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", default="250,1000,4000")
     ap.add_argument("--riders", default="1,4")
     ap.add_argument("--memory", type=int, default=10000, help="frames of the memory check (0: skip)")
+    ap.add_argument("--repeats", type=int, default=2, help="runs of each measurement; the best is shown")
     args = ap.parse_args(argv)
     frame_counts = [int(x) for x in args.frames.split(",")]
     rider_counts = [int(x) for x in args.riders.split(",")]
@@ -113,10 +115,17 @@ def main(argv=None) -> int:
     rows = {}
     for riders in rider_counts:
         for frames in frame_counts:
-            car, arms = build(frames, riders)
-            parts, _ = ridealong(car, arms, frames)
-            car, arms = build(frames, riders)
-            nla = nla_bake(arms, frames)
+            # The best of --repeats runs of each (a fresh scene every time): the machines are
+            # shared, and one slow run would otherwise stand for the code.
+            runs = []
+            for _ in range(args.repeats):
+                car, arms = build(frames, riders)
+                runs.append(ridealong(car, arms, frames)[0])
+            parts = min(runs, key=lambda p: p["total"])
+            nla = math.inf
+            for _ in range(args.repeats):
+                car, arms = build(frames, riders)
+                nla = min(nla, nla_bake(arms, frames))
             per = 1000 / frames / riders
             solver = (parts["balance"] + parts["particles"]) * per
             rows[(riders, frames)] = (parts["total"], nla, solver)
