@@ -127,7 +127,8 @@ def _plain_pass(body, pos, glen):
 
 
 def _numpy_pass_riders(body, x, glen):
-    """_numpy_pass for R riders at once: x (R, P, 3), glen (R, U)."""
+    """A backward and forward FABRIK pass over the segment units of R riders at once, one numpy
+    call per vector operation: x (R, P, 3), glen (R, U)."""
     pos = x.copy()
     for i in range(len(body.units) - 1, -1, -1):
         u = body.units[i]
@@ -142,18 +143,8 @@ def _numpy_pass_riders(body, x, glen):
 
 
 def _numpy_pass(body, x, glen):
-    """A backward and forward FABRIK pass over the segment units with numpy vector ops."""
-    pos = x.copy()
-    for i in range(len(body.units) - 1, -1, -1):
-        u = body.units[i]
-        c = u.points[0]
-        d = pos[u.head] - pos[c]
-        pos[u.head] = pos[c] + glen[i] * d / np.linalg.norm(d)
-    for i, u in enumerate(body.units):
-        c = u.points[0]
-        d = pos[c] - pos[u.head]
-        pos[c] = pos[u.head] + glen[i] * d / np.linalg.norm(d)
-    return pos
+    """A backward and forward FABRIK pass over the segment units of one rider, numpy vector ops."""
+    return _numpy_pass_riders(body, x[None], glen[None])[0]
 
 
 if __name__ == "__main__":

@@ -121,7 +121,7 @@ def decompose(m: np.ndarray):
 def affine_inverse(m: np.ndarray) -> np.ndarray:
     """(..., 4, 4) inverses of affine matrices (last row 0 0 0 1), by the 3x3 adjugate: one
     batch of elementwise operations instead of a LAPACK call per matrix. A singular matrix
-    gives non-finite entries (see _bone_inverse)."""
+    gives non-finite entries, quietly (callers check: _bone_inverse, timeline._validate)."""
     a = m[..., :3, :3]
     c00 = a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1]
     c01 = a[..., 0, 2] * a[..., 2, 1] - a[..., 0, 1] * a[..., 2, 2]
@@ -133,15 +133,14 @@ def affine_inverse(m: np.ndarray) -> np.ndarray:
     c21 = a[..., 0, 1] * a[..., 2, 0] - a[..., 0, 0] * a[..., 2, 1]
     c22 = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
     det = a[..., 0, 0] * c00 + a[..., 0, 1] * c10 + a[..., 0, 2] * c20
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_det = 1.0 / det
     out = np.zeros(m.shape)
     r = out[..., :3, :3]
-    for (i, j), c in zip(((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)),
-                         (c00, c01, c02, c10, c11, c12, c20, c21, c22)):
-        r[..., i, j] = c * inv_det
-    t = m[..., :3, 3]
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", r, t)
+    with np.errstate(divide="ignore", invalid="ignore"):      # singular: inf and nan, see above
+        inv_det = 1.0 / det
+        for (i, j), c in zip(((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)),
+                             (c00, c01, c02, c10, c11, c12, c20, c21, c22)):
+            r[..., i, j] = c * inv_det
+        out[..., :3, 3] = -np.einsum("...ij,...j->...i", r, m[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out
 

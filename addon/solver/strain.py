@@ -313,18 +313,14 @@ class StrainLimiter:
         # (the joint for the upper halves, the contact for the lower), set per pass; never set
         # without split limbs.
         self.no_aims = [None] * len(units)
-        # The passes' view of each unit: (unit, head, points, the tail of a segment or -1 for a
-        # cluster, ...).
-        # A contact's desired position is its target whatever its children propose, so a unit
-        # whose head is a contact (a hand, a toe) proposes nothing.
         self.reach_units = [i for i, r in enumerate(self.reach) if r is not None]
-        # mode: 0 proposes nothing, 1 the only unit at its head (the proposal is the head's
-        # desired position), 2 one of several (their centroid is).
-        at_head = [0] * body.n_particles
-        for u in units:
-            at_head[u.head] += 1
+        # The passes' view of each unit: (unit, head, points, the tail of a segment or -1 for a
+        # cluster, ...). Backward, mode: 0 proposes nothing (the root; a unit whose head is a
+        # contact, whose desired position is its target whatever its children propose), 1 the
+        # only unit at its head (the proposal is the head's desired position), 2 one of several
+        # (their centroid is).
         self.backward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1,
-                          0 if u.parent < 0 or u.head in pinned else 1 if at_head[u.head] == 1 else 2)
+                          0 if u.parent < 0 or u.head in pinned else 1 if len(heading[u.head]) == 1 else 2)
                          for i, u in reversed(list(enumerate(units)))]
         seg_parent = [u.parent >= 0 and len(units[u.parent].points) == 1 for u in units]
         self.forward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1, u.parent,

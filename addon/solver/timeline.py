@@ -101,6 +101,13 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
     if len(bad):
         f, b = bad[0]
         raise InputError(f"the authored pose of bone {body.names[b]!r} is not finite at frame {f}")
+    bad = np.argwhere(~np.isfinite(pose.affine_inverse(pose_m)).all(axis=(2, 3)))
+    if len(bad):
+        f, b = bad[0]
+        raise InputError(f"the authored pose of bone {body.names[b]!r} is scaled to zero at frame {f}")
+    bad = np.flatnonzero(~np.isfinite(pose.affine_inverse(np.asarray(inputs.armature, float))).all(axis=(1, 2)))
+    if len(bad):
+        raise InputError(f"the armature object is scaled to zero at frame {bad[0]}")
     if inputs.user_force is not None:
         uf = np.asarray(inputs.user_force)
         if uf.shape != (F, 3) or not np.isfinite(uf).all():
@@ -261,9 +268,6 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     pose_arm = np.empty((Fo, B, 4, 4))
     loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
     arm_inv = pose.affine_inverse(arm_out)
-    if not np.isfinite(arm_inv).all():
-        raise InputError(f"the armature matrix of frame {int(np.argwhere(~np.isfinite(arm_inv))[0][0])} "
-                         "cannot be inverted (scaled to zero?)")
     for c in range(0, Fo, _BLOCK):
         # Pose out a block of frames at a time, for flat memory on long shots.
         sl = slice(c, c + _BLOCK)

@@ -89,6 +89,19 @@ def test_nan_in_the_authored_pose_names_bone_and_frame():
         simulate(body, Settings(), inputs, 24)
 
 
+def test_a_bone_or_armature_scaled_to_zero_is_named_before_any_work():
+    body = syn.metarig_rider()
+    veh = syn.braking_vehicle(24, duration=1.0)
+    inputs = syn.static_inputs(body, veh)
+    inputs.pose[5, body.bone_index("shin.R"), :3, :3] = 0.0
+    with pytest.raises(InputError, match=r"'shin.R'.*scaled to zero at frame 5"):
+        simulate(body, Settings(), inputs, 24)
+    inputs = syn.static_inputs(body, veh)
+    inputs.armature[9, :3, :3] = 0.0
+    with pytest.raises(InputError, match="armature.*scaled to zero at frame 9"):
+        simulate(body, Settings(), inputs, 24)
+
+
 def test_bad_frame_inputs():
     body = syn.metarig_rider()
     veh = syn.braking_vehicle(24, duration=1.0)
