@@ -238,6 +238,18 @@ def _bend_side(p, a, b, c):
     return off / np.linalg.norm(off)
 
 
+def _half_cosines(body, pos):
+    """Cosine of the angle between the two halves of every split limb bone, by second half."""
+    out = {}
+    for u in body.units:
+        if u.limit_group == "segment":
+            first = body.units[u.parent]
+            a = pos[first.points[0]] - pos[first.head]
+            b = pos[u.points[0]] - pos[u.head]
+            out[body.names[u.bone]] = float(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b))
+    return out
+
+
 def _limbs(body):
     """(shoulder or hip, elbow or knee, wrist or ankle) particles of the four limbs, from the
     roles (a limb bone split in halves counts once)."""
@@ -264,12 +276,8 @@ def test_one_pass_reaches_every_held_limb_and_keeps_the_simulated_bend_side(kind
     assert iters == 1 and err < 1e-9, f"contacts off by {err:.2e} m after one pass"
     for a, b, c in _limbs(body):
         assert np.dot(_bend_side(pos, a, b, c), _bend_side(x, a, b, c)) > 0.9
-    for u in body.units:
-        if u.limit_group == "segment":
-            first = body.units[u.parent]
-            d0 = pos[first.points[0]] - pos[first.head]
-            d1 = pos[u.points[0]] - pos[u.head]
-            assert np.dot(d0, d1) / np.linalg.norm(d0) / np.linalg.norm(d1) > 1 - 1e-12, body.names[u.bone]
+    for name, cos in _half_cosines(body, pos).items():
+        assert cos > 1 - 1e-12, name
     # Plain FABRIK (the same passes without the reach) needs more than one iteration here.
     plain = StrainLimiter(body, Settings(fabrik_iterations=1, joint_limits=False), reach=False)
     assert not any(plain.reach)
@@ -321,10 +329,6 @@ def test_split_limb_halves_stay_in_line_and_hold_their_contacts():
     pos = np.array(pos)
     assert err < Settings().fabrik_tolerance
     assert iters <= Settings().fabrik_iterations // 3, "reached with the limits on"
-    for u in body.units:
-        if u.limit_group == "segment":
-            first = body.units[u.parent]
-            a = pos[first.points[0]] - pos[first.head]
-            b = pos[u.points[0]] - pos[u.head]
-            bend = math.degrees(math.acos(min(1.0, np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b))))
-            assert bend <= SEGMENT_CONE + 1e-6, f"{body.names[u.bone]} bent {bend:.1f} degrees off its first half"
+    for name, cos in _half_cosines(body, pos).items():
+        bend = math.degrees(math.acos(min(1.0, cos)))
+        assert bend <= SEGMENT_CONE + 1e-6, f"{name} bent {bend:.1f} degrees off its first half"
