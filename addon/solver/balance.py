@@ -301,12 +301,12 @@ class BalanceModel:
         for it in range(1, s.balance_iterations + 1):
             heads, tails = self.bone_ends(cur)
             allpts = self._points(heads, tails)
-            pts = allpts[:, self.contacts[cons]]
-            e1 = (tg - pts).reshape(nf, -1)
+            cpts = allpts[:, self.contacts]
+            e1 = (tg - cpts[:, cons]).reshape(nf, -1)
             e2 = rf - _mv(pl, self._com(heads, tails))
             if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-6:     # a micron
                 break
-            j1 = self._contact_jacobian(heads, pts, cons, act)
+            j1 = self._contact_jacobian(heads, cpts, cons, act)
             j2 = pl @ self._com_jacobian(heads, tails, act)
             if n_free:
                 j1 = np.concatenate([j1, np.broadcast_to(np.tile(np.eye(3), (len(cons), 1)), (nf, 3 * len(cons), 3))], -1)

@@ -8,6 +8,7 @@ simulated: they keep their authored local transforms and ride on their parent.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -113,6 +114,31 @@ class Body:
     @property
     def n_particles(self) -> int:
         return len(self.rest_points)
+
+    @cached_property
+    def size(self) -> float:
+        """The body stretched out, metres: the longest path between two joints through the
+        skeleton (toe to head, or fingertip to fingertip), whatever the pose. It bounds how far
+        a joint may get from its goal."""
+        nbr: dict[int, list] = {}
+        for u in self.units:
+            for c in u.points:
+                d = float(np.linalg.norm(self.rest_points[c] - self.rest_points[u.head]))
+                nbr.setdefault(u.head, []).append((c, d))
+                nbr.setdefault(c, []).append((u.head, d))
+
+        def farthest(start):
+            dist, stack = {start: 0.0}, [start]
+            while stack:
+                a = stack.pop()
+                for b, d in nbr.get(a, ()):
+                    if b not in dist:
+                        dist[b] = dist[a] + d
+                        stack.append(b)
+            far = max(dist, key=dist.get)
+            return far, dist[far]
+
+        return farthest(farthest(self.root_particle)[0])[1]
 
     def bone_index(self, name: str) -> int:
         try:

@@ -55,3 +55,46 @@ def step(state: State, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarr
     state.velocities = v_new
     state.positions = x + h * v_new
     return x
+
+
+# How far a joint may get from its goal, as shares of the body's stretched size (Body.size,
+# about 2.5 m for an adult): the pelvis a fifth (50 cm), every other joint a half (1.25 m) after
+# the step, and 60 % (1.5 m, less than the body's height) after strain limiting. Ordinary
+# driving and a 50 km/h crash stay inside (the head folds about 1.1 m at most); a user force of
+# 1e5 N, a stiffness of 0 with no pelvis contact, or a vehicle that jumps would otherwise fling
+# the body out of the vehicle.
+ROOT_REACH = 0.2
+JOINT_REACH = 0.5
+# No joint ends a tick farther than this share of Body.size from its goal (see `held_back`).
+MAX_REACH = 0.6
+
+
+def reach_radii(body) -> np.ndarray:
+    """(P,) metres: how far each particle may be from its goal after the step."""
+    r = np.full(body.n_particles, JOINT_REACH * body.size)
+    r[body.root_particle] = ROOT_REACH * body.size
+    return r
+
+
+def bound(state: State, goals: np.ndarray, radii: np.ndarray) -> None:
+    """Pull particles farther than `radii` (P,) from their goals (P, 3) back onto that sphere,
+    in place. The velocity is made consistent by the caller's fix-up after strain limiting."""
+    d = state.positions - goals
+    n2 = np.einsum("ij,ij->i", d, d)
+    over = n2 > radii * radii
+    if over.any():
+        k = radii[over] / np.sqrt(n2[over])
+        state.positions = state.positions.copy()
+        state.positions[over] = goals[over] + d[over] * k[:, None]
+
+
+def held_back(points: np.ndarray, goals: np.ndarray, root: int, limit: float) -> np.ndarray:
+    """The last guard on bounded motion: strain-limited points (P, 3) with a joint farther than
+    `limit` (m) from its goal become the goal pose moved by the root's deviation, which keeps
+    every bone length and brings every joint within ROOT_REACH of its goal. Only absurd input
+    (a user force of tonnes, no stiffness and no contacts) gets here; the points are returned
+    unchanged otherwise."""
+    d = points - goals
+    if np.einsum("ij,ij->i", d, d).max() <= limit * limit:
+        return points
+    return goals + d[root]

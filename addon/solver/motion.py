@@ -13,21 +13,40 @@ def rotation_part(m: np.ndarray) -> np.ndarray:
     return r / np.linalg.norm(r, axis=-2, keepdims=True)
 
 
-def segment_starts(vehicle: np.ndarray, cut_distance: float, cut_angle_deg: float) -> list[int]:
+def segment_starts(vehicle: np.ndarray, cut_distance: float, cut_angle_deg: float,
+                   fps: float | None = None, cut_acceleration: float | None = None) -> list[int]:
     """Frame indices where a new continuous segment starts: 0, then every cut.
 
     vehicle: (F, 4, 4) world matrices. A cut is a frame where the vehicle moved farther than
-    cut_distance (m) or turned more than cut_angle_deg since the previous frame.
+    cut_distance (m) or turned more than cut_angle_deg since the previous frame, or (given fps
+    and cut_acceleration, m/s^2) where its speed changed in one frame by more than
+    cut_acceleration / fps: a jump shorter than cut_distance that no vehicle could make (4.9 m
+    in one frame at 120 fps is 590 m/s). The speed a jump is measured against is the last one
+    that was not a jump, so the frame after a teleport, back at the old speed, is no cut.
     """
     if len(vehicle) < 2:
         return [0]
-    step = np.linalg.norm(np.diff(vehicle[:, :3, 3], axis=0), axis=-1)
+    delta = np.diff(vehicle[:, :3, 3], axis=0)
+    step = np.linalg.norm(delta, axis=-1)
     r = rotation_part(vehicle)
     rel = np.swapaxes(r[:-1], -1, -2) @ r[1:]
     cos = np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     angle = np.degrees(np.arccos(cos))
-    cuts = np.flatnonzero((step > cut_distance) | (angle > cut_angle_deg)) + 1
-    return [0] + [int(c) for c in cuts]
+    cut = (step > cut_distance) | (angle > cut_angle_deg)
+    limit = None if fps is None or cut_acceleration is None else cut_acceleration / fps / fps
+    if limit is not None and len(delta) > 1 and \
+            (np.linalg.norm(np.diff(delta, axis=0), axis=-1) > limit).any():
+        # The step a jump is measured against depends on the jumps before it: frame by frame.
+        prev = delta[0]
+        for i in range(1, len(delta)):
+            d = delta[i]
+            if cut[i]:
+                continue
+            if np.linalg.norm(d - prev) > limit:
+                cut[i] = True
+            else:
+                prev = d
+    return [0] + [int(c) + 1 for c in np.flatnonzero(cut)]
 
 
 def catmull_rom(values: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:

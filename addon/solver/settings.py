@@ -46,6 +46,7 @@ class Settings:
     preroll_frames: int = _f(0, "frames", 0, 100000, "Frames simulated before the first baked frame", group="solver")
     cut_distance: float = _f(5.0, "m", 1e-3, 1e6, "A vehicle jump longer than this in one frame is a cut: the body resets", group="solver")
     cut_angle: float = _f(45.0, "deg", 0.1, 180.0, "A vehicle turn larger than this in one frame is a cut: the body resets", group="solver")
+    cut_acceleration: float = _f(1000.0, "m/s^2", 10.0, 1e7, "A vehicle whose speed changes in one frame by more than this acceleration would allow (about 100 g by default) has jumped: a cut, however short the jump", group="solver")
 
     # Contacts and strain limiting (talk section 1.2).
     contact_hands: bool = _f(True, "bool", doc="Hold the hands where the authored pose has them on the vehicle", group="contacts")

@@ -40,6 +40,7 @@ import math
 import numpy as np
 
 from .body import base_role
+from .integrate import ROOT_REACH
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 # Below this sine of the angle between a limb's first segment and the line to its contact, the
@@ -275,6 +276,8 @@ class StrainLimiter:
             elif role == "foot" and settings.contact_feet and settings.pin_feet > 0:
                 pins += [(p, settings.pin_feet) for p in parts]
         self.pins = sorted(set(pins))
+        # The contacts held exactly (pin strength 1): what the bake reports as held or let go.
+        self.held = sorted({p for p, pin in self.pins if pin >= 1.0})
         # Two-bone reaches: an upper limb bone (upper arm, thigh) whose tail, not a contact itself,
         # heads exactly one unit, its hinge (forearm, shin), whose tail is a contact: upper arm
         # and forearm to a held wrist, thigh and shin to a planted ankle. Either bone may be split
@@ -314,6 +317,8 @@ class StrainLimiter:
         # without split limbs.
         self.no_aims = [None] * len(units)
         self.reach_units = [i for i, r in enumerate(self.reach) if r is not None]
+        # Reaches over split limbs: they also read the goal's lower chord (joint to contact).
+        self.split_units = [i for i in self.reach_units if len(self.reach[i][0]) > 1 or len(self.reach[i][1]) > 1]
         # The passes' view of each unit: (unit, head, points, the tail of a segment or -1 for a
         # cluster, ...). Backward, mode: 0 proposes nothing (the root; a unit whose head is a
         # contact, whose desired position is its target whatever its children propose), 1 the
@@ -329,6 +334,18 @@ class StrainLimiter:
         # two goal directions.
         self.bent = [i for i, u in enumerate(units) if seg_parent[i] and u.kind == "cone"]
         self.tether = settings.tether_radius if settings.contact_pelvis else None
+        # The points of the root unit that lead to a held contact: when the contacts stay out of
+        # reach, the root is moved toward where those chains want it (see solve_row).
+        below = {}
+        for k in range(len(units) - 1, -1, -1):          # children before parents
+            w = units[k]
+            reach_pin = any(c in pinned or below.get(c, False) for c in w.points)
+            below[w.head] = below.get(w.head, False) or reach_pin
+        root_unit = units[0]
+        self.root_pulls = [c for c in root_unit.points if c in pinned or below.get(c, False)]
+        # How far the root may go from its goal: the tether, else the body's reach.
+        self.root_reach = min(self.tether, ROOT_REACH * body.size) if self.tether is not None \
+            else ROOT_REACH * body.size
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
         self.tolerance = settings.fabrik_tolerance
@@ -385,6 +402,8 @@ class StrainLimiter:
         # The goal pose's joint of every two-bone reach, from the reach's first head.
         for u in self.reach_units:
             parts.append(goals[:, self.reach[u][2]] - goals[:, self.heads[u]])
+        for u in self.split_units:
+            parts.append(goals[:, self.reach[u][3]] - goals[:, self.reach[u][2]])
         # Cosine and sine of the goal angle between each unit of self.bent and its parent.
         if self.bent:
             a, b = goal_dir[:, [self.parents[u] for u in self.bent]], goal_dir[:, self.bent]
@@ -434,6 +453,10 @@ class StrainLimiter:
         for u in self.reach_units:
             joint_goal[u] = row[o:o + 3]
             o += 3
+        lower_goal = [None] * U
+        for u in self.split_units:
+            lower_goal[u] = row[o:o + 3]
+            o += 3
         bend = [None] * U
         for u in self.bent:
             bend[u] = (row[o], row[o + 1])
@@ -463,6 +486,11 @@ class StrainLimiter:
                 limits = False
                 pos = list(x)
                 warm[:] = warm_start
+            # Then the root: when the contacts are still out of reach after two thirds of the
+            # iterations, the root moves toward where the chains to the held contacts want it
+            # (a standing rider's legs hold the pelvis; a seated one's within the tether).
+            free_root = iteration > max(2, (2 * self.iterations) // 3) and err > self.tolerance \
+                and self.root_pulls
             # Backward: tips to root. desired[c] starts as the contact target, if any; a point
             # heading one unit gets that unit's proposal, one heading several their centroid,
             # a free end stays where it is.
@@ -504,6 +532,8 @@ class StrainLimiter:
             # Forward: root to tips. A segment's rotation (the shortest arc from its goal
             # direction) is made only when a child needs it: a cone child first tries the
             # cheap sufficient test of _inside_cone.
+            if free_root:
+                base = self._shifted_root(base, gr, pos, desired)
             pos[self.root] = base
             aim = [None] * U if self.split_reach else self.no_aims
             for u, h, pts, tail, pu, rch, seg_parent, cone in self.forward:
@@ -529,21 +559,8 @@ class StrainLimiter:
                         if len(upper) == 1 and len(lower) == 1:
                             dvec = _two_bone(ph, dvec, t, seg_len[u], seg_len[lower[0]], joint_goal[u])
                         else:
-                            # A split limb: reach for the joint with the halves in line.
-                            d = desired[joint]
-                            dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-                            n = math.sqrt(dx * dx + dy * dy + dz * dz)
-                            if n >= 1e-12:
-                                pole = (dx / n, dy / n, dz / n)
-                                l1 = sum(seg_len[k] for k in upper)
-                                reached = _two_bone(ph, pole, t, l1, sum(seg_len[k] for k in lower), joint_goal[u])
-                                if reached is not pole:
-                                    dvec = reached
-                                    e = (ph[0] + l1 * dvec[0], ph[1] + l1 * dvec[1], ph[2] + l1 * dvec[2])
-                                    for k in upper[1:]:
-                                        aim[k] = e
-                                    for k in lower[:-1]:
-                                        aim[k] = t
+                            dvec = self._split_reach(u, ph, desired[joint], t, joint_goal[u], lower_goal[u],
+                                                     goal_dir, seg_len, aim, dvec)
                     if limits and pu >= 0 and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u])):
                         rp = rots[pu]
                         if rp is None:
@@ -580,7 +597,10 @@ class StrainLimiter:
                                 rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
                             lim = self._limit(u, cur, g, rp, goal_dir, side)
                             if lim is not cur:
-                                r = mat_mul(arc(cur, lim), r)
+                                # arc() of a direction nearly opposite its limit loses
+                                # orthogonality at 1e-7; kept warm over many iterations it
+                                # would compound, so the product is made a rotation again.
+                                r = orthonormal(mat_mul(arc(cur, lim), r))
                     warm[u] = r
                     rots[u] = r
                     r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
@@ -598,6 +618,65 @@ class StrainLimiter:
             if err < self.tolerance:
                 break
         return pos, iteration, err
+
+    def _split_reach(self, u, ph, joint_now, target, upper_chord, lower_chord, goal_dir, seg_len, aim, dvec):
+        """The two-bone reach of a limb whose bones are split in halves (deform rigs): each half
+        chain keeps its goal shape (the bend between its halves too) and turns as one piece, by
+        the shortest arc from its goal chord to the chord the two-bone reach gives. Sets where
+        the later units of the limb aim in this pass; returns the first unit's direction (dvec
+        when the contact is out of reach)."""
+        upper, lower, _joint, _contact = self.reach[u]
+        dx, dy, dz = joint_now[0] - ph[0], joint_now[1] - ph[1], joint_now[2] - ph[2]
+        n = math.sqrt(dx * dx + dy * dy + dz * dz)
+        l1 = math.sqrt(upper_chord[0] ** 2 + upper_chord[1] ** 2 + upper_chord[2] ** 2)
+        l2 = math.sqrt(lower_chord[0] ** 2 + lower_chord[1] ** 2 + lower_chord[2] ** 2)
+        if n < 1e-12 or l1 < 1e-12 or l2 < 1e-12:
+            return dvec
+        pole = (dx / n, dy / n, dz / n)
+        chord = _two_bone(ph, pole, target, l1, l2, upper_chord)
+        if chord is pole:
+            return dvec
+        turn = arc((upper_chord[0] / l1, upper_chord[1] / l1, upper_chord[2] / l1), chord)
+        cx = cy = cz = 0.0
+        for k in upper:
+            g, L = goal_dir[k], seg_len[k]
+            cx, cy, cz = cx + L * g[0], cy + L * g[1], cz + L * g[2]
+            if k != upper[0]:
+                o = mat_vec(turn, (cx, cy, cz))
+                aim[k] = (ph[0] + o[0], ph[1] + o[1], ph[2] + o[2])
+        e = (ph[0] + l1 * chord[0], ph[1] + l1 * chord[1], ph[2] + l1 * chord[2])
+        if len(upper) > 1:
+            aim[upper[-1]] = e                  # the joint itself, not its rounding
+        ex, ey, ez = target[0] - e[0], target[1] - e[1], target[2] - e[2]
+        m = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if len(lower) > 1 and m > 1e-12:
+            turn2 = arc((lower_chord[0] / l2, lower_chord[1] / l2, lower_chord[2] / l2), (ex / m, ey / m, ez / m))
+            cx = cy = cz = 0.0
+            for k in lower[:-1]:
+                g, L = goal_dir[k], seg_len[k]
+                cx, cy, cz = cx + L * g[0], cy + L * g[1], cz + L * g[2]
+                o = mat_vec(turn2, (cx, cy, cz))
+                aim[k] = (e[0] + o[0], e[1] + o[1], e[2] + o[2])
+            aim[lower[-1]] = target
+        return mat_vec(turn, goal_dir[upper[0]])
+
+    def _shifted_root(self, base, goal_root, pos, desired):
+        """The root moved by the mean pull of the chains to the held contacts (their desired
+        positions at the root's points, less where the points are), kept within root_reach of
+        its goal position."""
+        sx = sy = sz = 0.0
+        for c in self.root_pulls:
+            d, p = desired[c], pos[c]
+            sx += d[0] - p[0]
+            sy += d[1] - p[1]
+            sz += d[2] - p[2]
+        n = len(self.root_pulls)
+        bx, by, bz = base[0] + sx / n - goal_root[0], base[1] + sy / n - goal_root[1], base[2] + sz / n - goal_root[2]
+        r = math.sqrt(bx * bx + by * by + bz * bz)
+        if r > self.root_reach:
+            k = self.root_reach / r
+            bx, by, bz = bx * k, by * k, bz * k
+        return (goal_root[0] + bx, goal_root[1] + by, goal_root[2] + bz)
 
     @staticmethod
     def _fit_cluster_head(u, ph, pts, desired, centred, warm):

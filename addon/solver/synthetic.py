@@ -52,15 +52,18 @@ def metarig_rider() -> Body:
     return _build(_mirror(_metarig_bones()))
 
 
-def split_limb_rider() -> Body:
+def split_limb_rider(bend: float = 0.0) -> Body:
     """metarig_rider with every upper arm, forearm, thigh and shin split in two halves, as the
-    deform bones of a generated Rigify rig are (the second half continues the role)."""
+    deform bones of a generated Rigify rig are (the second half continues the role). bend: how
+    far (m) the joint between the halves leaves the straight line, in the bone's plane with X."""
     out, split = [], set()
     for name, parent, head, tail, role, conn in _metarig_bones():
         if parent in split:
             parent += ".001"                     # children hang off the second half
         if base_role(role) in ("upper_arm", "forearm", "thigh", "shin"):
-            mid = tuple((np.add(head, tail) / 2).tolist())
+            d = np.subtract(tail, head)
+            side = np.cross(d, [1.0, 0.0, 0.0])
+            mid = tuple((np.add(head, tail) / 2 + bend * side / np.linalg.norm(side)).tolist())
             out += [(name, parent, head, mid, role, conn), (name + ".001", name, mid, tail, role, True)]
             split.add(name)
         else:

@@ -20,7 +20,8 @@ from . import motion, pose
 from .balance import BalanceModel
 from .body import Body
 from .errors import InputError
-from .integrate import State, effective_stiffness, particle_stiffness, step
+from .integrate import (MAX_REACH, State, bound, effective_stiffness, held_back, particle_stiffness,
+                        reach_radii, step)
 from .settings import Settings
 from .strain import StrainLimiter
 
@@ -53,8 +54,12 @@ class Result:
     location (F, B, 3), rotation (F, B, 4) sign-continuous quaternions (w, x, y, z),
     scale (F, B, 3): the bases decomposed.
     cuts: output frame indices where the state was reset (the first frame included).
-    stats: diagnostics over all ticks: worst contact error (m), worst relative bone-length and
-    cluster-shape error after strain limiting, FABRIK iterations, seconds spent.
+    stats: diagnostics: worst contact error at the output frames (m), worst relative
+    bone-length and cluster-shape error after strain limiting (ticks and frames), FABRIK
+    iterations, seconds spent.
+    contact_error: (F,) per output frame, the farthest a held contact (hand or foot with its
+    contact on and pin strength 1) is from where it is held, metres (zeros when none is held).
+    contact_lost: (F,) frames where that is more than CONTACT_TOLERANCE; warnings say so.
     """
 
     positions: np.ndarray
@@ -67,6 +72,8 @@ class Result:
     cuts: tuple
     stats: dict = field(default_factory=dict)
     warnings: tuple = ()
+    contact_error: np.ndarray | None = None
+    contact_lost: np.ndarray | None = None
 
     body: Body | None = None
 
@@ -116,6 +123,25 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
 
 
 _BLOCK = 256        # ticks per block of plain-list inputs in the per-tick loop
+# A held contact farther than this from its place at an output frame is reported as let go.
+CONTACT_TOLERANCE = 1e-3
+
+
+def _contact_report(positions, goals, held, first_frame):
+    """(F,) worst held-contact error per frame, (F,) frames beyond CONTACT_TOLERANCE, and the
+    warning naming them (or None)."""
+    F = len(positions)
+    if not held:
+        return np.zeros(F), np.zeros(F, dtype=bool), None
+    err = np.linalg.norm(positions[:, held] - goals[:, held], axis=-1).max(axis=1)
+    lost = err > CONTACT_TOLERANCE
+    if not lost.any():
+        return err, lost, None
+    worst = int(np.argmax(err))
+    return err, lost, (f"hands or feet let go of their contacts on {int(lost.sum())} of {F} frames "
+                       f"(worst {err[worst] * 1000:.1f} mm at frame {first_frame + worst}): the "
+                       "body cannot reach them within its joint limits and the pelvis tether; "
+                       "lower the stiffness, widen tether_radius or check the authored pose")
 
 
 def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
@@ -127,7 +153,7 @@ def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     return float(np.abs(got / want - 1.0).max())
 
 
-def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-5) -> int:
+def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-6) -> int:
     """Give interpolated frames their exact bone lengths back, in place; returns how many.
 
     Between ticks the deviation is interpolated linearly, which shortens bones that turn fast
@@ -147,15 +173,16 @@ def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-5) ->
     rows = limiter.prepare(goals[bad], gdir, glen, hinge).tolist()
     for i, f in enumerate(bad):
         solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], hold=True)
-        positions[f] = solved
+        positions[f] = held_back(np.array(solved), goals[f], body.root_particle, MAX_REACH * body.size)
     return len(bad)
 
 
-def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) -> Result:
+def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0) -> Result:
     """Simulate the rider over the given frames and return the baked motion.
 
     The first `settings.preroll_frames` frames are simulated but not returned. The state starts
-    on the goals with their velocity, and resets the same way at every cut.
+    on the goals with their velocity, and resets the same way at every cut. first_frame: the
+    scene frame number of the first returned frame, for messages.
     """
     F = _validate(body, inputs, fps)
     pre = settings.preroll_frames
@@ -166,7 +193,8 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
     h = settings.tick
-    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle)
+    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps,
+                                    settings.cut_acceleration)
     bounds = starts + [F]
 
     # The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
@@ -198,10 +226,12 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
 
     alpha = particle_stiffness(body, settings)
+    radii = reach_radii(body)
+    reach = MAX_REACH * body.size
     mass = settings.body_mass
     gravity = (settings.gravity_scale - 1.0) * motion.GRAVITY
     positions = np.empty_like(goals)
-    stats = {"ticks": 0, "max_contact_error": 0.0, "max_length_error": 0.0, "max_iterations": 0,
+    stats = {"ticks": 0, "max_length_error": 0.0, "max_iterations": 0,
              "mean_iterations": 0.0, "balance_iterations": balanced.iterations,
              "balanced_frames": int(balanced.balanced[pre:].sum())}
     iter_total = 0
@@ -236,14 +266,15 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
                 # The loop reads plain lists (see strain.py).
                 rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
             before = step(state, gk[j], alpha_k[k], ext[k], h)
-            solved, iters, err = limiter.solve_row(state.positions.tolist(), rows[j])
+            bound(state, gk[j], radii)
+            solved, iters, _err = limiter.solve_row(state.positions.tolist(), rows[j])
             x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
+            x_new = held_back(x_new, gk[j], body.root_particle, reach)
             state.velocities = (x_new - before) / h
             state.positions = x_new
             dev[k] = x_new - gk[j]
             iter_total += iters
             stats["max_iterations"] = max(stats["max_iterations"], iters)
-            stats["max_contact_error"] = max(stats["max_contact_error"], err)
             if j == len(gk) - 1:
                 stats["max_length_error"] = max(stats["max_length_error"],
                                                 _length_error(body, gk + dev[b], gk))
@@ -276,6 +307,9 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
         loc[sl], quat[sl], scale[sl] = pose.decompose(pose.local_bases(body, pose_arm[sl]))
     quat = pose.make_continuous(quat, axis=0)
     t2 = time.perf_counter()
+    contact_error, contact_lost, lost = _contact_report(positions, goals, limiter.held, first_frame)
+    stats["max_contact_error"] = float(contact_error.max(initial=0.0))
+    stats["max_length_error"] = max(stats["max_length_error"], _length_error(body, positions, goals))
     stats["seconds_balance"] = t_bal
     stats["seconds_loop"] = t_loop
     stats["seconds_pose_out"] = t2 - t1
@@ -283,4 +317,5 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float) ->
     cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
     return Result(positions=positions, goals=goals, armature=arm_out, pose=pose_arm, body=body,
                   location=loc, rotation=quat, scale=scale, cuts=cuts, stats=stats,
-                  warnings=balanced.warnings)
+                  warnings=balanced.warnings + ((lost,) if lost else ()),
+                  contact_error=contact_error, contact_lost=contact_lost)
