@@ -1,0 +1,169 @@
+"""Valid input the solver used to crash on or mishandle, and the seeded fuzz (issue 19).
+
+Every case here is inside the documented ranges of the settings: the solver must not raise
+anything but its own errors, must keep its promises (lengths exact, contacts held or reported,
+joints bounded), and must keep a jump, a giant force or a missing stiffness from flinging the
+body out of the vehicle.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.solver import Body, Settings, preset, simulate
+from addon.solver import synthetic as syn
+from addon.solver.body import base_role
+from addon.solver.timeline import CONTACT_TOLERANCE
+
+from . import fuzzgen
+from .helpers import crash_vehicle
+
+
+def _reordered(body, first_roles=("thigh", "shin", "foot", "toe")):
+    """The same body with its bones in another armature order: legs first (as CMU files have
+    them), the rest after, parents not necessarily before children."""
+    legs = [b for b in range(body.n_bones) if base_role(body.roles[b]) in first_roles]
+    rest = [b for b in range(body.n_bones) if b not in legs]
+    order = legs + rest[::-1]
+    where = {b: i for i, b in enumerate(order)}
+    heads = body.rest[:, :3, 3]
+    tails = heads + body.rest[:, :3, 1] * body.lengths[:, None]
+    rebuilt = Body.build([body.names[b] for b in order],
+                         [where[body.parents[b]] if body.parents[b] >= 0 else -1 for b in order],
+                         heads[order], tails[order], [body.roles[b] for b in order],
+                         rest_matrices=body.rest[order])
+    return rebuilt, order
+
+
+def _side_slope(frames, angle=math.radians(10)):
+    return np.stack([syn.rotation_y(angle)] * frames)
+
+
+def _length_error(body, r):
+    heads = np.array([u.head for u in body.units for _ in u.points])
+    pts = np.array([c for u in body.units for c in u.points])
+    got = np.linalg.norm(r.positions[:, pts] - r.positions[:, heads], axis=-1)
+    want = np.linalg.norm(r.goals[:, pts] - r.goals[:, heads], axis=-1)
+    return np.abs(got / want - 1).max()
+
+
+@pytest.mark.parametrize("make", [syn.metarig_rider, syn.mixamo_rider, syn.standing_rider])
+def test_bone_order_does_not_matter_on_a_slope(make):
+    """Legs before arms used to index the balance solve's contacts wrongly (IndexError)."""
+    body = make()
+    settings = preset("truck_bed_standing") if make is syn.standing_rider else Settings()
+    veh = _side_slope(24)
+    a = simulate(body, settings, syn.static_inputs(body, veh), 24)
+    other, order = _reordered(body)
+    b = simulate(other, settings, syn.static_inputs(other, veh), 24)
+    assert b.stats["balanced_frames"] == a.stats["balanced_frames"] > 0, "the slope must need balance"
+    for name in ("spine.006", "mixamorig:Head", "hand.L", "mixamorig:LeftHand"):
+        if name in body.names:
+            i, j = body.names.index(name), other.names.index(name)
+            d = np.abs(a.world[:, i] - b.world[:, j]).max()
+            # The balance solve stops at a micron, so the order of its sums shows at that size.
+            assert d < 1e-5, f"{name} moves by {d:.2e} m when the bones come in another order"
+
+
+@pytest.mark.parametrize("changes", [
+    {"fabrik_iterations": 200},
+    {"cone_spine": 0.0, "cone_neck": 0.0, "fabrik_iterations": 200},
+    {"user_force_x": 1e5, "user_force_z": -1e5, "body_mass": 1.0},
+    {"gravity_scale": 10.0, "fabrik_iterations": 200, "hinge_max": 1.0},
+    {"stiffness_spine": 0.0, "stiffness_neck_head": 0.0, "stiffness_arms": 0.0, "calm_enabled": False},
+])
+def test_extreme_settings_in_a_120_fps_crash_keep_the_promises(changes):
+    body = syn.metarig_rider()
+    veh = crash_vehicle(120, duration=1.2, v0=13.9, pulse=0.05)      # a 28 g pulse
+    r = simulate(body, Settings(**changes), syn.static_inputs(body, veh), 120)
+    assert np.isfinite(r.positions).all() and np.isfinite(r.rotation).all()
+    err = _length_error(body, r)
+    assert err < 1e-6, f"{changes}: a bone length drifts by {err:.2e}"
+    reach = np.linalg.norm(r.positions - r.goals, axis=-1).max()
+    assert reach < 0.6 * body.size, f"{changes}: a joint is {reach:.2f} m from its goal"
+    held = fuzzgen.held_contacts(body, Settings(**changes))
+    measured = np.linalg.norm(r.positions[:, held] - r.goals[:, held], axis=-1).max(axis=1)
+    assert np.array_equal(measured > CONTACT_TOLERANCE, r.contact_lost), \
+        "the frames reported as letting go must be exactly those that do"
+    assert r.contact_lost.any() == any("let go" in w for w in r.warnings)
+
+
+def test_a_jump_just_under_the_cut_distance_is_a_cut_at_120_fps():
+    body = syn.metarig_rider()
+    pos = np.zeros((120, 3))
+    pos[60:] += [0.0, -4.9, 0.0]                  # 4.9 m in 1/120 s: 588 m/s
+    veh = syn.translation_track(pos)
+    r = simulate(body, Settings(), syn.static_inputs(body, veh), 120)
+    assert 60 in r.cuts, f"the jump must be a cut, cuts are {r.cuts}"
+    assert np.linalg.norm(r.positions - r.goals, axis=-1).max() < 1e-6, "after a cut the body starts settled"
+    # The old threshold alone: no cut, and the body was thrown metres.
+    r = simulate(body, Settings(cut_acceleration=1e7), syn.static_inputs(body, veh), 120)
+    assert 60 not in r.cuts
+    assert np.linalg.norm(r.positions - r.goals, axis=-1).max() < 0.6 * body.size
+
+
+def test_a_cut_by_speed_is_not_repeated_on_the_frame_after_it():
+    body = syn.metarig_rider()
+    t = np.arange(100) / 24.0
+    pos = np.outer(t * 20.0, syn.FORWARD)
+    pos[50:] += [3.0, 0.0, 0.0]
+    r = simulate(body, Settings(), syn.static_inputs(body, syn.translation_track(pos)), 24)
+    assert r.cuts == (0, 50), r.cuts
+
+
+def test_no_stiffness_no_pelvis_contact_and_a_push_cannot_throw_the_rider_out():
+    body = syn.metarig_rider()
+    veh = syn.braking_vehicle(24, duration=4.0)
+    settings = Settings(stiffness_pelvis=0.0, contact_pelvis=False, contact_feet=False, contact_hands=False,
+                        user_force_y=2000.0, calm_enabled=False)
+    r = simulate(body, settings, syn.static_inputs(body, veh), 24)
+    root = body.root_particle
+    off = np.linalg.norm(r.positions[:, root] - r.goals[:, root], axis=-1).max()
+    assert off <= 0.2 * body.size + 1e-9, f"the pelvis left its place by {off:.2f} m"
+    assert off > 0.1 * body.size, "the push does move the pelvis"
+
+
+def test_bent_split_limb_halves_stay_exact_with_the_rigid_preset():
+    """Deform rigs whose limb halves are not in line: the two-bone reach used to straighten
+    them (3.9 mm off with the rigid preset)."""
+    body = syn.split_limb_rider(bend=0.03)
+    veh = syn.braking_vehicle(24)
+    r = simulate(body, preset("rigid"), syn.static_inputs(body, veh), 24)
+    assert np.abs(r.positions - r.goals).max() < 1e-9
+    r = simulate(body, Settings(), syn.static_inputs(body, veh), 24)
+    assert r.stats["max_contact_error"] < 1e-9 and r.stats["mean_iterations"] < 1.01, \
+        "the reach holds bent halves on their contacts in one iteration"
+
+
+# The seeded fuzz. Each case is fuzzgen.check_case(seed): own bodies (any bone order), settings
+# anywhere in range or a user's preset, violent vehicles. scripts/fuzz_solver.py runs thousands.
+FUZZ_RANDOM = range(0, 200)
+FUZZ_PRESETS = range(10000, 10120)
+
+
+@pytest.mark.parametrize("maker, seeds", [("random", FUZZ_RANDOM), ("presets", FUZZ_PRESETS)])
+def test_seeded_fuzz(maker, seeds):
+    make = fuzzgen.random_settings if maker == "random" else fuzzgen.preset_settings
+    problems, refused = [], 0
+    for seed in seeds:
+        out = fuzzgen.check_case(seed, make)
+        refused += out.refused is not None
+        if out.problem:
+            problems.append(f"{out.description}: {out.problem}")
+    assert not problems, "\n".join(problems)
+    assert refused <= len(seeds) // 20, f"{refused} of {len(seeds)} valid cases refused"
+
+
+def test_fuzz_checks_catch_what_they_look_for():
+    """The fuzz's own measurements fail on a broken result (so a pass means something)."""
+    body, settings, inputs, fps, _ = fuzzgen.random_case(3, fuzzgen.preset_settings)
+    good = simulate(body, settings, inputs, fps)
+    bad = good.positions.copy()
+    bad[:, body.units[3].points[0]] += 0.01
+    heads = np.array([u.head for u in body.units for _ in u.points])
+    pts = np.array([c for u in body.units for c in u.points])
+    got = np.linalg.norm(bad[:, pts] - bad[:, heads], axis=-1)
+    want = np.linalg.norm(good.goals[:, pts] - good.goals[:, heads], axis=-1)
+    assert np.abs(got / want - 1).max() > 1e-5
+    assert fuzzgen.body_size(body) == pytest.approx(body.size, rel=1e-12)
