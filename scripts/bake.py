@@ -18,8 +18,12 @@ any shot failed. A shot has input, armature, output, and optionally vehicle, pre
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
+import re
+import signal
+import socket
 import sys
 import tempfile
 
@@ -35,6 +39,110 @@ class CliError(Exception):
     """Bad input: printed as one line, exit 2."""
 
 
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM: the run stops, cleans up its temporary files and exits 128 + signum.
+    A BaseException, so that no `except Exception` on the way swallows it."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, _frame):
+    raise Interrupted(signum)
+
+
+def catch_signals():
+    """SIGINT and SIGTERM end the run through Interrupted (one line, no traceback, no
+    temporary file left). Blender's C code finishes the call it is in first (a save, a frame),
+    then the handler runs."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _on_signal)
+
+
+def normalise_argv(argv):
+    """`--frames -71:0` as `--frames=-71:0`: argparse takes a value starting with '-' for an
+    option."""
+    out = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--frames" and i + 1 < len(argv) and re.fullmatch(r"-?\d+:-?\d+", argv[i + 1]):
+            out.append(f"--frames={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+class OutputFile:
+    """A file of the run's (the baked .blend, the report) written through a temporary file in
+    its own folder and renamed into place, so a failed or interrupted run leaves the old file
+    (or nothing) there. The temporary file is made when the OutputFile is, which proves the
+    folder writable before any work; it is hidden (a leading dot) and named after this host and
+    process, so a later run can remove one that a killed run left behind."""
+
+    def __init__(self, path, option):
+        self.path, self.option = path, option
+        folder, base = os.path.split(path)
+        self.prefix = f".{base}.ridealong-{socket.gethostname()}-"
+        _remove_stale(folder, self.prefix)
+        ext = os.path.splitext(base)[1] or ".tmp"
+        try:
+            fd, self.tmp = tempfile.mkstemp(prefix=f"{self.prefix}{os.getpid()}-", suffix=ext, dir=folder)
+            os.close(fd)
+        except OSError as e:
+            raise CliError(f"cannot write {option} {path}: its folder is not writable ({e.strerror})") from None
+
+    def commit(self):
+        os.replace(self.tmp, self.path)
+        self.discard()
+
+    def discard(self):
+        """Remove the temporary file (if not committed), and the backup (.blend1) and
+        in-progress (@) files Blender makes beside it when it saves over it."""
+        if self.tmp is not None:
+            for extra in ("", "1", "@"):
+                if os.path.exists(self.tmp + extra):
+                    os.remove(self.tmp + extra)
+            self.tmp = None
+
+
+def _remove_stale(folder, prefix):
+    """Temporary files of this host's runs that were killed before they could clean up."""
+    for path in glob.glob(os.path.join(glob.escape(folder), glob.escape(prefix) + "*")):
+        m = re.match(r"(\d+)-", os.path.basename(path)[len(prefix):])
+        if not m:
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+        except ProcessLookupError:
+            try:
+                os.remove(path)
+            except OSError:
+                pass
+        except OSError:
+            pass                                     # alive, someone else's: leave it
+
+
+def check_output_path(path, option, taken):
+    """The absolute path of an output, refused (CliError) when it is a folder, its folder does
+    not exist, or it is a file the run reads or writes already. taken: {real path: what}."""
+    out = os.path.abspath(path)
+    if os.path.isdir(out):
+        raise CliError(f"{option} {path} is a folder; give a file name")
+    folder = os.path.dirname(out)
+    if not os.path.isdir(folder):
+        raise CliError(f"{option} {path}: the folder {folder} does not exist")
+    real = os.path.realpath(out)
+    for other, what in taken.items():
+        if real == other or (os.path.exists(real) and os.path.exists(other) and os.path.samefile(real, other)):
+            raise CliError(f"{option} {path} is {what}; write it to another file")
+    taken[real] = f"the {option} file"
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):          # one line, not usage + error
         raise CliError(message)
@@ -46,6 +154,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--armature", help="name of the rider's armature object")
     ap.add_argument("--vehicle", help="name of the vehicle object (default: the rider's saved vehicle)")
     ap.add_argument("--output", help="where to save the baked file")
+    ap.add_argument("--scene", help="the scene to bake (default: the one that holds the rider and the vehicle)")
     ap.add_argument("--in-place", action="store_true", help="save over the input file")
     ap.add_argument("--frames", metavar="START:END", help="frame range (default: the scene's)")
     ap.add_argument("--preset", help="settings preset (default: the rider's saved settings)")
@@ -121,49 +230,91 @@ def run(args) -> dict:
     start, end = parse_frames(args.frames)
     if not args.armature:
         raise CliError("--armature NAME is required")
+    path, out, report = _plan_files(args, bpy.data.filepath)
     # Register the settings properties (to read those saved on the rider) for this bake only:
     # Blender 4.5 hangs at exit if they are left registered.
-    own = not hasattr(bpy.types.Object, "ridealong")
-    if own:
-        properties.register()
+    own = False
     try:
-        return _bake_file(args, start, end, properties)
+        own = not hasattr(bpy.types.Object, "ridealong")
+        if own:
+            properties.register()
+        return _bake_file(args, start, end, properties, path, out, report)
     finally:
+        out.discard()
+        if report is not None:
+            report.discard()
         if own:
             properties.unregister()
 
 
-def _bake_file(args, start, end, properties):
+def _plan_files(args, opened):
+    """The input path, and the baked file and the report as OutputFiles, all checked before any
+    work: no output may be the input or the other output, name a folder, or sit in a folder
+    that does not exist or cannot be written."""
+    if args.input:
+        path = os.path.abspath(args.input)
+        if not os.path.isfile(path):
+            raise CliError(f"input file not found: {args.input}")
+    else:
+        path = opened
+        if not path:
+            raise CliError("no input file: give IN.blend, or run inside Blender on an opened file")
+    taken = {os.path.realpath(path): "the input file"}
+    if args.in_place:
+        if args.output and os.path.realpath(args.output) != os.path.realpath(path):
+            raise CliError("--in-place writes to the input file; drop --output or --in-place")
+        out = path
+        taken = {os.path.realpath(path): "the input file, which --in-place overwrites"}
+    else:
+        if not args.output:
+            raise CliError("--output OUT.blend is required (or --in-place to overwrite the input)")
+        if os.path.realpath(os.path.abspath(args.output)) == os.path.realpath(path):
+            raise CliError("--output is the input file; pass --in-place to overwrite it")
+        out = check_output_path(args.output, "--output", taken)
+    report = check_output_path(args.report, "--report", taken) if args.report else None
+    blend = OutputFile(out, "--output")
+    try:
+        report_file = OutputFile(report, "--report") if report else None
+    except BaseException:
+        blend.discard()
+        raise
+    return path, blend, report_file
+
+
+def choose_scene(bpy, arm, veh, name):
+    """The scene to bake: --scene, else the active one if it holds the rider and the vehicle,
+    else the only scene that holds both."""
+    if name is not None:
+        scene = bpy.data.scenes.get(name)
+        if scene is None:
+            raise CliError(f"no scene named {name!r}; scenes are: {', '.join(s.name for s in bpy.data.scenes)}")
+        return scene
+    both = [s for s in bpy.data.scenes if s.objects.get(arm.name) == arm and s.objects.get(veh.name) == veh]
+    active = bpy.context.scene
+    if active in both:
+        return active
+    if len(both) == 1:
+        return both[0]
+    if both:
+        raise CliError(f"the rider {arm.name!r} and the vehicle {veh.name!r} are in several scenes "
+                       f"({', '.join(s.name for s in both)}); choose one with --scene")
+    where = {o.name: [s.name for s in bpy.data.scenes if s.objects.get(o.name) == o] for o in (arm, veh)}
+    raise CliError(f"no scene holds both the rider {arm.name!r} (in {', '.join(where[arm.name]) or 'no scene'}) "
+                   f"and the vehicle {veh.name!r} (in {', '.join(where[veh.name]) or 'no scene'}); "
+                   "link them into one scene")
+
+
+def _bake_file(args, start, end, properties, path, out, report):
     import bpy
 
     from addon.blender.bake import bake
     from addon.solver.errors import RidealongError
 
     if args.input:
-        path = os.path.abspath(args.input)
-        if not os.path.isfile(path):
-            raise CliError(f"input file not found: {args.input}")
         try:
             bpy.ops.wm.open_mainfile(filepath=path)
         except RuntimeError as e:
             raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
-    else:
-        path = bpy.data.filepath
-        if not path:
-            raise CliError("no input file: give IN.blend, or run inside Blender on an opened file")
-    if args.in_place:
-        if args.output and os.path.abspath(args.output) != path:
-            raise CliError("--in-place writes to the input file; drop --output or --in-place")
-        out = path
-    else:
-        if not args.output:
-            raise CliError("--output OUT.blend is required (or --in-place to overwrite the input)")
-        out = os.path.abspath(args.output)
-        if out == path:
-            raise CliError("--output is the input file; pass --in-place to overwrite it")
-        if not os.path.isdir(os.path.dirname(out)):
-            raise CliError(f"output folder does not exist: {os.path.dirname(out)}")
-
     arm = bpy.data.objects.get(args.armature)
     if arm is None:
         raise CliError(f"no object named {args.armature!r} in {os.path.basename(path)}")
@@ -175,32 +326,28 @@ def _bake_file(args, start, end, properties):
         veh = arm.ridealong.vehicle if arm.type == "ARMATURE" else None
         if veh is None:
             raise CliError(f"--vehicle NAME is required: {args.armature!r} has no vehicle saved")
-    scene = bpy.context.scene
+    scene = choose_scene(bpy, arm, veh, args.scene)
+    if scene != bpy.context.scene:
+        bpy.context.window.scene = scene
     try:
         saved = properties.to_settings(arm.ridealong) if arm.type == "ARMATURE" else None
         settings = build_settings(args.preset, args.sets, saved)
-        report = bake(scene, arm, veh, settings, start, end,
+        result = bake(scene, arm, veh, settings, start, end,
                       manual_map=properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None)
-    except (RidealongError, ValueError) as e:
+    except RidealongError as e:
         raise CliError(str(e)) from None
-
-    # Save through a temporary file in the same folder, so a failed save leaves nothing behind.
-    fd, tmp = tempfile.mkstemp(suffix=".blend", dir=os.path.dirname(out))
-    os.close(fd)
     try:
-        bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=True)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        for extra in (tmp + "1",):
-            if os.path.exists(extra):
-                os.remove(extra)
-    data = report.to_dict()
-    data["output"] = out
-    if args.report:
-        with open(args.report, "w") as fh:
+        bpy.ops.wm.save_as_mainfile(filepath=out.tmp, copy=True, compress=True)
+    except RuntimeError as e:
+        raise CliError(f"cannot save {out.path}: {str(e).strip().splitlines()[-1]}") from None
+    data = result.to_dict()
+    data["output"] = out.path
+    if report is not None:
+        with open(report.tmp, "w") as fh:
             json.dump(data, fh, indent=2)
+    out.commit()
+    if report is not None:
+        report.commit()
     return data
 
 
@@ -238,7 +385,7 @@ def shot_command(shot, base):
     if shot.get("preset"):
         args += ["--preset", str(shot["preset"])]
     if shot.get("frames"):
-        args += ["--frames", str(shot["frames"])]
+        args += [f"--frames={shot['frames']}"]
     if shot.get("report"):
         args += ["--report", here(shot["report"])]
     for k, v in (shot.get("settings") or {}).items():
@@ -249,13 +396,36 @@ def shot_command(shot, base):
     return [sys.executable, os.path.abspath(__file__), *args]
 
 
+def check_batch_outputs(shots, base):
+    """Refuse a manifest whose shots would write over an input or each other's files, before
+    any shot runs (each shot's own run checks the rest of its paths)."""
+    here = lambda p: os.path.realpath(p if os.path.isabs(p) else os.path.join(base, p))  # noqa: E731
+    taken = {}
+    for i, shot in enumerate(shots):
+        if isinstance(shot, dict) and shot.get("input"):
+            taken.setdefault(here(str(shot["input"])), f"the input of shot {i + 1}")
+    for i, shot in enumerate(shots):
+        if not isinstance(shot, dict):
+            continue
+        for key in ("output", "report"):
+            if shot.get(key):
+                real = here(str(shot[key]))
+                if real in taken:
+                    raise CliError(f"shot {i + 1}'s {key} {shot[key]} is {taken[real]}; give every shot "
+                                   "its own output and report files")
+                taken[real] = f"the {key} of shot {i + 1}"
+
+
 def run_batch(manifest, jobs):
     import subprocess
+    import threading
     import time
     from concurrent.futures import ThreadPoolExecutor
     shots = load_manifest(manifest)
     base = os.path.dirname(os.path.abspath(manifest))
+    check_batch_outputs(shots, base)
     n = len(shots)
+    running, lock, stopping = set(), threading.Lock(), threading.Event()
 
     def label(i, shot):
         name = shot.get("name") if isinstance(shot, dict) else None
@@ -268,17 +438,36 @@ def run_batch(manifest, jobs):
             cmd = shot_command(shot, base)
         except CliError as e:
             return i, False, str(e), 0.0
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        msg = [ln for ln in p.stderr.splitlines() if ln.startswith("bake.py: error:")]
-        text = msg[-1][len("bake.py: error: "):] if msg else (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]
+        if stopping.is_set():
+            return i, False, "not started: the batch was interrupted", 0.0
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        with lock:
+            running.add(p)
+        try:
+            _out, err = p.communicate()
+        finally:
+            with lock:
+                running.discard(p)
+        msg = [ln for ln in err.splitlines() if ln.startswith("bake.py: ")]
+        text = msg[-1].split(": ", 2)[-1] if msg else (err.strip().splitlines() or ["exit %d" % p.returncode])[-1]
         return i, p.returncode == 0, "" if p.returncode == 0 else text, time.perf_counter() - t0
 
     results = {}
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+    pool = ThreadPoolExecutor(max_workers=max(1, jobs))
+    try:
         for i, ok, text, seconds in pool.map(one, range(n)):
             results[i] = (ok, text)
             status = f"ok in {seconds:.1f} s -> {shots[i].get('output')}" if ok else f"FAILED: {text}"
             print(f"[{i + 1}/{n}] {label(i, shots[i])}: {status}", flush=True)
+    except Interrupted:
+        # Stop the shots that are baking (each cleans up its own temporary files) and start none.
+        stopping.set()
+        with lock:
+            for p in running:
+                p.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     failed = [label(i, shots[i]) for i in range(n) if not results[i][0]]
     print(f"batch: {n - len(failed)} baked, {len(failed)} failed" + (f" ({', '.join(failed)})" if failed else ""))
     return 1 if failed else 0
@@ -286,8 +475,9 @@ def run_batch(manifest, jobs):
 
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
+    catch_signals()
     try:
-        args = parser().parse_args(script_args(argv))
+        args = parser().parse_args(normalise_argv(script_args(argv)))
         if args.list_settings:
             list_settings()
             return 0
@@ -302,10 +492,15 @@ def main(argv=None) -> int:
     except CliError as e:
         print(f"bake.py: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Interrupted as e:
+        name = signal.Signals(e.signum).name
+        done = "shots already baked are kept, the others were not written" if "--batch" in argv \
+            else "nothing was written"
+        print(f"bake.py: interrupted by {name}; {done}", file=sys.stderr)
+        return 128 + e.signum
     except Exception as e:  # noqa: BLE001 - the CLI's last line of defence: one line, no traceback
-        from addon.solver.errors import RidealongError
-        print(f"bake.py: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT if isinstance(e, RidealongError) else EXIT_FAILED
+        print(f"bake.py: error: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILED
     s = data["seconds"]
     print(f"baked {data['armature']} on {data['vehicle']}: frames {data['frame_start']}-{data['frame_end']}, "
           f"{data['bones_keyed']} bones, {data['family']} mapping, {s['total']:.2f} s "

@@ -59,16 +59,27 @@ class BakeReport:
         return asdict(self)
 
 
-def frame_range(scene, frame_start=None, frame_end=None):
+def frame_range(scene, frame_start=None, frame_end=None, preroll=0):
+    """The [start, end] frames to bake (the scene's by default), checked against what Blender
+    can evaluate; preroll frames before the start must fit too."""
     start = scene.frame_start if frame_start is None else int(frame_start)
     end = scene.frame_end if frame_end is None else int(frame_end)
     if end < start:
         raise BakeError(f"the frame range {start}:{end} is empty or reversed; the end must not come "
                         "before the start")
+    prop = bpy.types.Scene.bl_rna.properties["frame_current"]
+    lo, hi = int(prop.hard_min), int(prop.hard_max)
+    if start - preroll < lo or end > hi:
+        extra = f" (with {preroll} preroll frames, from {start - preroll})" if preroll and start - preroll < lo else ""
+        raise BakeError(f"the frame range {start}:{end}{extra} is outside the frames Blender can hold "
+                        f"({lo} to {hi}); bake a range inside it")
     return start, end
 
 
-def check_objects(armature, vehicle):
+def check_objects(armature, vehicle, scene=None, view_layer=None):
+    """Refuse, naming the object and what to do, a rider or vehicle that cannot be baked: the
+    wrong type, the same object twice, in Edit Mode, not in the scene being baked, not evaluated
+    by its view layer (a baked rider would stand frozen), or a linked rider with no override."""
     if armature is None:
         raise BakeError("no rider chosen: pick the armature to bake")
     if vehicle is None:
@@ -82,6 +93,53 @@ def check_objects(armature, vehicle):
         raise BakeError(f"the armature {armature.name!r} is in Edit Mode; leave Edit Mode to bake")
     if len(armature.data.bones) == 0:
         raise BakeError(f"the armature {armature.name!r} has no bones")
+    if armature.library is not None:
+        raise BakeError(f"the rider {armature.name!r} is linked from {armature.library.filepath!r} and "
+                        "cannot take new keys; make a library override of it (Object > Library Override "
+                        "> Make) and bake the override")
+    override = armature.override_library
+    if override is not None and getattr(override, "is_system_override", False):
+        raise BakeError(f"the rider {armature.name!r} is a system library override, which cannot be "
+                        "edited; make it editable (Outliner > Library Override > Make Editable)")
+    if scene is None:
+        return
+    for obj, what in ((armature, "rider"), (vehicle, "vehicle")):
+        if scene.objects.get(obj.name) != obj:
+            raise BakeError(f"the {what} {obj.name!r} is not in the scene {scene.name!r} being baked; "
+                            "bake the scene that holds both (--scene on the command line)")
+    if view_layer is not None:
+        depsgraph = view_layer.depsgraph
+        for obj, what in ((armature, "rider"), (vehicle, "vehicle")):
+            if not obj.evaluated_get(depsgraph).is_evaluated:
+                raise BakeError(f"the {what} {obj.name!r} is not evaluated by the view layer "
+                                f"{view_layer.name!r}: {_why_not_evaluated(obj, view_layer)}, so a bake "
+                                "would stand still")
+
+
+def _why_not_evaluated(obj, view_layer) -> str:
+    """What keeps an object out of a view layer's evaluation, with what to do."""
+    if obj.hide_viewport:
+        return "it is disabled in viewports (enable it: the monitor icon in the Outliner)"
+
+    def find(layer, path):
+        coll = layer.collection
+        if obj.name in coll.objects:
+            return path + [layer]
+        for child in layer.children:
+            got = find(child, path + [layer])
+            if got:
+                return got
+        return None
+
+    chain = find(view_layer.layer_collection, []) or []
+    for layer in chain[1:]:
+        if layer.exclude:
+            return (f"its collection {layer.name!r} is excluded from the view layer (tick its checkbox "
+                    "in the Outliner)")
+        if layer.collection.hide_viewport:
+            return (f"its collection {layer.name!r} is disabled in viewports (enable it: the monitor "
+                    "icon in the Outliner)")
+    return "it is hidden from the view layer's evaluation (enable it and its collections in the Outliner)"
 
 
 def is_baked(armature) -> bool:
@@ -126,13 +184,18 @@ def bake_many(scene, riders, frame_start=None, frame_end=None, progress=None) ->
 def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
     """The bake of several (armature, vehicle, settings, manual_map) riders as a generator of
     (fraction, stage) returning their reports. All riders are sampled in one sweep."""
-    start, end = frame_range(scene, frame_start, frame_end)
+    frame_range(scene, frame_start, frame_end)          # a bad range fails before anything else
+    if scene != bpy.context.scene:
+        raise BakeError(f"the scene {scene.name!r} is not the window's scene ({bpy.context.scene.name!r}); "
+                        "make it the active scene to bake it")
+    view_layer = bpy.context.view_layer
     names = [r[0].name if r[0] is not None else None for r in riders]
     if len(set(names)) != len(names):
         raise BakeError("the same rider is listed twice")
     t0 = time.perf_counter()
-    jobs = [_Rider(arm, veh, settings, manual) for arm, veh, settings, manual in riders]
+    jobs = [_Rider(arm, veh, settings, manual, scene, view_layer) for arm, veh, settings, manual in riders]
     pre = max(j.settings.preroll_frames for j in jobs)
+    start, end = frame_range(scene, frame_start, frame_end, pre)
     frames = np.arange(start - pre, end + 1)
     started = []
     try:
@@ -141,7 +204,8 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
             started.append(j)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.subset) for j in jobs], frames)
+        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.subset) for j in jobs], frames,
+                                           view_layer=view_layer)
         while True:
             try:
                 yield 0.7 * next(sweep), "sampling"
@@ -153,7 +217,8 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
         for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
             yield 0.7 + 0.2 * n / len(jobs), "simulating"
             cut = slice(pre - j.settings.preroll_frames, None)     # each rider's own preroll
-            j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut], None if force is None else force[cut]), fps)
+            j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut], None if force is None else force[cut]), fps,
+                    start)
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
         for j in jobs:
@@ -175,8 +240,8 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
 class _Rider:
     """One rider's part of a bake: its mapping and body, the state to restore, its result."""
 
-    def __init__(self, armature, vehicle, settings, manual_map):
-        check_objects(armature, vehicle)
+    def __init__(self, armature, vehicle, settings, manual_map, scene, view_layer):
+        check_objects(armature, vehicle, scene, view_layer)
         if not isinstance(settings, Settings):
             raise BakeError("settings must be a ridealong Settings object")
         self.armature, self.vehicle, self.settings = armature, vehicle, settings
@@ -216,9 +281,9 @@ class _Rider:
         keys.assign(arm, self.authored, self.authored_slot)
         _set_mutes(arm, self.muted_before, False)
 
-    def solve(self, inputs, fps):
+    def solve(self, inputs, fps, first_frame):
         t = time.perf_counter()
-        self.result = simulate(self.body, self.settings, inputs, fps)
+        self.result = simulate(self.body, self.settings, inputs, fps, first_frame)
         self.solver_seconds = time.perf_counter() - t
 
     def write(self, frames):

@@ -32,7 +32,7 @@ def mapping_status(arm):
     if hit is None:
         try:
             hit = rig_mapping.detect(arm, manual)
-        except ValueError as e:
+        except RidealongError as e:
             hit = e
         if len(_MAPPING_CACHE) > 64:
             _MAPPING_CACHE.clear()
@@ -100,7 +100,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
                 except StopIteration as done:
                     self._finish(done.value)
                     return {"FINISHED"}
-        except (RidealongError, ValueError) as e:
+        except RidealongError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         finally:
@@ -111,7 +111,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
             return self.execute(context)
         try:
             self._gen = self._start(context)
-        except (RidealongError, ValueError) as e:
+        except RidealongError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         wm = context.window_manager
@@ -144,7 +144,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
             self._end(context)
             self._finish(done.value)
             return {"FINISHED"}
-        except (RidealongError, ValueError) as e:
+        except RidealongError as e:
             self._end(context)
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -13,8 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..solver.body import ROLES, SIDED_ROLES, SIDES
+from ..solver.errors import RidealongError
 
 MANUAL_KEY = "ridealong_roles"
+
+
+class MappingError(RidealongError):
+    """The role map cannot be used: an unknown role, a bone the armature lacks, an implausible
+    guess. The message names the role and the bone and says how to map it by hand."""
 
 # Role -> candidate bone names, per family. '{S}' is the side in the family's own spelling.
 _LIMBS_RIGIFY = {"clavicle": "shoulder{S}", "upper_arm": "upper_arm{S}", "forearm": "forearm{S}",
@@ -123,9 +129,9 @@ def detect(arm_obj, manual=None) -> Mapping:
         roles = [""] * len(names)
         for role, bone in dict(manual).items():
             if role not in ROLES:
-                raise ValueError(f"the manual role map of {arm_obj.name!r} has unknown role {role!r}")
+                raise MappingError(f"the manual role map of {arm_obj.name!r} has unknown role {role!r}")
             if bone not in names:
-                raise ValueError(f"the manual role map of {arm_obj.name!r} maps {role!r} to a bone "
+                raise MappingError(f"the manual role map of {arm_obj.name!r} maps {role!r} to a bone "
                                  f"{bone!r} that the armature does not have")
             roles[names.index(bone)] = role
         return _finish(names, roles, "manual")

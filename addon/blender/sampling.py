@@ -76,10 +76,11 @@ def sample_steps(scene, arm_obj, vehicle_obj, frames, subset=None, every=10):
             return done.value[0]
 
 
-def sample_many_steps(scene, riders, frames, every=10):
+def sample_many_steps(scene, riders, frames, every=10, view_layer=None):
     """One frame sweep for several riders: riders is a list of (armature, vehicle, subset).
     Every frame is evaluated once however many riders read it; returns one
-    (vehicle, armature, pose, user_force) tuple per rider, as `sample` does."""
+    (vehicle, armature, pose, user_force) tuple per rider, as `sample` does. view_layer: the
+    one whose evaluation is read (the context's by default)."""
     F = len(frames)
     out = []
     for arm_obj, vehicle_obj, subset in riders:
@@ -93,7 +94,7 @@ def sample_many_steps(scene, riders, frames, every=10):
                     "pose": np.empty((F, len(keep), 4, 4)),
                     "force": np.zeros((F, 3)) if animated else None})
     frame0, sub0 = scene.frame_current, scene.frame_subframe
-    view_layer = bpy.context.view_layer
+    view_layer = view_layer or bpy.context.view_layer
     try:
         for i, f in enumerate(frames):
             scene.frame_set(int(f))

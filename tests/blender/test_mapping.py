@@ -75,7 +75,7 @@ def test_manual_map_wins_and_is_checked(fresh):
     assert m.family == "manual" and m.found == {"pelvis": ["spine"], "spine": ["spine.001"], "head": ["spine.006"]}
     assert "hand.L" in m.missing
     arm.data[rig_mapping.MANUAL_KEY] = {"pelvis": "nope"}
-    with pytest.raises(ValueError, match="'nope'"):
+    with pytest.raises(rig_mapping.MappingError, match="'nope'"):
         rig_mapping.detect(arm)
 
 
