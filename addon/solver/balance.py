@@ -67,7 +67,7 @@ class BalanceModel:
     def __init__(self, body, settings):
         self.body = body
         self.settings = settings
-        self.parent_of = np.asarray(body.parents)
+        self.parent_of = np.asarray(body.motion_parent)
         self.unit_of_bone = np.asarray(body.unit_of_bone)
         self._plans = {}
         units = body.units
@@ -234,7 +234,7 @@ class BalanceModel:
         moves[unit >= 0] = slot[unit[unit >= 0]] >= 0
         affected = np.zeros(self.body.n_bones, dtype=bool)
         levels = []
-        for level in posemod.depth_levels(self.body):
+        for level in posemod.depth_levels(self.body, self.parent_of):
             p = self.parent_of[level]
             under = np.where(p >= 0, affected[np.maximum(p, 0)], False)
             top = level[moves[level] & ~under]

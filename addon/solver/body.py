@@ -78,7 +78,11 @@ class Body:
     rest: (B, 4, 4) rest matrices in armature space (Blender's Bone.matrix_local), metres.
     lengths: (B,) rest lengths, metres. roles: (B,) role strings, '' for unsimulated bones.
     order: (B,) bone indices with parents first.
-    sim_bones: (S,) simulated bones, parents first. sim_parent: (B,) nearest simulated ancestor.
+    sim_bones: (S,) simulated bones in the solver's tree order (the pelvis first, parents before
+    children). sim_parent: (B,) the parent in the solver's tree: the nearest simulated Blender
+    ancestor, or, for a simulated bone with none (role_parented), the body part its role hangs
+    from. motion_parent: (B,) the bone each bone moves with: sim_parent where role_parented,
+    else the Blender parent.
     head_particle, tail_particle: (B,) particle indices, -1 for unsimulated bones.
     rest_points: (P, 3) particle rest positions in armature space, metres.
     units: one Unit per simulated bone, parents first. unit_of_bone: (B,) unit index or -1.
@@ -96,6 +100,8 @@ class Body:
     order: np.ndarray
     sim_bones: np.ndarray
     sim_parent: np.ndarray
+    role_parented: np.ndarray
+    motion_parent: np.ndarray
     head_particle: np.ndarray
     tail_particle: np.ndarray
     rest_points: np.ndarray
@@ -203,11 +209,23 @@ class Body:
             while p >= 0 and not sim[p]:
                 p = parents[p]
             sim_parent[b] = p
+        # A simulated bone whose Blender parents reach no simulated bone (a deform bone hanging
+        # off a control or mechanism bone, as in a generated Rigify rig) is joined to the body
+        # part its role hangs from: the solver's tree comes from the roles there.
+        role_parented = np.zeros(B, dtype=bool)
+        orphans = [b for b in order if sim[b] and sim_parent[b] < 0]
+        pelvises = [b for b in orphans if base_role(roles[b]) == "pelvis"]
+        if len(orphans) > 1:
+            if len(pelvises) != 1:
+                raise BodyError("the simulated bones must form one tree, but "
+                                + " and ".join(repr(names[b]) for b in orphans[:3])
+                                + " have no simulated parent and " + ("no pelvis" if not pelvises else
+                                "several pelvis bones") + " joins them; map the pelvis role to one bone")
+            for b in orphans:
+                if b != pelvises[0]:
+                    sim_parent[b] = _anatomical_parent(b, names, roles, sim, heads, tails)
+                    role_parented[b] = True
         sim_roots = [b for b in order if sim[b] and sim_parent[b] < 0]
-        if len(sim_roots) > 1:
-            raise BodyError("the simulated bones must form one tree, but "
-                            + " and ".join(repr(names[b]) for b in sim_roots[:3])
-                            + " have no simulated parent; give the pelvis role to their common root")
         for b in order:
             r = roles[b]
             if r and side_of(r) and roles.count(r) > 1:
@@ -223,6 +241,24 @@ class Body:
         if base_role(roles[root]) != "pelvis":
             raise BodyError(f"the root of the simulated bones, {names[root]!r}, has role "
                             f"{roles[root]!r}; it must be the pelvis")
+        # The solver's order: its own tree, parents first (the Blender order need not be).
+        kids: dict[int, list] = {}
+        for b in order:
+            if sim[b] and sim_parent[b] >= 0:
+                kids.setdefault(int(sim_parent[b]), []).append(b)
+        sim_bones, stack = [], [root]
+        while stack:
+            b = stack.pop()
+            sim_bones.append(b)
+            stack.extend(reversed(kids.get(b, [])))
+        if len(sim_bones) != int(sim.sum()):
+            lost = [names[b] for b in order if sim[b] and b not in set(sim_bones)]
+            raise BodyError(f"the simulated bones {', '.join(map(repr, lost[:3]))} do not hang from the pelvis "
+                            "through their parents or roles; check the role map")
+        # How each bone moves with the others: role-joined bones with their solver parent,
+        # every other bone with its Blender parent.
+        motion_parent = np.where(role_parented, sim_parent, parents)
+        _topological_order(names, motion_parent)          # no cycle through the role joins
 
         if connected is None:
             connected = np.zeros(B, dtype=bool)
@@ -230,7 +266,6 @@ class Body:
         if len(connected) != B:
             raise BodyError(f"connected has {len(connected)} entries for {B} bones")
 
-        sim_bones = [b for b in order if sim[b]]
         head_p = np.full(B, -1, dtype=np.int64)
         tail_p = np.full(B, -1, dtype=np.int64)
         joined = np.zeros(B, dtype=bool)   # head shares the simulated parent's tail particle
@@ -300,10 +335,40 @@ class Body:
 
         return Body(names=names, parents=parents, rest=rest, lengths=lengths, roles=roles,
                     order=np.array(order), sim_bones=np.array(sim_bones), sim_parent=sim_parent,
+                    role_parented=role_parented, motion_parent=motion_parent,
                     head_particle=head_p, tail_particle=tail_p, rest_points=rest_points,
                     units=tuple(units), unit_of_bone=unit_of_bone, root_particle=int(head_p[root]),
                     particle_region=particle_region, particle_mass=particle_mass,
                     bone_mass=bone_mass, contacts=contacts)
+
+
+# Where each role hangs from, in order of preference: the first of these roles that some
+# simulated bone has is the parent, and of its bones the one whose tail is nearest the head.
+_HANGS_FROM = {"spine": ("spine", "pelvis"), "neck": ("neck", "spine", "pelvis"),
+               "head": ("neck", "spine", "pelvis"), "clavicle": ("spine", "neck", "pelvis"),
+               "upper_arm": ("clavicle{S}", "spine", "neck", "pelvis"), "forearm": ("upper_arm{S}",),
+               "hand": ("forearm{S}", "upper_arm{S}"), "thigh": ("pelvis",), "shin": ("thigh{S}",),
+               "foot": ("shin{S}", "thigh{S}"), "toe": ("foot{S}",)}
+
+
+def _anatomical_parent(b, names, roles, sim, heads, tails) -> int:
+    """The simulated bone that bone b's role hangs from (see _HANGS_FROM): a thigh from the
+    pelvis, an upper arm from its clavicle (else the chest), a spine bone from the spine bone
+    below it. Of several bones with that role, the one whose tail is nearest b's head, so a
+    split limb's second half and the top of the spine are found."""
+    role = roles[b]
+    side = side_of(role)
+    for want in _HANGS_FROM.get(base_role(role), ()):
+        want = want.replace("{S}", side)
+        cands = [i for i in range(len(roles)) if sim[i] and i != b and roles[i] == want]
+        if want == base_role(role):
+            # The same chain (a spine bone below another): only a bone ending where b starts.
+            near = 0.5 * float(np.linalg.norm(tails[b] - heads[b]))
+            cands = [i for i in cands if np.linalg.norm(tails[i] - heads[b]) <= near]
+        if cands:
+            return min(cands, key=lambda i: (float(np.linalg.norm(tails[i] - heads[b])), i))
+    raise BodyError(f"bone {names[b]!r} ({role}) has no simulated parent and nothing its role hangs "
+                    "from is mapped; map the pelvis and the bones between them")
 
 
 def _topological_order(names, parents) -> list[int]:

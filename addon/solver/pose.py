@@ -158,12 +158,24 @@ def _bone_inverse(body, m: np.ndarray, what: str) -> np.ndarray:
     return out
 
 
-def depth_levels(body):
-    """Bones grouped by depth (roots first), for forward kinematics a level at a time."""
-    depth = np.zeros(body.n_bones, dtype=np.int64)
-    for b in body.order:
-        p = body.parents[b]
-        depth[b] = depth[p] + 1 if p >= 0 else 0
+def depth_levels(body, parents=None):
+    """Bones grouped by depth (roots first), for forward kinematics a level at a time.
+    parents: (B,) the tree to follow (the Blender parents by default)."""
+    parents = body.parents if parents is None else parents
+    depth = np.full(body.n_bones, -1, dtype=np.int64)
+
+    def level(b):
+        chain = []
+        while b >= 0 and depth[b] < 0:
+            chain.append(b)
+            b = parents[b]
+        d = depth[b] if b >= 0 else -1
+        for c in reversed(chain):
+            d += 1
+            depth[c] = d
+
+    for b in range(body.n_bones):
+        level(b)
     return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
 
 
@@ -199,15 +211,20 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     local[:, child] = _bone_inverse(body, goal_world, "goal")[:, parents[child]] @ goal_world[:, child]
     out = np.empty_like(goal_world)
     sim = np.asarray(body.unit_of_bone) >= 0
+    # The root, and bones joined to the body by their roles (their Blender parent does not move
+    # with them), are placed at their head particles; the others ride on their parents.
+    joined = np.asarray(body.role_parented, dtype=bool)
+    rides = has_parent & ~joined
     root_bone = body.sim_bones[0]
-    for level in depth_levels(body):        # parents before children
-        lp = level[has_parent[level]]
-        out[:, level[~has_parent[level]]] = goal_world[:, level[~has_parent[level]]]
+    for level in depth_levels(body, body.motion_parent):        # parents before children
+        lp = level[rides[level]]
+        own = level[~rides[level]]
+        out[:, own] = goal_world[:, own]
         out[:, lp] = out[:, parents[lp]] @ local[:, lp]
         ls = level[sim[level]]
         out[:, ls, :3, :3] = delta[:, ls] @ goal_world[:, ls, :3, :3]
-        if root_bone in level:
-            out[:, root_bone, :3, 3] = sim_points[:, body.head_particle[root_bone]]
+        for b in level[joined[level] | (level == root_bone)]:
+            out[:, b, :3, 3] = sim_points[:, body.head_particle[b]]
     return out
 
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from addon.solver import Settings, motion
+from addon.solver import Settings, motion, simulate
 from addon.solver import synthetic as syn
 from addon.solver.body import DE_LEVA
 from addon.solver.integrate import effective_stiffness
@@ -332,3 +332,42 @@ def test_split_limb_halves_stay_in_line_and_hold_their_contacts():
     for name, cos in _half_cosines(body, pos).items():
         bend = math.degrees(math.acos(min(1.0, cos)))
         assert bend <= SEGMENT_CONE + 1e-6, f"{name} bent {bend:.1f} degrees off its first half"
+
+
+def _controlled_rider():
+    """metarig_rider's bones hung the way a generated Rigify rig hangs its deform bones: the
+    pelvis under a root control, the thighs under an unsimulated hips bone, the clavicles and
+    upper arms under unsimulated shoulder bones (not under each other)."""
+    extra = [("ctrl_root", None, (0, 0.3, 0.0), (0, 0.3, 0.3), "", False),
+             ("ORG-hips", "ctrl_root", (0, 0.05, 0.55), (0, 0.04, 0.68), "", False),
+             ("ORG-chest", "ORG-hips", (0, 0.05, 0.92), (0, 0.06, 1.08), "", False),
+             ("ORG-shoulder.L", "ORG-chest", (0.02, 0.02, 1.04), (0.17, 0.05, 1.05), "", False)]
+    moved = {"spine": "ctrl_root", "thigh.L": "ORG-hips", "shoulder.L": "ORG-shoulder.L",
+             "upper_arm.L": "ORG-shoulder.L"}
+    bones = [(n, moved.get(n, p), h, t, r, c) for n, p, h, t, r, c in syn._metarig_bones()]
+    return syn._build(syn._mirror(extra + bones))
+
+
+def test_a_body_hung_off_control_bones_moves_as_one_hung_off_itself():
+    """The solver's tree comes from the roles where Blender's parents reach no simulated bone:
+    the same body moves the same whichever way its deform bones are parented."""
+    plain, hung = syn.metarig_rider(), _controlled_rider()
+    assert hung.role_parented[hung.bone_index("thigh.L")] and hung.role_parented[hung.bone_index("upper_arm.R")]
+    assert hung.sim_parent[hung.bone_index("upper_arm.L")] == hung.bone_index("shoulder.L")
+    assert hung.sim_parent[hung.bone_index("thigh.R")] == hung.bone_index("spine")
+    for veh in (syn.braking_vehicle(24, duration=4.0), np.stack([syn.rotation_y(0.17)] * 30)):
+        a = simulate(plain, Settings(), syn.static_inputs(plain, veh), 24)
+        b = simulate(hung, Settings(), syn.static_inputs(hung, veh), 24)
+        assert a.stats["balanced_frames"] == b.stats["balanced_frames"]
+        for name in plain.names:
+            i, j = plain.names.index(name), hung.names.index(name)
+            d = np.abs(a.world[:, i] - b.world[:, j]).max()
+            assert d < 1e-6, f"{name} differs by {d:.2e} when hung off control bones"
+        head = plain.names.index("spine.006")
+        assert np.abs(a.world[:, head] - plain.rest[head]).max() > 0.01, "the shot must move the head"
+    # Its unsimulated control bones keep their authored place, and the local bases (against
+    # the real Blender parents) rebuild the simulated pose.
+    r = b.pose[:, hung.bone_index("ORG-shoulder.L")]
+    assert np.abs(r - hung.rest[hung.bone_index("ORG-shoulder.L")]).max() < 1e-12
+    from addon.solver.pose import forward_kinematics
+    assert np.abs(forward_kinematics(hung, b.basis) - b.pose).max() < 1e-9
