@@ -246,6 +246,91 @@ def local_bases(body, pose: np.ndarray) -> np.ndarray:
     return fixed[None] @ rel
 
 
+def _sheared(m: np.ndarray) -> np.ndarray:
+    """(...,) whether affine matrices (..., 4, 4) have columns that are not orthogonal."""
+    r = m[..., :3, :3]
+    c = r / np.linalg.norm(r, axis=-2, keepdims=True)
+    return np.abs(np.einsum("...ji,...jk->...ik", c, c) - np.eye(3)).max(axis=(-2, -1)) > 1e-7
+
+
+def _y_exact(basis: np.ndarray):
+    """Rotation (F, 3, 3) and scale (F, 3) for sheared bases (F, 4, 4): the rotation's Y axis
+    along the basis' Y column, X as near its X column as an orthogonal frame allows; a mirrored
+    basis puts its reflection in the X scale, as decompose does."""
+    m = basis[:, :3, :3]
+    n = np.linalg.norm(m, axis=-2)
+    y = m[:, :, 1] / n[:, 1:2]
+    x = m[:, :, 0] - np.sum(m[:, :, 0] * y, axis=-1, keepdims=True) * y
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    mirrored = np.sum(np.cross(x, y) * m[:, :, 2], axis=-1) < 0
+    x = np.where(mirrored[:, None], -x, x)
+    rot = np.stack([x, y, np.cross(x, y)], axis=-1)
+    scale = n * np.where(mirrored[:, None], [-1.0, 1.0, 1.0], 1.0)
+    return rot, scale
+
+
+def decompose_keyable(basis: np.ndarray):
+    """decompose() of local bases (F, 4, 4), with the Y axis kept exact where a basis has shear
+    (see keyable_channels)."""
+    loc, quat, scale = decompose(basis)
+    sheared = _sheared(basis)
+    if sheared.any():
+        rot, sc = _y_exact(basis)
+        quat = np.where(sheared[:, None], quat_from_matrix(rot), quat)
+        scale = np.where(sheared[:, None], sc, scale)
+    return loc, quat, scale
+
+
+def keyable_channels(body, pose: np.ndarray, keyed=None):
+    """location (F, B, 3), quaternion (F, B, 4), scale (F, B, 3) of the local bases that make
+    Blender's evaluation put every keyed bone's head and Y axis (so its tail) exactly where
+    `pose` (F, B, 4, 4, armature space) has them.
+
+    A bone inherits its parent's full scale, so under a parent scaled unevenly (limbs stretched
+    with volume preservation, as Rigify's IK stretch makes them) a turned child's local basis
+    needs shear, which rotation and scale keys cannot hold. There the rotation is taken with its
+    Y axis exactly along the basis' Y column, so the bone's length and direction, and every joint
+    below it, stay exact; only its twist is off, by about the shear angle. Its children are then
+    based on the pose the parent's keys really give. Without shear this is
+    `decompose(local_bases(body, pose))`, bit for bit. keyed: (B,) the bones whose keys are
+    written (all by default); the others keep `pose`, which Blender evaluates by itself.
+    """
+    bases = local_bases(body, pose)
+    loc, quat, scale = decompose(bases)
+    if not _sheared(bases).any():
+        return loc, quat, scale
+    keyed = np.ones(body.n_bones, dtype=bool) if keyed is None else np.asarray(keyed, dtype=bool)
+    rest, parents = body.rest, np.asarray(body.parents)
+    rest_inv = affine_inverse(rest)
+    evaluated = pose.copy()
+    changed = np.zeros(body.n_bones, dtype=bool)         # evaluated differs from pose
+    for level in depth_levels(body):
+        for b in level:
+            p = parents[b]
+            if not keyed[b]:
+                if p >= 0 and changed[p]:             # it rides on a parent that moved
+                    evaluated[:, b] = evaluated[:, p] @ (rest_inv[p] @ rest[b])[None] @ bases[:, b]
+                    changed[b] = True
+                continue
+            if p >= 0 and changed[p]:
+                basis = (rest_inv[b] @ rest[p])[None] @ affine_inverse(evaluated[:, p]) @ pose[:, b]
+                loc[:, b], quat[:, b], scale[:, b] = decompose(basis)
+            else:
+                basis = bases[:, b]
+            sheared = _sheared(basis)
+            if not sheared.any() and not (p >= 0 and changed[p]):
+                continue
+            rot, sc = _y_exact(basis)
+            quat[:, b] = np.where(sheared[:, None], quat_from_matrix(rot), quat[:, b])
+            scale[:, b] = np.where(sheared[:, None], sc, scale[:, b])
+            kept = basis.copy()
+            kept[:, :3, :3] = np.where(sheared[:, None, None], rot * scale[:, b][:, None, :], basis[:, :3, :3])
+            above = evaluated[:, p] @ (rest_inv[p] @ rest[b])[None] if p >= 0 else rest[b][None]
+            evaluated[:, b] = above @ kept
+            changed[b] = True
+    return loc, quat, scale
+
+
 def forward_kinematics(body, basis: np.ndarray) -> np.ndarray:
     """(F, B, 4, 4) armature-space pose matrices from local bases: the inverse of local_bases."""
     out = np.empty_like(basis)

@@ -299,12 +299,13 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     pose_arm = np.empty((Fo, B, 4, 4))
     loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
     arm_inv = pose.affine_inverse(arm_out)
+    keyed = np.asarray(body.unit_of_bone) >= 0
     for c in range(0, Fo, _BLOCK):
         # Pose out a block of frames at a time, for flat memory on long shots.
         sl = slice(c, c + _BLOCK)
         world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
         pose_arm[sl] = arm_inv[sl][:, None] @ world_c
-        loc[sl], quat[sl], scale[sl] = pose.decompose(pose.local_bases(body, pose_arm[sl]))
+        loc[sl], quat[sl], scale[sl] = pose.keyable_channels(body, pose_arm[sl], keyed)
     quat = pose.make_continuous(quat, axis=0)
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, limiter.held, first_frame)
