@@ -29,8 +29,9 @@ import bpy
 import numpy as np
 
 from ..solver import RidealongError, Settings, simulate
+from ..solver import pose as posemod
 from ..solver.timeline import FrameInputs
-from . import keys, rig_mapping, sampling
+from . import keys, record, rig_graph, rig_mapping, sampling
 
 BAKED_TAG = "ridealong_bake"      # ID property on the baked action itself
 
@@ -54,6 +55,8 @@ class BakeReport:
     warnings: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     solver: dict = field(default_factory=dict)
+    followers: list = field(default_factory=list)
+    muted: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -143,7 +146,7 @@ def _why_not_evaluated(obj, view_layer) -> str:
 
 
 def is_baked(armature) -> bool:
-    act = armature.get(keys.BAKED)
+    act = armature.get(record.BAKED)
     return act is not None and keys.assigned(armature)[0] == act
 
 
@@ -204,7 +207,7 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
             started.append(j)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.subset) for j in jobs], frames,
+        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.sampled) for j in jobs], frames,
                                            view_layer=view_layer)
         while True:
             try:
@@ -217,8 +220,9 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
         for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
             yield 0.7 + 0.2 * n / len(jobs), "simulating"
             cut = slice(pre - j.settings.preroll_frames, None)     # each rider's own preroll
-            j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut], None if force is None else force[cut]), fps,
-                    start)
+            j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut][:, j.solver_cols],
+                                None if force is None else force[cut]), fps, start)
+            j.authored_pose = pose_m[pre:]                         # the baked frames, every sampled bone
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
         for j in jobs:
@@ -266,20 +270,37 @@ class _Rider:
         prev_action, prev_slot = keys.assigned(arm)
         self.prev_action = prev_action
         self.prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
-        self.baked_before = arm.get(keys.BAKED)
-        stored = arm.get(keys.AUTHORED)
+        self.baked_before = arm.get(record.BAKED)
+        stored = arm.get(record.AUTHORED)
         if self.baked_before is not None and prev_action in (self.baked_before, stored):
-            self.authored, self.authored_slot = stored, arm.get(keys.AUTHORED_SLOT, "")
+            self.authored, self.authored_slot = stored, arm.get(record.AUTHORED_SLOT, "")
         else:
             # First bake, or the animator assigned another action since: that one is authored now.
             self.authored, self.authored_slot = prev_action, self.prev_slot_id
-            if keys.FAKE_USER in arm.keys() and stored is not self.authored:
+            if record.FAKE_USER in arm.keys() and stored is not self.authored:
                 if stored is not None:
-                    stored.use_fake_user = bool(arm[keys.FAKE_USER])
-                del arm[keys.FAKE_USER]
+                    stored.use_fake_user = bool(arm[record.FAKE_USER])
+                del arm[record.FAKE_USER]
         self.muted_before = _muted(arm) if is_baked(arm) else []
         keys.assign(arm, self.authored, self.authored_slot)
         _set_mutes(arm, self.muted_before, False)
+        record.restore_channels(arm)          # a shown bake left its values in the channels
+        # With the authored constraints on: which other deform bones must be baked so the
+        # mesh follows (see rig_graph), and every bone the bake reads.
+        body, bones = self.body, arm.data.bones
+        joined = [body.names[b] for b in np.flatnonzero(body.role_parented)]
+        self.graph = rig_graph.analyse(arm, [body.names[b] for b in body.sim_bones], joined)
+        self.followers = [y for y in self.graph.keyed
+                          if bones[y].use_inherit_rotation and bones[y].inherit_scale == "FULL"]
+        self.unfollowed = [y for y in self.graph.keyed if y not in self.followers]
+        index = {b.name: i for i, b in enumerate(bones)}
+        extra = {index[n] for n in self.graph.needed(bones)}
+        self.sampled = np.array(sorted(set(self.subset.tolist()) | extra), dtype=np.int64)
+        where = {int(b): i for i, b in enumerate(self.sampled)}
+        self.solver_cols = np.array([where[int(b)] for b in self.subset], dtype=np.int64)
+        self.sampled_index = {bones[int(b)].name: i for i, b in enumerate(self.sampled)}
+        keyed = [body.names[int(b)] for b in body.sim_bones] + self.followers
+        self.channels = record.channels_of(arm, set(keyed) | set(arm.get(record.CHANNELS, {}).keys()))
 
     def solve(self, inputs, fps, first_frame):
         t = time.perf_counter()
@@ -287,9 +308,54 @@ class _Rider:
         self.solver_seconds = time.perf_counter() - t
 
     def write(self, frames):
-        self.constrained = _active_constraints(self.armature, self.body)
+        names = [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
+        self.constrained = _active_constraints(self.armature, names)
         self.new_action, self.bones_keyed = _write_action(self.armature, self.body, self.result, frames,
-                                                          self.authored, self.authored_slot)
+                                                          self.authored, self.authored_slot,
+                                                          self._follower_bases())
+
+    def _follower_bases(self):
+        """(name, (F, 4, 4) local bases) of the KEYED followers: each holds its authored pose
+        relative to the simulated bone it follows, at every frame, against its parent's pose
+        as the bake leaves it."""
+        if not self.followers:
+            return []
+        body, graph, bones = self.body, self.graph, self.armature.data.bones
+        auth = self.authored_pose.astype(np.float64)
+        col = self.sampled_index
+        new = {}
+
+        def authored(name):
+            return auth[:, col[name]]
+
+        def moved(name):
+            if name in new:
+                return new[name]
+            st = graph.status.get(name)
+            if st == rig_graph.SIMULATED:
+                out = self.result.pose[:, body.bone_index(name)]
+            elif st == rig_graph.KEYED:
+                x = graph.follows[name]
+                out = moved(x) @ posemod.affine_inverse(authored(x)) @ authored(name)
+            elif st == rig_graph.NATURAL and graph.driver.get(name):
+                d = graph.driver[name]
+                out = moved(d) @ posemod.affine_inverse(authored(d)) @ authored(name)
+            else:
+                out = authored(name)
+            new[name] = out
+            return out
+
+        out = []
+        for y in self.followers:
+            b = bones[y]
+            rest = np.array(b.matrix_local)
+            if b.parent is not None:
+                rel = np.linalg.solve(np.array(b.parent.matrix_local), rest)
+                basis = np.linalg.inv(rel) @ posemod.affine_inverse(moved(b.parent.name)) @ moved(y)
+            else:
+                basis = np.linalg.inv(rest) @ moved(y)
+            out.append((y, basis))
+        return out
 
     def rollback(self):
         if self.new_action is not None:
@@ -302,16 +368,17 @@ class _Rider:
         arm, authored = self.armature, self.authored
         keys.assign(arm, self.new_action)
         _set_mutes(arm, self.constrained, True)
-        if keys.FAKE_USER not in arm.keys():
-            arm[keys.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
+        if record.FAKE_USER not in arm.keys():
+            arm[record.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
         if authored is not None:
             authored.use_fake_user = True          # unassigned, it must still be saved
-            arm[keys.AUTHORED] = authored
-        elif keys.AUTHORED in arm.keys():
-            del arm[keys.AUTHORED]
-        arm[keys.AUTHORED_SLOT] = self.authored_slot or ""
-        arm[keys.BAKED] = self.new_action
-        arm[keys.MUTED] = "\n".join(self.constrained)
+            arm[record.AUTHORED] = authored
+        elif record.AUTHORED in arm.keys():
+            del arm[record.AUTHORED]
+        arm[record.AUTHORED_SLOT] = self.authored_slot or ""
+        arm[record.BAKED] = self.new_action
+        arm[record.MUTED] = "\n".join(self.constrained)
+        arm[record.CHANNELS] = self.channels
         old = self.baked_before
         if old is not None and old != self.new_action and old.name in bpy.data.actions:
             bpy.data.actions.remove(old)
@@ -323,9 +390,16 @@ class _Rider:
             warnings.insert(0, "roles not found: " + ", ".join(mapping.missing)
                             + " (map them by hand if the rig has them)")
         if self.constrained:
-            warnings.append("constraints on simulated bones were muted (their effect is baked in): "
-                            + ", ".join(c.replace("\t", ": ") for c in self.constrained))
-        drivers = _transform_drivers(self.armature, self.body)
+            bones = {c.split("\t")[0] for c in self.constrained}
+            shown = ", ".join(c.replace("\t", ": ") for c in self.constrained[:6])
+            more = f" and {len(self.constrained) - 6} more (the report lists them)" if len(self.constrained) > 6 else ""
+            warnings.append(f"{len(self.constrained)} constraints on {len(bones)} baked bones were muted (their "
+                            f"effect is baked in; Revert unmutes them): {shown}{more}")
+        if self.unfollowed:
+            warnings.append("these deform bones follow the authored pose, not the simulated one, because they do "
+                            "not inherit their parent's rotation or scale: " + ", ".join(self.unfollowed[:8]))
+        drivers = _transform_drivers(self.armature, [self.body.names[int(b)] for b in self.body.sim_bones]
+                                     + self.followers)
         if drivers:
             warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
         return BakeReport(
@@ -333,11 +407,12 @@ class _Rider:
             frame_start=start, frame_end=end, frames=end - start + 1, bones_keyed=self.bones_keyed,
             family=mapping.family, roles={r: list(b) for r, b in mapping.found.items()},
             missing_roles=list(mapping.missing), warnings=warnings, seconds=seconds,
-            solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()})
+            solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()},
+            followers=list(self.followers), muted=[c.replace("\t", ": ") for c in self.constrained])
 
 
 def has_bake(armature) -> bool:
-    return armature.get(keys.BAKED) is not None
+    return armature.get(record.BAKED) is not None
 
 
 def revert(armature) -> bool:
@@ -345,10 +420,11 @@ def revert(armature) -> bool:
     clear() deletes it). False if there is nothing to revert."""
     if not is_baked(armature):
         return False
-    authored = armature.get(keys.AUTHORED)
-    keys.assign(armature, authored, armature.get(keys.AUTHORED_SLOT, ""))
+    authored = armature.get(record.AUTHORED)
+    keys.assign(armature, authored, armature.get(record.AUTHORED_SLOT, ""))
     _set_mutes(armature, _muted(armature), False)
-    armature[keys.BAKED].use_fake_user = True
+    record.restore_channels(armature)
+    armature[record.BAKED].use_fake_user = True
     return True
 
 
@@ -356,7 +432,7 @@ def apply(armature) -> bool:
     """Show the kept bake again after a revert. False if there is none or it is shown."""
     if not has_bake(armature) or is_baked(armature):
         return False
-    baked = armature[keys.BAKED]
+    baked = armature[record.BAKED]
     baked.use_fake_user = False
     keys.assign(armature, baked)
     _set_mutes(armature, _muted(armature), True)
@@ -369,11 +445,11 @@ def clear(armature) -> bool:
     if not has_bake(armature):
         return False
     revert(armature)
-    authored = armature.get(keys.AUTHORED)
+    authored = armature.get(record.AUTHORED)
     if authored is not None:
-        authored.use_fake_user = bool(armature.get(keys.FAKE_USER, False))
-    baked = armature.get(keys.BAKED)
-    for key in (keys.AUTHORED, keys.AUTHORED_SLOT, keys.BAKED, keys.MUTED, keys.FAKE_USER):
+        authored.use_fake_user = bool(armature.get(record.FAKE_USER, False))
+    baked = armature.get(record.BAKED)
+    for key in record.KEYS:
         if key in armature.keys():
             del armature[key]
     if baked is not None and baked.name in bpy.data.actions:
@@ -381,31 +457,21 @@ def clear(armature) -> bool:
     return True
 
 
-def _write_action(armature, body, result, frames, authored, authored_slot):
-    """The baked action: simulated channels from the result, the rest copied from `authored`."""
+def _write_action(armature, body, result, frames, authored, authored_slot, followers=()):
+    """The baked action: simulated channels from the result, the followers' from their bases
+    ((name, (F, 4, 4)) pairs), the rest copied from `authored`."""
     action, bag = keys.new_action(armature, f"{armature.name}_ridealong")
     action[BAKED_TAG] = True
-    pbones = armature.pose.bones
-    bones = armature.data.bones
     done_paths = set()
     keyed = 0
     ff = frames.astype(np.float32)
-    for b in body.sim_bones:
-        b = int(b)
-        name = body.names[b]
-        base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
-        path, vals = keys.rotation_channels(pbones[name].rotation_mode, result.rotation[:, b])
-        for i in range(vals.shape[1]):
-            keys.write_curve(bag, base + path, i, name, ff, vals[:, i])
-        done_paths.update(base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle"))
-        if not bones[name].use_connect:
-            for i in range(3):
-                keys.write_curve(bag, base + "location", i, name, ff, result.location[:, b, i])
-            done_paths.add(base + "location")
-        if np.abs(result.scale[:, b] - 1.0).max() > 1e-6:
-            for i in range(3):
-                keys.write_curve(bag, base + "scale", i, name, ff, result.scale[:, b, i])
-            done_paths.add(base + "scale")
+    channels = [(body.names[int(b)], result.location[:, int(b)], result.rotation[:, int(b)], result.scale[:, int(b)])
+                for b in body.sim_bones]
+    for name, basis in followers:
+        loc, quat, scale = posemod.decompose_keyable(basis)
+        channels.append((name, loc, posemod.make_continuous(quat, axis=0), scale))
+    for name, loc, quat, scale in channels:
+        done_paths |= _write_bone(armature, bag, name, ff, loc, quat, scale)
         keyed += 1
     slot = None
     if authored is not None and keys.SLOTTED:
@@ -416,10 +482,30 @@ def _write_action(armature, body, result, frames, authored, authored_slot):
     return action, keyed
 
 
-def _active_constraints(armature, body):
+def _write_bone(armature, bag, name, frames, loc, quat, scale) -> set:
+    """Rotation keys in the bone's own mode, location keys where its head is free, scale keys
+    where it scales; returns the data paths written (and the other rotation modes', which the
+    baked action must not copy from the authored one)."""
+    base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
+    path, vals = keys.rotation_channels(armature.pose.bones[name].rotation_mode, quat)
+    for i in range(vals.shape[1]):
+        keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
+    done = {base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle")}
+    if not armature.data.bones[name].use_connect:
+        for i in range(3):
+            keys.write_curve(bag, base + "location", i, name, frames, loc[:, i])
+        done.add(base + "location")
+    if np.abs(scale - 1.0).max() > 1e-6:
+        for i in range(3):
+            keys.write_curve(bag, base + "scale", i, name, frames, scale[:, i])
+        done.add(base + "scale")
+    return done
+
+
+def _active_constraints(armature, names):
     out = []
-    for b in body.sim_bones:
-        pb = armature.pose.bones[body.names[int(b)]]
+    for name in names:
+        pb = armature.pose.bones[name]
         for c in pb.constraints:
             if not c.mute and c.influence > 0:
                 out.append(f"{pb.name}\t{c.name}")
@@ -427,7 +513,7 @@ def _active_constraints(armature, body):
 
 
 def _muted(armature):
-    text = armature.get(keys.MUTED, "")
+    text = armature.get(record.MUTED, "")
     return [e for e in str(text).split("\n") if e]
 
 
@@ -440,11 +526,11 @@ def _set_mutes(armature, entries, mute):
             c.mute = mute
 
 
-def _transform_drivers(armature, body):
+def _transform_drivers(armature, names):
     ad = armature.animation_data
     if ad is None:
         return []
-    sim = {body.names[int(b)] for b in body.sim_bones}
+    sim = set(names)
     out = []
     for d in ad.drivers:
         path = d.data_path

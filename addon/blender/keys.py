@@ -3,11 +3,7 @@
 Blender 4.4 brought slotted actions (an action holds slots; curves live in a channelbag per
 slot) and 5.0 removed the old ``action.fcurves``. All version checks are here, as tuples.
 Keys are written in bulk: ``keyframe_points.add`` then ``foreach_set``.
-
-What the armature remembers (ID properties on the object, so they survive save and reload):
-``ridealong_authored``  the authored action (None if it had none), ``ridealong_authored_slot``
-its slot identifier, ``ridealong_fake_user`` whether it had a fake user before, ``ridealong_baked``
-the baked action, ``ridealong_muted`` the constraints the bake muted ("bone\\tconstraint").
+The bake record (what the armature remembers of its bake) is in record.py.
 """
 
 from __future__ import annotations
@@ -20,12 +16,6 @@ from ..solver import pose as posemod
 VERSION = tuple(bpy.app.version)
 SLOTTED = VERSION >= (4, 4, 0)
 LEGACY_FCURVES = VERSION < (5, 0, 0)
-
-AUTHORED = "ridealong_authored"
-AUTHORED_SLOT = "ridealong_authored_slot"
-FAKE_USER = "ridealong_fake_user"
-BAKED = "ridealong_baked"
-MUTED = "ridealong_muted"
 
 
 def assigned(obj):

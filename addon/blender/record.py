@@ -1,0 +1,55 @@
+"""What an armature remembers of its bake, as ID properties on the object (so it survives save
+and reload), and the pose channels a bake takes over.
+
+``ridealong_authored``       the authored action (absent if it had none)
+``ridealong_authored_slot``  its slot identifier
+``ridealong_fake_user``      whether it had a fake user before the first bake
+``ridealong_baked``          the baked action
+``ridealong_muted``          the constraints the bake muted, "bone\\tconstraint" per line
+``ridealong_channels``       the baked bones' own pose channels (location, rotations, scale)
+                             as they were before the bake: showing a bake writes the animated
+                             values into them, and a bone no authored curve drives (a deform
+                             bone with only a Stretch To) would keep the baked values after a
+                             revert
+"""
+
+from __future__ import annotations
+
+AUTHORED = "ridealong_authored"
+AUTHORED_SLOT = "ridealong_authored_slot"
+FAKE_USER = "ridealong_fake_user"
+BAKED = "ridealong_baked"
+MUTED = "ridealong_muted"
+CHANNELS = "ridealong_channels"
+KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS)
+
+_CHANNELS = (("location", 3), ("rotation_quaternion", 4), ("rotation_euler", 3),
+             ("rotation_axis_angle", 4), ("scale", 3))
+
+
+def channels_of(armature, names) -> dict:
+    """bone name -> its pose channels now, as one list of floats, for the named bones."""
+    pbones = armature.pose.bones
+    out = {}
+    for name in names:
+        pb = pbones.get(name)
+        if pb is not None:
+            out[name] = [float(v) for attr, _n in _CHANNELS for v in getattr(pb, attr)]
+    return out
+
+
+def restore_channels(armature):
+    """Give the remembered bones their pose channels back."""
+    record = armature.get(CHANNELS)
+    if not record:
+        return
+    pbones = armature.pose.bones
+    for name, values in record.items():
+        pb = pbones.get(name)
+        if pb is None:
+            continue
+        values = list(values)
+        i = 0
+        for attr, n in _CHANNELS:
+            setattr(pb, attr, values[i:i + n])
+            i += n
