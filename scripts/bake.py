@@ -234,11 +234,16 @@ def run(args) -> dict:
     # Register the settings properties (to read those saved on the rider) for this bake only:
     # Blender 4.5 hangs at exit if they are left registered.
     own = False
+    found = {}
     try:
         own = not hasattr(bpy.types.Object, "ridealong")
         if own:
             properties.register()
-        return _bake_file(args, start, end, properties, path, out, report)
+        return _bake_file(args, start, end, properties, path, out, report, found)
+    except CliError as e:
+        if report is not None:
+            _write_failure(report, path, args, found, e)
+        raise
     finally:
         out.discard()
         if report is not None:
@@ -304,7 +309,31 @@ def choose_scene(bpy, arm, veh, name):
                    "link them into one scene")
 
 
-def _bake_file(args, start, end, properties, path, out, report):
+def _write_failure(report, path, args, found, error):
+    """The report of a failed bake: the error, and the mapping when the rider was found, so a
+    farm log shows what the bake saw."""
+    data = {"status": "failed", "error": str(error), "input": path, "armature": args.armature,
+            "vehicle": found.get("vehicle")}
+    arm = found.get("armature")
+    if arm is not None and arm.type == "ARMATURE":
+        from addon.blender import rig_mapping
+        try:
+            m = rig_mapping.detect(arm, found.get("manual"))
+            data.update(family=m.family, roles={r: list(b) for r, b in m.found.items()},
+                        missing_roles=list(m.missing))
+        except rig_mapping.MappingError as e:
+            data["mapping_error"] = str(e)
+    try:
+        with open(report.tmp, "w") as fh:
+            json.dump(data, fh, indent=2)
+        report.commit()
+    except OSError:
+        pass                                      # the error itself is what the user needs
+
+
+def _bake_file(args, start, end, properties, path, out, report, found):
+    """found: what was found on the way (the armature, the vehicle's name, the manual map),
+    for the report of a failed bake."""
     import bpy
 
     from addon.blender.bake import bake
@@ -318,6 +347,7 @@ def _bake_file(args, start, end, properties, path, out, report):
     arm = bpy.data.objects.get(args.armature)
     if arm is None:
         raise CliError(f"no object named {args.armature!r} in {os.path.basename(path)}")
+    found["armature"] = arm
     if args.vehicle:
         veh = bpy.data.objects.get(args.vehicle)
         if veh is None:
@@ -326,22 +356,22 @@ def _bake_file(args, start, end, properties, path, out, report):
         veh = arm.ridealong.vehicle if arm.type == "ARMATURE" else None
         if veh is None:
             raise CliError(f"--vehicle NAME is required: {args.armature!r} has no vehicle saved")
+    found["vehicle"] = veh.name
     scene = choose_scene(bpy, arm, veh, args.scene)
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
     try:
         saved = properties.to_settings(arm.ridealong) if arm.type == "ARMATURE" else None
         settings = build_settings(args.preset, args.sets, saved)
-        result = bake(scene, arm, veh, settings, start, end,
-                      manual_map=properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None)
+        found["manual"] = properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None
+        result = bake(scene, arm, veh, settings, start, end, manual_map=found["manual"])
     except RidealongError as e:
         raise CliError(str(e)) from None
     try:
         bpy.ops.wm.save_as_mainfile(filepath=out.tmp, copy=True, compress=True)
     except RuntimeError as e:
         raise CliError(f"cannot save {out.path}: {str(e).strip().splitlines()[-1]}") from None
-    data = result.to_dict()
-    data["output"] = out.path
+    data = {"status": "ok", **result.to_dict(), "output": out.path}
     if report is not None:
         with open(report.tmp, "w") as fh:
             json.dump(data, fh, indent=2)
