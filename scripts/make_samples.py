@@ -1,4 +1,5 @@
-"""Build blend_samples/ from code: six shots, each reproducing a case of the talk.
+"""Build blend_samples/ from code: seven shots, six reproducing a case of the talk, one a
+generated Rigify rig animated through its controls.
 
     .venv/bin/python scripts/make_samples.py [--out blend_samples] [--only NAME]
 
@@ -20,6 +21,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import numpy as np  # noqa: E402
 
@@ -271,6 +273,22 @@ def sample_city_braking():
             "check_frames": [20, 60, 150, 185, 200, 235]}
 
 
+def sample_rigify_driver():
+    """A generated Rigify rig (face and fingers), posed seated through its controls with IK
+    hands held on the wheel, driving over a speed bump and braking at 8 m/s^2."""
+    new_scene(5.5)
+    ground()
+    import rigify_scene
+    from addon.blender.demo_scene import add_camera_and_light
+    car, rig = rigify_scene.build_rigify_driver(fps=FPS)
+    rigify_scene.add_deform_mannequin(rig).color = (0.85, 0.55, 0.35, 1)
+    add_camera_and_light(car)
+    # Rigify's metarig and generator differ between Blender versions: the file is what this
+    # version builds (see references/blender_version.txt for the one that built it).
+    return {"shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
+            "check_frames": [20, 30, 70, 90, 120], "version_dependent": True}
+
+
 SAMPLES = {
     "car_crash": sample_car_crash,
     "rough_terrain": sample_rough_terrain,
@@ -278,6 +296,7 @@ SAMPLES = {
     "motorbike": sample_motorbike,
     "speedboat": sample_speedboat,
     "city_braking": sample_city_braking,
+    "rigify_driver": sample_rigify_driver,
 }
 
 

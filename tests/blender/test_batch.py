@@ -1,4 +1,4 @@
-"""Batch baking: six sample shots, one broken on purpose; parallel jobs give the same keys."""
+"""Batch baking: the sample shots, one broken on purpose; parallel jobs give the same keys."""
 
 import json
 import os
@@ -40,12 +40,13 @@ def test_batch_goes_on_past_a_failed_shot_and_jobs_agree(tmp_path):
     code, out, _err = run_cli("--batch", m1, "--jobs", "1")
     assert code == 1, "a failed shot makes the batch fail"
     lines = out.strip().splitlines()
-    assert len([ln for ln in lines if ln.startswith("[")]) == 6, out
-    assert "FAILED: no object named 'no_such_truck'" in out and "batch: 5 baked, 1 failed (slopes)" in lines[-1]
+    n = len(names)
+    assert len([ln for ln in lines if ln.startswith("[")]) == n, out
+    assert "FAILED: no object named 'no_such_truck'" in out and f"batch: {n - 1} baked, 1 failed (slopes)" in lines[-1]
     made = sorted(os.listdir(tmp_path / "one"))
     assert made == sorted(f"{n}.blend" for n in names if n != "slopes"), made
     code, out, _err = run_cli("--batch", m2, "--jobs", "2")
-    assert code == 1 and "batch: 5 baked, 1 failed (slopes)" in out
+    assert code == 1 and f"batch: {n - 1} baked, 1 failed (slopes)" in out
     for n in names:
         if n == "slopes":
             continue

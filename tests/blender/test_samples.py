@@ -30,7 +30,11 @@ def test_samples_are_built_from_code(tmp_path):
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-2000:]
     assert json.load(open(tmp_path / "samples.json")) == json.load(open(os.path.join(SAMPLES, "samples.json")))
+    with open(os.path.join(SAMPLES, "references", "blender_version.txt")) as fh:
+        built_with = fh.read().strip()
     for name, info in json.load(open(os.path.join(SAMPLES, "samples.json"))).items():
+        if info.get("version_dependent") and bpy.app.version_string.split()[0] != built_with:
+            continue            # e.g. a generated Rigify rig: Blender built_with made the committed file
         built, committed = _content(str(tmp_path / info["file"])), _content(os.path.join(SAMPLES, info["file"]))
         assert built[0] == committed[0] and built[2] == committed[2], f"{name}: objects differ; rebuild the samples"
         assert built[1].keys() == committed[1].keys()
