@@ -21,7 +21,7 @@ $(VENV)/.installed: requirements.txt
 	@touch $@
 
 test: venv
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n 2 --dist loadfile tests
 
 $(VENV45)/.installed: requirements-4.5.txt
 	@test -n "$(PYTHON45)" || { echo "No Python 3.11 found; set PYTHON45=..."; exit 1; }
@@ -31,7 +31,7 @@ $(VENV45)/.installed: requirements-4.5.txt
 	@touch $@
 
 test-45: $(VENV45)/.installed
-	$(VENV45)/bin/python -m pytest -q tests
+	$(VENV45)/bin/python -m pytest -q -n 2 --dist loadfile tests
 
 test-solver: venv
 	$(PY) -m pytest -q tests/solver

@@ -84,6 +84,39 @@ def ridealong(car, arms, frames, trace=False):
     return parts, peak
 
 
+_RIGIFY = {}
+
+
+def build_rigify(frames):
+    """The generated Rigify driver (706 pose bones) over `frames` frames; the rig is generated
+    once per run and reloaded from a temporary file. Returns (car, [rig])."""
+    import tempfile
+
+    import bpy
+
+    import rigify_scene
+    from addon.blender import keys
+    if "path" not in _RIGIFY:
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+        rigify_scene.build_rigify_driver()
+        _RIGIFY["path"] = os.path.join(tempfile.mkdtemp(), "rigify.blend")
+        bpy.ops.wm.save_as_mainfile(filepath=_RIGIFY["path"])
+    bpy.ops.wm.open_mainfile(filepath=_RIGIFY["path"])
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, frames
+    car, rig = bpy.data.objects["car"], bpy.data.objects["rider"]
+    t = np.arange(frames) / 24.0
+    loc, rot = rigify_scene.car_motion(t)
+    loc[:, 1] = -(8.0 * t + 8.0 * np.sin(t))          # the stop-and-go of the metarig rows
+    action, bag = keys.new_action(car, "car_stop_and_go")
+    ff = np.arange(1, frames + 1, dtype=np.float32)
+    for i in range(3):
+        keys.write_curve(bag, "location", i, "Object Transforms", ff, loc[:, i])
+        keys.write_curve(bag, "rotation_euler", i, "Object Transforms", ff, rot[:, i])
+    keys.assign(car, action)
+    return car, [rig]
+
+
 def nla_bake(arms, frames):
     import bpy
     for a in bpy.context.view_layer.objects:
@@ -103,6 +136,7 @@ def main(argv=None) -> int:
     ap.add_argument("--riders", default="1,4")
     ap.add_argument("--memory", type=int, default=10000, help="frames of the memory check (0: skip)")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each measurement; the best is shown")
+    ap.add_argument("--rigify", default="250,1000", help="frame counts of the generated Rigify rig rows ('' to skip)")
     args = ap.parse_args(argv)
     frame_counts = [int(x) for x in args.frames.split(",")]
     rider_counts = [int(x) for x in args.riders.split(",")]
@@ -113,26 +147,35 @@ def main(argv=None) -> int:
     print(head)
     print("-" * len(head))
     rows = {}
+
+    def row(label, riders, frames, make):
+        # The best of --repeats runs of each (a fresh scene every time): the machines are
+        # shared, and one slow run would otherwise stand for the code.
+        runs = []
+        for _ in range(args.repeats):
+            car, arms = make(frames)
+            runs.append(ridealong(car, arms, frames)[0])
+        parts = min(runs, key=lambda p: p["total"])
+        nla = math.inf
+        for _ in range(args.repeats):
+            car, arms = make(frames)
+            nla = min(nla, nla_bake(arms, frames))
+        per = 1000 / frames / riders
+        solver = (parts["balance"] + parts["particles"]) * per
+        print(f"{label:>6} {frames:>6} | {parts['sampling']:8.3f} {parts['balance']:7.3f} "
+              f"{parts['particles']:9.3f} {parts['pose out']:8.3f} {parts['keys']:6.3f} {parts['total']:7.3f} | "
+              f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f} {solver + parts['pose out'] * per:10.3f}",
+              flush=True)
+        return parts["total"], nla, solver
+
     for riders in rider_counts:
         for frames in frame_counts:
-            # The best of --repeats runs of each (a fresh scene every time): the machines are
-            # shared, and one slow run would otherwise stand for the code.
-            runs = []
-            for _ in range(args.repeats):
-                car, arms = build(frames, riders)
-                runs.append(ridealong(car, arms, frames)[0])
-            parts = min(runs, key=lambda p: p["total"])
-            nla = math.inf
-            for _ in range(args.repeats):
-                car, arms = build(frames, riders)
-                nla = min(nla, nla_bake(arms, frames))
-            per = 1000 / frames / riders
-            solver = (parts["balance"] + parts["particles"]) * per
-            rows[(riders, frames)] = (parts["total"], nla, solver)
-            print(f"{riders:>6} {frames:>6} | {parts['sampling']:8.3f} {parts['balance']:7.3f} "
-                  f"{parts['particles']:9.3f} {parts['pose out']:8.3f} {parts['keys']:6.3f} {parts['total']:7.3f} | "
-                  f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f} {solver + parts['pose out'] * per:10.3f}",
-                  flush=True)
+            rows[(riders, frames)] = row(riders, riders, frames, lambda f, r=riders: build(f, r))
+    for frames in [int(x) for x in args.rigify.split(",") if x]:
+        row("rigify", 1, frames, build_rigify)
+    if args.rigify:
+        print("rigify: a generated Rigify rig (706 pose bones, 31 simulated deform bones and 91 face and pelvis "
+              "bones baked to follow them); nla.bake keys all 706")
     print()
     for riders in rider_counts:
         for a, b in zip(frame_counts[:-1], frame_counts[1:]):
