@@ -161,6 +161,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE",
                     help="override one settings field (repeatable)")
     ap.add_argument("--report", metavar="FILE.json", help="write the bake report as JSON")
+    ap.add_argument("--map", dest="maps", action="append", default=[], metavar="ROLE=BONE[,BONE...]",
+                    help="map a role by hand (repeatable); replaces the automatic mapping")
+    ap.add_argument("--map-file", metavar="FILE.json", help="a role map as JSON: {role: bone or [bones]}")
+    ap.add_argument("--detect", action="store_true", help="print the rider's mapping and exit without baking")
     ap.add_argument("--batch", metavar="MANIFEST", help="bake the shots listed in a JSON or TOML file")
     ap.add_argument("--jobs", type=int, default=1, help="shots baked at once in --batch (default 1)")
     ap.add_argument("--list-settings", action="store_true", help="list every settings field and exit")
@@ -221,12 +225,68 @@ def list_presets():
         print(f"{name:12} " + (", ".join(f"{k}={v}" for k, v in changes.items()) or "the defaults"))
 
 
+def parse_map(maps, map_file):
+    """The role map of --map ROLE=BONE[,BONE...] (repeatable) and --map-file, or None."""
+    out = {}
+    if map_file:
+        try:
+            with open(map_file) as fh:
+                data = json.load(fh)
+        except (OSError, ValueError) as e:
+            raise CliError(f"cannot read the role map {map_file}: {e}") from None
+        if not isinstance(data, dict):
+            raise CliError(f"the role map {map_file} must be a JSON object of role: bone or [bones]")
+        for role, bones in data.items():
+            out[str(role)] = [bones] if isinstance(bones, str) else [str(b) for b in bones]
+    for item in maps:
+        role, eq, bones = item.partition("=")
+        if not eq or not role.strip() or not bones.strip():
+            raise CliError(f"--map needs ROLE=BONE[,BONE...], got {item!r}")
+        out[role.strip()] = [b.strip() for b in bones.split(",") if b.strip()]
+    return out or None
+
+
+def detect_only(args):
+    """--detect: open the file, print the rider's mapping, write nothing."""
+    import bpy
+
+    from addon.blender import rig_mapping
+    from addon.solver.errors import RidealongError
+    if not args.armature:
+        raise CliError("--armature NAME is required")
+    manual = parse_map(args.maps, args.map_file)
+    if args.input:
+        path = os.path.abspath(args.input)
+        if not os.path.isfile(path):
+            raise CliError(f"input file not found: {args.input}")
+        try:
+            bpy.ops.wm.open_mainfile(filepath=path)
+        except RuntimeError as e:
+            raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
+    arm = bpy.data.objects.get(args.armature)
+    if arm is None or arm.type != "ARMATURE":
+        raise CliError(f"no armature named {args.armature!r}")
+    try:
+        m = rig_mapping.detect(arm, manual)
+    except RidealongError as e:
+        raise CliError(str(e)) from None
+    print(f"mapping of {arm.name!r}: {m.family}, {sum(1 for r in m.roles if r)} bones simulated")
+    from addon.solver.body import ROLES
+    for role in ROLES:
+        if role in m.found:
+            print(f"  {role}: {', '.join(m.found[role])}")
+    print("missing: " + (", ".join(m.missing) if m.missing else "none"))
+    for note in m.notes:
+        print("note: " + note)
+
+
 def run(args) -> dict:
     """Do the bake described by parsed args; returns the report as a dict."""
     import bpy
 
     from addon.blender import properties
     build_settings(args.preset, args.sets)          # bad settings fail before any file is read
+    manual = parse_map(args.maps, args.map_file)
     start, end = parse_frames(args.frames)
     if not args.armature:
         raise CliError("--armature NAME is required")
@@ -239,7 +299,7 @@ def run(args) -> dict:
         own = not hasattr(bpy.types.Object, "ridealong")
         if own:
             properties.register()
-        return _bake_file(args, start, end, properties, path, out, report, found)
+        return _bake_file(args, start, end, properties, path, out, report, found, manual)
     except CliError as e:
         if report is not None:
             _write_failure(report, path, args, found, e)
@@ -331,9 +391,10 @@ def _write_failure(report, path, args, found, error):
         pass                                      # the error itself is what the user needs
 
 
-def _bake_file(args, start, end, properties, path, out, report, found):
+def _bake_file(args, start, end, properties, path, out, report, found, manual=None):
     """found: what was found on the way (the armature, the vehicle's name, the manual map),
-    for the report of a failed bake."""
+    for the report of a failed bake. manual: the role map of --map / --map-file, which
+    replaces the one saved on the rider."""
     import bpy
 
     from addon.blender.bake import bake
@@ -363,7 +424,7 @@ def _bake_file(args, start, end, properties, path, out, report, found):
     try:
         saved = properties.to_settings(arm.ridealong) if arm.type == "ARMATURE" else None
         settings = build_settings(args.preset, args.sets, saved)
-        found["manual"] = properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None
+        found["manual"] = manual or (properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None)
         result = bake(scene, arm, veh, settings, start, end, manual_map=found["manual"])
     except RidealongError as e:
         raise CliError(str(e)) from None
@@ -420,6 +481,10 @@ def shot_command(shot, base):
         args += ["--report", here(shot["report"])]
     for k, v in (shot.get("settings") or {}).items():
         args += ["--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
+    for role, bones in (shot.get("map") or {}).items():
+        args += ["--map", f"{role}={bones if isinstance(bones, str) else ','.join(bones)}"]
+    if shot.get("map_file"):
+        args += ["--map-file", here(shot["map_file"])]
     if "--" in sys.argv:                      # under a Blender binary: run Blender again
         import bpy
         return [bpy.app.binary_path, "-b", "--factory-startup", "--python", os.path.abspath(__file__), "--", *args]
@@ -513,6 +578,9 @@ def main(argv=None) -> int:
             return 0
         if args.list_presets:
             list_presets()
+            return 0
+        if args.detect:
+            detect_only(args)
             return 0
         if args.batch:
             if args.jobs < 1:

@@ -27,7 +27,7 @@ def mapping_status(arm):
     """The mapping the bake would use (cached per armature and manual map, for drawing)."""
     props = arm.ridealong
     manual = properties.manual_map(props)
-    key = (arm.as_pointer(), len(arm.data.bones), tuple(sorted((manual or {}).items())))
+    key = (arm.as_pointer(), len(arm.data.bones), tuple(sorted((k, tuple(v)) for k, v in (manual or {}).items())))
     hit = _MAPPING_CACHE.get(key)
     if hit is None:
         try:
@@ -68,7 +68,8 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
             return False
         m = mapping_status(arm)
         if isinstance(m, Exception):
-            cls.poll_message_set(f"Fix the manual mapping: {m}")
+            manual = properties.manual_map(arm.ridealong)
+            cls.poll_message_set(f"Fix the manual mapping: {m}" if manual else f"No body found on this rig: {m}")
             return False
         if "pelvis" not in m.found:
             cls.poll_message_set("The mapping has no pelvis: detect the mapping or map the roles by hand")
@@ -249,6 +250,53 @@ class RIDEALONG_OT_detect_mapping(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class RIDEALONG_OT_role_add(bpy.types.Operator):
+    """Add an entry to the manual mapping (a role may have several bones: a spine, a neck, the
+    halves of a split limb bone)"""
+
+    bl_idname = "ridealong.role_add"
+    bl_label = "Add Role Entry"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_rider(cls, context) is not None
+
+    def execute(self, context):
+        props = rider(context).ridealong
+        item = props.roles.add()
+        if len(props.roles) > 1:
+            item.role = props.roles[min(props.active_role, len(props.roles) - 2)].role
+        props.active_role = len(props.roles) - 1
+        _MAPPING_CACHE.clear()
+        return {"FINISHED"}
+
+
+class RIDEALONG_OT_role_remove(bpy.types.Operator):
+    """Remove the selected entry of the manual mapping"""
+
+    bl_idname = "ridealong.role_remove"
+    bl_label = "Remove Role Entry"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        if not len(arm.ridealong.roles):
+            cls.poll_message_set("The manual mapping is empty")
+            return False
+        return True
+
+    def execute(self, context):
+        props = rider(context).ridealong
+        props.roles.remove(min(props.active_role, len(props.roles) - 1))
+        props.active_role = max(0, min(props.active_role, len(props.roles) - 1))
+        _MAPPING_CACHE.clear()
+        return {"FINISHED"}
+
+
 class RIDEALONG_OT_apply_preset(bpy.types.Operator):
     """Set every Ridealong setting of the rider to a shipped preset"""
 
@@ -307,7 +355,8 @@ class RIDEALONG_OT_preset_add(AddPresetBase, bpy.types.Operator):
 
 
 CLASSES = (RIDEALONG_OT_bake, RIDEALONG_OT_revert, RIDEALONG_OT_show_bake, RIDEALONG_OT_clear,
-           RIDEALONG_OT_detect_mapping, RIDEALONG_OT_apply_preset, RIDEALONG_MT_presets,
+           RIDEALONG_OT_detect_mapping, RIDEALONG_OT_role_add, RIDEALONG_OT_role_remove,
+           RIDEALONG_OT_apply_preset, RIDEALONG_MT_presets,
            RIDEALONG_OT_preset_add)
 
 

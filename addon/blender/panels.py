@@ -173,7 +173,11 @@ class RIDEALONG_PT_mapping(_Base, bpy.types.Panel):
         row.operator("ridealong.detect_mapping", icon="VIEWZOOM")
         row.prop(props, "use_manual_map")
         if props.use_manual_map:
-            layout.template_list("RIDEALONG_UL_roles", "", props, "roles", props, "active_role", rows=4)
+            row = layout.row()
+            row.template_list("RIDEALONG_UL_roles", "", props, "roles", props, "active_role", rows=4)
+            col = row.column(align=True)
+            col.operator("ridealong.role_add", text="", icon="ADD")
+            col.operator("ridealong.role_remove", text="", icon="REMOVE")
 
 
 class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):

@@ -113,10 +113,15 @@ def set_from_settings(props, settings: Settings):
 
 
 def manual_map(props):
-    """role -> bone of the manual mapping, or None when it is off or empty."""
+    """role -> bones (in the list's order) of the manual mapping, or None when it is off or
+    empty. A role may have several entries: a spine or neck of several bones, split limbs."""
     if not props.use_manual_map or not len(props.roles):
         return None
-    return {r.role: r.bone for r in props.roles if r.bone}
+    out = {}
+    for r in props.roles:
+        if r.bone:
+            out.setdefault(r.role, []).append(r.bone)
+    return out or None
 
 
 CLASSES = (RIDEALONG_PG_role, RIDEALONG_PG_settings)

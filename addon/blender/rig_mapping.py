@@ -1,26 +1,23 @@
-"""Armature -> body roles: name tables per rig family, a fallback from the bone tree, a manual map.
+"""Armature -> body roles: a manual map, exact name tables of known rig families, the general
+humanoid mapper (humanoid.py) for everything else.
 
 The manual map lives on the armature data as the ID property ``ridealong_roles`` (role -> bone
-name) and wins over everything else. Otherwise each known family is tried and the one that
-explains the most roles is kept; if none finds a pelvis, the bone tree itself is read.
+name or list of bone names) and wins over everything else. A known family (Rigify metarig and
+deform bones, Mixamo, Unreal, BVH/CMU) is a fast exact match used when it finds every role;
+otherwise the general mapper reads the names as words with the tree and the rest pose.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..solver.body import ROLES, SIDED_ROLES, SIDES
-from ..solver.errors import RidealongError
+from . import humanoid
+from .humanoid import MappingError
 
 MANUAL_KEY = "ridealong_roles"
-
-
-class MappingError(RidealongError):
-    """The role map cannot be used: an unknown role, a bone the armature lacks, an implausible
-    guess. The message names the role and the bone and says how to map it by hand."""
 
 # Role -> candidate bone names, per family. '{S}' is the side in the family's own spelling.
 _LIMBS_RIGIFY = {"clavicle": "shoulder{S}", "upper_arm": "upper_arm{S}", "forearm": "forearm{S}",
@@ -79,6 +76,7 @@ class Mapping:
     family: str
     found: dict = field(default_factory=dict)
     missing: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
 
     def summary(self) -> str:
         parts = [f"mapping: {self.family}, {sum(1 for r in self.roles if r)} bones simulated"]
@@ -115,45 +113,91 @@ def _family_roles(names: list, fam: dict) -> dict:
     return out
 
 
+def parse_manual(manual, names, where="the manual role map") -> list:
+    """Roles per bone from a manual map: role -> bone name or list of bone names (a spine or a
+    neck of several bones, the halves of a split limb bone), in the order given."""
+    roles = [""] * len(names)
+    index = {n: i for i, n in enumerate(names)}
+    for role, bones in dict(manual).items():
+        if role not in ROLES:
+            raise MappingError(f"{where} has unknown role {role!r}; roles are: {', '.join(ROLES)}")
+        if isinstance(bones, str):
+            bones = [b for b in bones.split(",") if b.strip()]
+        for bone in bones:
+            bone = str(bone).strip()
+            if bone not in index:
+                raise MappingError(f"{where} maps {role!r} to a bone {bone!r} that the armature does not have")
+            if roles[index[bone]] and roles[index[bone]] != role:
+                raise MappingError(f"{where} gives the bone {bone!r} two roles, {roles[index[bone]]!r} and "
+                                   f"{role!r}")
+            roles[index[bone]] = role
+    return roles
+
+
+def skeleton(arm_obj):
+    """(names, parents, rest heads (B, 3), rest tails (B, 3), deform flags) of an armature,
+    read in bulk."""
+    bones = arm_obj.data.bones
+    B = len(bones)
+    names = [b.name for b in bones]
+    index = {n: i for i, n in enumerate(names)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
+    heads, tails = np.empty(3 * B), np.empty(3 * B)
+    bones.foreach_get("head_local", heads)
+    bones.foreach_get("tail_local", tails)
+    deform = np.zeros(B, dtype=bool)
+    bones.foreach_get("use_deform", deform)
+    return names, parents, heads.reshape(B, 3), tails.reshape(B, 3), deform
+
+
 def detect(arm_obj, manual=None) -> Mapping:
     """The role of every bone of an armature object, with what was found and what is missing.
 
-    manual: role -> bone name; when omitted, the armature data's `ridealong_roles` ID property
-    is used if present. Either way a manual map replaces the automatic one.
+    manual: role -> bone name(s); when omitted, the armature data's `ridealong_roles` ID
+    property is used if present. Either way a manual map replaces the automatic one. Else a
+    known family (exact names) is used when it finds every role, and otherwise the general
+    mapper (humanoid.guess: names as words, the tree, the rest pose), which refuses an
+    implausible guess with a MappingError.
     """
-    bones = arm_obj.data.bones
-    names = [b.name for b in bones]
+    names, parents, heads, tails, deform = skeleton(arm_obj)
     if not manual:
         manual = arm_obj.data.get(MANUAL_KEY)
+        if manual is not None:
+            manual = {k: (list(v) if not isinstance(v, str) else v) for k, v in dict(manual).items()}
     if manual:
-        roles = [""] * len(names)
-        for role, bone in dict(manual).items():
-            if role not in ROLES:
-                raise MappingError(f"the manual role map of {arm_obj.name!r} has unknown role {role!r}")
-            if bone not in names:
-                raise MappingError(f"the manual role map of {arm_obj.name!r} maps {role!r} to a bone "
-                                 f"{bone!r} that the armature does not have")
-            roles[names.index(bone)] = role
-        return _finish(names, roles, "manual")
+        return _finish(names, parse_manual(manual, names, f"the manual role map of {arm_obj.name!r}"), "manual")
 
     best, best_family = {}, ""
     for family, fam in FAMILIES.items():
         got = _family_roles(names, fam)
         if "pelvis" in got.values() and len(got) > len(best):
             best, best_family = got, family
+    family_roles = None
     if best:
-        roles = [""] * len(names)
+        family_roles = [""] * len(names)
         for i, r in best.items():
-            roles[i] = r
+            family_roles[i] = r
         fam = FAMILIES[best_family]
         for role, extra in fam.get("limb_segments", {}).items():
             for side_name, side in zip(fam["sides"], SIDES):
                 for pattern in extra:
                     n = pattern.replace("{S}", side_name)
-                    if n in names and not roles[names.index(n)]:
-                        roles[names.index(n)] = role + side
-        return _finish(names, roles, best_family)
-    return _finish(names, _from_tree(bones), "bone tree")
+                    if n in names and not family_roles[names.index(n)]:
+                        family_roles[names.index(n)] = role + side
+        done = _finish(names, family_roles, best_family)
+        if not done.missing:
+            return done                          # the family explains everything
+    try:
+        g = humanoid.guess(names, parents, heads, tails, deform)
+    except MappingError:
+        if family_roles is not None:
+            return _finish(names, family_roles, best_family)
+        raise
+    found = _finish(names, g.roles, "names and tree" if g.how == "names" else "bone tree")
+    if family_roles is not None and len(_finish(names, family_roles, best_family).missing) <= len(found.missing):
+        return _finish(names, family_roles, best_family)
+    found.notes = list(g.notes)
+    return found
 
 
 def _finish(names, roles, family) -> Mapping:
@@ -163,122 +207,3 @@ def _finish(names, roles, family) -> Mapping:
             found.setdefault(r, []).append(n)
     missing = [r for r in EXPECTED if r not in found]
     return Mapping(roles=roles, family=family, found=found, missing=missing)
-
-
-_SIDE_PATTERNS = (
-    (re.compile(r"(^|[._\-\s:])(l|left)($|[._\-\s\d])|left|\.l$|_l$", re.I), ".L"),
-    (re.compile(r"(^|[._\-\s:])(r|right)($|[._\-\s\d])|right|\.r$|_r$", re.I), ".R"),
-)
-
-
-def _side(name: str, x: float) -> str:
-    for pat, side in _SIDE_PATTERNS:
-        if pat.search(name):
-            return side
-    return ".L" if x > 0 else ".R"
-
-
-def _from_tree(bones) -> list:
-    """Roles read from the bone tree alone: the pelvis is the first bone from which three
-    chains leave (two legs going down, the spine going up); the chest is where the spine splits
-    into the neck and two arms. Sides come from the names, else from +X being the left."""
-    names = [b.name for b in bones]
-    index = {n: i for i, n in enumerate(names)}
-    roles = [""] * len(names)
-    kids = {i: [index[c.name] for c in b.children] for i, b in enumerate(bones)}
-    head = np.array([tuple(b.head_local) for b in bones])
-    tail = np.array([tuple(b.tail_local) for b in bones])
-
-    def size(i):
-        return 1 + sum(size(c) for c in kids[i])
-
-    scale = max(float(np.linalg.norm(tail - head, axis=1).max()), 1e-9)
-
-    def continuing(i):
-        """Children that start where bone i ends (a chain goes on through them)."""
-        return [c for c in kids[i] if bones[c].use_connect or np.linalg.norm(head[c] - tail[i]) < 1e-3 * scale]
-
-    def chain(i):
-        """Follow the biggest continuing child on from bone i."""
-        out = [i]
-        while continuing(out[-1]):
-            out.append(max(continuing(out[-1]), key=size))
-        return out
-
-    def branches(i):
-        return [c for c in kids[i] if size(c) >= 3]
-
-    pelvis = None
-    for i in sorted(range(len(bones)), key=lambda i: (len(_ancestors(bones[i])), i)):
-        br = branches(i)
-        if len(br) >= 3:
-            ups = [c for c in br if tail[chain(c)[-1]][2] > head[i][2]]
-            downs = [c for c in br if tail[chain(c)[-1]][2] < head[i][2]]
-            if ups and len(downs) >= 2:
-                pelvis = i
-                break
-    if pelvis is None:
-        return roles
-    roles[pelvis] = "pelvis"
-    br = branches(pelvis)
-    downs = sorted([c for c in br if tail[chain(c)[-1]][2] < head[pelvis][2]],
-                   key=lambda c: -size(c))[:2]
-    ups = [c for c in br if c not in downs]
-    for leg in downs:
-        side = _side(names[leg], head[leg][0])
-        for role, b in zip(("thigh", "shin", "foot", "toe"), _limb(leg, continuing, size)):
-            roles[b] = role + side
-    if not ups:
-        return roles
-    # Spine: up from the pelvis until a bone with three sizeable branches (the chest).
-    b = max(ups, key=size)
-    while True:
-        br = branches(b)
-        if len(br) >= 3 or not kids[b]:
-            break
-        roles[b] = "spine"
-        b = max(kids[b], key=size)
-    roles[b] = "spine"
-    br = branches(b)
-    if len(br) >= 3:
-        neck_root = max(br, key=lambda c: tail[chain(c)[-1]][2])
-        arms = [c for c in br if c != neck_root][:2]
-        neck = chain(neck_root)
-        for n in neck[:-1]:
-            roles[n] = "neck"
-        roles[neck[-1]] = "head"
-        if len(neck) == 1:
-            roles[neck[0]] = "head"
-        for arm in arms:
-            side = _side(names[arm], head[arm][0])
-            limb = _limb(arm, kids.get, size, continuing)
-            parts = ("clavicle", "upper_arm", "forearm", "hand") if len(limb) >= 4 else ("upper_arm", "forearm", "hand")
-            for role, bb in zip(parts, limb):
-                roles[bb] = role + side
-    return roles
-
-
-def _limb(start, children_of, size, continuing=None) -> list:
-    """Bones along a limb, at most four: follow the biggest child, stopping before a split into
-    fingers. An arm may start with a clavicle that does not end where the upper arm starts, so
-    only the first step may take a child that does not continue the chain."""
-    out = [start]
-    while len(out) < 4:
-        children = children_of(out[-1])
-        if not children or len(children) > 2:      # a hand splitting into fingers ends the limb
-            break
-        if continuing is not None and len(out) > 1:
-            children = continuing(out[-1])
-            if not children:
-                break
-        out.append(max(children, key=size))
-    return out
-
-
-def _ancestors(bone) -> list:
-    out = []
-    p = bone.parent
-    while p is not None:
-        out.append(p)
-        p = p.parent
-    return out

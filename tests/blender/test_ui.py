@@ -90,7 +90,7 @@ def test_polls_say_what_is_missing(registered):
     odd = build_armature("odd", [("a", None, (0, 0, 0), (0, 0, 1), False), ("b", "a", (0, 0, 1), (0, 0, 2), True)])
     odd.ridealong.vehicle = car
     _activate(odd)
-    assert "no pelvis" in _poll_error(ops.bake)
+    assert "No body found" in _poll_error(ops.bake) and "by hand" in _poll_error(ops.bake)
     _activate(rider)
     rider.ridealong.vehicle = car
     rider.ridealong.use_manual_map = True
@@ -145,3 +145,20 @@ def test_every_shipped_preset_applies(registered):
         assert bpy.ops.ridealong.apply_preset(name=name) == {"FINISHED"}
         assert addon.blender.properties.to_settings(props) == preset(name), name
         assert props.preset_name == name
+
+
+def test_manual_mapping_list_keeps_several_bones_per_role(registered):
+    arm = demo_scene.add_metarig("rider")
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.ridealong.detect_mapping() == {"FINISHED"}
+    props = arm.ridealong
+    props.use_manual_map = True
+    from addon.blender import properties
+    assert properties.manual_map(props)["spine"] == ["spine.001", "spine.002", "spine.003"], \
+        "Detect Mapping then Manual Mapping keeps every bone it found"
+    n = len(props.roles)
+    props.active_role = 0
+    assert bpy.ops.ridealong.role_add() == {"FINISHED"} and len(props.roles) == n + 1
+    props.roles[-1].bone = "spine.004"
+    assert props.roles[-1].role == props.roles[0].role
+    assert bpy.ops.ridealong.role_remove() == {"FINISHED"} and len(props.roles) == n
