@@ -247,8 +247,7 @@ def _ends(arm, car, names):
     return np.array(out)
 
 
-@pytest.mark.parametrize("name", ["daz_genesis8", "character_creator", "vrm", "unity_humanoid", "makehuman",
-                                  "plain_dot_L", "plain_dash_l", "left_prefix", "cmu_bvh"])
+@pytest.mark.parametrize("name", sorted(SCHEMES))
 def test_naming_scheme_bakes_with_hands_and_feet_held(fresh, name):
     arm, expected = _build(name, SCHEMES[name])
     car = _braking_car()
