@@ -5,14 +5,17 @@ With the bpy module:
 With a Blender binary:
     blender -b IN.blend --python scripts/bake.py -- --armature NAME --vehicle NAME --output OUT.blend
 
-Options: --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
---in-place (write back to IN.blend), --list-settings, --list-presets.
+Options: --armature repeatable (riders baked in one sweep), --vehicle-bone NAME (a car rig's
+body bone), --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
+--in-place (write back to IN.blend), --map, --map-file, --detect, --list-settings, --list-presets.
+--vehicle defaults to the rider's saved vehicle, else what it is parented to.
 Exit 0 on success; on bad input a one-line message on stderr, exit 2, and no file written.
 
 Batch: --batch MANIFEST.json|.toml bakes a list of shots, each in its own process (--jobs N at
 once), prints a line per shot, goes on past a failed shot, and ends with a summary; exit 1 if
-any shot failed. A shot has input, armature, output, and optionally vehicle, preset, settings
-(a table of field = value), frames ("START:END"), report; paths are relative to the manifest.
+any shot failed. A shot has input, armature (or a list), output, and optionally vehicle,
+vehicle_bone, preset, settings (a table of field = value), frames ("START:END"), report, map,
+map_file; paths are relative to the manifest.
 """
 
 from __future__ import annotations
@@ -151,8 +154,12 @@ class _Parser(argparse.ArgumentParser):
 def parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="bake.py", description="Bake Ridealong secondary motion into a .blend file.")
     ap.add_argument("input", nargs="?", help="the .blend file to read (omit when Blender already opened it)")
-    ap.add_argument("--armature", help="name of the rider's armature object")
-    ap.add_argument("--vehicle", help="name of the vehicle object (default: the rider's saved vehicle)")
+    ap.add_argument("--armature", action="append", help="name of the rider's armature object; repeat it to "
+                    "bake several riders in one frame sweep (a bus of passengers)")
+    ap.add_argument("--vehicle", help="name of the vehicle object (default: the rider's saved vehicle, else "
+                    "what it is parented to or follows)")
+    ap.add_argument("--vehicle-bone", help="the bone of the vehicle armature that carries its motion (a car "
+                    "rig's body bone); default: the bone of that armature the rider is parented to or follows")
     ap.add_argument("--output", help="where to save the baked file")
     ap.add_argument("--scene", help="the scene to bake (default: the one that holds the rider and the vehicle)")
     ap.add_argument("--in-place", action="store_true", help="save over the input file")
@@ -263,9 +270,9 @@ def detect_only(args):
             bpy.ops.wm.open_mainfile(filepath=path)
         except RuntimeError as e:
             raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
-    arm = bpy.data.objects.get(args.armature)
+    arm = bpy.data.objects.get(args.armature[0])
     if arm is None or arm.type != "ARMATURE":
-        raise CliError(f"no armature named {args.armature!r}")
+        raise CliError(f"no armature named {args.armature[0]!r}")
     try:
         m = rig_mapping.detect(arm, manual)
     except RidealongError as e:
@@ -372,7 +379,7 @@ def choose_scene(bpy, arm, veh, name):
 def _write_failure(report, path, args, found, error):
     """The report of a failed bake: the error, and the mapping when the rider was found, so a
     farm log shows what the bake saw."""
-    data = {"status": "failed", "error": str(error), "input": path, "armature": args.armature,
+    data = {"status": "failed", "error": str(error), "input": path, "armature": ", ".join(args.armature or []),
             "vehicle": found.get("vehicle")}
     arm = found.get("armature")
     if arm is not None and arm.type == "ARMATURE":
@@ -397,7 +404,6 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
     replaces the one saved on the rider."""
     import bpy
 
-    from addon.blender.bake import bake
     from addon.solver.errors import RidealongError
 
     if args.input:
@@ -405,34 +411,53 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             bpy.ops.wm.open_mainfile(filepath=path)
         except RuntimeError as e:
             raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
-    arm = bpy.data.objects.get(args.armature)
-    if arm is None:
-        raise CliError(f"no object named {args.armature!r} in {os.path.basename(path)}")
-    found["armature"] = arm
-    if args.vehicle:
-        veh = bpy.data.objects.get(args.vehicle)
-        if veh is None:
-            raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
-    else:
-        veh = arm.ridealong.vehicle if arm.type == "ARMATURE" else None
-        if veh is None:
-            raise CliError(f"--vehicle NAME is required: {args.armature!r} has no vehicle saved")
-    found["vehicle"] = veh.name
-    scene = choose_scene(bpy, arm, veh, args.scene)
+    from addon.blender.bake import Rider, bake_many, default_vehicle
+    riders = []
+    for name in args.armature:
+        arm = bpy.data.objects.get(name)
+        if arm is None:
+            raise CliError(f"no object named {name!r} in {os.path.basename(path)}")
+        found.setdefault("armature", arm)
+        props = arm.ridealong if arm.type == "ARMATURE" else None
+        if args.vehicle:
+            veh = bpy.data.objects.get(args.vehicle)
+            if veh is None:
+                raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
+            bone = args.vehicle_bone
+            parent, parent_bone = default_vehicle(arm) if arm.type == "ARMATURE" else (None, None)
+            if bone is None and parent == veh:
+                bone = parent_bone          # --vehicle CarRig: the body bone the rider is parented to
+        elif props is not None and props.vehicle is not None:
+            veh, bone = props.vehicle, args.vehicle_bone or props.vehicle_bone or None
+        else:
+            veh, bone = default_vehicle(arm)
+            bone = args.vehicle_bone or bone
+            if veh is None:
+                raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented "
+                               "to nothing")
+        found.setdefault("vehicle", veh.name)
+        try:
+            settings = build_settings(args.preset, args.sets, properties.to_settings(props) if props else None)
+        except RidealongError as e:
+            raise CliError(str(e)) from None
+        rider_map = manual or (properties.manual_map(props) if props is not None else None)
+        found.setdefault("manual", rider_map)
+        riders.append(Rider(arm, veh, settings, rider_map, bone))
+    scene = choose_scene(bpy, riders[0].armature, riders[0].vehicle, args.scene)
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
     try:
-        saved = properties.to_settings(arm.ridealong) if arm.type == "ARMATURE" else None
-        settings = build_settings(args.preset, args.sets, saved)
-        found["manual"] = manual or (properties.manual_map(arm.ridealong) if arm.type == "ARMATURE" else None)
-        result = bake(scene, arm, veh, settings, start, end, manual_map=found["manual"])
+        results = bake_many(scene, riders, start, end)
     except RidealongError as e:
         raise CliError(str(e)) from None
     try:
         bpy.ops.wm.save_as_mainfile(filepath=out.tmp, copy=True, compress=True)
     except RuntimeError as e:
         raise CliError(f"cannot save {out.path}: {str(e).strip().splitlines()[-1]}") from None
-    data = {"status": "ok", **result.to_dict(), "output": out.path}
+    if len(results) == 1:
+        data = {"status": "ok", **results[0].to_dict(), "output": out.path}
+    else:
+        data = {"status": "ok", "output": out.path, "riders": [r.to_dict() for r in results]}
     if report is not None:
         with open(report.tmp, "w") as fh:
             json.dump(data, fh, indent=2)
@@ -470,9 +495,14 @@ def shot_command(shot, base):
     if missing:
         raise CliError("the shot has no " + ", ".join(missing))
     here = lambda p: p if os.path.isabs(p) else os.path.join(base, p)  # noqa: E731
-    args = [here(shot["input"]), "--armature", str(shot["armature"]), "--output", here(shot["output"])]
+    armatures = shot["armature"] if isinstance(shot["armature"], list) else [shot["armature"]]
+    args = [here(shot["input"]), "--output", here(shot["output"])]
+    for a in armatures:
+        args += ["--armature", str(a)]
     if shot.get("vehicle"):
         args += ["--vehicle", str(shot["vehicle"])]
+    if shot.get("vehicle_bone"):
+        args += ["--vehicle-bone", str(shot["vehicle_bone"])]
     if shot.get("preset"):
         args += ["--preset", str(shot["preset"])]
     if shot.get("frames"):
@@ -599,12 +629,14 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001 - the CLI's last line of defence: one line, no traceback
         print(f"bake.py: error: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_FAILED
-    s = data["seconds"]
-    print(f"baked {data['armature']} on {data['vehicle']}: frames {data['frame_start']}-{data['frame_end']}, "
-          f"{data['bones_keyed']} bones, {data['family']} mapping, {s['total']:.2f} s "
-          f"(sampling {s['sampling']:.2f}, solver {s['solver']:.2f}, keys {s['keys']:.2f}) -> {data['output']}")
-    for w in data["warnings"]:
-        print(f"warning: {w}")
+    for r in data.get("riders", [data]):
+        s = r["seconds"]
+        on = r["vehicle"] + (f" bone {r['vehicle_bone']}" if r.get("vehicle_bone") else "")
+        print(f"baked {r['armature']} on {on}: frames {r['frame_start']}-{r['frame_end']}, "
+              f"{r['bones_keyed']} bones, {r['family']} mapping, {s['total']:.2f} s "
+              f"(sampling {s['sampling']:.2f}, solver {s['solver']:.2f}, keys {s['keys']:.2f}) -> {data['output']}")
+        for w in r["warnings"]:
+            print(f"warning: {w}" if "riders" not in data else f"warning: {r['armature']}: {w}")
     return 0
 
 

@@ -44,6 +44,7 @@ class BakeError(RidealongError):
 class BakeReport:
     armature: str
     vehicle: str
+    vehicle_bone: str
     action: str
     frame_start: int
     frame_end: int
@@ -86,7 +87,8 @@ def check_objects(armature, vehicle, scene=None, view_layer=None):
     if armature is None:
         raise BakeError("no rider chosen: pick the armature to bake")
     if vehicle is None:
-        raise BakeError("no vehicle chosen: pick the object the rider rides")
+        raise BakeError(f"no vehicle chosen for {armature.name!r}, and it is parented to nothing: pick the object "
+                        "(or the armature and bone) the rider rides")
     if armature.type != "ARMATURE":
         raise BakeError(f"the rider {armature.name!r} is a {armature.type.lower()} object, not an armature")
     if vehicle == armature:
@@ -150,53 +152,93 @@ def is_baked(armature) -> bool:
     return act is not None and keys.assigned(armature)[0] == act
 
 
+@dataclass
+class Rider:
+    """One rider to bake: its armature; the vehicle it rides, an object or a bone of an
+    armature (vehicle_bone: a car rig's body bone); its settings; an optional manual role map
+    (role -> bone names) that replaces the automatic mapping."""
+
+    armature: object
+    vehicle: object = None
+    settings: Settings = field(default_factory=Settings)
+    manual_map: dict | None = None
+    vehicle_bone: str | None = None
+
+
+def default_vehicle(armature):
+    """(object, bone name or None) the rider rides by default: the bone it is parented to
+    (parent type Bone) or follows by a Child Of constraint, else the object it is parented to
+    or follows; (None, None) when there is none."""
+    if armature.parent is not None and armature.parent_type == "BONE" and armature.parent_bone:
+        return armature.parent, armature.parent_bone
+    for c in armature.constraints:
+        if c.type == "CHILD_OF" and not c.mute and c.influence > 0 and c.target is not None:
+            bone = c.subtarget if c.target.type == "ARMATURE" and c.subtarget else None
+            return c.target, bone
+    if armature.parent is not None:
+        return armature.parent, None
+    return None, None
+
+
+def vehicle_label(vehicle, bone=None) -> str:
+    return f"{vehicle.name!r} bone {bone!r}" if bone else repr(vehicle.name)
+
+
 def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
-         progress=None, manual_map=None) -> BakeReport:
-    """Bake the rider's secondary motion over [frame_start, frame_end] (the scene range by
+         progress=None, manual_map=None, vehicle_bone=None) -> BakeReport:
+    """Bake one rider's secondary motion over [frame_start, frame_end] (the scene range by
     default). progress(fraction, stage) is called along the way. Raises BakeError (or another
     RidealongError) with the scene unchanged."""
-    return bake_many(scene, [(armature, vehicle, settings, manual_map)], frame_start, frame_end, progress)[0]
+    return bake_many(scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)],
+                     frame_start, frame_end, progress)[0]
 
 
 def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
-               manual_map=None):
+               manual_map=None, vehicle_bone=None):
     """`bake` as a generator of (fraction, stage); its return value is the BakeReport.
-
-    Closing the generator before it ends (a cancelled modal bake) leaves the scene as it was.
-    manual_map: optional role -> bone name dict that overrides the automatic mapping.
-    """
-    reports = yield from bake_many_steps(scene, [(armature, vehicle, settings, manual_map)],
+    Closing the generator before it ends (a cancelled modal bake) leaves the scene as it was."""
+    reports = yield from bake_many_steps(scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)],
                                          frame_start, frame_end)
     return reports[0]
 
 
-def bake_many(scene, riders, frame_start=None, frame_end=None, progress=None) -> list:
-    """Bake several riders with one frame sweep: riders is a list of (armature, vehicle,
-    settings) or (armature, vehicle, settings, manual_map). Same keys as baking each alone,
-    at the cost of one sweep. Returns one BakeReport per rider; on error nothing changes."""
-    gen = bake_many_steps(scene, [tuple(r) + (None,) * (4 - len(r)) for r in riders], frame_start, frame_end)
+def run_steps(steps, progress=None):
+    """Run a bake generator to its end, calling progress(fraction, stage) on the way; returns
+    its value."""
     while True:
         try:
-            fraction, stage = next(gen)
+            fraction, stage = next(steps)
         except StopIteration as done:
             return done.value
         if progress is not None:
             progress(fraction, stage)
 
 
+def bake_many(scene, riders, frame_start=None, frame_end=None, progress=None) -> list:
+    """Bake several riders with one frame sweep (a bus of passengers): riders is a list of
+    Rider (or (armature, vehicle, settings[, manual_map]) tuples). Same keys as baking each
+    alone, at the cost of one sweep. Returns one BakeReport per rider; on error nothing changes."""
+    return run_steps(bake_many_steps(scene, riders, frame_start, frame_end), progress)
+
+
+def _as_rider(r) -> Rider:
+    return r if isinstance(r, Rider) else Rider(*r)
+
+
 def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
-    """The bake of several (armature, vehicle, settings, manual_map) riders as a generator of
-    (fraction, stage) returning their reports. All riders are sampled in one sweep."""
+    """The bake of several riders as a generator of (fraction, stage) returning their reports.
+    All riders are sampled in one sweep."""
+    riders = [_as_rider(r) for r in riders]
     frame_range(scene, frame_start, frame_end)          # a bad range fails before anything else
     if scene != bpy.context.scene:
         raise BakeError(f"the scene {scene.name!r} is not the window's scene ({bpy.context.scene.name!r}); "
                         "make it the active scene to bake it")
     view_layer = bpy.context.view_layer
-    names = [r[0].name if r[0] is not None else None for r in riders]
+    names = [r.armature.name if r.armature is not None else None for r in riders]
     if len(set(names)) != len(names):
         raise BakeError("the same rider is listed twice")
     t0 = time.perf_counter()
-    jobs = [_Rider(arm, veh, settings, manual, scene, view_layer) for arm, veh, settings, manual in riders]
+    jobs = [_Rider(r, scene, view_layer) for r in riders]
     pre = max(j.settings.preroll_frames for j in jobs)
     start, end = frame_range(scene, frame_start, frame_end, pre)
     frames = np.arange(start - pre, end + 1)
@@ -207,8 +249,8 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
             started.append(j)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.sampled) for j in jobs], frames,
-                                           view_layer=view_layer)
+        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.vehicle_bone, j.sampled) for j in jobs],
+                                           frames, view_layer=view_layer)
         while True:
             try:
                 yield 0.7 * next(sweep), "sampling"
@@ -220,6 +262,7 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
         for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
             yield 0.7 + 0.2 * n / len(jobs), "simulating"
             cut = slice(pre - j.settings.preroll_frames, None)     # each rider's own preroll
+            j.check_vehicle(veh_m[pre:], arm_m[pre:])
             j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut][:, j.solver_cols],
                                 None if force is None else force[cut]), fps, start)
             j.authored_pose = pose_m[pre:]                         # the baked frames, every sampled bone
@@ -241,14 +284,33 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
     return [j.report(start, end, dict(seconds, solver=j.solver_seconds)) for j in jobs]
 
 
+# The wrong-vehicle check: a rider that travels this far (m) over the shot while its vehicle
+# frame travels less than this share of it (or the other way round) does not ride that frame.
+_TRAVEL = 1.0
+_SHARE = 0.1
+
+
 class _Rider:
     """One rider's part of a bake: its mapping and body, the state to restore, its result."""
 
-    def __init__(self, armature, vehicle, settings, manual_map, scene, view_layer):
+    def __init__(self, rider: Rider, scene, view_layer):
+        armature, vehicle, settings, manual_map = rider.armature, rider.vehicle, rider.settings, rider.manual_map
+        bone = rider.vehicle_bone or None
+        if vehicle is None and armature is not None and bone is None:
+            vehicle, bone = default_vehicle(armature)        # what it is parented to or follows
         check_objects(armature, vehicle, scene, view_layer)
         if not isinstance(settings, Settings):
             raise BakeError("settings must be a ridealong Settings object")
+        if bone is not None:
+            if vehicle.type != "ARMATURE":
+                raise BakeError(f"the vehicle {vehicle.name!r} is a {vehicle.type.lower()} object: only an "
+                                f"armature has bones (drop the vehicle bone {bone!r})")
+            if bone not in vehicle.data.bones:
+                raise BakeError(f"the vehicle {vehicle.name!r} has no bone named {bone!r}; its bones are: "
+                                + ", ".join(b.name for b in list(vehicle.data.bones)[:12]))
         self.armature, self.vehicle, self.settings = armature, vehicle, settings
+        self.vehicle_bone = bone
+        self.vehicle_warning = None
         self.mapping = rig_mapping.detect(armature, manual_map)
         if "pelvis" not in self.mapping.found:
             raise BakeError(f"no pelvis found on {armature.name!r} ({self.mapping.family} mapping); "
@@ -301,6 +363,22 @@ class _Rider:
         self.sampled_index = {bones[int(b)].name: i for i, b in enumerate(self.sampled)}
         keyed = [body.names[int(b)] for b in body.sim_bones] + self.followers
         self.channels = record.channels_of(arm, set(keyed) | set(arm.get(record.CHANNELS, {}).keys()))
+
+    def check_vehicle(self, vehicle, armature):
+        """Warn when the rider travels far while the chosen vehicle frame barely moves (or the
+        other way round), naming the vehicle it more likely rides."""
+        rider = float(np.linalg.norm(np.diff(armature[:, :3, 3], axis=0), axis=-1).sum())
+        ride = float(np.linalg.norm(np.diff(vehicle[:, :3, 3], axis=0), axis=-1).sum())
+        chosen = vehicle_label(self.vehicle, self.vehicle_bone)
+        obj, bone = default_vehicle(self.armature)
+        likely = f"; it is parented to (or follows) {vehicle_label(obj, bone)}: bake with that as the vehicle" \
+            if obj is not None and (obj, bone) != (self.vehicle, self.vehicle_bone) else ""
+        if rider > _TRAVEL and ride < _SHARE * rider:
+            self.vehicle_warning = (f"the rider travels {rider:.1f} m but the vehicle {chosen} only {ride:.2f} m: "
+                                    f"it does not ride that vehicle{likely}")
+        elif ride > _TRAVEL and rider < _SHARE * ride:
+            self.vehicle_warning = (f"the vehicle {chosen} travels {ride:.1f} m but the rider only {rider:.2f} m: "
+                                    f"it does not ride that vehicle{likely}")
 
     def solve(self, inputs, fps, first_frame):
         t = time.perf_counter()
@@ -386,6 +464,8 @@ class _Rider:
     def report(self, start, end, seconds):
         mapping, result = self.mapping, self.result
         warnings = list(result.warnings)
+        if self.vehicle_warning:
+            warnings.insert(0, self.vehicle_warning)
         if mapping.missing:
             warnings.insert(0, "roles not found: " + ", ".join(mapping.missing)
                             + " (map them by hand if the rig has them)")
@@ -403,7 +483,8 @@ class _Rider:
         if drivers:
             warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
         return BakeReport(
-            armature=self.armature.name, vehicle=self.vehicle.name, action=self.new_action.name,
+            armature=self.armature.name, vehicle=self.vehicle.name, vehicle_bone=self.vehicle_bone or "",
+            action=self.new_action.name,
             frame_start=start, frame_end=end, frames=end - start + 1, bones_keyed=self.bones_keyed,
             family=mapping.family, roles={r: list(b) for r, b in mapping.found.items()},
             missing_roles=list(mapping.missing), warnings=warnings, seconds=seconds,

@@ -48,8 +48,29 @@ def _poll_rider(cls, context):
     return arm
 
 
+def riders_to_bake(context):
+    """The active rider, and every other selected armature that rides the same vehicle or has
+    a vehicle of its own set: all baked in one frame sweep."""
+    arm = rider(context)
+    out = [arm]
+    ride = properties.vehicle_of(arm)
+    for obj in getattr(context, "selected_objects", []) or []:
+        if obj is arm or obj.type != "ARMATURE":
+            continue
+        if obj.ridealong.vehicle is not None or properties.vehicle_of(obj) == ride:
+            out.append(obj)
+    return out
+
+
+def _rider_job(arm):
+    props = arm.ridealong
+    vehicle, bone = properties.vehicle_of(arm)
+    return bake_mod.Rider(arm, vehicle, properties.to_settings(props), properties.manual_map(props), bone)
+
+
 class RIDEALONG_OT_bake(bpy.types.Operator):
-    """Simulate the rider's secondary motion on the vehicle and bake it as keys (Esc cancels)"""
+    """Simulate the rider's secondary motion on the vehicle and bake it as keys; other selected
+    riders of the same vehicle are baked with it in one sweep (Esc cancels)"""
 
     bl_idname = "ridealong.bake"
     bl_label = "Bake Ride"
@@ -63,8 +84,8 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         if context.mode not in ("OBJECT", "POSE"):
             cls.poll_message_set("Switch to Object or Pose Mode to bake")
             return False
-        if arm.ridealong.vehicle is None:
-            cls.poll_message_set("Choose the vehicle in the Ridealong panel")
+        if properties.vehicle_of(arm)[0] is None:
+            cls.poll_message_set("Choose the vehicle in the Ridealong panel (the rider is parented to nothing)")
             return False
         m = mapping_status(arm)
         if isinstance(m, Exception):
@@ -77,17 +98,19 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         return True
 
     def _start(self, context):
-        arm = rider(context)
-        props = arm.ridealong
+        props = rider(context).ridealong
         start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
-        return bake_mod.bake_steps(context.scene, arm, props.vehicle, properties.to_settings(props),
-                                   start, end, properties.manual_map(props))
+        return bake_mod.bake_many_steps(context.scene, [_rider_job(a) for a in riders_to_bake(context)], start, end)
 
-    def _finish(self, report):
-        self.report({"INFO"}, f"Baked {report.frames} frames of {report.armature} "
-                              f"({report.bones_keyed} bones) in {report.seconds['total']:.2f} s")
-        for w in report.warnings:
-            self.report({"WARNING"}, w)
+    def _finish(self, reports):
+        first = reports[0]
+        who = first.armature if len(reports) == 1 else f"{len(reports)} riders ({', '.join(r.armature for r in reports)})"
+        seconds = sum(r.seconds["total"] for r in reports)
+        self.report({"INFO"}, f"Baked {first.frames} frames of {who} "
+                              f"({sum(r.bones_keyed for r in reports)} bones) in {seconds:.2f} s")
+        for r in reports:
+            for w in r.warnings:
+                self.report({"WARNING"}, w if len(reports) == 1 else f"{r.armature}: {w}")
 
     def execute(self, context):
         wm = context.window_manager
@@ -338,7 +361,7 @@ class RIDEALONG_MT_presets(bpy.types.Menu):
 
 def _preset_values():
     names = [n for n in properties.RIDEALONG_PG_settings.__annotations__
-             if n not in ("vehicle", "roles", "active_role", "use_scene_range", "frame_start",
+             if n not in ("vehicle", "vehicle_bone", "roles", "active_role", "use_scene_range", "frame_start",
                           "frame_end", "use_manual_map", "preset_name")]
     return ["props." + n for n in names]
 

@@ -4,6 +4,7 @@
 import bpy
 
 from . import bake as bake_mod
+from . import properties
 from .operators import RIDEALONG_MT_presets, mapping_status, rider
 
 CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
@@ -35,6 +36,12 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         props = arm.ridealong
         layout.label(text=arm.name, icon="ARMATURE_DATA")
         layout.prop(props, "vehicle")
+        if props.vehicle is not None and props.vehicle.type == "ARMATURE":
+            layout.prop_search(props, "vehicle_bone", props.vehicle.data, "bones", text="Bone")
+        elif props.vehicle is None:
+            obj, bone = properties.vehicle_of(arm)
+            if obj is not None:
+                layout.label(text=f"Rides its parent: {obj.name}" + (f", bone {bone}" if bone else ""), icon="INFO")
         row = layout.row(align=True)
         row.prop(props, "use_scene_range")
         if not props.use_scene_range:

@@ -54,6 +54,27 @@ def _vehicle_poll(self, obj):
     return obj != self.id_data
 
 
+def _vehicle_update(self, context):
+    """Picking an armature as the vehicle picks the bone the rider is parented to (or follows)
+    on it, if any: a car rig's body bone."""
+    from .bake import default_vehicle
+    obj, bone = default_vehicle(self.id_data)
+    if self.vehicle is not None and self.vehicle == obj and bone:
+        self.vehicle_bone = bone
+    elif self.vehicle is None or self.vehicle.type != "ARMATURE" or self.vehicle_bone not in self.vehicle.data.bones:
+        self.vehicle_bone = ""
+
+
+def vehicle_of(arm):
+    """(object, bone name or None) the rider's bake uses: its chosen vehicle (and bone), else
+    what it is parented to or follows."""
+    from .bake import default_vehicle
+    props = arm.ridealong
+    if props.vehicle is not None:
+        return props.vehicle, props.vehicle_bone or None
+    return default_vehicle(arm)
+
+
 def _build_settings_group():
     ann = {}
     for f in describe_fields():
@@ -63,7 +84,11 @@ def _build_settings_group():
         name="User force", size=3, subtype="XYZ", default=(0.0, 0.0, 0.0),
         description="Extra whole-body force in newtons, world axes; keyframe it for a push or a gust")
     ann["vehicle"] = PointerProperty(name="Vehicle", type=bpy.types.Object, poll=_vehicle_poll,
-                                     description="The object the rider rides", options=set())
+                                     update=_vehicle_update, options=set(),
+                                     description="The object the rider rides (empty: what the rider is parented to)")
+    ann["vehicle_bone"] = StringProperty(name="Bone", default="", options=set(),
+                                         description="The bone of the vehicle armature that carries the motion "
+                                                     "(a car rig's body bone); empty: the armature object itself")
     ann["use_scene_range"] = BoolProperty(name="Scene range", default=True, options=set(),
                                           description="Bake the scene's frame range")
     ann["frame_start"] = IntProperty(name="Start", default=1, options=set(), description="First frame to bake")

@@ -53,42 +53,48 @@ def rest_body(arm_obj, roles, subset=None) -> Body:
                       rest_matrices=rest.reshape(B, 4, 4).transpose(0, 2, 1)[keep])
 
 
-def sample(scene, arm_obj, vehicle_obj, frames, subset=None):
-    """Evaluate each frame and return (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, B, 4, 4),
-    user_force (F, 3) or None). pose holds PoseBone.matrix (armature space, after constraints)
-    of the bones in `subset` (all by default)."""
-    gen = sample_steps(scene, arm_obj, vehicle_obj, frames, subset)
-    while True:
-        try:
-            next(gen)
-        except StopIteration as done:
-            return done.value
+def vehicle_frame(vehicle_obj, bone_name, depsgraph) -> np.ndarray:
+    """(4, 4) world matrix of a vehicle as evaluated: the object's, or for a bone of an
+    armature (a car rig's body bone) the object's world matrix times the bone's motion from its
+    rest (pose matrix times the inverse rest matrix), so a bone at rest gives the object's own
+    frame (its axes, its up)."""
+    ev = vehicle_obj.evaluated_get(depsgraph)
+    m = np.array(ev.matrix_world)
+    if not bone_name:
+        return m
+    pb = ev.pose.bones[bone_name]
+    return m @ np.array(pb.matrix) @ np.linalg.inv(np.array(pb.bone.matrix_local))
 
 
-def sample_steps(scene, arm_obj, vehicle_obj, frames, subset=None, every=10):
-    """`sample` as a generator that yields the share of frames done every `every` frames, so a
-    modal operator can show progress and cancel; closing it restores the current frame."""
-    many = sample_many_steps(scene, [(arm_obj, vehicle_obj, subset)], frames, every)
-    while True:
-        try:
-            yield next(many)
-        except StopIteration as done:
-            return done.value[0]
+def _rigid_body_start(scene, first):
+    """The frame a sweep must start evaluating from for a rigid-body simulation to be right:
+    its cache's start, when it is not baked and starts before the first wanted frame."""
+    world = scene.rigidbody_world
+    if world is None or not world.enabled or world.point_cache.is_baked:
+        return first
+    return min(first, int(world.point_cache.frame_start))
 
 
 def sample_many_steps(scene, riders, frames, every=10, view_layer=None):
-    """One frame sweep for several riders: riders is a list of (armature, vehicle, subset).
-    Every frame is evaluated once however many riders read it; returns one
-    (vehicle, armature, pose, user_force) tuple per rider, as `sample` does. view_layer: the
-    one whose evaluation is read (the context's by default)."""
+    """One frame sweep for several riders: riders is a list of (armature, vehicle object,
+    vehicle bone name or None, bone indices to read). Every frame is evaluated once however many
+    riders read it; returns one (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, n, 4, 4),
+    user_force (F, 3) or None) per rider, the pose being PoseBone.matrix (armature space, after
+    constraints) of the bones asked for. Yields the share of frames done every `every` frames,
+    so a modal operator can show progress and cancel; closing it restores the current frame.
+
+    A rigid-body simulation is only right when its frames are stepped in order from its start,
+    so with an unbaked cache the sweep begins at the cache's first frame (those frames are
+    evaluated, not read). view_layer: the one whose evaluation is read (the context's by
+    default)."""
     F = len(frames)
     out = []
-    for arm_obj, vehicle_obj, subset in riders:
+    for arm_obj, vehicle_obj, bone, subset in riders:
         B = len(arm_obj.pose.bones)
         keep = np.arange(B) if subset is None else np.asarray(subset)
         props = getattr(arm_obj, "ridealong", None)
         animated = props is not None and _is_animated(arm_obj, "ridealong.user_force")
-        out.append({"arm": arm_obj, "veh": vehicle_obj, "keep": keep,
+        out.append({"arm": arm_obj, "veh": vehicle_obj, "bone": bone, "keep": keep,
                     "buf": np.empty((B, 16), dtype=np.float32),
                     "vehicle": np.empty((F, 4, 4)), "armature": np.empty((F, 4, 4)),
                     "pose": np.empty((F, len(keep), 4, 4)),
@@ -96,13 +102,14 @@ def sample_many_steps(scene, riders, frames, every=10, view_layer=None):
     frame0, sub0 = scene.frame_current, scene.frame_subframe
     view_layer = view_layer or bpy.context.view_layer
     try:
+        for f in range(_rigid_body_start(scene, int(frames[0])), int(frames[0])):
+            scene.frame_set(f)
         for i, f in enumerate(frames):
             scene.frame_set(int(f))
             dg = view_layer.depsgraph
             for r in out:
-                veh = r["veh"].evaluated_get(dg)
                 arm = r["arm"].evaluated_get(dg)
-                r["vehicle"][i] = np.array(veh.matrix_world)
+                r["vehicle"][i] = vehicle_frame(r["veh"], r["bone"], dg)
                 r["armature"][i] = np.array(arm.matrix_world)
                 arm.pose.bones.foreach_get("matrix", r["buf"].reshape(-1))
                 r["pose"][i] = r["buf"][r["keep"]].reshape(-1, 4, 4).transpose(0, 2, 1)

@@ -185,11 +185,18 @@ def test_bad_bake_requests_leave_the_scene_alone(demo_file):
         (lambda: bk.bake(scene, car, rider, Settings()), "not an armature"),
         (lambda: bk.bake(scene, rider, rider, Settings()), "same object"),
         (lambda: bk.bake(scene, rider, car, Settings(), 20, 10), "reversed"),
-        (lambda: bk.bake(scene, rider, None, Settings()), "vehicle"),
     ]
     for call, words in cases:
         with pytest.raises(bk.BakeError, match=words):
             call()
+    assert keys.assigned(rider)[0] == authored and not baked_actions()
+    # With no vehicle given, the rider's parent is the default; a rider with none is refused.
+    assert bk.default_vehicle(rider) == (rider.parent, None)
+    world = rider.matrix_world.copy()
+    rider.parent = None
+    rider.matrix_world = world
+    with pytest.raises(bk.BakeError, match="vehicle"):
+        bk.bake(scene, rider, None, Settings())
     assert keys.assigned(rider)[0] == authored and not baked_actions()
 
 

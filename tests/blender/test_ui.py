@@ -82,8 +82,10 @@ def test_polls_say_what_is_missing(registered):
     assert "armature the active object" in _poll_error(ops.bake)
     assert "armature the active object" in _poll_error(ops.detect_mapping)
     car, rider = demo_scene.build_braking_scene(duration=0.5)
+    rider.parent = None                      # parented, it would ride its parent by default
     _activate(rider)
     assert "Choose the vehicle" in _poll_error(ops.bake)
+    rider.parent = car
     assert "already shown" in _poll_error(ops.revert)
     assert "Nothing baked" in _poll_error(ops.clear)
     assert "Nothing baked" in _poll_error(ops.show_bake)
