@@ -28,11 +28,14 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import numpy as np  # noqa: E402
 
-SEATS = ((0.0, 0.0), (0.7, 0.0), (0.0, 1.0), (0.7, 1.0))
+def seat(i):
+    """Where the i-th rider sits on the car (x, y): two abreast, a row every metre."""
+    return 0.7 * (i % 2), 1.0 * (i // 2)
 
 
 def build(frames, riders):
-    """The stop-and-go car with `riders` seated metarig riders; returns (car, [armatures])."""
+    """The stop-and-go car (a bus beyond four riders) with `riders` seated metarig riders;
+    returns (car, [armatures])."""
     import bpy
 
     from addon.blender import demo_scene
@@ -41,13 +44,14 @@ def build(frames, riders):
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 24, 1.0
     scene.frame_start, scene.frame_end = 1, frames
-    car = demo_scene._box("car", (0, 0, 0.05), (2.4, 4.0, 0.1))
+    rows = (riders + 1) // 2
+    car = demo_scene._box("car", (0, 0.5 * max(0, rows - 2), 0.05), (2.4, max(4.0, rows + 2.0), 0.1))
     arms = []
     for i in range(riders):
         arm = demo_scene.add_metarig(f"rider{i}")
         arm.parent = car
         demo_scene.pose_by_directions(arm, SEATED)
-        arm.location = (SEATS[i][0], SEATS[i][1], 0.53 - arm.data.bones["spine"].head_local.z)
+        arm.location = (*seat(i), 0.53 - arm.data.bones["spine"].head_local.z)
         for pb in arm.pose.bones:
             pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
         arms.append(arm)
@@ -130,6 +134,33 @@ def nla_bake(arms, frames):
     return time.perf_counter() - t0
 
 
+def bus(riders, frames, repeats):
+    """A bus of `riders` riders: one bake of them all (one frame sweep) against one bake per
+    rider, the best of `repeats` runs of each, in the same run."""
+    import bpy
+
+    from addon.blender.bake import bake_many
+    from addon.solver import Settings
+    best_one = best_each = None
+    for _ in range(repeats):
+        car, arms = build(frames, riders)
+        gc.collect()
+        t0 = time.perf_counter()
+        reps = bake_many(bpy.context.scene, [(a, car, Settings()) for a in arms], 1, frames)
+        one = (time.perf_counter() - t0, sum(r.seconds["sampling"] for r in reps))
+        car, arms = build(frames, riders)
+        gc.collect()
+        t0, sampling = time.perf_counter(), 0.0
+        for a in arms:
+            sampling += bake_many(bpy.context.scene, [(a, car, Settings())], 1, frames)[0].seconds["sampling"]
+        each = (time.perf_counter() - t0, sampling)
+        best_one = one if best_one is None or one[0] < best_one[0] else best_one
+        best_each = each if best_each is None or each[0] < best_each[0] else best_each
+    print(f"bus of {riders} riders, {frames} frames: one sweep {best_one[0]:.2f} s (sampling {best_one[1]:.2f}), "
+          f"{riders} bakes {best_each[0]:.2f} s (sampling {best_each[1]:.2f}): one sweep costs "
+          f"{best_one[0] / best_each[0]:.2f}x (sampling {best_one[1] / best_each[1]:.2f}x)", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", default="250,1000,4000")
@@ -137,6 +168,9 @@ def main(argv=None) -> int:
     ap.add_argument("--memory", type=int, default=10000, help="frames of the memory check (0: skip)")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each measurement; the best is shown")
     ap.add_argument("--rigify", default="250,1000", help="frame counts of the generated Rigify rig rows ('' to skip)")
+    ap.add_argument("--bus", type=int, default=12, help="riders of the bus row: one sweep against one bake each "
+                    "(0: skip)")
+    ap.add_argument("--bus-frames", type=int, default=250, help="frames of the bus row")
     args = ap.parse_args(argv)
     frame_counts = [int(x) for x in args.frames.split(",")]
     rider_counts = [int(x) for x in args.riders.split(",")]
@@ -187,6 +221,8 @@ def main(argv=None) -> int:
             grow = rows[(b, frames)][0] / rows[(a, frames)][0]
             print(f"{frames} frames: {b} riders ({b * 23} simulated bones) cost {grow:.2f}x {a} rider "
                   f"({a * 23} bones)")
+    if args.bus:
+        bus(args.bus, args.bus_frames, args.repeats)
     if args.memory:
         car, arms = build(args.memory, 1)
         _parts, peak = ridealong(car, arms, args.memory, trace=True)

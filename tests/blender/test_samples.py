@@ -43,7 +43,7 @@ def test_samples_are_built_from_code(tmp_path):
             assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), f"{name}: {act} differs"
 
 
-def test_every_sample_shot_bakes_from_the_cli_without_missing_roles(tmp_path):
+def test_every_sample_shot_bakes_from_the_cli_without_missing_roles_or_a_wrong_vehicle(tmp_path):
     for name, info in json.load(open(os.path.join(SAMPLES, "samples.json"))).items():
         src = os.path.join(SAMPLES, info["file"])
         for i, shot in enumerate(info["shots"]):
@@ -54,6 +54,7 @@ def test_every_sample_shot_bakes_from_the_cli_without_missing_roles(tmp_path):
             data = json.load(open(report))
             assert not data["missing_roles"], f"{name}: missing {data['missing_roles']}"
             assert not any("roles not found" in w for w in data["warnings"]), data["warnings"]
+            assert not any("does not ride" in w for w in data["warnings"]), data["warnings"]
             bpy.ops.wm.open_mainfile(filepath=out)
             assert keys.assigned(bpy.data.objects[shot["armature"]])[0].name == shot["armature"] + "_ridealong"
             src = out                                  # the next shot of the file builds on this one
