@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 PYTHON45 ?= $(shell sh scripts/find_python.sh 3.11)
 VENV45   ?= .venv-45
 
-.PHONY: venv test test-solver test-45 demo extension clean
+.PHONY: venv test test-solver test-45 lint demo extension clean
 
 venv: $(VENV)/.installed
 
@@ -32,6 +32,10 @@ $(VENV45)/.installed: requirements-4.5.txt
 
 test-45: $(VENV45)/.installed
 	$(VENV45)/bin/python -m pytest -q -n 2 --dist loadfile tests
+
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test-solver: venv
 	$(PY) -m pytest -q tests/solver

@@ -7,9 +7,11 @@ Only register()/unregister() live here. The Blender layer is imported inside the
 
 def register():
     from .blender import register as _register
+
     _register()
 
 
 def unregister():
     from .blender import unregister as _unregister
+
     _unregister()

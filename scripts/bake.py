@@ -21,6 +21,7 @@ map_file; paths are relative to the manifest.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import json
 import os
@@ -115,18 +116,16 @@ class OutputFile:
 def _remove_stale(folder, prefix):
     """Temporary files of this host's runs that were killed before they could clean up."""
     for path in glob.glob(os.path.join(glob.escape(folder), glob.escape(prefix) + "*")):
-        m = re.match(r"(\d+)-", os.path.basename(path)[len(prefix):])
+        m = re.match(r"(\d+)-", os.path.basename(path)[len(prefix) :])
         if not m:
             continue
         try:
             os.kill(int(m.group(1)), 0)
         except ProcessLookupError:
-            try:
+            with contextlib.suppress(OSError):
                 os.remove(path)
-            except OSError:
-                pass
         except OSError:
-            pass                                     # alive, someone else's: leave it
+            pass  # alive, someone else's: leave it
 
 
 def check_output_path(path, option, taken):
@@ -147,29 +146,50 @@ def check_output_path(path, option, taken):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):          # one line, not usage + error
+    def error(self, message):  # one line, not usage + error
         raise CliError(message)
 
 
 def parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="bake.py", description="Bake Ridealong secondary motion into a .blend file.")
     ap.add_argument("input", nargs="?", help="the .blend file to read (omit when Blender already opened it)")
-    ap.add_argument("--armature", action="append", help="name of the rider's armature object; repeat it to "
-                    "bake several riders in one frame sweep (a bus of passengers)")
-    ap.add_argument("--vehicle", help="name of the vehicle object (default: the rider's saved vehicle, else "
-                    "what it is parented to or follows)")
-    ap.add_argument("--vehicle-bone", help="the bone of the vehicle armature that carries its motion (a car "
-                    "rig's body bone); default: the bone of that armature the rider is parented to or follows")
+    ap.add_argument(
+        "--armature",
+        action="append",
+        help="name of the rider's armature object; repeat it to "
+        "bake several riders in one frame sweep (a bus of passengers)",
+    )
+    ap.add_argument(
+        "--vehicle",
+        help="name of the vehicle object (default: the rider's saved vehicle, else what it is parented to or follows)",
+    )
+    ap.add_argument(
+        "--vehicle-bone",
+        help="the bone of the vehicle armature that carries its motion (a car "
+        "rig's body bone); default: the bone of that armature the rider is parented to or follows",
+    )
     ap.add_argument("--output", help="where to save the baked file")
     ap.add_argument("--scene", help="the scene to bake (default: the one that holds the rider and the vehicle)")
     ap.add_argument("--in-place", action="store_true", help="save over the input file")
     ap.add_argument("--frames", metavar="START:END", help="frame range (default: the scene's)")
     ap.add_argument("--preset", help="settings preset (default: the rider's saved settings)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override one settings field (repeatable)")
+    ap.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one settings field (repeatable)",
+    )
     ap.add_argument("--report", metavar="FILE.json", help="write the bake report as JSON")
-    ap.add_argument("--map", dest="maps", action="append", default=[], metavar="ROLE=BONE[,BONE...]",
-                    help="map a role by hand (repeatable); replaces the automatic mapping")
+    ap.add_argument(
+        "--map",
+        dest="maps",
+        action="append",
+        default=[],
+        metavar="ROLE=BONE[,BONE...]",
+        help="map a role by hand (repeatable); replaces the automatic mapping",
+    )
     ap.add_argument("--map-file", metavar="FILE.json", help="a role map as JSON: {role: bone or [bones]}")
     ap.add_argument("--detect", action="store_true", help="print the rider's mapping and exit without baking")
     ap.add_argument("--batch", metavar="MANIFEST", help="bake the shots listed in a JSON or TOML file")
@@ -182,7 +202,7 @@ def parser() -> argparse.ArgumentParser:
 def script_args(argv):
     """Arguments meant for this script: after '--' under a Blender binary, else argv[1:]."""
     if "--" in argv:
-        return argv[argv.index("--") + 1:]
+        return argv[argv.index("--") + 1 :]
     return argv[1:]
 
 
@@ -191,6 +211,7 @@ def build_settings(preset_name, sets, base=None):
     with --set overrides on top."""
     from addon.solver.errors import SettingsError
     from addon.solver.settings import Settings, parse_value, preset
+
     changes = {}
     try:
         for item in sets:
@@ -220,14 +241,19 @@ def parse_frames(text):
 
 def list_settings():
     from addon.solver.settings import describe_fields
+
     for f in describe_fields():
-        rng = f"one of {', '.join(f['choices'])}" if f["choices"] else (
-            f"{f['min']}..{f['max']}" if f["min"] is not None else f["type"])
+        rng = (
+            f"one of {', '.join(f['choices'])}"
+            if f["choices"]
+            else (f"{f['min']}..{f['max']}" if f["min"] is not None else f["type"])
+        )
         print(f"{f['name']:24} {f['unit']:9} default {str(f['default']):10} {rng:18} {f['doc']}")
 
 
 def list_presets():
     from addon.solver.settings import PRESETS
+
     for name, changes in sorted(PRESETS.items()):
         print(f"{name:12} " + (", ".join(f"{k}={v}" for k, v in changes.items()) or "the defaults"))
 
@@ -259,6 +285,7 @@ def detect_only(args):
 
     from addon.blender import rig_mapping
     from addon.solver.errors import RidealongError
+
     if not args.armature:
         raise CliError("--armature NAME is required")
     manual = parse_map(args.maps, args.map_file)
@@ -279,6 +306,7 @@ def detect_only(args):
         raise CliError(str(e)) from None
     print(f"mapping of {arm.name!r}: {m.family}, {sum(1 for r in m.roles if r)} bones simulated")
     from addon.solver.body import ROLES
+
     for role in ROLES:
         if role in m.found:
             print(f"  {role}: {', '.join(m.found[role])}")
@@ -292,7 +320,8 @@ def run(args) -> dict:
     import bpy
 
     from addon.blender import properties
-    build_settings(args.preset, args.sets)          # bad settings fail before any file is read
+
+    build_settings(args.preset, args.sets)  # bad settings fail before any file is read
     manual = parse_map(args.maps, args.map_file)
     start, end = parse_frames(args.frames)
     if not args.armature:
@@ -368,26 +397,35 @@ def choose_scene(bpy, arm, veh, name):
     if len(both) == 1:
         return both[0]
     if both:
-        raise CliError(f"the rider {arm.name!r} and the vehicle {veh.name!r} are in several scenes "
-                       f"({', '.join(s.name for s in both)}); choose one with --scene")
+        raise CliError(
+            f"the rider {arm.name!r} and the vehicle {veh.name!r} are in several scenes "
+            f"({', '.join(s.name for s in both)}); choose one with --scene"
+        )
     where = {o.name: [s.name for s in bpy.data.scenes if s.objects.get(o.name) == o] for o in (arm, veh)}
-    raise CliError(f"no scene holds both the rider {arm.name!r} (in {', '.join(where[arm.name]) or 'no scene'}) "
-                   f"and the vehicle {veh.name!r} (in {', '.join(where[veh.name]) or 'no scene'}); "
-                   "link them into one scene")
+    raise CliError(
+        f"no scene holds both the rider {arm.name!r} (in {', '.join(where[arm.name]) or 'no scene'}) "
+        f"and the vehicle {veh.name!r} (in {', '.join(where[veh.name]) or 'no scene'}); "
+        "link them into one scene"
+    )
 
 
 def _write_failure(report, path, args, found, error):
     """The report of a failed bake: the error, and the mapping when the rider was found, so a
     farm log shows what the bake saw."""
-    data = {"status": "failed", "error": str(error), "input": path, "armature": ", ".join(args.armature or []),
-            "vehicle": found.get("vehicle")}
+    data = {
+        "status": "failed",
+        "error": str(error),
+        "input": path,
+        "armature": ", ".join(args.armature or []),
+        "vehicle": found.get("vehicle"),
+    }
     arm = found.get("armature")
     if arm is not None and arm.type == "ARMATURE":
         from addon.blender import rig_mapping
+
         try:
             m = rig_mapping.detect(arm, found.get("manual"))
-            data.update(family=m.family, roles={r: list(b) for r, b in m.found.items()},
-                        missing_roles=list(m.missing))
+            data.update(family=m.family, roles={r: list(b) for r, b in m.found.items()}, missing_roles=list(m.missing))
         except rig_mapping.MappingError as e:
             data["mapping_error"] = str(e)
     try:
@@ -395,7 +433,7 @@ def _write_failure(report, path, args, found, error):
             json.dump(data, fh, indent=2)
         report.commit()
     except OSError:
-        pass                                      # the error itself is what the user needs
+        pass  # the error itself is what the user needs
 
 
 def _bake_file(args, start, end, properties, path, out, report, found, manual=None):
@@ -412,6 +450,7 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
         except RuntimeError as e:
             raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
     from addon.blender.bake import Rider, bake_many, default_vehicle
+
     riders = []
     for name in args.armature:
         arm = bpy.data.objects.get(name)
@@ -426,15 +465,14 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             bone = args.vehicle_bone
             parent, parent_bone = default_vehicle(arm) if arm.type == "ARMATURE" else (None, None)
             if bone is None and parent == veh:
-                bone = parent_bone          # --vehicle CarRig: the body bone the rider is parented to
+                bone = parent_bone  # --vehicle CarRig: the body bone the rider is parented to
         elif props is not None and props.vehicle is not None:
             veh, bone = props.vehicle, args.vehicle_bone or props.vehicle_bone or None
         else:
             veh, bone = default_vehicle(arm)
             bone = args.vehicle_bone or bone
             if veh is None:
-                raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented "
-                               "to nothing")
+                raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented to nothing")
         found.setdefault("vehicle", veh.name)
         try:
             settings = build_settings(args.preset, args.sets, properties.to_settings(props) if props else None)
@@ -474,6 +512,7 @@ def load_manifest(path):
     try:
         if path.lower().endswith(".toml"):
             import tomllib
+
             with open(path, "rb") as fh:
                 data = tomllib.load(fh)
         else:
@@ -515,8 +554,9 @@ def shot_command(shot, base):
         args += ["--map", f"{role}={bones if isinstance(bones, str) else ','.join(bones)}"]
     if shot.get("map_file"):
         args += ["--map-file", here(shot["map_file"])]
-    if "--" in sys.argv:                      # under a Blender binary: run Blender again
+    if "--" in sys.argv:  # under a Blender binary: run Blender again
         import bpy
+
         return [bpy.app.binary_path, "-b", "--factory-startup", "--python", os.path.abspath(__file__), "--", *args]
     return [sys.executable, os.path.abspath(__file__), *args]
 
@@ -536,8 +576,10 @@ def check_batch_outputs(shots, base):
             if shot.get(key):
                 real = here(str(shot[key]))
                 if real in taken:
-                    raise CliError(f"shot {i + 1}'s {key} {shot[key]} is {taken[real]}; give every shot "
-                                   "its own output and report files")
+                    raise CliError(
+                        f"shot {i + 1}'s {key} {shot[key]} is {taken[real]}; give every shot "
+                        "its own output and report files"
+                    )
                 taken[real] = f"the {key} of shot {i + 1}"
 
 
@@ -546,6 +588,7 @@ def run_batch(manifest, jobs):
     import threading
     import time
     from concurrent.futures import ThreadPoolExecutor
+
     shots = load_manifest(manifest)
     base = os.path.dirname(os.path.abspath(manifest))
     check_batch_outputs(shots, base)
@@ -554,7 +597,9 @@ def run_batch(manifest, jobs):
 
     def label(i, shot):
         name = shot.get("name") if isinstance(shot, dict) else None
-        return name or (os.path.basename(str(shot.get("input", f"shot {i + 1}"))) if isinstance(shot, dict) else f"shot {i + 1}")
+        return name or (
+            os.path.basename(str(shot.get("input", f"shot {i + 1}"))) if isinstance(shot, dict) else f"shot {i + 1}"
+        )
 
     def one(i):
         shot = shots[i]
@@ -574,7 +619,7 @@ def run_batch(manifest, jobs):
             with lock:
                 running.discard(p)
         msg = [ln for ln in err.splitlines() if ln.startswith("bake.py: ")]
-        text = msg[-1].split(": ", 2)[-1] if msg else (err.strip().splitlines() or ["exit %d" % p.returncode])[-1]
+        text = msg[-1].split(": ", 2)[-1] if msg else (err.strip().splitlines() or [f"exit {p.returncode}"])[-1]
         return i, p.returncode == 0, "" if p.returncode == 0 else text, time.perf_counter() - t0
 
     results = {}
@@ -622,8 +667,9 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     except Interrupted as e:
         name = signal.Signals(e.signum).name
-        done = "shots already baked are kept, the others were not written" if "--batch" in argv \
-            else "nothing was written"
+        done = (
+            "shots already baked are kept, the others were not written" if "--batch" in argv else "nothing was written"
+        )
         print(f"bake.py: interrupted by {name}; {done}", file=sys.stderr)
         return 128 + e.signum
     except Exception as e:  # noqa: BLE001 - the CLI's last line of defence: one line, no traceback
@@ -632,9 +678,11 @@ def main(argv=None) -> int:
     for r in data.get("riders", [data]):
         s = r["seconds"]
         on = r["vehicle"] + (f" bone {r['vehicle_bone']}" if r.get("vehicle_bone") else "")
-        print(f"baked {r['armature']} on {on}: frames {r['frame_start']}-{r['frame_end']}, "
-              f"{r['bones_keyed']} bones, {r['family']} mapping, {s['total']:.2f} s "
-              f"(sampling {s['sampling']:.2f}, solver {s['solver']:.2f}, keys {s['keys']:.2f}) -> {data['output']}")
+        print(
+            f"baked {r['armature']} on {on}: frames {r['frame_start']}-{r['frame_end']}, "
+            f"{r['bones_keyed']} bones, {r['family']} mapping, {s['total']:.2f} s "
+            f"(sampling {s['sampling']:.2f}, solver {s['solver']:.2f}, keys {s['keys']:.2f}) -> {data['output']}"
+        )
         for w in r["warnings"]:
             print(f"warning: {w}" if "riders" not in data else f"warning: {r['armature']}: {w}")
     return 0

@@ -28,6 +28,7 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import numpy as np  # noqa: E402
 
+
 def seat(i):
     """Where the i-th rider sits on the car (x, y): two abreast, a row every metre."""
     return 0.7 * (i % 2), 1.0 * (i // 2)
@@ -37,9 +38,10 @@ def build(frames, riders):
     """The stop-and-go car (a bus beyond four riders) with `riders` seated metarig riders;
     returns (car, [armatures])."""
     import bpy
+    from make_samples import SEATED, key_transform
 
     from addon.blender import demo_scene
-    from make_samples import SEATED, key_transform
+
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 24, 1.0
@@ -69,6 +71,7 @@ def ridealong(car, arms, frames, trace=False):
 
     from addon.blender.bake import bake_many
     from addon.solver import Settings
+
     gc.collect()
     if trace:
         tracemalloc.start()
@@ -97,9 +100,10 @@ def build_rigify(frames):
     import tempfile
 
     import bpy
-
     import rigify_scene
+
     from addon.blender import keys
+
     if "path" not in _RIGIFY:
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         rigify_scene.build_rigify_driver()
@@ -111,7 +115,7 @@ def build_rigify(frames):
     car, rig = bpy.data.objects["car"], bpy.data.objects["rider"]
     t = np.arange(frames) / 24.0
     loc, rot = rigify_scene.car_motion(t)
-    loc[:, 1] = -(8.0 * t + 8.0 * np.sin(t))          # the stop-and-go of the metarig rows
+    loc[:, 1] = -(8.0 * t + 8.0 * np.sin(t))  # the stop-and-go of the metarig rows
     action, bag = keys.new_action(car, "car_stop_and_go")
     ff = np.arange(1, frames + 1, dtype=np.float32)
     for i in range(3):
@@ -123,14 +127,21 @@ def build_rigify(frames):
 
 def nla_bake(arms, frames):
     import bpy
+
     for a in bpy.context.view_layer.objects:
         a.select_set(False)
     for a in arms:
         a.select_set(True)
     bpy.context.view_layer.objects.active = arms[0]
     t0 = time.perf_counter()
-    bpy.ops.nla.bake(frame_start=1, frame_end=frames, only_selected=False, visual_keying=True,
-                     bake_types={"POSE"}, use_current_action=False)
+    bpy.ops.nla.bake(
+        frame_start=1,
+        frame_end=frames,
+        only_selected=False,
+        visual_keying=True,
+        bake_types={"POSE"},
+        use_current_action=False,
+    )
     return time.perf_counter() - t0
 
 
@@ -141,6 +152,7 @@ def bus(riders, frames, repeats):
 
     from addon.blender.bake import bake_many
     from addon.solver import Settings
+
     best_one = best_each = None
     for _ in range(repeats):
         car, arms = build(frames, riders)
@@ -156,9 +168,12 @@ def bus(riders, frames, repeats):
         each = (time.perf_counter() - t0, sampling)
         best_one = one if best_one is None or one[0] < best_one[0] else best_one
         best_each = each if best_each is None or each[0] < best_each[0] else best_each
-    print(f"bus of {riders} riders, {frames} frames: one sweep {best_one[0]:.2f} s (sampling {best_one[1]:.2f}), "
-          f"{riders} bakes {best_each[0]:.2f} s (sampling {best_each[1]:.2f}): one sweep costs "
-          f"{best_one[0] / best_each[0]:.2f}x (sampling {best_one[1] / best_each[1]:.2f}x)", flush=True)
+    print(
+        f"bus of {riders} riders, {frames} frames: one sweep {best_one[0]:.2f} s (sampling {best_one[1]:.2f}), "
+        f"{riders} bakes {best_each[0]:.2f} s (sampling {best_each[1]:.2f}): one sweep costs "
+        f"{best_one[0] / best_each[0]:.2f}x (sampling {best_one[1] / best_each[1]:.2f}x)",
+        flush=True,
+    )
 
 
 def main(argv=None) -> int:
@@ -168,16 +183,20 @@ def main(argv=None) -> int:
     ap.add_argument("--memory", type=int, default=10000, help="frames of the memory check (0: skip)")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each measurement; the best is shown")
     ap.add_argument("--rigify", default="250,1000", help="frame counts of the generated Rigify rig rows ('' to skip)")
-    ap.add_argument("--bus", type=int, default=12, help="riders of the bus row: one sweep against one bake each "
-                    "(0: skip)")
+    ap.add_argument(
+        "--bus", type=int, default=12, help="riders of the bus row: one sweep against one bake each (0: skip)"
+    )
     ap.add_argument("--bus-frames", type=int, default=250, help="frames of the bus row")
     args = ap.parse_args(argv)
     frame_counts = [int(x) for x in args.frames.split(",")]
     rider_counts = [int(x) for x in args.riders.split(",")]
     import bpy
+
     print(f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}; times in seconds")
-    head = (f"{'riders':>6} {'frames':>6} | {'sampling':>8} {'balance':>7} {'particles':>9} {'pose out':>8} "
-            f"{'keys':>6} {'total':>7} | {'nla.bake':>8} {'ratio':>5} | {'solver ms/f/rider':>17} {'+ pose out':>10}")
+    head = (
+        f"{'riders':>6} {'frames':>6} | {'sampling':>8} {'balance':>7} {'particles':>9} {'pose out':>8} "
+        f"{'keys':>6} {'total':>7} | {'nla.bake':>8} {'ratio':>5} | {'solver ms/f/rider':>17} {'+ pose out':>10}"
+    )
     print(head)
     print("-" * len(head))
     rows = {}
@@ -196,10 +215,12 @@ def main(argv=None) -> int:
             nla = min(nla, nla_bake(arms, frames))
         per = 1000 / frames / riders
         solver = (parts["balance"] + parts["particles"]) * per
-        print(f"{label:>6} {frames:>6} | {parts['sampling']:8.3f} {parts['balance']:7.3f} "
-              f"{parts['particles']:9.3f} {parts['pose out']:8.3f} {parts['keys']:6.3f} {parts['total']:7.3f} | "
-              f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f} {solver + parts['pose out'] * per:10.3f}",
-              flush=True)
+        print(
+            f"{label:>6} {frames:>6} | {parts['sampling']:8.3f} {parts['balance']:7.3f} "
+            f"{parts['particles']:9.3f} {parts['pose out']:8.3f} {parts['keys']:6.3f} {parts['total']:7.3f} | "
+            f"{nla:8.3f} {parts['total'] / nla:5.2f} | {solver:17.3f} {solver + parts['pose out'] * per:10.3f}",
+            flush=True,
+        )
         return parts["total"], nla, solver
 
     for riders in rider_counts:
@@ -208,8 +229,10 @@ def main(argv=None) -> int:
     for frames in [int(x) for x in args.rigify.split(",") if x]:
         row("rigify", 1, frames, build_rigify)
     if args.rigify:
-        print("rigify: a generated Rigify rig (706 pose bones, 31 simulated deform bones and 91 face and pelvis "
-              "bones baked to follow them); nla.bake keys all 706")
+        print(
+            "rigify: a generated Rigify rig (706 pose bones, 31 simulated deform bones and 91 face and pelvis "
+            "bones baked to follow them); nla.bake keys all 706"
+        )
     print()
     for riders in rider_counts:
         for a, b in zip(frame_counts[:-1], frame_counts[1:]):
@@ -219,14 +242,13 @@ def main(argv=None) -> int:
         for frames in frame_counts:
             a, b = rider_counts[0], rider_counts[-1]
             grow = rows[(b, frames)][0] / rows[(a, frames)][0]
-            print(f"{frames} frames: {b} riders ({b * 23} simulated bones) cost {grow:.2f}x {a} rider "
-                  f"({a * 23} bones)")
+            print(f"{frames} frames: {b} riders ({b * 23} simulated bones) cost {grow:.2f}x {a} rider ({a * 23} bones)")
     if args.bus:
         bus(args.bus, args.bus_frames, args.repeats)
     if args.memory:
         car, arms = build(args.memory, 1)
         _parts, peak = ridealong(car, arms, args.memory, trace=True)
-        print(f"extra memory of a {args.memory}-frame bake of one rider: {peak / 2 ** 20:.1f} MB (tracemalloc peak)")
+        print(f"extra memory of a {args.memory}-frame bake of one rider: {peak / 2**20:.1f} MB (tracemalloc peak)")
     return 0
 
 

@@ -28,9 +28,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
 
+    import bake as bake_cli
     import bpy
 
-    import bake as bake_cli
     from addon.blender import demo_scene
     from addon.blender.bake import bake
     from addon.solver import Settings
@@ -46,8 +46,9 @@ def main(argv=None) -> int:
     cli, direct, split, nla = [], [], [], []
     for r in range(args.repeats):
         t0 = time.perf_counter()
-        code = bake_cli.main(["bake.py", src, "--armature", "rider", "--vehicle", "car",
-                              "--output", os.path.join(tmp, f"out{r}.blend")])
+        code = bake_cli.main(
+            ["bake.py", src, "--armature", "rider", "--vehicle", "car", "--output", os.path.join(tmp, f"out{r}.blend")]
+        )
         cli.append(time.perf_counter() - t0)
         assert code == 0
 
@@ -65,8 +66,14 @@ def main(argv=None) -> int:
         bpy.ops.object.mode_set(mode="POSE")
         bpy.ops.pose.select_all(action="SELECT")
         t0 = time.perf_counter()
-        bpy.ops.nla.bake(frame_start=1, frame_end=frames, only_selected=False, visual_keying=True,
-                         bake_types={"POSE"}, use_current_action=False)
+        bpy.ops.nla.bake(
+            frame_start=1,
+            frame_end=frames,
+            only_selected=False,
+            visual_keying=True,
+            bake_types={"POSE"},
+            use_current_action=False,
+        )
         nla.append(time.perf_counter() - t0)
         bpy.ops.object.mode_set(mode="OBJECT")
 
@@ -75,8 +82,11 @@ def main(argv=None) -> int:
     parts = {k: med(s[k] for s in split) for k in ("sampling", "solver", "keys")}
     print(f"metarig rider, {n_bones} pose bones, {frames} frames at 24 fps, median of {args.repeats}")
     print(f"  Ridealong, command line (open, bake, save) {med(cli):7.3f} s  {med(cli) * per:6.3f} ms/frame")
-    print(f"  Ridealong, bake() alone                   {med(direct):7.3f} s  {med(direct) * per:6.3f} ms/frame"
-          f"  (sampling {parts['sampling'] * per:.3f}, solver {parts['solver'] * per:.3f}, keys {parts['keys'] * per:.3f})")
+    print(
+        f"  Ridealong, bake() alone                   {med(direct):7.3f} s  {med(direct) * per:6.3f} ms/frame"
+        f"  (sampling {parts['sampling'] * per:.3f}, solver {parts['solver'] * per:.3f}, "
+        f"keys {parts['keys'] * per:.3f})"
+    )
     print(f"  bpy.ops.nla.bake, visual keying, all bones {med(nla):7.3f} s  {med(nla) * per:6.3f} ms/frame")
     print(f"  ratio command line / nla.bake {med(cli) / med(nla):.2f}; bake() / nla.bake {med(direct) / med(nla):.2f}")
     return 0

@@ -44,6 +44,7 @@ def padded(rows, total, anonymous=False):
 
 def timed(arm, repeats):
     from addon.blender import rig_mapping
+
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -57,23 +58,28 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
     import bpy
-
     import rigify_scene
+
     from tests.blender.helpers import build_armature
     from tests.blender.test_naming import SCHEMES, skeleton
+
     print(f"Blender {bpy.app.version_string}; best of {args.repeats}, ms")
     for label, anonymous in (("Daz Genesis 8 names", False), ("anonymous names", True)):
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         rows = padded(skeleton(SCHEMES["daz_genesis8"]), 500, anonymous)
         arm = build_armature("rig", [(n, p, h, t, False) for n, p, h, t, _r in rows])
         ms, m = timed(arm, args.repeats)
-        print(f"  {len(arm.data.bones)} bones, {label}: {ms:7.2f} ms ({m.family}, "
-              f"{sum(1 for r in m.roles if r)} simulated)")
+        print(
+            f"  {len(arm.data.bones)} bones, {label}: {ms:7.2f} ms ({m.family}, "
+            f"{sum(1 for r in m.roles if r)} simulated)"
+        )
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     rig = rigify_scene.generate_rig()
     ms, m = timed(rig, args.repeats)
-    print(f"  {len(rig.data.bones)} bones, generated Rigify rig: {ms:7.2f} ms ({m.family}, "
-          f"{sum(1 for r in m.roles if r)} simulated)")
+    print(
+        f"  {len(rig.data.bones)} bones, generated Rigify rig: {ms:7.2f} ms ({m.family}, "
+        f"{sum(1 for r in m.roles if r)} simulated)"
+    )
     return 0
 
 

@@ -22,6 +22,7 @@ def extension_tool() -> list:
     if binary:
         return [binary, "--factory-startup", "--command", "extension"]
     import bpy
+
     tool = os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py")
     if not os.path.isfile(tool):
         sys.exit(f"build_extension.py: error: Blender's extension tool is not at {tool}")
@@ -30,6 +31,7 @@ def extension_tool() -> list:
 
 def manifest_version() -> tuple:
     import tomllib
+
     with open(os.path.join(ROOT, "addon", "blender_manifest.toml"), "rb") as fh:
         m = tomllib.load(fh)
     return m["id"], m["version"]
@@ -40,8 +42,11 @@ def build(output_dir: str) -> str:
     ext_id, version = manifest_version()
     out = os.path.join(os.path.abspath(output_dir), f"{ext_id}-{version}.zip")
     tool = extension_tool()
-    subprocess.run(tool + ["build", "--source-dir", os.path.join(ROOT, "addon"), "--output-filepath", out],
-                   check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(
+        tool + ["build", "--source-dir", os.path.join(ROOT, "addon"), "--output-filepath", out],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     subprocess.run(tool + ["validate", out], check=True, stdout=subprocess.DEVNULL)
     return out
 

@@ -29,6 +29,7 @@ def head_and_hands(path, frames, roles):
     the bake report's role -> bones."""
     import bpy
     import numpy as np
+
     bpy.ops.wm.open_mainfile(filepath=path)
     rider, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
     bones = ((roles["head"][-1], "tail"), (roles["hand.L"][0], "head"), (roles["hand.R"][0], "head"))
@@ -43,20 +44,25 @@ def head_and_hands(path, frames, roles):
 
 
 # The samples a car driver bakes, what happens in them, and the frames of their contact sheets.
-SAMPLES = {"car_crash": "the car hits the wall at t = 1 s and stops 0.15 s later",
-           "city_braking": "the car pulls away, brakes at a light, pulls away again",
-           "rigify_driver": "a generated Rigify rig: a speed bump at t = 1 s, braking at 8 m/s^2 from t = 2.5 s"}
-SHEET_FRAMES = {"car_crash": (20, 25, 27, 29, 32, 36, 44, 60), "city_braking": (20, 60, 150, 170, 185, 200),
-                "rigify_driver": (20, 27, 30, 62, 70, 90, 105, 120)}
+SAMPLES = {
+    "car_crash": "the car hits the wall at t = 1 s and stops 0.15 s later",
+    "city_braking": "the car pulls away, brakes at a light, pulls away again",
+    "rigify_driver": "a generated Rigify rig: a speed bump at t = 1 s, braking at 8 m/s^2 from t = 2.5 s",
+}
+SHEET_FRAMES = {
+    "car_crash": (20, 25, 27, 29, 32, 36, 44, 60),
+    "city_braking": (20, 60, 150, 170, 185, 200),
+    "rigify_driver": (20, 27, 30, 62, 70, 90, 105, 120),
+}
 
 
 def contact_sheet(src, dst, out_dir, frames, name="car_crash"):
     """Render both files at `frames` and tile them: authored on top, baked below."""
+    import bpy
     import numpy as np
     import OpenImageIO as oiio
-
     import render_check
-    import bpy
+
     rows = []
     for label, path in (("authored", src), ("baked", dst)):
         bpy.ops.wm.open_mainfile(filepath=path)
@@ -74,44 +80,63 @@ def contact_sheet(src, dst, out_dir, frames, name="car_crash"):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "out"), help="output folder (default out/)")
-    ap.add_argument("--sample", default="car_crash", choices=sorted(SAMPLES),
-                    help="the bundled sample to bake (default car_crash)")
+    ap.add_argument(
+        "--sample", default="car_crash", choices=sorted(SAMPLES), help="the bundled sample to bake (default car_crash)"
+    )
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
 
     import json
 
-    import numpy as np
-
     import bake as bake_cli
+    import numpy as np
 
     name = args.sample
     src = os.path.join(ROOT, "blend_samples", f"{name}.blend")
     dst = os.path.join(args.out, f"{name}_baked.blend")
     report = os.path.join(args.out, f"{name}_report.json")
-    code = bake_cli.main(["bake.py", src, "--armature", "rider", "--vehicle", "car",
-                          "--preset", "car_driver", "--output", dst, "--report", report])
+    code = bake_cli.main(
+        [
+            "bake.py",
+            src,
+            "--armature",
+            "rider",
+            "--vehicle",
+            "car",
+            "--preset",
+            "car_driver",
+            "--output",
+            dst,
+            "--report",
+            report,
+        ]
+    )
     if code != 0:
         return code
     roles = json.load(open(report))["roles"]
     import bpy
+
     bpy.ops.wm.open_mainfile(filepath=src)
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, scene.frame_end + 1))
     fps = scene.render.fps
     before = head_and_hands(src, frames, roles)
     after = head_and_hands(dst, frames, roles)
-    forward = -(after[:, 0, 1] - before[:, 0, 1])          # the car drives along -Y
+    forward = -(after[:, 0, 1] - before[:, 0, 1])  # the car drives along -Y
     hands = np.linalg.norm(after[:, 1:] - before[:, 1:], axis=-1).max()
     t = (np.array(frames) - frames[0]) / fps
-    print(f"\nHead excursion forward of the authored pose, relative to the car (cm): {SAMPLES[name]}. "
-          "'|' is zero, each '#' 1 cm.\n")
+    print(
+        f"\nHead excursion forward of the authored pose, relative to the car (cm): {SAMPLES[name]}. "
+        "'|' is zero, each '#' 1 cm.\n"
+    )
     for i in range(0, len(t), 2):
         n = min(int(round(abs(forward[i]) * 100)), 40)
         bar = (" " * (20 - min(n, 20)) + "#" * min(n, 20) + "|") if forward[i] < 0 else (" " * 20 + "|" + "#" * n)
         print(f"  t {t[i]:5.2f} s  {100 * forward[i]:6.1f}  {bar}")
-    print(f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; hands off the wheel "
-          f"at most {1000 * hands:.3f} mm.")
+    print(
+        f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; hands off the wheel "
+        f"at most {1000 * hands:.3f} mm."
+    )
     sheet = contact_sheet(src, dst, args.out, SHEET_FRAMES[name], name)
     print("contact sheet: top row authored, bottom row baked, frames " + ", ".join(map(str, SHEET_FRAMES[name])))
     path = os.path.join(args.out, f"{name}_head.csv")

@@ -53,11 +53,15 @@ def main(argv=None) -> int:
                 failed.append(seed)
                 print(f"FAIL {out.description}: {out.problem}", flush=True)
     n = len(seeds)
-    print(f"{n} cases in {time.perf_counter() - t0:.0f} s: {len(failed)} failed, {refused} refused by the "
-          f"solver's own validation, {lost} frames reported as letting go of a contact")
-    print(f"worst bone-length error {worst['length']:.2e} (limit 1e-6); worst held-contact error on a frame "
-          f"reported held {worst['contact'] * 1000:.3f} mm (limit 1 mm); worst joint distance from its goal "
-          f"{worst['reach']:.2f} of the limit (0.6 x the body's stretched length)")
+    print(
+        f"{n} cases in {time.perf_counter() - t0:.0f} s: {len(failed)} failed, {refused} refused by the "
+        f"solver's own validation, {lost} frames reported as letting go of a contact"
+    )
+    print(
+        f"worst bone-length error {worst['length']:.2e} (limit 1e-6); worst held-contact error on a frame "
+        f"reported held {worst['contact'] * 1000:.3f} mm (limit 1 mm); worst joint distance from its goal "
+        f"{worst['reach']:.2f} of the limit (0.6 x the body's stretched length)"
+    )
     return 1 if failed else 0
 
 

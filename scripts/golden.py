@@ -30,12 +30,16 @@ def solver_arrays() -> dict:
     shots = {
         "braking": lambda fps: syn.braking_vehicle(fps),
         "crash": lambda fps: syn.translation_track(
-            (syn.braking_distance(np.arange(int(2.5 * fps)) / fps, 13.9, 13.9 / 0.12, 1.0))[:, None] * syn.FORWARD),
+            (syn.braking_distance(np.arange(int(2.5 * fps)) / fps, 13.9, 13.9 / 0.12, 1.0))[:, None] * syn.FORWARD
+        ),
         "slope": lambda fps: np.stack([syn.rotation_y(0.2) @ syn.rotation_x(-0.15)] * int(2 * fps)),
     }
-    riders = {"metarig": (syn.metarig_rider, Settings()), "split": (syn.split_limb_rider, Settings()),
-              "mixamo": (syn.mixamo_rider, Settings()),
-              "standing": (syn.standing_rider, preset("truck_bed_standing"))}
+    riders = {
+        "metarig": (syn.metarig_rider, Settings()),
+        "split": (syn.split_limb_rider, Settings()),
+        "mixamo": (syn.mixamo_rider, Settings()),
+        "standing": (syn.standing_rider, preset("truck_bed_standing")),
+    }
     for rname, (make, settings) in riders.items():
         body = make()
         for sname, vehicle in shots.items():
@@ -52,6 +56,7 @@ def sample_keys() -> dict:
 
     from addon.blender import keys
     from addon.blender.bake import BAKED_TAG
+
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import render_check
 

@@ -31,10 +31,19 @@ G = 9.81
 from addon.blender.demo_scene import SEATED  # noqa: E402  (the driver's pose, shared with the demo scene)
 
 PASSENGER = dict(SEATED, upper_arm=(0.12, -0.25, -0.96), forearm=(0.02, -0.95, -0.25), hand=(0.0, -0.9, -0.4))
-MOTORBIKE = {"spine.001": (0.0, -0.35, 1.0), "spine.002": (0.0, -0.45, 1.0), "spine.003": (0.0, -0.35, 1.0),
-             "spine.004": (0.0, -0.2, 1.0), "thigh": (0.05, -0.8, -0.45), "shin": (0.0, 0.35, -0.94),
-             "foot": (0.0, -0.75, -0.65), "toe": (0.0, -1.0, 0.0), "upper_arm": (0.25, -0.75, -0.45),
-             "forearm": (0.05, -0.97, -0.1), "hand": (0.0, -1.0, 0.0)}
+MOTORBIKE = {
+    "spine.001": (0.0, -0.35, 1.0),
+    "spine.002": (0.0, -0.45, 1.0),
+    "spine.003": (0.0, -0.35, 1.0),
+    "spine.004": (0.0, -0.2, 1.0),
+    "thigh": (0.05, -0.8, -0.45),
+    "shin": (0.0, 0.35, -0.94),
+    "foot": (0.0, -0.75, -0.65),
+    "toe": (0.0, -1.0, 0.0),
+    "upper_arm": (0.25, -0.75, -0.45),
+    "forearm": (0.05, -0.97, -0.1),
+    "hand": (0.0, -1.0, 0.0),
+}
 STANDING = {"upper_arm": (0.15, 0.02, -1.0), "forearm": (0.08, -0.25, -1.0), "hand": (0.02, -0.2, -1.0)}
 
 
@@ -46,7 +55,9 @@ def smoothstep(t, a, b):
 def key_transform(obj, frames, loc, rot):
     """Key location and rotation_euler (XYZ) of `obj` on every frame, in bulk."""
     import bpy
+
     from addon.blender import keys
+
     obj.rotation_mode = "XYZ"
     obj.animation_data_create()
     action, bag = keys.new_action(obj, obj.name + "_motion")
@@ -68,6 +79,7 @@ def integrate_path(t, speed, yaw, pitch):
 
 def new_scene(seconds):
     import bpy
+
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = FPS, 1.0
@@ -84,6 +96,7 @@ def new_scene(seconds):
 
 def ground(size=400.0):
     from addon.blender.demo_scene import _box
+
     g = _box("ground", (0, 0, -0.02), (size, size, 0.04))
     g.color = (0.45, 0.5, 0.42, 1)
     return g
@@ -92,6 +105,7 @@ def ground(size=400.0):
 def seated_rider(vehicle, directions, seat_height, name="rider"):
     """A posed metarig on `vehicle` with its mannequin; returns (rider, bone tails in vehicle space)."""
     from addon.blender import demo_scene
+
     rider = demo_scene.add_metarig(name)
     rider.parent = vehicle
     _pose, tails, names = demo_scene.pose_by_directions(rider, directions)
@@ -109,6 +123,7 @@ def seated_rider(vehicle, directions, seat_height, name="rider"):
 
 def car(name="car", seat_height=0.45):
     from addon.blender.demo_scene import _box
+
     body = _box(name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     body.color = (0.25, 0.35, 0.6, 1)
     _box(name + "_seat", (0, 0.05, seat_height / 2), (0.5, 0.5, seat_height), body)
@@ -117,6 +132,7 @@ def car(name="car", seat_height=0.45):
 
 def wheel_and_pedals(vehicle, tails, name):
     from addon.blender.demo_scene import _box, _ring
+
     hands = np.array([tails["forearm.L"], tails["forearm.R"]])
     center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0])
     _ring(name + "_wheel", center, float(np.linalg.norm(hands[0] - hands[1]) / 2), (0.0, 0.9, -0.45), vehicle)
@@ -132,17 +148,20 @@ def sample_car_crash():
     v0, t_hit, stop = 50 / 3.6, 1.0, 0.15
     a = v0 / stop
     tb = np.clip(t - t_hit, 0, stop)
-    d = v0 * np.minimum(t, t_hit) + v0 * tb - 0.5 * a * tb ** 2
+    d = v0 * np.minimum(t, t_hit) + v0 * tb - 0.5 * a * tb**2
     veh = car()
     rider, tails = seated_rider(veh, SEATED, 0.45)
     wheel_and_pedals(veh, tails, "car")
     from addon.blender.demo_scene import _box, add_camera_and_light
+
     wall = _box("wall", (0, -d[-1] - 2.35, 1.0), (6.0, 0.4, 2.0))
     wall.color = (0.6, 0.6, 0.6, 1)
     key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
     add_camera_and_light(veh)
-    return {"shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
-            "check_frames": [20, 27, 32, 40, 60]}
+    return {
+        "shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
+        "check_frames": [20, 27, 32, 40, 60],
+    }
 
 
 def sample_rough_terrain():
@@ -150,6 +169,7 @@ def sample_rough_terrain():
     scene, t, frames = new_scene(4.0)
     ground()
     from addon.blender.demo_scene import _box, add_camera_and_light
+
     veh = car("tractor", seat_height=0.7)
     veh.color = (0.7, 0.25, 0.15, 1)
     for x in (-0.9, 0.9):
@@ -163,8 +183,10 @@ def sample_rough_terrain():
     loc = np.stack([0 * t, -3.0 * t, z], -1)
     key_transform(veh, frames, loc, np.stack([pitch, roll, 0 * t], -1))
     add_camera_and_light(veh, offset=(4.5, 0.6, 1.6), look_at=(0, -0.2, 1.2))
-    return {"shots": [{"armature": "rider", "vehicle": "tractor", "preset": "tractor_driver"}],
-            "check_frames": [10, 30, 50, 70, 90]}
+    return {
+        "shots": [{"armature": "rider", "vehicle": "tractor", "preset": "tractor_driver"}],
+        "check_frames": [10, 30, 50, 70, 90],
+    }
 
 
 def sample_slopes():
@@ -173,12 +195,14 @@ def sample_slopes():
     scene, t, frames = new_scene(8.0)
     ground()
     from addon.blender.demo_scene import _box, add_camera_and_light, add_mannequin, add_metarig, pose_by_directions
+
     bed = _box("flatbed", (0, 0, 0.45), (2.2, 4.0, 0.1))
     bed.color = (0.3, 0.45, 0.3, 1)
     _box("flatbed_cab", (0, -2.8, 1.0), (2.2, 1.5, 1.6), bed)
     ang = math.radians(15)
     pitch = -ang * (smoothstep(t, 1.0, 1.6) - smoothstep(t, 3.0, 3.6)) + ang * (
-        smoothstep(t, 4.0, 4.6) - smoothstep(t, 5.4, 6.0))
+        smoothstep(t, 4.0, 4.6) - smoothstep(t, 5.4, 6.0)
+    )
     roll = math.radians(10) * smoothstep(t, 6.0, 6.6)
     loc = integrate_path(t, np.full_like(t, 3.0), 0 * t, pitch) + [0, 0, 0.0]
     rider = add_metarig("rider")
@@ -203,9 +227,13 @@ def sample_slopes():
     walker.animation_data.action.name = "rider_ground_authored"
     add_mannequin(walker).color = (0.35, 0.55, 0.85, 1)
     add_camera_and_light(bed, offset=(6.0, 1.0, 2.2), look_at=(0, 0.3, 1.3))
-    return {"shots": [{"armature": "rider", "vehicle": "flatbed", "preset": "truck_bed_standing"},
-                      {"armature": "rider_ground", "vehicle": "slope_ground", "preset": "truck_bed_standing"}],
-            "check_frames": [10, 60, 120, 170]}
+    return {
+        "shots": [
+            {"armature": "rider", "vehicle": "flatbed", "preset": "truck_bed_standing"},
+            {"armature": "rider_ground", "vehicle": "slope_ground", "preset": "truck_bed_standing"},
+        ],
+        "check_frames": [10, 60, 120, 170],
+    }
 
 
 def sample_motorbike():
@@ -213,6 +241,7 @@ def sample_motorbike():
     scene, t, frames = new_scene(6.0)
     ground()
     from addon.blender.demo_scene import _box, add_camera_and_light
+
     bike = _box("motorbike", (0, -0.35, 0.45), (0.3, 1.5, 0.45))
     bike.color = (0.7, 0.1, 0.1, 1)
     for y in (-1.05, 0.4):
@@ -220,7 +249,12 @@ def sample_motorbike():
     rider, tails = seated_rider(bike, MOTORBIKE, 0.7)
     hands = np.array([tails["forearm.L"], tails["forearm.R"]])
     c = hands.mean(axis=0)
-    _box("motorbike_bars", (c[0], c[1] - 0.02, c[2] - 0.02), (float(abs(hands[0][0] - hands[1][0])) + 0.1, 0.04, 0.04), bike)
+    _box(
+        "motorbike_bars",
+        (c[0], c[1] - 0.02, c[2] - 0.02),
+        (float(abs(hands[0][0] - hands[1][0])) + 0.1, 0.04, 0.04),
+        bike,
+    )
     for side in ("L", "R"):
         a = tails[f"shin.{side}"]
         _box(f"motorbike_peg.{side}", (a[0], a[1], a[2] - 0.08), (0.12, 0.06, 0.03), bike)
@@ -231,14 +265,17 @@ def sample_motorbike():
     loc = integrate_path(t, np.full_like(t, speed), yaw, 0 * t)
     key_transform(bike, frames, loc, np.stack([0 * t, bank, yaw], -1))
     add_camera_and_light(bike, offset=(0.3, 4.5, 1.4), look_at=(0, -0.2, 1.1))
-    return {"shots": [{"armature": "rider", "vehicle": "motorbike", "preset": "motorbike_rider"}],
-            "check_frames": [30, 50, 70, 100, 130]}
+    return {
+        "shots": [{"armature": "rider", "vehicle": "motorbike", "preset": "motorbike_rider"}],
+        "check_frames": [30, 50, 70, 100, 130],
+    }
 
 
 def sample_speedboat():
     """A passenger over waves (pitch and heave)."""
     scene, t, frames = new_scene(5.0)
     from addon.blender.demo_scene import _box, add_camera_and_light
+
     water = _box("water", (0, 0, -0.2), (400, 400, 0.04))
     water.color = (0.2, 0.35, 0.55, 1)
     hull = _box("speedboat", (0, -0.6, 0.1), (1.8, 4.5, 0.5))
@@ -252,25 +289,31 @@ def sample_speedboat():
     loc = integrate_path(t, np.full_like(t, 10.0), 0 * t, 0 * t) + np.stack([0 * t, 0 * t, z], -1)
     key_transform(hull, frames, loc, np.stack([pitch, roll, 0 * t], -1))
     add_camera_and_light(hull, offset=(4.0, 0.8, 1.5))
-    return {"shots": [{"armature": "rider", "vehicle": "speedboat", "preset": "speedboat_passenger"}],
-            "check_frames": [15, 35, 55, 80, 110]}
+    return {
+        "shots": [{"armature": "rider", "vehicle": "speedboat", "preset": "speedboat_passenger"}],
+        "check_frames": [15, 35, 55, 80, 110],
+    }
 
 
 def sample_city_braking():
     """A car pulling away, braking at a light, pulling away again."""
     scene, t, frames = new_scene(10.0)
     ground()
-    speed = (2.5 * (np.clip(t, 0.5, 4.5) - 0.5) - 5.0 * (np.clip(t, 6.0, 8.0) - 6.0)
-             + 2.5 * (np.clip(t, 9.0, 10.0) - 9.0))
+    speed = (
+        2.5 * (np.clip(t, 0.5, 4.5) - 0.5) - 5.0 * (np.clip(t, 6.0, 8.0) - 6.0) + 2.5 * (np.clip(t, 9.0, 10.0) - 9.0)
+    )
     veh = car()
     rider, tails = seated_rider(veh, SEATED, 0.45)
     wheel_and_pedals(veh, tails, "car")
     from addon.blender.demo_scene import add_camera_and_light
+
     d = np.cumsum(speed) / FPS
     key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
     add_camera_and_light(veh)
-    return {"shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
-            "check_frames": [20, 60, 150, 185, 200, 235]}
+    return {
+        "shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
+        "check_frames": [20, 60, 150, 185, 200, 235],
+    }
 
 
 def sample_rigify_driver():
@@ -279,14 +322,19 @@ def sample_rigify_driver():
     new_scene(5.5)
     ground()
     import rigify_scene
+
     from addon.blender.demo_scene import add_camera_and_light
+
     car, rig = rigify_scene.build_rigify_driver(fps=FPS)
     rigify_scene.add_deform_mannequin(rig).color = (0.85, 0.55, 0.35, 1)
     add_camera_and_light(car)
     # Rigify's metarig and generator differ between Blender versions: the file is what this
     # version builds (see references/blender_version.txt for the one that built it).
-    return {"shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
-            "check_frames": [20, 30, 70, 90, 120], "version_dependent": True}
+    return {
+        "shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver"}],
+        "check_frames": [20, 30, 70, 90, 120],
+        "version_dependent": True,
+    }
 
 
 SAMPLES = {
@@ -306,12 +354,13 @@ def main(argv=None) -> int:
     ap.add_argument("--only", action="append", choices=sorted(SAMPLES))
     args = ap.parse_args(argv)
     import bpy
+
     os.makedirs(args.out, exist_ok=True)
     manifest = {}
     for name in args.only or SAMPLES:
         info = SAMPLES[name]()
         info["file"] = f"{name}.blend"
-        info["doc"] = inspect.cleandoc(SAMPLES[name].__doc__)   # the same text on every Python
+        info["doc"] = inspect.cleandoc(SAMPLES[name].__doc__)  # the same text on every Python
         bpy.context.scene.frame_set(1)
         bpy.ops.wm.save_as_mainfile(filepath=os.path.join(args.out, info["file"]), compress=True)
         manifest[name] = info

@@ -36,21 +36,24 @@ def load_manifest():
 
 def bake_sample(name, info, sets=()):
     """Open a sample and bake all its shots in place (in memory); returns the reports."""
+    import bake as bake_cli
     import bpy
 
-    import bake as bake_cli
     from addon.blender.bake import bake
+
     bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, info["file"]))
     reports = []
     for shot in info["shots"]:
         settings = bake_cli.build_settings(shot["preset"], list(sets))
-        reports.append(bake(bpy.context.scene, bpy.data.objects[shot["armature"]],
-                            bpy.data.objects[shot["vehicle"]], settings))
+        reports.append(
+            bake(bpy.context.scene, bpy.data.objects[shot["armature"]], bpy.data.objects[shot["vehicle"]], settings)
+        )
     return reports
 
 
 def render_frames(name, frames, out_dir):
     import bpy
+
     scene = bpy.context.scene
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.render.resolution_x, scene.render.resolution_y = SIZE
@@ -68,6 +71,7 @@ def render_frames(name, frames, out_dir):
 def compare(path, ref):
     """(failed, share of failing pixels in %, max error); writes a diff image on failure."""
     import OpenImageIO as oiio
+
     a, b = oiio.ImageBuf(path), oiio.ImageBuf(ref)
     if a.spec().width != b.spec().width or a.spec().height != b.spec().height:
         return True, 100.0, 1.0
@@ -97,6 +101,7 @@ def run(only=None, sets=(), update=False, out_dir=None, log=print):
             ref = os.path.join(REFERENCES, base)
             if update:
                 import shutil
+
                 shutil.copyfile(path, ref)
                 log(f"updated {base}")
                 continue

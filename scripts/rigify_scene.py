@@ -21,16 +21,30 @@ from mathutils import Matrix
 from addon.blender import demo_scene
 from addon.solver import pose as posemod
 
-SEAT = 0.45                      # seat height above the car floor, m
+SEAT = 0.45  # seat height above the car floor, m
 # The seated pose's directions in the rig's space (it faces -Y, +X is its left).
 THIGH, SHIN = (0.0, -0.97, -0.1), (0.0, -0.35, -0.94)
 UPPER_ARM, FOREARM, HAND = (0.15, -0.75, -0.6), (-0.05, -0.85, 0.3), (0.0, -0.95, 0.2)
 # Box widths of the mannequin per deform bone (the halves of split limbs share theirs), and a
 # box on a face bone, which shows the face follows the simulated head.
-WIDTHS = {"DEF-spine": 0.30, "DEF-spine.001": 0.28, "DEF-spine.002": 0.30, "DEF-spine.003": 0.34,
-          "DEF-spine.004": 0.08, "DEF-spine.005": 0.08, "DEF-spine.006": 0.18, "DEF-shoulder": 0.07,
-          "DEF-upper_arm": 0.09, "DEF-forearm": 0.07, "DEF-hand": 0.06, "DEF-thigh": 0.14, "DEF-shin": 0.10,
-          "DEF-foot": 0.08, "DEF-toe": 0.07, "DEF-jaw": 0.05}
+WIDTHS = {
+    "DEF-spine": 0.30,
+    "DEF-spine.001": 0.28,
+    "DEF-spine.002": 0.30,
+    "DEF-spine.003": 0.34,
+    "DEF-spine.004": 0.08,
+    "DEF-spine.005": 0.08,
+    "DEF-spine.006": 0.18,
+    "DEF-shoulder": 0.07,
+    "DEF-upper_arm": 0.09,
+    "DEF-forearm": 0.07,
+    "DEF-hand": 0.06,
+    "DEF-thigh": 0.14,
+    "DEF-shin": 0.10,
+    "DEF-foot": 0.08,
+    "DEF-toe": 0.07,
+    "DEF-jaw": 0.05,
+}
 
 
 def generate_rig(name="rider"):
@@ -115,8 +129,10 @@ def add_deform_mannequin(rig, name=None):
             for x in (-0.5, 0.5):
                 for z in (-0.5, 0.5):
                     verts.append(tuple((m @ np.array([x * width, y, z * width, 1.0]))[:3]))
-        faces += [tuple(base + i for i in f) for f in
-                  ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))]
+        faces += [
+            tuple(base + i for i in f)
+            for f in ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))
+        ]
         groups.append((bone.name, range(base, base + 8)))
     ob = demo_scene._mesh(name or rig.name + "_mannequin", verts, faces, rig)
     for bone_name, idx in groups:
@@ -130,10 +146,11 @@ def car_motion(t, v0=14.0, decel=8.0, t_bump=1.0, t_brake=2.5, bump=0.06):
     a speed bump at t_bump (the front wheels, then the back: heave and pitch), braking at
     `decel` from t_brake to a stop."""
     from addon.solver.synthetic import braking_distance
+
     y = -braking_distance(t, v0, decel, t_brake)
     front = np.clip((t - t_bump) / 0.15, 0.0, 1.0)
     back = np.clip((t - t_bump - 2.6 / v0) / 0.15, 0.0, 1.0)
-    hump = lambda u: np.sin(math.pi * u) ** 2             # noqa: E731 - a smooth hump of 0..1
+    hump = lambda u: np.sin(math.pi * u) ** 2  # noqa: E731 - a smooth hump of 0..1
     z = 0.5 * bump * (hump(front) + hump(back))
     pitch = bump / 2.6 * (hump(back) - hump(front))
     loc = np.stack([0 * t, y, z], -1)
@@ -144,6 +161,7 @@ def build_rigify_driver(fps=24, duration=5.5, rider_name="rider", car_name="car"
     """The shot in the current scene: returns (car, rig). The rig's controls are keyed at the
     first frame (the authored action); the car's motion on every frame."""
     from addon.blender import keys
+
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = int(fps), 1.0
     n = int(round(duration * fps)) + 1
@@ -156,8 +174,9 @@ def build_rigify_driver(fps=24, duration=5.5, rider_name="rider", car_name="car"
     grips, feet = pose_seated(rig, SEAT)
     demo_scene._box(car_name + "_seat", (0, 0.1, SEAT / 2), (0.5, 0.5, SEAT), car).color = (0.3, 0.3, 0.3, 1)
     center = (grips["L"] + grips["R"]) / 2 + np.array([0.0, -0.03, 0.0])
-    wheel = demo_scene._ring(car_name + "_wheel", center, float(np.linalg.norm(grips["L"] - grips["R"]) / 2),
-                             (0.0, 0.9, -0.45), car)
+    wheel = demo_scene._ring(
+        car_name + "_wheel", center, float(np.linalg.norm(grips["L"] - grips["R"]) / 2), (0.0, 0.9, -0.45), car
+    )
     demo_scene._box(car_name + "_dashboard", (0, feet["L"][1] - 0.3, 0.35), (1.5, 0.3, 0.6), car)
     bpy.context.view_layer.update()
     # The IK hands hold the wheel: Child Of, with the inverse that keeps them where they are.
@@ -171,8 +190,9 @@ def build_rigify_driver(fps=24, duration=5.5, rider_name="rider", car_name="car"
     for name in controls:
         pb = rig.pose.bones[name]
         pb.keyframe_insert("location", frame=1, group=name)
-        pb.keyframe_insert("rotation_quaternion" if pb.rotation_mode == "QUATERNION" else "rotation_euler",
-                           frame=1, group=name)
+        pb.keyframe_insert(
+            "rotation_quaternion" if pb.rotation_mode == "QUATERNION" else "rotation_euler", frame=1, group=name
+        )
     rig.animation_data.action.name = rider_name + "_controls"
     t = np.arange(n) / fps
     loc, rot = car_motion(t)

@@ -4,7 +4,8 @@
 
 The shot is stop-and-go driving with accelerations up to 8 m/s^2 on level ground (the balance IK
 leaves it alone); the balance IK is timed apart on the same frames on slopes. Figures are the median
-over repeats (and the best, for the whole solver: the machines are shared), split into the per-tick loop (integration + strain limiting) and the rest
+over repeats (and the best, for the whole solver: the machines are shared), split into the
+per-tick loop (integration + strain limiting) and the rest
 (interpolation, pose out, local bases). Also prints two FABRIK passes written with numpy calls
 against plain floats, for one rider and for many riders at once (numpy over the rider axis),
 as the measurement behind the plain-float choice.
@@ -51,20 +52,30 @@ def main(argv=None) -> int:
     total = statistics.median(totals) * 1000 / n
     loop = statistics.median(loops) * 1000 / n
     ticks = res.stats["ticks"]
-    print(f"metarig rider: {body.n_bones} bones, {body.n_particles} particles, {len(body.units)} units; "
-          f"{n} frames at {args.fps:g} fps, solver {settings.solver_rate:g} Hz ({ticks} ticks)")
+    print(
+        f"metarig rider: {body.n_bones} bones, {body.n_particles} particles, {len(body.units)} units; "
+        f"{n} frames at {args.fps:g} fps, solver {settings.solver_rate:g} Hz ({ticks} ticks)"
+    )
     print(f"  whole solver          {total:7.3f} ms/frame  (best of {args.repeats}: {min(totals) * 1000 / n:.3f})")
-    print(f"  per-tick loop         {loop:7.3f} ms/frame  ({loop * n / ticks * 1000:6.1f} us/tick, "
-          f"{res.stats['mean_iterations']:.2f} FABRIK iterations/tick)")
+    print(
+        f"  per-tick loop         {loop:7.3f} ms/frame  ({loop * n / ticks * 1000:6.1f} us/tick, "
+        f"{res.stats['mean_iterations']:.2f} FABRIK iterations/tick)"
+    )
     print(f"  interpolation, pose   {total - loop:7.3f} ms/frame")
 
     # The balance IK on shots that need it every frame: seated on a 10 degree side slope, and
     # standing on a 15 degree slope (it costs nothing on frames already in balance).
     from addon.solver.balance import BalanceModel
+
     for label, make, tilt, extra in (
-            ("seated, 10 deg side slope", syn.metarig_rider, syn.rotation_y(np.radians(10)), {}),
-            ("standing, 15 deg slope", syn.standing_rider, syn.rotation_x(np.radians(-15)),
-             {"balance_mode": "STANDING", "contact_hands": False})):
+        ("seated, 10 deg side slope", syn.metarig_rider, syn.rotation_y(np.radians(10)), {}),
+        (
+            "standing, 15 deg slope",
+            syn.standing_rider,
+            syn.rotation_x(np.radians(-15)),
+            {"balance_mode": "STANDING", "contact_hands": False},
+        ),
+    ):
         rider = make()
         veh = vehicle @ tilt
         inp = syn.static_inputs(rider, veh)
@@ -75,8 +86,10 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             res = model.solve(world, veh, np.zeros((n, 3)))
             times.append(time.perf_counter() - t0)
-        print(f"  balance IK, {label}: {statistics.median(times) * 1000 / n:6.3f} ms/frame "
-              f"({int(res.balanced.sum())}/{n} frames balanced, {res.iterations} iterations)")
+        print(
+            f"  balance IK, {label}: {statistics.median(times) * 1000 / n:6.3f} ms/frame "
+            f"({int(res.balanced.sum())}/{n} frames balanced, {res.iterations} iterations)"
+        )
 
     # The same strain-limiting work, one numpy call per vector operation, for comparison.
     g = joint_points(body, body.rest[None])
@@ -85,8 +98,10 @@ def main(argv=None) -> int:
     x = g[0] + np.random.default_rng(0).normal(scale=0.01, size=g[0].shape)
     plain = _time(lambda: _plain_pass(body, x.tolist(), glen[0].tolist()))
     vec = _time(lambda: _numpy_pass(body, x, glen[0]))
-    print(f"  two FABRIK passes over the segments of one rider: plain floats {plain:6.1f} us, "
-          f"numpy per vector op {vec:6.1f} us")
+    print(
+        f"  two FABRIK passes over the segments of one rider: plain floats {plain:6.1f} us, "
+        f"numpy per vector op {vec:6.1f} us"
+    )
     # Several riders at once: numpy over the rider axis against plain floats rider by rider.
     print("  the same passes for R riders at once, us per rider: R, plain floats, numpy over riders")
     for riders in (1, 4, 16, 64, 256):

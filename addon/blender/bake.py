@@ -33,7 +33,7 @@ from ..solver import pose as posemod
 from ..solver.timeline import FrameInputs
 from . import keys, record, rig_graph, rig_mapping, sampling
 
-BAKED_TAG = "ridealong_bake"      # ID property on the baked action itself
+BAKED_TAG = "ridealong_bake"  # ID property on the baked action itself
 
 
 class BakeError(RidealongError):
@@ -69,14 +69,15 @@ def frame_range(scene, frame_start=None, frame_end=None, preroll=0):
     start = scene.frame_start if frame_start is None else int(frame_start)
     end = scene.frame_end if frame_end is None else int(frame_end)
     if end < start:
-        raise BakeError(f"the frame range {start}:{end} is empty or reversed; the end must not come "
-                        "before the start")
+        raise BakeError(f"the frame range {start}:{end} is empty or reversed; the end must not come before the start")
     prop = bpy.types.Scene.bl_rna.properties["frame_current"]
     lo, hi = int(prop.hard_min), int(prop.hard_max)
     if start - preroll < lo or end > hi:
         extra = f" (with {preroll} preroll frames, from {start - preroll})" if preroll and start - preroll < lo else ""
-        raise BakeError(f"the frame range {start}:{end}{extra} is outside the frames Blender can hold "
-                        f"({lo} to {hi}); bake a range inside it")
+        raise BakeError(
+            f"the frame range {start}:{end}{extra} is outside the frames Blender can hold "
+            f"({lo} to {hi}); bake a range inside it"
+        )
     return start, end
 
 
@@ -87,38 +88,49 @@ def check_objects(armature, vehicle, scene=None, view_layer=None):
     if armature is None:
         raise BakeError("no rider chosen: pick the armature to bake")
     if vehicle is None:
-        raise BakeError(f"no vehicle chosen for {armature.name!r}, and it is parented to nothing: pick the object "
-                        "(or the armature and bone) the rider rides")
+        raise BakeError(
+            f"no vehicle chosen for {armature.name!r}, and it is parented to nothing: pick the object "
+            "(or the armature and bone) the rider rides"
+        )
     if armature.type != "ARMATURE":
         raise BakeError(f"the rider {armature.name!r} is a {armature.type.lower()} object, not an armature")
     if vehicle == armature:
-        raise BakeError(f"the vehicle and the rider are the same object ({armature.name!r}); "
-                        "pick the vehicle the armature rides")
+        raise BakeError(
+            f"the vehicle and the rider are the same object ({armature.name!r}); pick the vehicle the armature rides"
+        )
     if armature.mode == "EDIT" or (bpy.context.object == armature and bpy.context.mode == "EDIT_ARMATURE"):
         raise BakeError(f"the armature {armature.name!r} is in Edit Mode; leave Edit Mode to bake")
     if len(armature.data.bones) == 0:
         raise BakeError(f"the armature {armature.name!r} has no bones")
     if armature.library is not None:
-        raise BakeError(f"the rider {armature.name!r} is linked from {armature.library.filepath!r} and "
-                        "cannot take new keys; make a library override of it (Object > Library Override "
-                        "> Make) and bake the override")
+        raise BakeError(
+            f"the rider {armature.name!r} is linked from {armature.library.filepath!r} and "
+            "cannot take new keys; make a library override of it (Object > Library Override "
+            "> Make) and bake the override"
+        )
     override = armature.override_library
     if override is not None and getattr(override, "is_system_override", False):
-        raise BakeError(f"the rider {armature.name!r} is a system library override, which cannot be "
-                        "edited; make it editable (Outliner > Library Override > Make Editable)")
+        raise BakeError(
+            f"the rider {armature.name!r} is a system library override, which cannot be "
+            "edited; make it editable (Outliner > Library Override > Make Editable)"
+        )
     if scene is None:
         return
     for obj, what in ((armature, "rider"), (vehicle, "vehicle")):
         if scene.objects.get(obj.name) != obj:
-            raise BakeError(f"the {what} {obj.name!r} is not in the scene {scene.name!r} being baked; "
-                            "bake the scene that holds both (--scene on the command line)")
+            raise BakeError(
+                f"the {what} {obj.name!r} is not in the scene {scene.name!r} being baked; "
+                "bake the scene that holds both (--scene on the command line)"
+            )
     if view_layer is not None:
         depsgraph = view_layer.depsgraph
         for obj, what in ((armature, "rider"), (vehicle, "vehicle")):
             if not obj.evaluated_get(depsgraph).is_evaluated:
-                raise BakeError(f"the {what} {obj.name!r} is not evaluated by the view layer "
-                                f"{view_layer.name!r}: {_why_not_evaluated(obj, view_layer)}, so a bake "
-                                "would stand still")
+                raise BakeError(
+                    f"the {what} {obj.name!r} is not evaluated by the view layer "
+                    f"{view_layer.name!r}: {_why_not_evaluated(obj, view_layer)}, so a bake "
+                    "would stand still"
+                )
 
 
 def _why_not_evaluated(obj, view_layer) -> str:
@@ -139,11 +151,11 @@ def _why_not_evaluated(obj, view_layer) -> str:
     chain = find(view_layer.layer_collection, []) or []
     for layer in chain[1:]:
         if layer.exclude:
-            return (f"its collection {layer.name!r} is excluded from the view layer (tick its checkbox "
-                    "in the Outliner)")
+            return f"its collection {layer.name!r} is excluded from the view layer (tick its checkbox in the Outliner)"
         if layer.collection.hide_viewport:
-            return (f"its collection {layer.name!r} is disabled in viewports (enable it: the monitor "
-                    "icon in the Outliner)")
+            return (
+                f"its collection {layer.name!r} is disabled in viewports (enable it: the monitor icon in the Outliner)"
+            )
     return "it is hidden from the view layer's evaluation (enable it and its collections in the Outliner)"
 
 
@@ -184,21 +196,33 @@ def vehicle_label(vehicle, bone=None) -> str:
     return f"{vehicle.name!r} bone {bone!r}" if bone else repr(vehicle.name)
 
 
-def bake(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
-         progress=None, manual_map=None, vehicle_bone=None) -> BakeReport:
+def bake(
+    scene,
+    armature,
+    vehicle,
+    settings: Settings,
+    frame_start=None,
+    frame_end=None,
+    progress=None,
+    manual_map=None,
+    vehicle_bone=None,
+) -> BakeReport:
     """Bake one rider's secondary motion over [frame_start, frame_end] (the scene range by
     default). progress(fraction, stage) is called along the way. Raises BakeError (or another
     RidealongError) with the scene unchanged."""
-    return bake_many(scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)],
-                     frame_start, frame_end, progress)[0]
+    return bake_many(
+        scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)], frame_start, frame_end, progress
+    )[0]
 
 
-def bake_steps(scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None,
-               manual_map=None, vehicle_bone=None):
+def bake_steps(
+    scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None, manual_map=None, vehicle_bone=None
+):
     """`bake` as a generator of (fraction, stage); its return value is the BakeReport.
     Closing the generator before it ends (a cancelled modal bake) leaves the scene as it was."""
-    reports = yield from bake_many_steps(scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)],
-                                         frame_start, frame_end)
+    reports = yield from bake_many_steps(
+        scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)], frame_start, frame_end
+    )
     return reports[0]
 
 
@@ -229,10 +253,12 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
     """The bake of several riders as a generator of (fraction, stage) returning their reports.
     All riders are sampled in one sweep."""
     riders = [_as_rider(r) for r in riders]
-    frame_range(scene, frame_start, frame_end)          # a bad range fails before anything else
+    frame_range(scene, frame_start, frame_end)  # a bad range fails before anything else
     if scene != bpy.context.scene:
-        raise BakeError(f"the scene {scene.name!r} is not the window's scene ({bpy.context.scene.name!r}); "
-                        "make it the active scene to bake it")
+        raise BakeError(
+            f"the scene {scene.name!r} is not the window's scene ({bpy.context.scene.name!r}); "
+            "make it the active scene to bake it"
+        )
     view_layer = bpy.context.view_layer
     names = [r.armature.name if r.armature is not None else None for r in riders]
     if len(set(names)) != len(names):
@@ -249,8 +275,9 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
             started.append(j)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_many_steps(scene, [(j.armature, j.vehicle, j.vehicle_bone, j.sampled) for j in jobs],
-                                           frames, view_layer=view_layer)
+        sweep = sampling.sample_many_steps(
+            scene, [(j.armature, j.vehicle, j.vehicle_bone, j.sampled) for j in jobs], frames, view_layer=view_layer
+        )
         while True:
             try:
                 yield 0.7 * next(sweep), "sampling"
@@ -261,11 +288,16 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
         fps = scene.render.fps / scene.render.fps_base
         for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
             yield 0.7 + 0.2 * n / len(jobs), "simulating"
-            cut = slice(pre - j.settings.preroll_frames, None)     # each rider's own preroll
+            cut = slice(pre - j.settings.preroll_frames, None)  # each rider's own preroll
             j.check_vehicle(veh_m[pre:], arm_m[pre:])
-            j.solve(FrameInputs(veh_m[cut], arm_m[cut], pose_m[cut][:, j.solver_cols],
-                                None if force is None else force[cut]), fps, start)
-            j.authored_pose = pose_m[pre:]                         # the baked frames, every sampled bone
+            j.solve(
+                FrameInputs(
+                    veh_m[cut], arm_m[cut], pose_m[cut][:, j.solver_cols], None if force is None else force[cut]
+                ),
+                fps,
+                start,
+            )
+            j.authored_pose = pose_m[pre:]  # the baked frames, every sampled bone
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
         for j in jobs:
@@ -275,12 +307,11 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
         for j in started:
             j.rollback()
         raise
-    for j in jobs:                     # commit: nothing below can fail on good data
+    for j in jobs:  # commit: nothing below can fail on good data
         j.commit()
     yield 1.0, "done"
     share = 1.0 / len(jobs)
-    seconds = {"sampling": (t2 - t1) * share, "keys": (t4 - t3) * share,
-               "total": (time.perf_counter() - t0) * share}
+    seconds = {"sampling": (t2 - t1) * share, "keys": (t4 - t3) * share, "total": (time.perf_counter() - t0) * share}
     return [j.report(start, end, dict(seconds, solver=j.solver_seconds)) for j in jobs]
 
 
@@ -297,33 +328,45 @@ class _Rider:
         armature, vehicle, settings, manual_map = rider.armature, rider.vehicle, rider.settings, rider.manual_map
         bone = rider.vehicle_bone or None
         if vehicle is None and armature is not None and bone is None:
-            vehicle, bone = default_vehicle(armature)        # what it is parented to or follows
+            vehicle, bone = default_vehicle(armature)  # what it is parented to or follows
         check_objects(armature, vehicle, scene, view_layer)
         if not isinstance(settings, Settings):
             raise BakeError("settings must be a ridealong Settings object")
         if bone is not None:
             if vehicle.type != "ARMATURE":
-                raise BakeError(f"the vehicle {vehicle.name!r} is a {vehicle.type.lower()} object: only an "
-                                f"armature has bones (drop the vehicle bone {bone!r})")
+                raise BakeError(
+                    f"the vehicle {vehicle.name!r} is a {vehicle.type.lower()} object: only an "
+                    f"armature has bones (drop the vehicle bone {bone!r})"
+                )
             if bone not in vehicle.data.bones:
-                raise BakeError(f"the vehicle {vehicle.name!r} has no bone named {bone!r}; its bones are: "
-                                + ", ".join(b.name for b in list(vehicle.data.bones)[:12]))
+                raise BakeError(
+                    f"the vehicle {vehicle.name!r} has no bone named {bone!r}; its bones are: "
+                    + ", ".join(b.name for b in list(vehicle.data.bones)[:12])
+                )
         self.armature, self.vehicle, self.settings = armature, vehicle, settings
         self.vehicle_bone = bone
         self.vehicle_warning = None
         self.mapping = rig_mapping.detect(armature, manual_map)
         if "pelvis" not in self.mapping.found:
-            raise BakeError(f"no pelvis found on {armature.name!r} ({self.mapping.family} mapping); "
-                            "map the roles by hand (the pelvis at least)")
+            raise BakeError(
+                f"no pelvis found on {armature.name!r} ({self.mapping.family} mapping); "
+                "map the roles by hand (the pelvis at least)"
+            )
         self.subset = sampling.needed_bones(armature, self.mapping.roles)
         self.body = body = sampling.rest_body(armature, self.mapping.roles, self.subset)
         bones = armature.data.bones
-        odd = [body.names[b] for b in body.sim_bones
-               if not bones[body.names[b]].use_inherit_rotation or bones[body.names[b]].inherit_scale != "FULL"]
+        odd = [
+            body.names[b]
+            for b in body.sim_bones
+            if not bones[body.names[b]].use_inherit_rotation or bones[body.names[b]].inherit_scale != "FULL"
+        ]
         if odd:
-            raise BakeError("simulated bones must inherit their parent's rotation and scale, but "
-                            + ", ".join(repr(n) for n in odd[:5]) + " do not; change Inherit Rotation / "
-                            "Inherit Scale on them or leave them out of the mapping")
+            raise BakeError(
+                "simulated bones must inherit their parent's rotation and scale, but "
+                + ", ".join(repr(n) for n in odd[:5])
+                + " do not; change Inherit Rotation / "
+                "Inherit Scale on them or leave them out of the mapping"
+            )
         self.new_action = None
 
     def begin(self):
@@ -339,21 +382,22 @@ class _Rider:
         else:
             # First bake, or the animator assigned another action since: that one is authored now.
             self.authored, self.authored_slot = prev_action, self.prev_slot_id
-            if record.FAKE_USER in arm.keys() and stored is not self.authored:
+            if record.FAKE_USER in arm and stored is not self.authored:
                 if stored is not None:
                     stored.use_fake_user = bool(arm[record.FAKE_USER])
                 del arm[record.FAKE_USER]
         self.muted_before = _muted(arm) if is_baked(arm) else []
         keys.assign(arm, self.authored, self.authored_slot)
         _set_mutes(arm, self.muted_before, False)
-        record.restore_channels(arm)          # a shown bake left its values in the channels
+        record.restore_channels(arm)  # a shown bake left its values in the channels
         # With the authored constraints on: which other deform bones must be baked so the
         # mesh follows (see rig_graph), and every bone the bake reads.
         body, bones = self.body, arm.data.bones
         joined = [body.names[b] for b in np.flatnonzero(body.role_parented)]
         self.graph = rig_graph.analyse(arm, [body.names[b] for b in body.sim_bones], joined)
-        self.followers = [y for y in self.graph.keyed
-                          if bones[y].use_inherit_rotation and bones[y].inherit_scale == "FULL"]
+        self.followers = [
+            y for y in self.graph.keyed if bones[y].use_inherit_rotation and bones[y].inherit_scale == "FULL"
+        ]
         self.unfollowed = [y for y in self.graph.keyed if y not in self.followers]
         index = {b.name: i for i, b in enumerate(bones)}
         extra = {index[n] for n in self.graph.needed(bones)}
@@ -371,14 +415,21 @@ class _Rider:
         ride = float(np.linalg.norm(np.diff(vehicle[:, :3, 3], axis=0), axis=-1).sum())
         chosen = vehicle_label(self.vehicle, self.vehicle_bone)
         obj, bone = default_vehicle(self.armature)
-        likely = f"; it is parented to (or follows) {vehicle_label(obj, bone)}: bake with that as the vehicle" \
-            if obj is not None and (obj, bone) != (self.vehicle, self.vehicle_bone) else ""
+        likely = (
+            f"; it is parented to (or follows) {vehicle_label(obj, bone)}: bake with that as the vehicle"
+            if obj is not None and (obj, bone) != (self.vehicle, self.vehicle_bone)
+            else ""
+        )
         if rider > _TRAVEL and ride < _SHARE * rider:
-            self.vehicle_warning = (f"the rider travels {rider:.1f} m but the vehicle {chosen} only {ride:.2f} m: "
-                                    f"it does not ride that vehicle{likely}")
+            self.vehicle_warning = (
+                f"the rider travels {rider:.1f} m but the vehicle {chosen} only {ride:.2f} m: "
+                f"it does not ride that vehicle{likely}"
+            )
         elif ride > _TRAVEL and rider < _SHARE * ride:
-            self.vehicle_warning = (f"the vehicle {chosen} travels {ride:.1f} m but the rider only {rider:.2f} m: "
-                                    f"it does not ride that vehicle{likely}")
+            self.vehicle_warning = (
+                f"the vehicle {chosen} travels {ride:.1f} m but the rider only {rider:.2f} m: "
+                f"it does not ride that vehicle{likely}"
+            )
 
     def solve(self, inputs, fps, first_frame):
         t = time.perf_counter()
@@ -388,9 +439,9 @@ class _Rider:
     def write(self, frames):
         names = [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
         self.constrained = _active_constraints(self.armature, names)
-        self.new_action, self.bones_keyed = _write_action(self.armature, self.body, self.result, frames,
-                                                          self.authored, self.authored_slot,
-                                                          self._follower_bases())
+        self.new_action, self.bones_keyed = _write_action(
+            self.armature, self.body, self.result, frames, self.authored, self.authored_slot, self._follower_bases()
+        )
 
     def _follower_bases(self):
         """(name, (F, 4, 4) local bases) of the KEYED followers: each holds its authored pose
@@ -446,12 +497,12 @@ class _Rider:
         arm, authored = self.armature, self.authored
         keys.assign(arm, self.new_action)
         _set_mutes(arm, self.constrained, True)
-        if record.FAKE_USER not in arm.keys():
+        if record.FAKE_USER not in arm:
             arm[record.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
         if authored is not None:
-            authored.use_fake_user = True          # unassigned, it must still be saved
+            authored.use_fake_user = True  # unassigned, it must still be saved
             arm[record.AUTHORED] = authored
-        elif record.AUTHORED in arm.keys():
+        elif record.AUTHORED in arm:
             del arm[record.AUTHORED]
         arm[record.AUTHORED_SLOT] = self.authored_slot or ""
         arm[record.BAKED] = self.new_action
@@ -467,29 +518,45 @@ class _Rider:
         if self.vehicle_warning:
             warnings.insert(0, self.vehicle_warning)
         if mapping.missing:
-            warnings.insert(0, "roles not found: " + ", ".join(mapping.missing)
-                            + " (map them by hand if the rig has them)")
+            warnings.insert(
+                0, "roles not found: " + ", ".join(mapping.missing) + " (map them by hand if the rig has them)"
+            )
         if self.constrained:
             bones = {c.split("\t")[0] for c in self.constrained}
             shown = ", ".join(c.replace("\t", ": ") for c in self.constrained[:6])
             more = f" and {len(self.constrained) - 6} more (the report lists them)" if len(self.constrained) > 6 else ""
-            warnings.append(f"{len(self.constrained)} constraints on {len(bones)} baked bones were muted (their "
-                            f"effect is baked in; Revert unmutes them): {shown}{more}")
+            warnings.append(
+                f"{len(self.constrained)} constraints on {len(bones)} baked bones were muted (their "
+                f"effect is baked in; Revert unmutes them): {shown}{more}"
+            )
         if self.unfollowed:
-            warnings.append("these deform bones follow the authored pose, not the simulated one, because they do "
-                            "not inherit their parent's rotation or scale: " + ", ".join(self.unfollowed[:8]))
-        drivers = _transform_drivers(self.armature, [self.body.names[int(b)] for b in self.body.sim_bones]
-                                     + self.followers)
+            warnings.append(
+                "these deform bones follow the authored pose, not the simulated one, because they do "
+                "not inherit their parent's rotation or scale: " + ", ".join(self.unfollowed[:8])
+            )
+        drivers = _transform_drivers(
+            self.armature, [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
+        )
         if drivers:
             warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
         return BakeReport(
-            armature=self.armature.name, vehicle=self.vehicle.name, vehicle_bone=self.vehicle_bone or "",
+            armature=self.armature.name,
+            vehicle=self.vehicle.name,
+            vehicle_bone=self.vehicle_bone or "",
             action=self.new_action.name,
-            frame_start=start, frame_end=end, frames=end - start + 1, bones_keyed=self.bones_keyed,
-            family=mapping.family, roles={r: list(b) for r, b in mapping.found.items()},
-            missing_roles=list(mapping.missing), warnings=warnings, seconds=seconds,
+            frame_start=start,
+            frame_end=end,
+            frames=end - start + 1,
+            bones_keyed=self.bones_keyed,
+            family=mapping.family,
+            roles={r: list(b) for r, b in mapping.found.items()},
+            missing_roles=list(mapping.missing),
+            warnings=warnings,
+            seconds=seconds,
             solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()},
-            followers=list(self.followers), muted=[c.replace("\t", ": ") for c in self.constrained])
+            followers=list(self.followers),
+            muted=[c.replace("\t", ": ") for c in self.constrained],
+        )
 
 
 def has_bake(armature) -> bool:
@@ -531,7 +598,7 @@ def clear(armature) -> bool:
         authored.use_fake_user = bool(armature.get(record.FAKE_USER, False))
     baked = armature.get(record.BAKED)
     for key in record.KEYS:
-        if key in armature.keys():
+        if key in armature:
             del armature[key]
     if baked is not None and baked.name in bpy.data.actions:
         bpy.data.actions.remove(baked)
@@ -546,8 +613,10 @@ def _write_action(armature, body, result, frames, authored, authored_slot, follo
     done_paths = set()
     keyed = 0
     ff = frames.astype(np.float32)
-    channels = [(body.names[int(b)], result.location[:, int(b)], result.rotation[:, int(b)], result.scale[:, int(b)])
-                for b in body.sim_bones]
+    channels = [
+        (body.names[int(b)], result.location[:, int(b)], result.rotation[:, int(b)], result.scale[:, int(b)])
+        for b in body.sim_bones
+    ]
     for name, basis in followers:
         loc, quat, scale = posemod.decompose_keyable(basis)
         channels.append((name, loc, posemod.make_continuous(quat, axis=0), scale))
@@ -616,8 +685,13 @@ def _transform_drivers(armature, names):
     for d in ad.drivers:
         path = d.data_path
         if path.startswith('pose.bones["') and path.split('"]', 1)[1].lstrip(".") in (
-                "location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale"):
-            bone = path[len('pose.bones["'):].split('"]', 1)[0]
+            "location",
+            "rotation_quaternion",
+            "rotation_euler",
+            "rotation_axis_angle",
+            "scale",
+        ):
+            bone = path[len('pose.bones["') :].split('"]', 1)[0]
             if bone in sim:
                 out.append(f"{bone} {path.split('.')[-1]}[{d.array_index}]")
     return out

@@ -17,9 +17,14 @@ from ..solver.synthetic import braking_distance
 
 # Desired directions (armature space; the rig faces -Y, +X is its left) of the seated pose.
 SEATED = {
-    "spine.001": (0.0, 0.08, 1.0), "spine.002": (0.0, 0.06, 1.0),
-    "thigh": (0.0, -0.97, -0.1), "shin": (0.0, -0.35, -0.94), "foot": (0.0, -0.8, -0.6),
-    "toe": (0.0, -1.0, 0.0), "upper_arm": (0.15, -0.75, -0.6), "forearm": (-0.05, -0.85, 0.3),
+    "spine.001": (0.0, 0.08, 1.0),
+    "spine.002": (0.0, 0.06, 1.0),
+    "thigh": (0.0, -0.97, -0.1),
+    "shin": (0.0, -0.35, -0.94),
+    "foot": (0.0, -0.8, -0.6),
+    "toe": (0.0, -1.0, 0.0),
+    "upper_arm": (0.15, -0.75, -0.6),
+    "forearm": (-0.05, -0.85, 0.3),
     "hand": (0.0, -0.95, 0.2),
 }
 SEAT_HEIGHT = 0.45
@@ -27,6 +32,7 @@ SEAT_HEIGHT = 0.45
 
 def ensure_rigify():
     import addon_utils
+
     addon_utils.enable("rigify", default_set=True)
 
 
@@ -77,10 +83,23 @@ def pose_by_directions(arm, directions=None):
     return pose, tails, names
 
 
-MANNEQUIN_BONES = {"spine": 0.30, "spine.001": 0.28, "spine.002": 0.30, "spine.003": 0.34,
-                   "spine.004": 0.08, "spine.005": 0.08, "spine.006": 0.18,
-                   "shoulder": 0.07, "upper_arm": 0.09, "forearm": 0.07, "hand": 0.06,
-                   "thigh": 0.14, "shin": 0.10, "foot": 0.08, "toe": 0.07}
+MANNEQUIN_BONES = {
+    "spine": 0.30,
+    "spine.001": 0.28,
+    "spine.002": 0.30,
+    "spine.003": 0.34,
+    "spine.004": 0.08,
+    "spine.005": 0.08,
+    "spine.006": 0.18,
+    "shoulder": 0.07,
+    "upper_arm": 0.09,
+    "forearm": 0.07,
+    "hand": 0.06,
+    "thigh": 0.14,
+    "shin": 0.10,
+    "foot": 0.08,
+    "toe": 0.07,
+}
 
 
 def add_mannequin(arm, name=None):
@@ -102,8 +121,10 @@ def add_mannequin(arm, name=None):
                 for z in (-0.5, 0.5):
                     p = m @ np.array([x * width, y, z * depth, 1.0])
                     verts.append(tuple(p[:3]))
-        faces += [tuple(base + i for i in f) for f in
-                  ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))]
+        faces += [
+            tuple(base + i for i in f)
+            for f in ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))
+        ]
         groups.append((bone.name, range(base, base + 8)))
     me = bpy.data.meshes.new(name or arm.name + "_mannequin")
     me.from_pydata(verts, [], faces)
@@ -188,8 +209,7 @@ def _mesh(name, verts, faces, parent):
     return ob
 
 
-def build_braking_scene(fps=24, duration=5.0, v0=14.0, decel=8.0, t_brake=1.0, rider_name="rider",
-                        car_name="car"):
+def build_braking_scene(fps=24, duration=5.0, v0=14.0, decel=8.0, t_brake=1.0, rider_name="rider", car_name="car"):
     """Build the shot in the current (empty) scene; returns (car, rider)."""
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = int(fps), 1.0

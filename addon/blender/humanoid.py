@@ -42,8 +42,7 @@ class MappingError(RidealongError):
     guess. The message names the role and the bone and says how to map it by hand."""
 
 
-HOW = ("map the roles by hand (Manual Mapping in the panel, or --map ROLE=BONE on the command "
-       "line)")
+HOW = "map the roles by hand (Manual Mapping in the panel, or --map ROLE=BONE on the command line)"
 
 # --- words -------------------------------------------------------------------------------------
 
@@ -64,12 +63,66 @@ def words(name: str) -> list[str]:
 # Words that make a bone never a body role (fingers, face, mechanism, props, ends).
 _FINGER = {"thumb", "index", "middle", "mid", "ring", "pinky", "pinkie", "little", "finger", "fingers", "digit"}
 _CENTRAL = {"spine", "neck", "chest", "back", "torso", "abdomen", "waist"}
-_NEVER = {"carpal", "metacarpal", "palm", "eye", "eyes", "jaw", "lip", "lips", "brow", "tongue", "teeth",
-          "tooth", "nose", "cheek", "ear", "lid", "chin", "forehead", "mouth", "temple", "face", "hair",
-          "breast", "boob", "butt", "belly", "ik", "pole", "target", "ctrl", "control", "mch", "org",
-          "prop", "weapon", "gun", "null", "end", "nub", "top", "tip", "sec", "adj", "jiggle", "helper",
-          "corrective", "pv", "vis", "wgt", "tweak", "socket", "attach", "camera", "skirt", "cape",
-          "tail", "wing", "bag"}
+_NEVER = {
+    "carpal",
+    "metacarpal",
+    "palm",
+    "eye",
+    "eyes",
+    "jaw",
+    "lip",
+    "lips",
+    "brow",
+    "tongue",
+    "teeth",
+    "tooth",
+    "nose",
+    "cheek",
+    "ear",
+    "lid",
+    "chin",
+    "forehead",
+    "mouth",
+    "temple",
+    "face",
+    "hair",
+    "breast",
+    "boob",
+    "butt",
+    "belly",
+    "ik",
+    "pole",
+    "target",
+    "ctrl",
+    "control",
+    "mch",
+    "org",
+    "prop",
+    "weapon",
+    "gun",
+    "null",
+    "end",
+    "nub",
+    "top",
+    "tip",
+    "sec",
+    "adj",
+    "jiggle",
+    "helper",
+    "corrective",
+    "pv",
+    "vis",
+    "wgt",
+    "tweak",
+    "socket",
+    "attach",
+    "camera",
+    "skirt",
+    "cape",
+    "tail",
+    "wing",
+    "bag",
+}
 # Words of helpers that may sit on a limb's path (they then continue the role above them).
 _HELPER = {"twist", "roll", "share", "rot", "part", "tw"}
 _LEFT, _RIGHT = {"l", "left", "lft"}, {"r", "right", "rt", "rgt"}
@@ -79,21 +132,36 @@ _ROLE_RULES = (
     ("toe", ({"toe"}, {"toes"}, {"toebase"}, {"ball"}, {"toe", "base"})),
     ("foot", ({"foot"}, {"ankle"}, {"feet"})),
     ("hand", ({"hand"}, {"wrist"})),
-    ("forearm", ({"forearm"}, {"lowerarm"}, {"lower", "arm"}, {"fore", "arm"}, {"elbow"}, {"loarm"},
-                 {"radius"}, {"ulna"})),
-    ("upper_arm", ({"upperarm"}, {"upper", "arm"}, {"uparm"}, {"up", "arm"}, {"shldr"}, {"humerus"},
-                   {"arm"})),
-    ("shin", ({"shin"}, {"calf"}, {"lowerleg"}, {"lower", "leg"}, {"knee"}, {"loleg"}, {"tibia"},
-              {"crus"})),
+    (
+        "forearm",
+        ({"forearm"}, {"lowerarm"}, {"lower", "arm"}, {"fore", "arm"}, {"elbow"}, {"loarm"}, {"radius"}, {"ulna"}),
+    ),
+    ("upper_arm", ({"upperarm"}, {"upper", "arm"}, {"uparm"}, {"up", "arm"}, {"shldr"}, {"humerus"}, {"arm"})),
+    ("shin", ({"shin"}, {"calf"}, {"lowerleg"}, {"lower", "leg"}, {"knee"}, {"loleg"}, {"tibia"}, {"crus"})),
     ("thigh", ({"thigh"}, {"upleg"}, {"up", "leg"}, {"upperleg"}, {"upper", "leg"}, {"femur"})),
     ("clavicle", ({"clavicle"}, {"collar"}, {"collarbone"}, {"clav"}, {"shoulder"})),
     ("head", ({"head"},)),
     ("neck", ({"neck"},)),
-    ("spine", ({"spine"}, {"abdomen"}, {"waist"}, {"chest"}, {"upperchest"}, {"torso"}, {"back"},
-               {"lowerback"}, {"stomach"}, {"thorax"}, {"ribcage"}, {"belly"})),
+    (
+        "spine",
+        (
+            {"spine"},
+            {"abdomen"},
+            {"waist"},
+            {"chest"},
+            {"upperchest"},
+            {"torso"},
+            {"back"},
+            {"lowerback"},
+            {"stomach"},
+            {"thorax"},
+            {"ribcage"},
+            {"belly"},
+        ),
+    ),
     ("pelvis", ({"hips"}, {"hip"}, {"pelvis"}, {"cog"})),
 )
-_LEG_ALONE = "leg"          # 'LeftLeg' is a shin next to an 'UpLeg', else a thigh
+_LEG_ALONE = "leg"  # 'LeftLeg' is a shin next to an 'UpLeg', else a thigh
 
 
 @dataclass
@@ -110,7 +178,7 @@ def _name_role(ws):
     """(role or None, side or None, helper) from a bone's words."""
     s = set(ws)
     sides = ["L" if w in _LEFT else "R" for w in ws if w in _LEFT or w in _RIGHT]
-    side = sides[-1] if sides else None            # 'l1r': the last side word wins
+    side = sides[-1] if sides else None  # 'l1r': the last side word wins
     # A one-letter side glued to a word: 'lShldrBend', 'rForearm' come out as ['l', ...].
     helper = bool(s & _HELPER)
     if s & _NEVER or (s & _FINGER and not s & _CENTRAL):
@@ -246,8 +314,9 @@ def _from_names(tree, parsed, named, usable, notes):
     for s in "LR":
         path = tree.path(pelvis, feet[s])
         if path is None:
-            raise MappingError(f"the foot {tree.names[feet[s]]!r} does not hang from the pelvis "
-                               f"{tree.names[pelvis]!r}; {HOW}")
+            raise MappingError(
+                f"the foot {tree.names[feet[s]]!r} does not hang from the pelvis {tree.names[pelvis]!r}; {HOW}"
+            )
         leg = path[1:]
         start = leg.index(thighs[s]) if thighs[s] in leg else 0
         _assign_chain(tree, roles, leg[start:], parsed, usable, s, ("thigh", "shin", "foot"), notes)
@@ -260,8 +329,7 @@ def _from_names(tree, parsed, named, usable, notes):
     # Spine, neck, head: the path from the pelvis to the head, cut at the chest (where the arms
     # leave it).
     spine_path = tree.path(pelvis, head)[1:]
-    hands = {s: _pick(tree, [h for h in named.get(("hand", s), []) if pelvis in tree.ancestors(h)])
-             for s in "LR"}
+    hands = {s: _pick(tree, [h for h in named.get(("hand", s), []) if pelvis in tree.ancestors(h)]) for s in "LR"}
     arm_roots = {}
     for s in "LR":
         for role in ("clavicle", "upper_arm"):
@@ -290,15 +358,16 @@ def _from_names(tree, parsed, named, usable, notes):
             continue
         path = tree.path(chest, hands[s])
         if path is None:
-            raise MappingError(f"the hand {tree.names[hands[s]]!r} does not hang from the chest "
-                               f"{tree.names[chest]!r}; {HOW}")
+            raise MappingError(
+                f"the hand {tree.names[hands[s]]!r} does not hang from the chest {tree.names[chest]!r}; {HOW}"
+            )
         arm = path[1:]
         parts = ("clavicle", "upper_arm", "forearm", "hand")
         if not any(parsed[b][0] == "clavicle" for b in arm):
             parts = ("upper_arm", "forearm", "hand")
         _assign_chain(tree, roles, arm, parsed, usable, s, parts, notes)
     _check_sides(tree, roles, parsed)
-    for i, (role, side, helper) in enumerate(parsed):
+    for i, (role, _side, helper) in enumerate(parsed):
         if role and not roles[i] and usable[i] and helper:
             notes.append(f"{tree.names[i]!r} left out: a helper off the limb's path")
     return roles
@@ -311,8 +380,9 @@ def _assign_chain(tree, roles, chain, parsed, usable, side, parts, notes):
     suffix = "." + side
     named = [parsed[b][0] if not parsed[b][2] else None for b in chain]
     # 'Leg' alone on a leg path is the shin when a thigh is named above it.
-    named = ["shin" if r == "leg" and "thigh" in named[:k] else "thigh" if r == "leg" else r
-             for k, r in enumerate(named)]
+    named = [
+        "shin" if r == "leg" and "thigh" in named[:k] else "thigh" if r == "leg" else r for k, r in enumerate(named)
+    ]
     current = None
     for k, b in enumerate(chain):
         r = named[k]
@@ -325,7 +395,7 @@ def _assign_chain(tree, roles, chain, parsed, usable, side, parts, notes):
         if not usable[b]:
             notes.append(f"{tree.names[b]!r} on the {parts[0]} path left out (not a deform bone)")
             continue
-        if (r is None and parsed[b][2] and k == len(chain) - 1):
+        if r is None and parsed[b][2] and k == len(chain) - 1:
             continue
         roles[b] = current + suffix
     # The last bone of the path is the last part (a hand, a foot).
@@ -338,8 +408,10 @@ def _check_sides(tree, roles, parsed):
     for i, r in enumerate(roles):
         side = parsed[i][1]
         if r.endswith(SIDES) and side and r[-1] != side:
-            raise MappingError(f"bone {tree.names[i]!r} is named for the {'left' if side == 'L' else 'right'} "
-                               f"side but the tree makes it {r!r}; {HOW}")
+            raise MappingError(
+                f"bone {tree.names[i]!r} is named for the {'left' if side == 'L' else 'right'} "
+                f"side but the tree makes it {r!r}; {HOW}"
+            )
 
 
 # --- from the shape alone -------------------------------------------------------------------
@@ -353,8 +425,7 @@ def _from_shape(tree, usable, parsed, notes):
     B = len(tree.names)
     ends = [i for i in range(B) if usable[i] and not any(usable[c] for c in tree.descendants(i))]
     if len(ends) < 5:
-        raise MappingError("the skeleton has fewer than five chain ends (two feet, two hands and a "
-                           f"head); {HOW}")
+        raise MappingError(f"the skeleton has fewer than five chain ends (two feet, two hands and a head); {HOW}")
     top = np.maximum(tree.heads[:, 2], tree.tails[:, 2])
     low = np.minimum(tree.heads[:, 2], tree.tails[:, 2])
     x = tree.tails[:, 0]
@@ -373,13 +444,14 @@ def _from_shape(tree, usable, parsed, notes):
         raise MappingError(f"the feet and the head hang from no common bone; {HOW}")
     in_legs = set()
     for s in "LR":
-        branch = tree.path(legs_split, feet[s])[1]           # the leg's first bone
+        branch = tree.path(legs_split, feet[s])[1]  # the leg's first bone
         in_legs |= {branch, *tree.descendants(branch)}
     spine_path = tree.path(pelvis, head)[1:]
     hands = {}
     for s in "LR":
-        cands = [e for e in ends if side_of.get(e) == s and e not in in_legs and e != head
-                 and pelvis in tree.ancestors(e)]
+        cands = [
+            e for e in ends if side_of.get(e) == s and e not in in_legs and e != head and pelvis in tree.ancestors(e)
+        ]
         if not cands:
             raise MappingError(f"found no arm on the {'left' if s == 'L' else 'right'} side; {HOW}")
         hands[s] = max(cands, key=lambda d: (abs(x[d] - mid), -d))
@@ -397,9 +469,9 @@ def _from_shape(tree, usable, parsed, notes):
     head_chain = spine_path[upto:]
     if not head_chain:
         raise MappingError("found no head above the chest; " + HOW)
-    if len(head_chain) >= 2 and \
-            np.linalg.norm(tree.tails[head_chain[-1]] - tree.heads[head_chain[-1]]) < \
-            0.35 * np.linalg.norm(tree.tails[head_chain[-2]] - tree.heads[head_chain[-2]]):
+    if len(head_chain) >= 2 and np.linalg.norm(
+        tree.tails[head_chain[-1]] - tree.heads[head_chain[-1]]
+    ) < 0.35 * np.linalg.norm(tree.tails[head_chain[-2]] - tree.heads[head_chain[-2]]):
         head_chain = head_chain[:-1]
     for b in head_chain[:-1]:
         if usable[b]:
@@ -410,7 +482,7 @@ def _from_shape(tree, usable, parsed, notes):
         """A limb path ends where it splits (a hand into fingers, a foot into toes)."""
         for k, b in enumerate(chain[2:], start=2):
             if sum(1 for c in tree.kids[b] if usable[c]) >= 2:
-                return chain[:k + 1]
+                return chain[: k + 1]
         return chain
 
     arms_split = tree.lca([hands["L"], hands["R"]])
@@ -471,15 +543,19 @@ def _check_plausible(tree, roles):
         arm = span(["upper_arm" + s, "forearm" + s])
         if arm < 0.6 * spine:
             who = found.get("upper_arm" + s, found.get("forearm" + s, [-1]))[0]
-            raise MappingError(f"the guessed upper_arm{s} ({tree.names[who]!r}) and forearm{s} are "
-                               f"{arm:.2f} long against a spine of {spine:.2f}: too short for an arm, "
-                               f"so the guess is not trusted; {HOW}")
+            raise MappingError(
+                f"the guessed upper_arm{s} ({tree.names[who]!r}) and forearm{s} are "
+                f"{arm:.2f} long against a spine of {spine:.2f}: too short for an arm, "
+                f"so the guess is not trusted; {HOW}"
+            )
         leg = span(["thigh" + s, "shin" + s])
         if leg < 0.6 * spine:
             who = found.get("thigh" + s, [-1])[0]
-            raise MappingError(f"the guessed thigh{s} ({tree.names[who]!r}) and shin{s} are {leg:.2f} long "
-                               f"against a spine of {spine:.2f}: too short for a leg, so the guess is not "
-                               f"trusted; {HOW}")
+            raise MappingError(
+                f"the guessed thigh{s} ({tree.names[who]!r}) and shin{s} are {leg:.2f} long "
+                f"against a spine of {spine:.2f}: too short for a leg, so the guess is not "
+                f"trusted; {HOW}"
+            )
     pelvis = found["pelvis"][0]
     head = found.get("head", [pelvis])[0]
     up = tree.heads[head] - tree.heads[pelvis]

@@ -51,6 +51,7 @@ def fcurves_of(action, slot=None):
     if not SLOTTED:
         return action.fcurves
     from bpy_extras import anim_utils
+
     if slot is None:
         slot = next((s for s in action.slots if s.target_id_type in ("OBJECT", "UNSPECIFIED")), None)
     if slot is None:
@@ -67,8 +68,9 @@ def new_action(obj, name):
         return action, action
     slot = action.slots.new(id_type="OBJECT", name=obj.name)
     from bpy_extras import anim_utils
+
     ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
-    if ensure is not None:                       # 5.0 and later
+    if ensure is not None:  # 5.0 and later
         return action, ensure(action, slot)
     layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
     strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
@@ -95,11 +97,11 @@ _LINEAR = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINE
 def _new_curve(bag, data_path, index, group):
     fcurves = bag.fcurves
     params = fcurves.bl_rna.functions["new"].parameters.keys()
-    if "group_name" in params:                  # 5.0 and later channelbags
+    if "group_name" in params:  # 5.0 and later channelbags
         return fcurves.new(data_path, index=index, group_name=group)
-    if "action_group" in params:                # legacy actions
+    if "action_group" in params:  # legacy actions
         return fcurves.new(data_path, index=index, action_group=group)
-    fc = fcurves.new(data_path, index=index)    # 4.4 and 4.5 channelbags
+    fc = fcurves.new(data_path, index=index)  # 4.4 and 4.5 channelbags
     if group:
         fc.group = bag.groups.get(group) or bag.groups.new(group)
     return fc
@@ -110,10 +112,15 @@ def copy_curve(src, bag):
     fc = _new_curve(bag, src.data_path, src.array_index, src.group.name if src.group else "")
     n = len(src.keyframe_points)
     fc.keyframe_points.add(n)
-    for prop, dtype, width in (("co", np.float32, 2), ("handle_left", np.float32, 2),
-                               ("handle_right", np.float32, 2), ("interpolation", np.int32, 1),
-                               ("handle_left_type", np.int32, 1), ("handle_right_type", np.int32, 1),
-                               ("easing", np.int32, 1)):
+    for prop, dtype, width in (
+        ("co", np.float32, 2),
+        ("handle_left", np.float32, 2),
+        ("handle_right", np.float32, 2),
+        ("interpolation", np.int32, 1),
+        ("handle_left_type", np.int32, 1),
+        ("handle_right_type", np.int32, 1),
+        ("easing", np.int32, 1),
+    ):
         buf = np.empty(n * width, dtype=dtype)
         src.keyframe_points.foreach_get(prop, buf)
         fc.keyframe_points.foreach_set(prop, buf)

@@ -1,6 +1,5 @@
 """Thin operators: poll messages, progress, cancel, errors -> self.report. The work is in bake.py."""
 
-
 import time
 
 import bpy
@@ -104,10 +103,14 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
 
     def _finish(self, reports):
         first = reports[0]
-        who = first.armature if len(reports) == 1 else f"{len(reports)} riders ({', '.join(r.armature for r in reports)})"
+        who = (
+            first.armature if len(reports) == 1 else f"{len(reports)} riders ({', '.join(r.armature for r in reports)})"
+        )
         seconds = sum(r.seconds["total"] for r in reports)
-        self.report({"INFO"}, f"Baked {first.frames} frames of {who} "
-                              f"({sum(r.bones_keyed for r in reports)} bones) in {seconds:.2f} s")
+        self.report(
+            {"INFO"},
+            f"Baked {first.frames} frames of {who} ({sum(r.bones_keyed for r in reports)} bones) in {seconds:.2f} s",
+        )
         for r in reports:
             for w in r.warnings:
                 self.report({"WARNING"}, w if len(reports) == 1 else f"{r.armature}: {w}")
@@ -152,7 +155,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
 
     def modal(self, context, event):
         if event.type == "ESC":
-            self._gen.close()          # the bake puts everything back as it was
+            self._gen.close()  # the bake puts everything back as it was
             self._end(context)
             self.report({"WARNING"}, "Bake cancelled; the scene is as it was")
             return {"CANCELLED"}
@@ -355,14 +358,31 @@ class RIDEALONG_MT_presets(bpy.types.Menu):
         paths = bpy.utils.preset_paths(PRESET_SUBDIR)
         if paths:
             layout.separator()
-            self.path_menu(paths, self.preset_operator, props_default={"menu_idname": self.bl_idname},
-                           filter_ext=lambda ext: ext.lower() == ".py")
+            self.path_menu(
+                paths,
+                self.preset_operator,
+                props_default={"menu_idname": self.bl_idname},
+                filter_ext=lambda ext: ext.lower() == ".py",
+            )
 
 
 def _preset_values():
-    names = [n for n in properties.RIDEALONG_PG_settings.__annotations__
-             if n not in ("vehicle", "vehicle_bone", "roles", "active_role", "use_scene_range", "frame_start",
-                          "frame_end", "use_manual_map", "preset_name")]
+    names = [
+        n
+        for n in properties.RIDEALONG_PG_settings.__annotations__
+        if n
+        not in (
+            "vehicle",
+            "vehicle_bone",
+            "roles",
+            "active_role",
+            "use_scene_range",
+            "frame_start",
+            "frame_end",
+            "use_manual_map",
+            "preset_name",
+        )
+    ]
     return ["props." + n for n in names]
 
 
@@ -377,10 +397,18 @@ class RIDEALONG_OT_preset_add(AddPresetBase, bpy.types.Operator):
     preset_values = _preset_values()
 
 
-CLASSES = (RIDEALONG_OT_bake, RIDEALONG_OT_revert, RIDEALONG_OT_show_bake, RIDEALONG_OT_clear,
-           RIDEALONG_OT_detect_mapping, RIDEALONG_OT_role_add, RIDEALONG_OT_role_remove,
-           RIDEALONG_OT_apply_preset, RIDEALONG_MT_presets,
-           RIDEALONG_OT_preset_add)
+CLASSES = (
+    RIDEALONG_OT_bake,
+    RIDEALONG_OT_revert,
+    RIDEALONG_OT_show_bake,
+    RIDEALONG_OT_clear,
+    RIDEALONG_OT_detect_mapping,
+    RIDEALONG_OT_role_add,
+    RIDEALONG_OT_role_remove,
+    RIDEALONG_OT_apply_preset,
+    RIDEALONG_MT_presets,
+    RIDEALONG_OT_preset_add,
+)
 
 
 def register():

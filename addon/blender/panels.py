@@ -1,6 +1,5 @@
 """Draw code only: the Ridealong tab of the 3D View sidebar and the Pose menu entries."""
 
-
 import bpy
 
 from . import bake as bake_mod
@@ -168,8 +167,10 @@ class RIDEALONG_PT_mapping(_Base, bpy.types.Panel):
             row.alert = True
             row.label(text=str(m), icon="ERROR")
         else:
-            layout.label(text=f"{m.family}: {sum(1 for r in m.roles if r)} bones simulated",
-                         icon="CHECKMARK" if not m.missing else "INFO")
+            layout.label(
+                text=f"{m.family}: {sum(1 for r in m.roles if r)} bones simulated",
+                icon="CHECKMARK" if not m.missing else "INFO",
+            )
             if m.missing:
                 col = layout.column(align=True)
                 col.alert = True
@@ -197,8 +198,14 @@ class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         col = layout.column(heading="Solver")
-        for name in ("solver_rate", "fabrik_iterations", "fabrik_tolerance", "preroll_frames",
-                     "cut_distance", "cut_angle"):
+        for name in (
+            "solver_rate",
+            "fabrik_iterations",
+            "fabrik_tolerance",
+            "preroll_frames",
+            "cut_distance",
+            "cut_angle",
+        ):
             col.prop(props, name)
         col = layout.column(heading="Forces")
         for name in ("gravity_scale", "body_mass", "user_force"):
@@ -222,8 +229,16 @@ def draw_pose_menu(self, context):
     layout.operator("ridealong.clear")
 
 
-CLASSES = (RIDEALONG_PT_main, RIDEALONG_PT_stiffness, RIDEALONG_PT_calm, RIDEALONG_PT_balance,
-           RIDEALONG_PT_contacts, RIDEALONG_UL_roles, RIDEALONG_PT_mapping, RIDEALONG_PT_advanced)
+CLASSES = (
+    RIDEALONG_PT_main,
+    RIDEALONG_PT_stiffness,
+    RIDEALONG_PT_calm,
+    RIDEALONG_PT_balance,
+    RIDEALONG_PT_contacts,
+    RIDEALONG_UL_roles,
+    RIDEALONG_PT_mapping,
+    RIDEALONG_PT_advanced,
+)
 
 
 def register():

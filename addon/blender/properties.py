@@ -6,10 +6,17 @@ tooltip with unit), so there is one list of settings. They live on the armature 
 animatable vector here (``user_force``): its value at each frame is sampled by the bake.
 """
 
-
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
-                       FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from ..solver.body import ROLES
 from ..solver.settings import Settings, describe_fields
@@ -32,15 +39,22 @@ def _setting_property(f):
         items = [(c, c.title(), "") for c in f["choices"]]
         return EnumProperty(name=label, description=doc, items=items, default=f["default"], options=set())
     if f["type"] == "int":
-        return IntProperty(name=label, description=doc, default=f["default"], min=f["min"], max=f["max"],
-                           options=set())
+        return IntProperty(name=label, description=doc, default=f["default"], min=f["min"], max=f["max"], options=set())
     kw = {}
     if f["unit"] == "m":
         kw["subtype"], kw["unit"] = "DISTANCE", "LENGTH"
     elif f["unit"] == "deg":
         label = label.replace(" deg", "")
-    return FloatProperty(name=label, description=doc, default=f["default"], min=f["min"], max=f["max"],
-                         precision=4 if f["max"] is not None and f["max"] <= 1 else 3, options=set(), **kw)
+    return FloatProperty(
+        name=label,
+        description=doc,
+        default=f["default"],
+        min=f["min"],
+        max=f["max"],
+        precision=4 if f["max"] is not None and f["max"] <= 1 else 3,
+        options=set(),
+        **kw,
+    )
 
 
 class RIDEALONG_PG_role(bpy.types.PropertyGroup):
@@ -58,6 +72,7 @@ def _vehicle_update(self, context):
     """Picking an armature as the vehicle picks the bone the rider is parented to (or follows)
     on it, if any: a car rig's body bone."""
     from .bake import default_vehicle
+
     obj, bone = default_vehicle(self.id_data)
     if self.vehicle is not None and self.vehicle == obj and bone:
         self.vehicle_bone = bone
@@ -69,6 +84,7 @@ def vehicle_of(arm):
     """(object, bone name or None) the rider's bake uses: its chosen vehicle (and bone), else
     what it is parented to or follows."""
     from .bake import default_vehicle
+
     props = arm.ridealong
     if props.vehicle is not None:
         return props.vehicle, props.vehicle_bone or None
@@ -81,28 +97,51 @@ def _build_settings_group():
         if f["name"] not in _FORCE:
             ann[f["name"]] = _setting_property(f)
     ann["user_force"] = FloatVectorProperty(
-        name="User force", size=3, subtype="XYZ", default=(0.0, 0.0, 0.0),
-        description="Extra whole-body force in newtons, world axes; keyframe it for a push or a gust")
-    ann["vehicle"] = PointerProperty(name="Vehicle", type=bpy.types.Object, poll=_vehicle_poll,
-                                     update=_vehicle_update, options=set(),
-                                     description="The object the rider rides (empty: what the rider is parented to)")
-    ann["vehicle_bone"] = StringProperty(name="Bone", default="", options=set(),
-                                         description="The bone of the vehicle armature that carries the motion "
-                                                     "(a car rig's body bone); empty: the armature object itself")
-    ann["use_scene_range"] = BoolProperty(name="Scene range", default=True, options=set(),
-                                          description="Bake the scene's frame range")
+        name="User force",
+        size=3,
+        subtype="XYZ",
+        default=(0.0, 0.0, 0.0),
+        description="Extra whole-body force in newtons, world axes; keyframe it for a push or a gust",
+    )
+    ann["vehicle"] = PointerProperty(
+        name="Vehicle",
+        type=bpy.types.Object,
+        poll=_vehicle_poll,
+        update=_vehicle_update,
+        options=set(),
+        description="The object the rider rides (empty: what the rider is parented to)",
+    )
+    ann["vehicle_bone"] = StringProperty(
+        name="Bone",
+        default="",
+        options=set(),
+        description="The bone of the vehicle armature that carries the motion "
+        "(a car rig's body bone); empty: the armature object itself",
+    )
+    ann["use_scene_range"] = BoolProperty(
+        name="Scene range", default=True, options=set(), description="Bake the scene's frame range"
+    )
     ann["frame_start"] = IntProperty(name="Start", default=1, options=set(), description="First frame to bake")
     ann["frame_end"] = IntProperty(name="End", default=250, options=set(), description="Last frame to bake")
-    ann["use_manual_map"] = BoolProperty(name="Manual mapping", default=False, options=set(),
-                                         description="Use the role list below instead of the automatic mapping")
+    ann["use_manual_map"] = BoolProperty(
+        name="Manual mapping",
+        default=False,
+        options=set(),
+        description="Use the role list below instead of the automatic mapping",
+    )
     ann["roles"] = CollectionProperty(type=RIDEALONG_PG_role)
     ann["active_role"] = IntProperty(options=set())
-    ann["preset_name"] = StringProperty(name="Preset", default="default", options=set(),
-                                        description="The preset last applied")
-    return type("RIDEALONG_PG_settings", (bpy.types.PropertyGroup,), {
-        "__annotations__": ann,
-        "__doc__": "Ridealong settings of one rider, saved with the file",
-    })
+    ann["preset_name"] = StringProperty(
+        name="Preset", default="default", options=set(), description="The preset last applied"
+    )
+    return type(
+        "RIDEALONG_PG_settings",
+        (bpy.types.PropertyGroup,),
+        {
+            "__annotations__": ann,
+            "__doc__": "Ridealong settings of one rider, saved with the file",
+        },
+    )
 
 
 RIDEALONG_PG_settings = _build_settings_group()

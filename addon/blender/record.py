@@ -23,8 +23,13 @@ MUTED = "ridealong_muted"
 CHANNELS = "ridealong_channels"
 KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS)
 
-_CHANNELS = (("location", 3), ("rotation_quaternion", 4), ("rotation_euler", 3),
-             ("rotation_axis_angle", 4), ("scale", 3))
+_CHANNELS = (
+    ("location", 3),
+    ("rotation_quaternion", 4),
+    ("rotation_euler", 3),
+    ("rotation_axis_angle", 4),
+    ("scale", 3),
+)
 
 
 def channels_of(armature, names) -> dict:
@@ -51,5 +56,5 @@ def restore_channels(armature):
         values = list(values)
         i = 0
         for attr, n in _CHANNELS:
-            setattr(pb, attr, values[i:i + n])
+            setattr(pb, attr, values[i : i + n])
             i += n

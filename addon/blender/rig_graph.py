@@ -27,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 SIMULATED, NATURAL, KEYED, ATTACHED, STILL = "simulated", "natural", "keyed", "attached", "still"
-FULL = 0.999        # influence from which a constraint sets the whole transform
+FULL = 0.999  # influence from which a constraint sets the whole transform
 
 
 def _full_copy_target(pb, arm_obj):
@@ -36,8 +36,12 @@ def _full_copy_target(pb, arm_obj):
     for c in reversed(pb.constraints):
         if c.mute or c.influence < FULL or getattr(c, "target", None) != arm_obj or not getattr(c, "subtarget", ""):
             continue
-        if c.type == "COPY_TRANSFORMS" and getattr(c, "mix_mode", "REPLACE") == "REPLACE" and \
-                c.owner_space in ("WORLD", "POSE") and c.target_space in ("WORLD", "POSE"):
+        if (
+            c.type == "COPY_TRANSFORMS"
+            and getattr(c, "mix_mode", "REPLACE") == "REPLACE"
+            and c.owner_space in ("WORLD", "POSE")
+            and c.target_space in ("WORLD", "POSE")
+        ):
             return c.subtarget, c
         if c.type == "CHILD_OF":
             return c.subtarget, c
@@ -112,7 +116,7 @@ def analyse(arm_obj, simulated, role_joined=()) -> RigGraph:
             if cur in simulated:
                 status[cur] = SIMULATED
                 break
-            if cur in chain:                      # a dependency cycle: nothing moves it
+            if cur in chain:  # a dependency cycle: nothing moves it
                 status[cur] = STILL
                 break
             chain.append(cur)

@@ -20,46 +20,83 @@ from .humanoid import MappingError
 MANUAL_KEY = "ridealong_roles"
 
 # Role -> candidate bone names, per family. '{S}' is the side in the family's own spelling.
-_LIMBS_RIGIFY = {"clavicle": "shoulder{S}", "upper_arm": "upper_arm{S}", "forearm": "forearm{S}",
-                 "hand": "hand{S}", "thigh": "thigh{S}", "shin": "shin{S}", "foot": "foot{S}", "toe": "toe{S}"}
+_LIMBS_RIGIFY = {
+    "clavicle": "shoulder{S}",
+    "upper_arm": "upper_arm{S}",
+    "forearm": "forearm{S}",
+    "hand": "hand{S}",
+    "thigh": "thigh{S}",
+    "shin": "shin{S}",
+    "foot": "foot{S}",
+    "toe": "toe{S}",
+}
 # Mixamo and BVH/CMU skeletons share their limb names.
-_LIMBS_LEFT_RIGHT = {"clavicle": "{S}Shoulder", "upper_arm": "{S}Arm", "forearm": "{S}ForeArm",
-                     "hand": "{S}Hand", "thigh": "{S}UpLeg", "shin": "{S}Leg", "foot": "{S}Foot",
-                     "toe": "{S}ToeBase"}
+_LIMBS_LEFT_RIGHT = {
+    "clavicle": "{S}Shoulder",
+    "upper_arm": "{S}Arm",
+    "forearm": "{S}ForeArm",
+    "hand": "{S}Hand",
+    "thigh": "{S}UpLeg",
+    "shin": "{S}Leg",
+    "foot": "{S}Foot",
+    "toe": "{S}ToeBase",
+}
 FAMILIES = {
     "rigify_metarig": {
         "sides": (".L", ".R"),
-        "pelvis": ["spine"], "spine": ["spine.001", "spine.002", "spine.003"],
-        "neck": ["spine.004", "spine.005"], "head": ["spine.006"],
+        "pelvis": ["spine"],
+        "spine": ["spine.001", "spine.002", "spine.003"],
+        "neck": ["spine.004", "spine.005"],
+        "head": ["spine.006"],
         "limbs": _LIMBS_RIGIFY,
     },
     "rigify_deform": {
         "sides": (".L", ".R"),
-        "pelvis": ["DEF-spine"], "spine": ["DEF-spine.001", "DEF-spine.002", "DEF-spine.003"],
-        "neck": ["DEF-spine.004", "DEF-spine.005"], "head": ["DEF-spine.006"],
+        "pelvis": ["DEF-spine"],
+        "spine": ["DEF-spine.001", "DEF-spine.002", "DEF-spine.003"],
+        "neck": ["DEF-spine.004", "DEF-spine.005"],
+        "head": ["DEF-spine.006"],
         "limbs": {k: "DEF-" + v for k, v in _LIMBS_RIGIFY.items()},
         # Rigify splits limb deform bones in two; the second half continues the same role.
-        "limb_segments": {"upper_arm": ["DEF-upper_arm{S}.001"], "forearm": ["DEF-forearm{S}.001"],
-                          "thigh": ["DEF-thigh{S}.001"], "shin": ["DEF-shin{S}.001"]},
+        "limb_segments": {
+            "upper_arm": ["DEF-upper_arm{S}.001"],
+            "forearm": ["DEF-forearm{S}.001"],
+            "thigh": ["DEF-thigh{S}.001"],
+            "shin": ["DEF-shin{S}.001"],
+        },
     },
     "mixamo": {
-        "sides": ("Left", "Right"), "prefix": True,
-        "pelvis": ["Hips"], "spine": ["Spine", "Spine1", "Spine2", "Spine3"],
-        "neck": ["Neck", "Neck1"], "head": ["Head"],
+        "sides": ("Left", "Right"),
+        "prefix": True,
+        "pelvis": ["Hips"],
+        "spine": ["Spine", "Spine1", "Spine2", "Spine3"],
+        "neck": ["Neck", "Neck1"],
+        "head": ["Head"],
         "limbs": _LIMBS_LEFT_RIGHT,
     },
     "unreal": {
         "sides": ("_l", "_r"),
-        "pelvis": ["pelvis"], "spine": ["spine_01", "spine_02", "spine_03", "spine_04", "spine_05"],
-        "neck": ["neck_01", "neck_02"], "head": ["head"],
-        "limbs": {"clavicle": "clavicle{S}", "upper_arm": "upperarm{S}", "forearm": "lowerarm{S}",
-                  "hand": "hand{S}", "thigh": "thigh{S}", "shin": "calf{S}", "foot": "foot{S}",
-                  "toe": "ball{S}"},
+        "pelvis": ["pelvis"],
+        "spine": ["spine_01", "spine_02", "spine_03", "spine_04", "spine_05"],
+        "neck": ["neck_01", "neck_02"],
+        "head": ["head"],
+        "limbs": {
+            "clavicle": "clavicle{S}",
+            "upper_arm": "upperarm{S}",
+            "forearm": "lowerarm{S}",
+            "hand": "hand{S}",
+            "thigh": "thigh{S}",
+            "shin": "calf{S}",
+            "foot": "foot{S}",
+            "toe": "ball{S}",
+        },
     },
     "bvh_cmu": {
         "sides": ("Left", "Right"),
-        "pelvis": ["Hips"], "spine": ["LowerBack", "Spine", "Spine1", "Spine2", "Chest", "Chest2"],
-        "neck": ["Neck", "Neck1"], "head": ["Head"],
+        "pelvis": ["Hips"],
+        "spine": ["LowerBack", "Spine", "Spine1", "Spine2", "Chest", "Chest2"],
+        "neck": ["Neck", "Neck1"],
+        "head": ["Head"],
         "limbs": _LIMBS_LEFT_RIGHT,
     },
 }
@@ -128,8 +165,7 @@ def parse_manual(manual, names, where="the manual role map") -> list:
             if bone not in index:
                 raise MappingError(f"{where} maps {role!r} to a bone {bone!r} that the armature does not have")
             if roles[index[bone]] and roles[index[bone]] != role:
-                raise MappingError(f"{where} gives the bone {bone!r} two roles, {roles[index[bone]]!r} and "
-                                   f"{role!r}")
+                raise MappingError(f"{where} gives the bone {bone!r} two roles, {roles[index[bone]]!r} and {role!r}")
             roles[index[bone]] = role
     return roles
 
@@ -186,7 +222,7 @@ def detect(arm_obj, manual=None) -> Mapping:
                         family_roles[names.index(n)] = role + side
         done = _finish(names, family_roles, best_family)
         if not done.missing:
-            return done                          # the family explains everything
+            return done  # the family explains everything
     try:
         g = humanoid.guess(names, parents, heads, tails, deform)
     except MappingError:

@@ -48,9 +48,15 @@ def rest_body(arm_obj, roles, subset=None) -> Body:
     where = {int(b): i for i, b in enumerate(keep)}
     names = [bones[int(b)].name for b in keep]
     parents = [where[bones.find(bones[int(b)].parent.name)] if bones[int(b)].parent else -1 for b in keep]
-    return Body.build(names, parents, heads.reshape(B, 3)[keep], tails.reshape(B, 3)[keep],
-                      [roles[int(b)] for b in keep], connected=connected[keep],
-                      rest_matrices=rest.reshape(B, 4, 4).transpose(0, 2, 1)[keep])
+    return Body.build(
+        names,
+        parents,
+        heads.reshape(B, 3)[keep],
+        tails.reshape(B, 3)[keep],
+        [roles[int(b)] for b in keep],
+        connected=connected[keep],
+        rest_matrices=rest.reshape(B, 4, 4).transpose(0, 2, 1)[keep],
+    )
 
 
 def vehicle_frame(vehicle_obj, bone_name, depsgraph) -> np.ndarray:
@@ -94,11 +100,19 @@ def sample_many_steps(scene, riders, frames, every=10, view_layer=None):
         keep = np.arange(B) if subset is None else np.asarray(subset)
         props = getattr(arm_obj, "ridealong", None)
         animated = props is not None and _is_animated(arm_obj, "ridealong.user_force")
-        out.append({"arm": arm_obj, "veh": vehicle_obj, "bone": bone, "keep": keep,
-                    "buf": np.empty((B, 16), dtype=np.float32),
-                    "vehicle": np.empty((F, 4, 4)), "armature": np.empty((F, 4, 4)),
-                    "pose": np.empty((F, len(keep), 4, 4)),
-                    "force": np.zeros((F, 3)) if animated else None})
+        out.append(
+            {
+                "arm": arm_obj,
+                "veh": vehicle_obj,
+                "bone": bone,
+                "keep": keep,
+                "buf": np.empty((B, 16), dtype=np.float32),
+                "vehicle": np.empty((F, 4, 4)),
+                "armature": np.empty((F, 4, 4)),
+                "pose": np.empty((F, len(keep), 4, 4)),
+                "force": np.zeros((F, 3)) if animated else None,
+            }
+        )
     frame0, sub0 = scene.frame_current, scene.frame_subframe
     view_layer = view_layer or bpy.context.view_layer
     try:
@@ -127,6 +141,7 @@ def _is_animated(obj, path) -> bool:
     if ad is None:
         return False
     from . import keys
+
     action, slot = keys.assigned(obj)
     curves = list(keys.fcurves_of(action, slot)) if action is not None else []
     return any(fc.data_path == path for fc in curves) or any(d.data_path == path for d in ad.drivers)

@@ -5,5 +5,17 @@ from .errors import BodyError, InputError, RidealongError, SettingsError
 from .settings import PRESETS, Settings, preset
 from .timeline import FrameInputs, Result, simulate
 
-__all__ = ["Body", "ROLES", "Settings", "PRESETS", "preset", "FrameInputs", "Result", "simulate",
-           "RidealongError", "SettingsError", "BodyError", "InputError"]
+__all__ = [
+    "Body",
+    "ROLES",
+    "Settings",
+    "PRESETS",
+    "preset",
+    "FrameInputs",
+    "Result",
+    "simulate",
+    "RidealongError",
+    "SettingsError",
+    "BodyError",
+    "InputError",
+]

@@ -30,7 +30,7 @@ from .strain import SEGMENT_CONE
 
 # How much each region turns in the balance solve, relative to the others.
 _MOBILITY = {"neck": 0.3, "head": 0.3}
-_MAX_STEP = 0.2     # rad per joint and iteration
+_MAX_STEP = 0.2  # rad per joint and iteration
 
 
 def rotation_vectors_to_matrices(w: np.ndarray) -> np.ndarray:
@@ -73,7 +73,7 @@ class BalanceModel:
         units = body.units
         U = len(units)
         self.n_units = U
-        sub = np.zeros((U, U), dtype=bool)        # sub[j, b]: unit b is in the subtree of j
+        sub = np.zeros((U, U), dtype=bool)  # sub[j, b]: unit b is in the subtree of j
         for b in range(U):
             j = b
             while j >= 0:
@@ -100,15 +100,20 @@ class BalanceModel:
             if (role == "hand" and settings.contact_hands) or (role == "foot" and settings.contact_feet):
                 hold += list(parts)
         self.contacts = np.array(sorted(set(hold)), dtype=np.int64)
-        self.movers = np.array([sub[:, owner[p]] if owner[p] >= 0 else np.zeros(U, bool)
-                                for p in self.contacts]).reshape(len(self.contacts), U)
+        self.movers = np.array(
+            [sub[:, owner[p]] if owner[p] >= 0 else np.zeros(U, bool) for p in self.contacts]
+        ).reshape(len(self.contacts), U)
         self.support = self._support_particles()
 
         mob = np.ones(U)
         cone = np.full(U, math.pi)
-        limits = {"spine": settings.cone_spine, "neck": settings.cone_neck,
-                  "limb": settings.cone_limb, "extremity": settings.cone_extremity,
-                  "segment": SEGMENT_CONE}
+        limits = {
+            "spine": settings.cone_spine,
+            "neck": settings.cone_neck,
+            "limb": settings.cone_limb,
+            "extremity": settings.cone_extremity,
+            "segment": SEGMENT_CONE,
+        }
         for i, u in enumerate(units):
             mob[i] = _MOBILITY.get(base_role(body.roles[u.bone]), 1.0)
             if settings.joint_limits:
@@ -183,7 +188,7 @@ class BalanceModel:
     def _contact_jacobian(self, heads, points, contacts=None, units=None):
         contacts = np.arange(len(self.contacts)) if contacts is None else contacts
         units = np.arange(self.n_units) if units is None else units
-        rel = points[:, contacts, None, :] - heads[:, None, units, :]      # (F, n, U, 3)
+        rel = points[:, contacts, None, :] - heads[:, None, units, :]  # (F, n, U, 3)
         rel = rel * self.movers[contacts][:, units][None, :, :, None]
         return _contact_blocks(rel)
 
@@ -205,7 +210,7 @@ class BalanceModel:
         levels, still = self._subtree_plan(tuple(mv.tolist()))
         F = len(world)
         sim = self.body.sim_bones[mv]
-        rot = rotation_vectors_to_matrices(dtheta[:, mv])               # (F, M, 3, 3)
+        rot = rotation_vectors_to_matrices(dtheta[:, mv])  # (F, M, 3, 3)
         heads = world[:, sim][..., :3, 3]
         m = np.broadcast_to(np.eye(4), (F, len(mv), 4, 4)).copy()
         m[..., :3, :3] = rot
@@ -214,7 +219,7 @@ class BalanceModel:
             m[:, int(np.flatnonzero(mv == 0)[0]), :3, 3] += dtrans
         t = np.empty((F, self.body.n_bones, 4, 4))
         t[:, still] = np.eye(4)
-        for top, (below, below_parent, below_slot), (follow, follow_parent) in levels:   # parents first
+        for top, (below, below_parent, below_slot), (follow, follow_parent) in levels:  # parents first
             t[:, top[0]] = m[:, top[1]]
             t[:, below] = t[:, below_parent] @ m[:, below_slot]
             t[:, follow] = t[:, follow_parent]
@@ -240,8 +245,13 @@ class BalanceModel:
             top = level[moves[level] & ~under]
             below = level[moves[level] & under]
             follow = level[~moves[level] & under]
-            levels.append(((top, slot[unit[top]]), (below, self.parent_of[below], slot[unit[below]]),
-                           (follow, self.parent_of[follow])))
+            levels.append(
+                (
+                    (top, slot[unit[top]]),
+                    (below, self.parent_of[below], slot[unit[below]]),
+                    (follow, self.parent_of[follow]),
+                )
+            )
             affected[level] = moves[level] | under
         plan = (levels, np.flatnonzero(~affected))
         self._plans[moving] = plan
@@ -258,13 +268,17 @@ class BalanceModel:
         if not s.balance_enabled:
             return BalanceResult(world, none, (), 0)
         if len(self.support) == 0 or (self.standing and not s.contact_feet):
-            return BalanceResult(world, none, ("balance skipped: no support contact is enabled "
-                                               "(enable the feet, or the pelvis when seated)",), 0)
+            return BalanceResult(
+                world,
+                none,
+                ("balance skipped: no support contact is enabled (enable the feet, or the pelvis when seated)",),
+                0,
+            )
         warnings = []
         g = GRAVITY[None, :] - s.lean_into_acceleration * np.asarray(accel, float)
         gnorm = np.linalg.norm(g, axis=-1)
         down = g / np.maximum(gnorm, 1e-12)[:, None]
-        plane = _plane_axes(down)                                           # (F, 2, 3)
+        plane = _plane_axes(down)  # (F, 2, 3)
         points0 = posemod.joint_points(self.body, world)
         targets = points0[:, self.contacts]
         com0 = self.com(world)
@@ -276,11 +290,15 @@ class BalanceModel:
         active = ~bad_support & (gnorm > 1e-6) & (shift > 1e-12)
         too_far = active & (shift > s.balance_max_shift)
         if bad_support.any():
-            warnings.append(f"balance skipped on {int(bad_support.sum())} frames: the support polygon "
-                            "is degenerate (the feet and seat points are in a line)")
+            warnings.append(
+                f"balance skipped on {int(bad_support.sum())} frames: the support polygon "
+                "is degenerate (the feet and seat points are in a line)"
+            )
         if too_far.any():
-            warnings.append(f"balance skipped on {int(too_far.sum())} frames: the centre of mass would "
-                            f"have to move more than balance_max_shift ({s.balance_max_shift} m)")
+            warnings.append(
+                f"balance skipped on {int(too_far.sum())} frames: the centre of mass would "
+                f"have to move more than balance_max_shift ({s.balance_max_shift} m)"
+            )
         active &= ~too_far
         if not active.any():
             return BalanceResult(world, none, tuple(warnings), 0)
@@ -296,20 +314,22 @@ class BalanceModel:
         hinge, cone = self.hinge[act], self.cone[act]
         theta = np.zeros((nf, A, 3))
         full = np.zeros((nf, self.n_units, 3))
-        lam2 = s.balance_damping ** 2
+        lam2 = s.balance_damping**2
         it = 0
-        for it in range(1, s.balance_iterations + 1):
+        for it in range(1, s.balance_iterations + 1):  # noqa: B007 - the count is read after the loop
             heads, tails = self.bone_ends(cur)
             allpts = self._points(heads, tails)
             cpts = allpts[:, self.contacts]
             e1 = (tg - cpts[:, cons]).reshape(nf, -1)
             e2 = rf - _mv(pl, self._com(heads, tails))
-            if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-6:     # a micron
+            if max(np.abs(e1).max(initial=0.0), np.abs(e2).max()) < 1e-6:  # a micron
                 break
             j1 = self._contact_jacobian(heads, cpts, cons, act)
             j2 = pl @ self._com_jacobian(heads, tails, act)
             if n_free:
-                j1 = np.concatenate([j1, np.broadcast_to(np.tile(np.eye(3), (len(cons), 1)), (nf, 3 * len(cons), 3))], -1)
+                j1 = np.concatenate(
+                    [j1, np.broadcast_to(np.tile(np.eye(3), (len(cons), 1)), (nf, 3 * len(cons), 3))], -1
+                )
                 j2 = np.concatenate([j2, pl], -1)
             axes = self._hinge_axes(cur, allpts)[:, act]
             j1, j2 = _restrict_hinges(j1, hinge, axes) * sw, _restrict_hinges(j2, hinge, axes) * sw
@@ -326,7 +346,7 @@ class BalanceModel:
                 dth = new - theta
             theta = new
             full[:, act] = dth
-            cur = self.rotate_subtrees(cur, full, step[:, 3 * A:] if n_free else None, act)
+            cur = self.rotate_subtrees(cur, full, step[:, 3 * A :] if n_free else None, act)
         tg = targets[idx]
 
         # Never hand on a broken pose: frames that lost a contact or went non-finite keep the
@@ -335,8 +355,10 @@ class BalanceModel:
         err = err.max(axis=-1) if len(self.contacts) else np.zeros(len(idx))
         broken = ~np.isfinite(cur).all(axis=(1, 2, 3)) | ~(err < 1e-3)
         if broken.any():
-            warnings.append(f"balance skipped on {int(broken.sum())} frames: the reference point is out "
-                            "of reach without letting go of a contact")
+            warnings.append(
+                f"balance skipped on {int(broken.sum())} frames: the reference point is out "
+                "of reach without letting go of a contact"
+            )
         out = world.copy()
         keep = idx[~broken]
         out[keep] = cur[~broken]
@@ -377,13 +399,13 @@ class BalanceModel:
             base = points[:, self.base].mean(axis=1)
             foot = com - np.sum((com - base) * up, axis=-1, keepdims=True) * up
             return np.einsum("fij,fj->fi", plane, foot), bad
-        q = np.einsum("fij,fpj->fpi", plane, sup)                          # (F, n, 2)
+        q = np.einsum("fij,fpj->fpi", plane, sup)  # (F, n, 2)
         c2 = np.einsum("fij,fj->fi", plane, com)
         out = np.empty((F, 2))
         for f in range(F):
             hull = _convex_hull(q[f])
             area, centroid = _polygon_centroid(hull)
-            if area < 1e-4:         # under 1 cm^2: no polygon to balance over
+            if area < 1e-4:  # under 1 cm^2: no polygon to balance over
                 bad[f] = True
                 out[f] = c2[f]
             elif s.balance_reference == "CENTROID":
@@ -430,9 +452,9 @@ def _restrict_hinges(j, hinge, axes):
         return j
     j = j.copy()
     for u in np.flatnonzero(hinge):
-        a = axes[:, u]                                            # (F, 3)
-        block = j[..., 3 * u: 3 * u + 3]
-        j[..., 3 * u: 3 * u + 3] = (block @ a[:, :, None]) * a[:, None, :]
+        a = axes[:, u]  # (F, 3)
+        block = j[..., 3 * u : 3 * u + 3]
+        j[..., 3 * u : 3 * u + 3] = (block @ a[:, :, None]) * a[:, None, :]
     return j
 
 
@@ -483,13 +505,14 @@ def _prioritised_step(j1, e1, j2, e2, z, lam2):
         def null1(v):
             return v - _mv(q1, _mv(j1, v))
 
-        j2n = j2 - (j2 @ q1) @ j1                                   # J2 N1
+        j2n = j2 - (j2 @ q1) @ j1  # J2 N1
     else:
         d1 = np.zeros(z.shape)
         j2n = j2
 
         def null1(v):
             return v
+
     d2 = null1(_dls(j2n, e2 - _mv(j2, d1), lam2))
     zp = null1(z)
     zp = null1(zp - _mv(_pinv(j2n, eps), _mv(j2n, zp)))

@@ -21,17 +21,47 @@ SIDED_ROLES = ("clavicle", "upper_arm", "forearm", "hand", "thigh", "shin", "foo
 ROLES = CENTRAL_ROLES + tuple(r + s for r in SIDED_ROLES for s in SIDES)
 
 REGIONS = ("pelvis", "spine", "neck_head", "arms", "legs")
-_REGION_OF = {"pelvis": "pelvis", "spine": "spine", "clavicle": "spine", "neck": "neck_head",
-              "head": "neck_head", "upper_arm": "arms", "forearm": "arms", "hand": "arms",
-              "thigh": "legs", "shin": "legs", "foot": "legs", "toe": "legs"}
+_REGION_OF = {
+    "pelvis": "pelvis",
+    "spine": "spine",
+    "clavicle": "spine",
+    "neck": "neck_head",
+    "head": "neck_head",
+    "upper_arm": "arms",
+    "forearm": "arms",
+    "hand": "arms",
+    "thigh": "legs",
+    "shin": "legs",
+    "foot": "legs",
+    "toe": "legs",
+}
 
 # de Leva (1996) segment mass fractions of the whole body; the trunk includes the clavicles,
 # the foot includes the toes. Each side for limbs. Sums to 1.
-DE_LEVA = {"head_neck": 0.069, "trunk": 0.435, "upper_arm": 0.027, "forearm": 0.016,
-           "hand": 0.006, "thigh": 0.142, "shin": 0.043, "foot": 0.014}
-_MASS_GROUP = {"pelvis": "trunk", "spine": "trunk", "clavicle": "trunk", "neck": "head_neck",
-               "head": "head_neck", "upper_arm": "upper_arm", "forearm": "forearm", "hand": "hand",
-               "thigh": "thigh", "shin": "shin", "foot": "foot", "toe": "foot"}
+DE_LEVA = {
+    "head_neck": 0.069,
+    "trunk": 0.435,
+    "upper_arm": 0.027,
+    "forearm": 0.016,
+    "hand": 0.006,
+    "thigh": 0.142,
+    "shin": 0.043,
+    "foot": 0.014,
+}
+_MASS_GROUP = {
+    "pelvis": "trunk",
+    "spine": "trunk",
+    "clavicle": "trunk",
+    "neck": "head_neck",
+    "head": "head_neck",
+    "upper_arm": "upper_arm",
+    "forearm": "forearm",
+    "hand": "hand",
+    "thigh": "thigh",
+    "shin": "shin",
+    "foot": "foot",
+    "toe": "foot",
+}
 # A leaf tail (a particle no bone starts at) carries this share of its bone's mass.
 LEAF_SHARE = 0.1
 
@@ -65,9 +95,9 @@ class Unit:
     bone: int
     head: int
     points: tuple[int, ...]
-    parent: int          # parent unit index, -1 for the root unit
-    kind: str            # "root", "hinge" or "cone"
-    limit_group: str     # which cone setting applies: spine, neck, limb, extremity
+    parent: int  # parent unit index, -1 for the root unit
+    kind: str  # "root", "hinge" or "cone"
+    limit_group: str  # which cone setting applies: spine, neck, limb, extremity
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,8 +183,7 @@ class Body:
             raise BodyError(f"no bone named {name!r} in the body") from None
 
     @staticmethod
-    def build(names, parents, heads, tails, roles, connected=None, rest_matrices=None,
-              bone_masses=None) -> "Body":
+    def build(names, parents, heads, tails, roles, connected=None, rest_matrices=None, bone_masses=None) -> Body:
         """Build a body from rest data.
 
         names: B bone names. parents: B ints (-1 for a root). heads, tails: (B, 3) rest positions
@@ -217,10 +246,13 @@ class Body:
         pelvises = [b for b in orphans if base_role(roles[b]) == "pelvis"]
         if len(orphans) > 1:
             if len(pelvises) != 1:
-                raise BodyError("the simulated bones must form one tree, but "
-                                + " and ".join(repr(names[b]) for b in orphans[:3])
-                                + " have no simulated parent and " + ("no pelvis" if not pelvises else
-                                "several pelvis bones") + " joins them; map the pelvis role to one bone")
+                raise BodyError(
+                    "the simulated bones must form one tree, but "
+                    + " and ".join(repr(names[b]) for b in orphans[:3])
+                    + " have no simulated parent and "
+                    + ("no pelvis" if not pelvises else "several pelvis bones")
+                    + " joins them; map the pelvis role to one bone"
+                )
             for b in orphans:
                 if b != pelvises[0]:
                     sim_parent[b] = _anatomical_parent(b, names, roles, sim, heads, tails)
@@ -231,16 +263,18 @@ class Body:
             if r and side_of(r) and roles.count(r) > 1:
                 # A sided role may continue down a chain (Rigify splits limb bones in two), but
                 # not sit on two separate bones.
-                firsts = [i for i in range(B) if roles[i] == r and
-                          (sim_parent[i] < 0 or roles[sim_parent[i]] != r)]
+                firsts = [i for i in range(B) if roles[i] == r and (sim_parent[i] < 0 or roles[sim_parent[i]] != r)]
                 if len(firsts) > 1 or base_role(r) in ("hand", "foot"):
                     others = [names[i] for i in range(B) if roles[i] == r and i != b]
-                    raise BodyError(f"role {r!r} is given to more than one bone ({names[b]!r} and "
-                                    f"{others[0]!r}); a role may only continue down one chain")
+                    raise BodyError(
+                        f"role {r!r} is given to more than one bone ({names[b]!r} and "
+                        f"{others[0]!r}); a role may only continue down one chain"
+                    )
         root = sim_roots[0]
         if base_role(roles[root]) != "pelvis":
-            raise BodyError(f"the root of the simulated bones, {names[root]!r}, has role "
-                            f"{roles[root]!r}; it must be the pelvis")
+            raise BodyError(
+                f"the root of the simulated bones, {names[root]!r}, has role {roles[root]!r}; it must be the pelvis"
+            )
         # The solver's order: its own tree, parents first (the Blender order need not be).
         kids: dict[int, list] = {}
         for b in order:
@@ -253,12 +287,14 @@ class Body:
             stack.extend(reversed(kids.get(b, [])))
         if len(sim_bones) != int(sim.sum()):
             lost = [names[b] for b in order if sim[b] and b not in set(sim_bones)]
-            raise BodyError(f"the simulated bones {', '.join(map(repr, lost[:3]))} do not hang from the pelvis "
-                            "through their parents or roles; check the role map")
+            raise BodyError(
+                f"the simulated bones {', '.join(map(repr, lost[:3]))} do not hang from the pelvis "
+                "through their parents or roles; check the role map"
+            )
         # How each bone moves with the others: role-joined bones with their solver parent,
         # every other bone with its Blender parent.
         motion_parent = np.where(role_parented, sim_parent, parents)
-        _topological_order(names, motion_parent)          # no cycle through the role joins
+        _topological_order(names, motion_parent)  # no cycle through the role joins
 
         if connected is None:
             connected = np.zeros(B, dtype=bool)
@@ -268,7 +304,7 @@ class Body:
 
         head_p = np.full(B, -1, dtype=np.int64)
         tail_p = np.full(B, -1, dtype=np.int64)
-        joined = np.zeros(B, dtype=bool)   # head shares the simulated parent's tail particle
+        joined = np.zeros(B, dtype=bool)  # head shares the simulated parent's tail particle
         points: list[np.ndarray] = []
         for b in sim_bones:
             p = sim_parent[b]
@@ -294,16 +330,30 @@ class Body:
             if sim_parent[b] < 0:
                 kind, group = "root", ""
             elif roles[sim_parent[b]] == roles[b] and side_of(roles[b]):
-                kind, group = "cone", "segment"      # the second half of a split limb bone
+                kind, group = "cone", "segment"  # the second half of a split limb bone
             elif role in HINGE_ROLES:
                 kind, group = "hinge", ""
             else:
                 kind = "cone"
-                group = {"spine": "spine", "clavicle": "spine", "pelvis": "spine", "neck": "neck",
-                         "head": "neck", "upper_arm": "limb", "thigh": "limb"}.get(role, "extremity")
-            units.append(Unit(bone=int(b), head=int(head_p[b]), points=(int(tail_p[b]),) + extra,
-                              parent=int(unit_of_bone[sim_parent[b]]) if sim_parent[b] >= 0 else -1,
-                              kind=kind, limit_group=group))
+                group = {
+                    "spine": "spine",
+                    "clavicle": "spine",
+                    "pelvis": "spine",
+                    "neck": "neck",
+                    "head": "neck",
+                    "upper_arm": "limb",
+                    "thigh": "limb",
+                }.get(role, "extremity")
+            units.append(
+                Unit(
+                    bone=int(b),
+                    head=int(head_p[b]),
+                    points=(int(tail_p[b]),) + extra,
+                    parent=int(unit_of_bone[sim_parent[b]]) if sim_parent[b] >= 0 else -1,
+                    kind=kind,
+                    limit_group=group,
+                )
+            )
 
         bone_mass = _bone_masses(names, roles, lengths, sim, bone_masses)
         particle_mass = np.zeros(P)
@@ -311,7 +361,7 @@ class Body:
         starts = np.zeros(P, dtype=bool)
         for b in sim_bones:
             starts[head_p[b]] = True
-        for b in reversed(sim_bones):   # parents last, so a shared particle takes the parent's region
+        for b in reversed(sim_bones):  # parents last, so a shared particle takes the parent's region
             region = REGIONS.index(_REGION_OF[base_role(roles[b])])
             particle_region[head_p[b]] = region
             if not starts[tail_p[b]]:
@@ -333,22 +383,45 @@ class Body:
                 contacts[r] = (int(head_p[b]), int(tail_p[b]))
         contacts["pelvis"] = (int(head_p[root]),)
 
-        return Body(names=names, parents=parents, rest=rest, lengths=lengths, roles=roles,
-                    order=np.array(order), sim_bones=np.array(sim_bones), sim_parent=sim_parent,
-                    role_parented=role_parented, motion_parent=motion_parent,
-                    head_particle=head_p, tail_particle=tail_p, rest_points=rest_points,
-                    units=tuple(units), unit_of_bone=unit_of_bone, root_particle=int(head_p[root]),
-                    particle_region=particle_region, particle_mass=particle_mass,
-                    bone_mass=bone_mass, contacts=contacts)
+        return Body(
+            names=names,
+            parents=parents,
+            rest=rest,
+            lengths=lengths,
+            roles=roles,
+            order=np.array(order),
+            sim_bones=np.array(sim_bones),
+            sim_parent=sim_parent,
+            role_parented=role_parented,
+            motion_parent=motion_parent,
+            head_particle=head_p,
+            tail_particle=tail_p,
+            rest_points=rest_points,
+            units=tuple(units),
+            unit_of_bone=unit_of_bone,
+            root_particle=int(head_p[root]),
+            particle_region=particle_region,
+            particle_mass=particle_mass,
+            bone_mass=bone_mass,
+            contacts=contacts,
+        )
 
 
 # Where each role hangs from, in order of preference: the first of these roles that some
 # simulated bone has is the parent, and of its bones the one whose tail is nearest the head.
-_HANGS_FROM = {"spine": ("spine", "pelvis"), "neck": ("neck", "spine", "pelvis"),
-               "head": ("neck", "spine", "pelvis"), "clavicle": ("spine", "neck", "pelvis"),
-               "upper_arm": ("clavicle{S}", "spine", "neck", "pelvis"), "forearm": ("upper_arm{S}",),
-               "hand": ("forearm{S}", "upper_arm{S}"), "thigh": ("pelvis",), "shin": ("thigh{S}",),
-               "foot": ("shin{S}", "thigh{S}"), "toe": ("foot{S}",)}
+_HANGS_FROM = {
+    "spine": ("spine", "pelvis"),
+    "neck": ("neck", "spine", "pelvis"),
+    "head": ("neck", "spine", "pelvis"),
+    "clavicle": ("spine", "neck", "pelvis"),
+    "upper_arm": ("clavicle{S}", "spine", "neck", "pelvis"),
+    "forearm": ("upper_arm{S}",),
+    "hand": ("forearm{S}", "upper_arm{S}"),
+    "thigh": ("pelvis",),
+    "shin": ("thigh{S}",),
+    "foot": ("shin{S}", "thigh{S}"),
+    "toe": ("foot{S}",),
+}
 
 
 def _anatomical_parent(b, names, roles, sim, heads, tails) -> int:
@@ -367,8 +440,10 @@ def _anatomical_parent(b, names, roles, sim, heads, tails) -> int:
             cands = [i for i in cands if np.linalg.norm(tails[i] - heads[b]) <= near]
         if cands:
             return min(cands, key=lambda i: (float(np.linalg.norm(tails[i] - heads[b])), i))
-    raise BodyError(f"bone {names[b]!r} ({role}) has no simulated parent and nothing its role hangs "
-                    "from is mapped; map the pelvis and the bones between them")
+    raise BodyError(
+        f"bone {names[b]!r} ({role}) has no simulated parent and nothing its role hangs "
+        "from is mapped; map the pelvis and the bones between them"
+    )
 
 
 def _topological_order(names, parents) -> list[int]:
@@ -425,7 +500,7 @@ def matrix_from_head_tail(head, tail, roll: float = 0.0) -> np.ndarray:
     y = y / np.linalg.norm(y)
     c = y[1]
     if c > -1.0 + 1e-9:
-        v = np.array([y[2], 0.0, -y[0]])          # (0, 1, 0) x y
+        v = np.array([y[2], 0.0, -y[0]])  # (0, 1, 0) x y
         k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
         rot = np.eye(3) + k + k @ k / (1.0 + c)
     else:

@@ -33,7 +33,7 @@ def effective_stiffness(alpha: np.ndarray, accel_norm: np.ndarray, settings) -> 
     alpha = np.asarray(alpha, float)
     if not settings.calm_enabled:
         return np.broadcast_to(alpha, (len(accel_norm), len(alpha))).copy()
-    gauss = np.exp(-np.square(accel_norm) / (2.0 * settings.calm_sigma ** 2))
+    gauss = np.exp(-np.square(accel_norm) / (2.0 * settings.calm_sigma**2))
     return alpha + np.maximum(settings.calm_stiffness - alpha, 0.0) * gauss[:, None]
 
 

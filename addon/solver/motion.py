@@ -13,8 +13,13 @@ def rotation_part(m: np.ndarray) -> np.ndarray:
     return r / np.linalg.norm(r, axis=-2, keepdims=True)
 
 
-def segment_starts(vehicle: np.ndarray, cut_distance: float, cut_angle_deg: float,
-                   fps: float | None = None, cut_acceleration: float | None = None) -> list[int]:
+def segment_starts(
+    vehicle: np.ndarray,
+    cut_distance: float,
+    cut_angle_deg: float,
+    fps: float | None = None,
+    cut_acceleration: float | None = None,
+) -> list[int]:
     """Frame indices where a new continuous segment starts: 0, then every cut.
 
     vehicle: (F, 4, 4) world matrices. A cut is a frame where the vehicle moved farther than
@@ -34,8 +39,7 @@ def segment_starts(vehicle: np.ndarray, cut_distance: float, cut_angle_deg: floa
     angle = np.degrees(np.arccos(cos))
     cut = (step > cut_distance) | (angle > cut_angle_deg)
     limit = None if fps is None or cut_acceleration is None else cut_acceleration / fps / fps
-    if limit is not None and len(delta) > 1 and \
-            (np.linalg.norm(np.diff(delta, axis=0), axis=-1) > limit).any():
+    if limit is not None and len(delta) > 1 and (np.linalg.norm(np.diff(delta, axis=0), axis=-1) > limit).any():
         # The step a jump is measured against depends on the jumps before it: frame by frame.
         prev = delta[0]
         for i in range(1, len(delta)):
@@ -60,17 +64,17 @@ def catmull_rom(values: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray
     F = len(v)
     if F == 1:
         return np.broadcast_to(v[0], (len(times),) + v.shape[1:]).copy()
-    pad = np.concatenate([(2 * v[0] - v[1])[None], v, (2 * v[-1] - v[-2])[None],
-                          (3 * v[-1] - 2 * v[-2])[None]])
+    pad = np.concatenate([(2 * v[0] - v[1])[None], v, (2 * v[-1] - v[-2])[None], (3 * v[-1] - 2 * v[-2])[None]])
     s = np.asarray(times, float) * fps
     out = np.empty((len(s),) + v.shape[1:])
-    for c in range(0, len(s), 1024):          # in blocks: the temporaries stay small
-        sc = s[c:c + 1024]
+    for c in range(0, len(s), 1024):  # in blocks: the temporaries stay small
+        sc = s[c : c + 1024]
         i = np.clip(np.floor(sc).astype(np.int64), 0, F - 1)
         u = (sc - i).reshape((-1,) + (1,) * (v.ndim - 1))
         p0, p1, p2, p3 = pad[i], pad[i + 1], pad[i + 2], pad[i + 3]
-        out[c:c + 1024] = 0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2
-                                 + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3)
+        out[c : c + 1024] = 0.5 * (
+            2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2 + (3 * p1 - p0 - 3 * p2 + p3) * u**3
+        )
     return out
 
 

@@ -52,7 +52,7 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights=None) -> np.ndarray:
     wn = (w / w.sum(axis=-1, keepdims=True))[..., None]
     cs = (src * wn).sum(axis=-2, keepdims=True)
     cd = (dst * wn).sum(axis=-2, keepdims=True)
-    h = np.swapaxes((src - cs) * wn, -1, -2) @ (dst - cd)     # sum w s d^T
+    h = np.swapaxes((src - cs) * wn, -1, -2) @ (dst - cd)  # sum w s d^T
     u, _s, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))
     d = np.where(d == 0, 1.0, d)
@@ -67,12 +67,41 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) of (..., 3, 3) rotation matrices."""
     m = np.asarray(m, float)
     tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cand = np.stack([
-        np.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2], m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-    ], -2)                                                     # (..., 4 candidates, 4)
+    cand = np.stack(
+        [
+            np.stack(
+                [1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1
+            ),
+            np.stack(
+                [
+                    m[..., 2, 1] - m[..., 1, 2],
+                    1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                    m[..., 0, 1] + m[..., 1, 0],
+                    m[..., 0, 2] + m[..., 2, 0],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    m[..., 0, 2] - m[..., 2, 0],
+                    m[..., 0, 1] + m[..., 1, 0],
+                    1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+                    m[..., 1, 2] + m[..., 2, 1],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    m[..., 1, 0] - m[..., 0, 1],
+                    m[..., 0, 2] + m[..., 2, 0],
+                    m[..., 1, 2] + m[..., 2, 1],
+                    1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+                ],
+                -1,
+            ),
+        ],
+        -2,
+    )  # (..., 4 candidates, 4)
     diag = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
     best = np.argmax(diag, axis=-1)
     q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
@@ -85,11 +114,14 @@ def matrix_from_quat(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def make_continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -112,7 +144,7 @@ def decompose(m: np.ndarray):
     scale = np.linalg.norm(rs, axis=-2)
     rot = rs / scale[..., None, :]
     neg = np.einsum("...i,...i->...", np.cross(rot[..., :, 0], rot[..., :, 1]), rot[..., :, 2]) < 0
-    if np.any(neg):        # a mirrored basis: put the reflection in the X scale
+    if np.any(neg):  # a mirrored basis: put the reflection in the X scale
         scale[neg, 0] *= -1
         rot[neg, :, 0] *= -1
     return loc, quat_from_matrix(rot), scale
@@ -135,10 +167,12 @@ def affine_inverse(m: np.ndarray) -> np.ndarray:
     det = a[..., 0, 0] * c00 + a[..., 0, 1] * c10 + a[..., 0, 2] * c20
     out = np.zeros(m.shape)
     r = out[..., :3, :3]
-    with np.errstate(divide="ignore", invalid="ignore"):      # singular: inf and nan, see above
+    with np.errstate(divide="ignore", invalid="ignore"):  # singular: inf and nan, see above
         inv_det = 1.0 / det
-        for (i, j), c in zip(((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)),
-                             (c00, c01, c02, c10, c11, c12, c20, c21, c22)):
+        for (i, j), c in zip(
+            ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)),
+            (c00, c01, c02, c10, c11, c12, c20, c21, c22),
+        ):
             r[..., i, j] = c * inv_det
         out[..., :3, 3] = -np.einsum("...ij,...j->...i", r, m[..., :3, 3])
     out[..., 3, 3] = 1.0
@@ -152,9 +186,11 @@ def _bone_inverse(body, m: np.ndarray, what: str) -> np.ndarray:
     bad = np.argwhere(~np.isfinite(out).all(axis=(-2, -1)))
     if len(bad):
         from .errors import InputError
+
         f, b = bad[0]
-        raise InputError(f"the {what} matrix of bone {body.names[b]!r} cannot be inverted at frame {f} "
-                         "(a bone scaled to zero?)")
+        raise InputError(
+            f"the {what} matrix of bone {body.names[b]!r} cannot be inverted at frame {f} (a bone scaled to zero?)"
+        )
     return out
 
 
@@ -197,8 +233,9 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
         tails = [u.points[0] for u in seg]
         g = goal_points[:, tails] - goal_points[:, heads]
         s = sim_points[:, tails] - sim_points[:, heads]
-        delta[:, [u.bone for u in seg]] = shortest_arc(g / np.linalg.norm(g, axis=-1, keepdims=True),
-                                                       s / np.linalg.norm(s, axis=-1, keepdims=True))
+        delta[:, [u.bone for u in seg]] = shortest_arc(
+            g / np.linalg.norm(g, axis=-1, keepdims=True), s / np.linalg.norm(s, axis=-1, keepdims=True)
+        )
     for unit in body.units:
         if len(unit.points) > 1:
             idx = (unit.head,) + unit.points
@@ -216,7 +253,7 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     joined = np.asarray(body.role_parented, dtype=bool)
     rides = has_parent & ~joined
     root_bone = body.sim_bones[0]
-    for level in depth_levels(body, body.motion_parent):        # parents before children
+    for level in depth_levels(body, body.motion_parent):  # parents before children
         lp = level[rides[level]]
         own = level[~rides[level]]
         out[:, own] = goal_world[:, own]
@@ -303,12 +340,12 @@ def keyable_channels(body, pose: np.ndarray, keyed=None):
     rest, parents = body.rest, np.asarray(body.parents)
     rest_inv = affine_inverse(rest)
     evaluated = pose.copy()
-    changed = np.zeros(body.n_bones, dtype=bool)         # evaluated differs from pose
+    changed = np.zeros(body.n_bones, dtype=bool)  # evaluated differs from pose
     for level in depth_levels(body):
         for b in level:
             p = parents[b]
             if not keyed[b]:
-                if p >= 0 and changed[p]:             # it rides on a parent that moved
+                if p >= 0 and changed[p]:  # it rides on a parent that moved
                     evaluated[:, b] = evaluated[:, p] @ (rest_inv[p] @ rest[b])[None] @ bases[:, b]
                     changed[b] = True
                 continue
@@ -351,7 +388,7 @@ def joint_points(body, world: np.ndarray) -> np.ndarray:
     """
     sim = body.sim_bones
     out = np.empty((world.shape[0], body.n_particles, 3))
-    heads = world[..., :3, 3][:, sim]          # views first, so only the columns are copied
+    heads = world[..., :3, 3][:, sim]  # views first, so only the columns are copied
     tails = heads + world[..., :3, 1][:, sim] * body.lengths[sim][None, :, None]
     out[:, body.tail_particle[sim]] = tails
     out[:, body.head_particle[sim]] = heads
@@ -386,9 +423,11 @@ def unit_geometry(body, goal_ticks: np.ndarray, x_axes: np.ndarray, hinges=None)
 def _axis_rotation(axis: str, angle: np.ndarray) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     z, o = np.zeros_like(angle), np.ones_like(angle)
-    rows = {"X": [[o, z, z], [z, c, -s], [z, s, c]],
-            "Y": [[c, z, s], [z, o, z], [-s, z, c]],
-            "Z": [[c, -s, z], [s, c, z], [z, z, o]]}[axis]
+    rows = {
+        "X": [[o, z, z], [z, c, -s], [z, s, c]],
+        "Y": [[c, z, s], [z, o, z], [-s, z, c]],
+        "Z": [[c, -s, z], [s, c, z], [z, z, o]],
+    }[axis]
     return np.stack([np.stack(r, -1) for r in rows], -2)
 
 
@@ -408,7 +447,9 @@ def euler_from_matrix(m: np.ndarray, order: str) -> np.ndarray:
     a_j = np.arcsin(sj)
     cj = np.sqrt(np.maximum(1.0 - sj * sj, 0.0))
     regular = cj > 1e-9
-    a_i = np.where(regular, np.arctan2(sign * m[..., k, j], m[..., k, k]), np.arctan2(-sign * m[..., j, k], m[..., j, j]))
+    a_i = np.where(
+        regular, np.arctan2(sign * m[..., k, j], m[..., k, k]), np.arctan2(-sign * m[..., j, k], m[..., j, j])
+    )
     a_k = np.where(regular, np.arctan2(sign * m[..., j, i], m[..., i, i]), 0.0)
     out = np.empty(m.shape[:-2] + (3,))
     out[..., i], out[..., j], out[..., k] = a_i, a_j, a_k

@@ -15,8 +15,9 @@ from .errors import SettingsError
 
 
 def _f(default, unit, lo=None, hi=None, doc="", choices=None, group="general"):
-    return field(default=default, metadata={
-        "unit": unit, "min": lo, "max": hi, "doc": doc, "choices": choices, "group": group})
+    return field(
+        default=default, metadata={"unit": unit, "min": lo, "max": hi, "doc": doc, "choices": choices, "group": group}
+    )
 
 
 @dataclass(frozen=True)
@@ -31,59 +32,180 @@ class Settings:
     stiffness_legs: float = _f(0.2, "1/tick", 0.0, 1.0, "Stiffness of the legs and feet", group="stiffness")
 
     # Oscillation removal (talk section 1.3).
-    calm_enabled: bool = _f(True, "bool", doc="Stiffen the body while the vehicle's acceleration is small", group="calm")
+    calm_enabled: bool = _f(
+        True, "bool", doc="Stiffen the body while the vehicle's acceleration is small", group="calm"
+    )
     calm_stiffness: float = _f(0.6, "1/tick", 0.0, 1.0, "Stiffness reached when the vehicle is calm", group="calm")
-    calm_sigma: float = _f(1.0, "m/s^2", 1e-3, 100.0, "Width of the Gaussian: accelerations well above it leave stiffness as set", group="calm")
-    accel_smoothing: float = _f(0.05, "s", 0.0, 2.0, "Time width (sigma) of the smoothing of the vehicle's acceleration", group="calm")
+    calm_sigma: float = _f(
+        1.0,
+        "m/s^2",
+        1e-3,
+        100.0,
+        "Width of the Gaussian: accelerations well above it leave stiffness as set",
+        group="calm",
+    )
+    accel_smoothing: float = _f(
+        0.05, "s", 0.0, 2.0, "Time width (sigma) of the smoothing of the vehicle's acceleration", group="calm"
+    )
 
     # Solver clock and forces.
-    solver_rate: float = _f(60.0, "Hz", 10.0, 1000.0, "Fixed solver rate, independent of the scene frame rate", group="solver")
-    gravity_scale: float = _f(1.0, "x", 0.0, 10.0, "World gravity multiplier; the authored pose is what the rider holds at 1 g, so only the difference from 1 sags or lifts the body", group="solver")
+    solver_rate: float = _f(
+        60.0, "Hz", 10.0, 1000.0, "Fixed solver rate, independent of the scene frame rate", group="solver"
+    )
+    gravity_scale: float = _f(
+        1.0,
+        "x",
+        0.0,
+        10.0,
+        "World gravity multiplier; the authored pose is what the rider holds at 1 g, so only the difference "
+        "from 1 sags or lifts the body",
+        group="solver",
+    )
     user_force_x: float = _f(0.0, "N", -1e5, 1e5, "Extra whole-body force along world X", group="solver")
     user_force_y: float = _f(0.0, "N", -1e5, 1e5, "Extra whole-body force along world Y", group="solver")
     user_force_z: float = _f(0.0, "N", -1e5, 1e5, "Extra whole-body force along world Z", group="solver")
-    body_mass: float = _f(75.0, "kg", 1.0, 500.0, "Total body mass, split over the body by de Leva's fractions", group="solver")
+    body_mass: float = _f(
+        75.0, "kg", 1.0, 500.0, "Total body mass, split over the body by de Leva's fractions", group="solver"
+    )
     preroll_frames: int = _f(0, "frames", 0, 100000, "Frames simulated before the first baked frame", group="solver")
-    cut_distance: float = _f(5.0, "m", 1e-3, 1e6, "A vehicle jump longer than this in one frame is a cut: the body resets", group="solver")
-    cut_angle: float = _f(45.0, "deg", 0.1, 180.0, "A vehicle turn larger than this in one frame is a cut: the body resets", group="solver")
-    cut_acceleration: float = _f(1000.0, "m/s^2", 10.0, 1e7, "A vehicle whose speed changes in one frame by more than this acceleration would allow (about 100 g by default) has jumped: a cut, however short the jump", group="solver")
+    cut_distance: float = _f(
+        5.0, "m", 1e-3, 1e6, "A vehicle jump longer than this in one frame is a cut: the body resets", group="solver"
+    )
+    cut_angle: float = _f(
+        45.0,
+        "deg",
+        0.1,
+        180.0,
+        "A vehicle turn larger than this in one frame is a cut: the body resets",
+        group="solver",
+    )
+    cut_acceleration: float = _f(
+        1000.0,
+        "m/s^2",
+        10.0,
+        1e7,
+        "A vehicle whose speed changes in one frame by more than this acceleration would allow (about 100 g "
+        "by default) has jumped: a cut, however short the jump",
+        group="solver",
+    )
 
     # Contacts and strain limiting (talk section 1.2).
-    contact_hands: bool = _f(True, "bool", doc="Hold the hands where the authored pose has them on the vehicle", group="contacts")
-    contact_feet: bool = _f(True, "bool", doc="Hold the feet where the authored pose has them on the vehicle", group="contacts")
-    contact_pelvis: bool = _f(True, "bool", doc="Keep the pelvis on the seat, within the tether radius", group="contacts")
-    pin_hands: float = _f(1.0, "fraction", 0.0, 1.0, "How strongly the hands are drawn to their contact (1 = held exactly)", group="contacts")
-    pin_feet: float = _f(1.0, "fraction", 0.0, 1.0, "How strongly the feet are drawn to their contact (1 = held exactly)", group="contacts")
-    pin_pelvis: float = _f(0.0, "fraction", 0.0, 1.0, "How strongly the pelvis is drawn to the seat inside its tether (1 = nailed)", group="contacts")
-    tether_radius: float = _f(0.05, "m", 0.0, 1.0, "How far the pelvis may leave its authored position on the seat", group="contacts")
+    contact_hands: bool = _f(
+        True, "bool", doc="Hold the hands where the authored pose has them on the vehicle", group="contacts"
+    )
+    contact_feet: bool = _f(
+        True, "bool", doc="Hold the feet where the authored pose has them on the vehicle", group="contacts"
+    )
+    contact_pelvis: bool = _f(
+        True, "bool", doc="Keep the pelvis on the seat, within the tether radius", group="contacts"
+    )
+    pin_hands: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How strongly the hands are drawn to their contact (1 = held exactly)",
+        group="contacts",
+    )
+    pin_feet: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How strongly the feet are drawn to their contact (1 = held exactly)",
+        group="contacts",
+    )
+    pin_pelvis: float = _f(
+        0.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How strongly the pelvis is drawn to the seat inside its tether (1 = nailed)",
+        group="contacts",
+    )
+    tether_radius: float = _f(
+        0.05, "m", 0.0, 1.0, "How far the pelvis may leave its authored position on the seat", group="contacts"
+    )
     fabrik_iterations: int = _f(10, "count", 1, 200, "Cap on FABRIK iterations per solver tick", group="contacts")
-    fabrik_tolerance: float = _f(1e-4, "m", 1e-9, 0.1, "FABRIK stops when every contact is this close", group="contacts")
+    fabrik_tolerance: float = _f(
+        1e-4, "m", 1e-9, 0.1, "FABRIK stops when every contact is this close", group="contacts"
+    )
 
     # Joint limits, relative to the authored pose.
-    joint_limits: bool = _f(True, "bool", doc="Limit joints: hinges at elbows and knees, cones elsewhere", group="limits")
+    joint_limits: bool = _f(
+        True, "bool", doc="Limit joints: hinges at elbows and knees, cones elsewhere", group="limits"
+    )
     cone_spine: float = _f(30.0, "deg", 0.0, 180.0, "Cone limit of spine joints and clavicles", group="limits")
     cone_neck: float = _f(45.0, "deg", 0.0, 180.0, "Cone limit of the neck and head", group="limits")
     cone_limb: float = _f(100.0, "deg", 0.0, 180.0, "Cone limit of shoulders and hips", group="limits")
     cone_extremity: float = _f(60.0, "deg", 0.0, 180.0, "Cone limit of wrists, ankles and toes", group="limits")
     hinge_max: float = _f(160.0, "deg", 1.0, 180.0, "Largest bend of elbows and knees", group="limits")
-    hinge_twist: float = _f(45.0, "deg", 0.0, 90.0, "How far the bend plane of an elbow or knee may turn from the authored one", group="limits")
+    hinge_twist: float = _f(
+        45.0,
+        "deg",
+        0.0,
+        90.0,
+        "How far the bend plane of an elbow or knee may turn from the authored one",
+        group="limits",
+    )
 
     # Balance IK (talk section 2): goal poses that keep the centre of mass over the support.
-    balance_enabled: bool = _f(True, "bool", doc="Adapt the authored pose so the centre of mass stays over the support", group="balance")
-    balance_mode: str = _f("SEATED", "enum", doc="SEATED: pelvis on the seat, hands and feet hold. STANDING: feet hold, the body may shift", choices=("SEATED", "STANDING"), group="balance")
-    balance_reference: str = _f("AUTHORED", "enum", doc="Where the centre of mass should be: AUTHORED (where the authored pose has it over the support, upright), CENTROID (centre of the support polygon), CLOSEST (nearest point of the support polygon, only when outside it)", choices=("AUTHORED", "CENTROID", "CLOSEST"), group="balance")
-    com_weight: float = _f(1.0, "fraction", 0.0, 1.0, "How much of the centre of mass's offset from the reference point the balance corrects", group="balance")
-    balance_damping: float = _f(0.02, "m", 1e-4, 1.0, "Damping of the least-squares solve (larger is steadier, less exact)", group="balance")
+    balance_enabled: bool = _f(
+        True, "bool", doc="Adapt the authored pose so the centre of mass stays over the support", group="balance"
+    )
+    balance_mode: str = _f(
+        "SEATED",
+        "enum",
+        doc="SEATED: pelvis on the seat, hands and feet hold. STANDING: feet hold, the body may shift",
+        choices=("SEATED", "STANDING"),
+        group="balance",
+    )
+    balance_reference: str = _f(
+        "AUTHORED",
+        "enum",
+        doc="Where the centre of mass should be: AUTHORED (where the authored pose has it over the support, "
+        "upright), CENTROID (centre of the support polygon), CLOSEST (nearest point of the support polygon, "
+        "only when outside it)",
+        choices=("AUTHORED", "CENTROID", "CLOSEST"),
+        group="balance",
+    )
+    com_weight: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How much of the centre of mass's offset from the reference point the balance corrects",
+        group="balance",
+    )
+    balance_damping: float = _f(
+        0.02, "m", 1e-4, 1.0, "Damping of the least-squares solve (larger is steadier, less exact)", group="balance"
+    )
     balance_iterations: int = _f(8, "count", 1, 100, "Iterations of the balance solve per frame", group="balance")
-    lean_into_acceleration: float = _f(0.0, "x", 0.0, 1.0, "Balance against gravity minus this share of the vehicle's acceleration, so riders lean into turns", group="balance")
-    posture_weight: float = _f(0.5, "x", 0.0, 1.0, "Pull back toward the authored pose in the balance solve's spare freedom", group="balance")
-    balance_max_shift: float = _f(0.6, "m", 0.0, 10.0, "A frame that would need the centre of mass moved farther keeps its authored pose", group="balance")
+    lean_into_acceleration: float = _f(
+        0.0,
+        "x",
+        0.0,
+        1.0,
+        "Balance against gravity minus this share of the vehicle's acceleration, so riders lean into turns",
+        group="balance",
+    )
+    posture_weight: float = _f(
+        0.5, "x", 0.0, 1.0, "Pull back toward the authored pose in the balance solve's spare freedom", group="balance"
+    )
+    balance_max_shift: float = _f(
+        0.6,
+        "m",
+        0.0,
+        10.0,
+        "A frame that would need the centre of mass moved farther keeps its authored pose",
+        group="balance",
+    )
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
 
-    def replace(self, **changes) -> "Settings":
+    def replace(self, **changes) -> Settings:
         """A copy with some fields changed, validated; unknown names raise SettingsError."""
         unknown = sorted(set(changes) - set(field_names()))
         if unknown:
@@ -111,8 +233,7 @@ def _check(f: dataclasses.Field, value) -> None:
         return
     if meta.get("choices"):
         if value not in meta["choices"]:
-            raise SettingsError(
-                f"settings field {f.name!r} must be one of {', '.join(meta['choices'])}, got {value!r}")
+            raise SettingsError(f"settings field {f.name!r} must be one of {', '.join(meta['choices'])}, got {value!r}")
         return
     want_int = f.type in ("int", int)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or (want_int and not isinstance(value, int)):
@@ -123,7 +244,8 @@ def _check(f: dataclasses.Field, value) -> None:
     lo, hi = meta.get("min"), meta.get("max")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise SettingsError(
-            f"settings field {f.name!r} = {value!r} is out of range [{lo}, {hi}] {meta['unit']}".rstrip())
+            f"settings field {f.name!r} = {value!r} is out of range [{lo}, {hi}] {meta['unit']}".rstrip()
+        )
 
 
 def field_names() -> list[str]:
@@ -135,9 +257,19 @@ def describe_fields() -> list[dict]:
     out = []
     for f in dataclasses.fields(Settings):
         m = f.metadata
-        out.append({"name": f.name, "type": f.type if isinstance(f.type, str) else f.type.__name__,
-                    "unit": m["unit"], "default": f.default, "min": m["min"], "max": m["max"],
-                    "choices": m["choices"], "group": m["group"], "doc": m["doc"]})
+        out.append(
+            {
+                "name": f.name,
+                "type": f.type if isinstance(f.type, str) else f.type.__name__,
+                "unit": m["unit"],
+                "default": f.default,
+                "min": m["min"],
+                "max": m["max"],
+                "choices": m["choices"],
+                "group": m["group"],
+                "doc": m["doc"],
+            }
+        )
     return out
 
 
@@ -162,7 +294,9 @@ def parse_value(name: str, text: str):
         if kind == "float":
             return float(t)
     except ValueError:
-        raise SettingsError(f"settings field {name!r} must be {'an integer' if kind == 'int' else 'a number'}, got {text!r}") from None
+        raise SettingsError(
+            f"settings field {name!r} must be {'an integer' if kind == 'int' else 'a number'}, got {text!r}"
+        ) from None
     return t
 
 
@@ -171,16 +305,33 @@ PRESETS: dict[str, dict] = {
     "default": {},
     "car_driver": {},
     "car_passenger": {"contact_hands": False, "stiffness_arms": 0.1},
-    "motorbike_rider": {"stiffness_spine": 0.08, "stiffness_neck_head": 0.06,
-                        "lean_into_acceleration": 1.0, "tether_radius": 0.03},
+    "motorbike_rider": {
+        "stiffness_spine": 0.08,
+        "stiffness_neck_head": 0.06,
+        "lean_into_acceleration": 1.0,
+        "tether_radius": 0.03,
+    },
     "tractor_driver": {"stiffness_pelvis": 0.15, "stiffness_spine": 0.06, "tether_radius": 0.08},
-    "speedboat_passenger": {"contact_hands": False, "stiffness_spine": 0.05, "stiffness_arms": 0.1,
-                            "tether_radius": 0.06},
-    "truck_bed_standing": {"balance_mode": "STANDING", "contact_hands": False, "contact_pelvis": False,
-                           "stiffness_pelvis": 0.1, "stiffness_legs": 0.3},
+    "speedboat_passenger": {
+        "contact_hands": False,
+        "stiffness_spine": 0.05,
+        "stiffness_arms": 0.1,
+        "tether_radius": 0.06,
+    },
+    "truck_bed_standing": {
+        "balance_mode": "STANDING",
+        "contact_hands": False,
+        "contact_pelvis": False,
+        "stiffness_pelvis": 0.1,
+        "stiffness_legs": 0.3,
+    },
     "rigid": {
-        "stiffness_pelvis": 1.0, "stiffness_spine": 1.0, "stiffness_neck_head": 1.0,
-        "stiffness_arms": 1.0, "stiffness_legs": 1.0, "balance_enabled": False,
+        "stiffness_pelvis": 1.0,
+        "stiffness_spine": 1.0,
+        "stiffness_neck_head": 1.0,
+        "stiffness_arms": 1.0,
+        "stiffness_legs": 1.0,
+        "balance_enabled": False,
     },
 }
 PRESET_DOCS = {

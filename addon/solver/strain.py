@@ -56,27 +56,42 @@ SEGMENT_CONE = 10.0
 
 
 def mat_vec(r, v):
-    return (r[0] * v[0] + r[1] * v[1] + r[2] * v[2],
-            r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
-            r[6] * v[0] + r[7] * v[1] + r[8] * v[2])
+    return (
+        r[0] * v[0] + r[1] * v[1] + r[2] * v[2],
+        r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
+        r[6] * v[0] + r[7] * v[1] + r[8] * v[2],
+    )
 
 
 def mat_mul(a, b):
-    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
-            a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
-            a[3] * b[0] + a[4] * b[3] + a[5] * b[6], a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
-            a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
-            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6],
+        a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+        a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6],
+        a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8],
+    )
 
 
 def axis_angle(ax, ay, az, angle):
     """Rotation matrix (row-major 9-tuple) about a unit axis."""
     c, s = math.cos(angle), math.sin(angle)
     t = 1.0 - c
-    return (t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay,
-            t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax,
-            t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c)
+    return (
+        t * ax * ax + c,
+        t * ax * ay - s * az,
+        t * ax * az + s * ay,
+        t * ax * ay + s * az,
+        t * ay * ay + c,
+        t * ay * az - s * ax,
+        t * ax * az - s * ay,
+        t * ay * az + s * ax,
+        t * az * az + c,
+    )
 
 
 def arc(a, b):
@@ -89,9 +104,17 @@ def arc(a, b):
         n = math.sqrt(px * px + py * py + pz * pz)
         return axis_angle(px / n, py / n, pz / n, math.pi)
     k = 1.0 / (1.0 + c)
-    return (c + k * vx * vx, k * vx * vy - vz, k * vx * vz + vy,
-            k * vx * vy + vz, c + k * vy * vy, k * vy * vz - vx,
-            k * vx * vz - vy, k * vy * vz + vx, c + k * vz * vz)
+    return (
+        c + k * vx * vx,
+        k * vx * vy - vz,
+        k * vx * vz + vy,
+        k * vx * vy + vz,
+        c + k * vy * vy,
+        k * vy * vz - vx,
+        k * vx * vz - vy,
+        k * vy * vz + vx,
+        c + k * vz * vz,
+    )
 
 
 def fit_rotation(a, r, iterations=20, eps=1e-10, settle=1e-3, exact=True):
@@ -148,7 +171,7 @@ def fit_rotation(a, r, iterations=20, eps=1e-10, settle=1e-3, exact=True):
         ang = math.sqrt(wx * wx + wy * wy + wz * wz)
         if ang < eps:
             break
-        if ang > 1.0:        # keep far-off steps modest; the next step corrects
+        if ang > 1.0:  # keep far-off steps modest; the next step corrects
             wx, wy, wz, ang = wx / ang, wy / ang, wz / ang, 1.0
         # r <- exp(w) r, with exp(w) by Rodrigues' formula
         inv = 1.0 / ang
@@ -158,9 +181,17 @@ def fit_rotation(a, r, iterations=20, eps=1e-10, settle=1e-3, exact=True):
         e0, e1, e2 = t * kx * kx + c, t * kx * ky - s * kz, t * kx * kz + s * ky
         e3, e4, e5 = t * kx * ky + s * kz, t * ky * ky + c, t * ky * kz - s * kx
         e6, e7, e8 = t * kx * kz - s * ky, t * ky * kz + s * kx, t * kz * kz + c
-        r = (e0 * r0 + e1 * r3 + e2 * r6, e0 * r1 + e1 * r4 + e2 * r7, e0 * r2 + e1 * r5 + e2 * r8,
-             e3 * r0 + e4 * r3 + e5 * r6, e3 * r1 + e4 * r4 + e5 * r7, e3 * r2 + e4 * r5 + e5 * r8,
-             e6 * r0 + e7 * r3 + e8 * r6, e6 * r1 + e7 * r4 + e8 * r7, e6 * r2 + e7 * r5 + e8 * r8)
+        r = (
+            e0 * r0 + e1 * r3 + e2 * r6,
+            e0 * r1 + e1 * r4 + e2 * r7,
+            e0 * r2 + e1 * r5 + e2 * r8,
+            e3 * r0 + e4 * r3 + e5 * r6,
+            e3 * r1 + e4 * r4 + e5 * r7,
+            e3 * r2 + e4 * r5 + e5 * r8,
+            e6 * r0 + e7 * r3 + e8 * r6,
+            e6 * r1 + e7 * r4 + e8 * r7,
+            e6 * r2 + e7 * r5 + e8 * r8,
+        )
         if ang < settle and mu == _SHIFTS[0]:
             break
     return orthonormal(r) if exact else r
@@ -255,15 +286,19 @@ class StrainLimiter:
         self.clusters = [i for i, u in enumerate(units) if len(u.points) > 1]
         self.root = body.root_particle
         self.n_particles = body.n_particles
-        cone = {"spine": settings.cone_spine, "neck": settings.cone_neck,
-                "limb": settings.cone_limb, "extremity": settings.cone_extremity,
-                "segment": SEGMENT_CONE}
+        cone = {
+            "spine": settings.cone_spine,
+            "neck": settings.cone_neck,
+            "limb": settings.cone_limb,
+            "extremity": settings.cone_extremity,
+            "segment": SEGMENT_CONE,
+        }
         self.limits = settings.joint_limits
         self.cone_cos = [math.cos(math.radians(cone.get(u.limit_group, 180.0))) for u in units]
         self.cone_sin = [math.sin(math.radians(cone.get(u.limit_group, 180.0))) for u in units]
         self.hinge_max = math.radians(settings.hinge_max)
         self.hinge_twist = math.radians(settings.hinge_twist)
-        self.cos_slack = math.cos(math.radians(5.0))     # "authored straight" within 5 degrees
+        self.cos_slack = math.cos(math.radians(5.0))  # "authored straight" within 5 degrees
         self.cos_twist = math.cos(self.hinge_twist)
         self.cos_hinge_max = math.cos(self.hinge_max)
         self.hinges = [i for i, u in enumerate(units) if u.kind == "hinge" and u.parent >= 0]
@@ -296,8 +331,7 @@ class StrainLimiter:
 
         self.reach = [None] * len(units)
         for v, w in enumerate(units):
-            if w.kind != "hinge" or w.parent < 0 or len(units[w.parent].points) != 1 \
-                    or only_child(w.parent) != v:
+            if w.kind != "hinge" or w.parent < 0 or len(units[w.parent].points) != 1 or only_child(w.parent) != v:
                 continue
             upper = [w.parent]
             while units[upper[0]].limit_group == "segment" and only_child(units[upper[0]].parent) == upper[0]:
@@ -324,12 +358,30 @@ class StrainLimiter:
         # contact, whose desired position is its target whatever its children propose), 1 the
         # only unit at its head (the proposal is the head's desired position), 2 one of several
         # (their centroid is).
-        self.backward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1,
-                          0 if u.parent < 0 or u.head in pinned else 1 if len(heading[u.head]) == 1 else 2)
-                         for i, u in reversed(list(enumerate(units)))]
+        self.backward = [
+            (
+                i,
+                u.head,
+                u.points,
+                u.points[0] if len(u.points) == 1 else -1,
+                0 if u.parent < 0 or u.head in pinned else 1 if len(heading[u.head]) == 1 else 2,
+            )
+            for i, u in reversed(list(enumerate(units)))
+        ]
         seg_parent = [u.parent >= 0 and len(units[u.parent].points) == 1 for u in units]
-        self.forward = [(i, u.head, u.points, u.points[0] if len(u.points) == 1 else -1, u.parent,
-                         self.reach[i], seg_parent[i], u.kind == "cone") for i, u in enumerate(units)]
+        self.forward = [
+            (
+                i,
+                u.head,
+                u.points,
+                u.points[0] if len(u.points) == 1 else -1,
+                u.parent,
+                self.reach[i],
+                seg_parent[i],
+                u.kind == "cone",
+            )
+            for i, u in enumerate(units)
+        ]
         # Cone units below a segment: the cheap test of _inside_cone needs the angle between the
         # two goal directions.
         self.bent = [i for i, u in enumerate(units) if seg_parent[i] and u.kind == "cone"]
@@ -337,15 +389,16 @@ class StrainLimiter:
         # The points of the root unit that lead to a held contact: when the contacts stay out of
         # reach, the root is moved toward where those chains want it (see solve_row).
         below = {}
-        for k in range(len(units) - 1, -1, -1):          # children before parents
+        for k in range(len(units) - 1, -1, -1):  # children before parents
             w = units[k]
             reach_pin = any(c in pinned or below.get(c, False) for c in w.points)
             below[w.head] = below.get(w.head, False) or reach_pin
         root_unit = units[0]
         self.root_pulls = [c for c in root_unit.points if c in pinned or below.get(c, False)]
         # How far the root may go from its goal: the tether, else the body's reach.
-        self.root_reach = min(self.tether, ROOT_REACH * body.size) if self.tether is not None \
-            else ROOT_REACH * body.size
+        self.root_reach = (
+            min(self.tether, ROOT_REACH * body.size) if self.tether is not None else ROOT_REACH * body.size
+        )
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
         self.tolerance = settings.fabrik_tolerance
@@ -366,8 +419,7 @@ class StrainLimiter:
         has them (no pull toward the goals), to restore lengths of an already solved pose.
         """
         hinge = np.array([[hinge_axis[u] for u in self.hinges]], float).reshape(1, len(self.hinges), 3)
-        row = self.prepare(np.array([goal], float), np.array([goal_dir], float),
-                           np.array([seg_len], float), hinge)
+        row = self.prepare(np.array([goal], float), np.array([goal_dir], float), np.array([seg_len], float), hinge)
         return self.solve_row(x, row.tolist()[0], hold)
 
     def prepare(self, goals, goal_dir, seg_len, hinge_axes):
@@ -379,8 +431,12 @@ class StrainLimiter:
         hinge units (self.hinges) in order.
         """
         K = len(goals)
-        parts = [goal_dir.reshape(K, -1), seg_len.reshape(K, -1),
-                 goals[:, [j for j, _pin in self.pins]].reshape(K, -1), goals[:, self.root]]
+        parts = [
+            goal_dir.reshape(K, -1),
+            seg_len.reshape(K, -1),
+            goals[:, [j for j, _pin in self.pins]].reshape(K, -1),
+            goals[:, self.root],
+        ]
         # The goal shape of every cluster: its points' offsets from its head (the forward fit),
         # the same offsets less their mean over the head and the points, and the head's (the
         # backward fit, which moves the head too).
@@ -393,8 +449,14 @@ class StrainLimiter:
         if self.hinges:
             h = hinge_axes
             g = goal_dir[:, [self.parents[u] for u in self.hinges]]
-            b = np.stack([h[..., 1] * g[..., 2] - h[..., 2] * g[..., 1], h[..., 2] * g[..., 0] - h[..., 0] * g[..., 2],
-                          h[..., 0] * g[..., 1] - h[..., 1] * g[..., 0]], -1)
+            b = np.stack(
+                [
+                    h[..., 1] * g[..., 2] - h[..., 2] * g[..., 1],
+                    h[..., 2] * g[..., 0] - h[..., 0] * g[..., 2],
+                    h[..., 0] * g[..., 1] - h[..., 1] * g[..., 0],
+                ],
+                -1,
+            )
             n = np.sqrt(b[..., 0] * b[..., 0] + b[..., 1] * b[..., 1] + b[..., 2] * b[..., 2])
             ok = n >= 1e-9
             b = np.where(ok[..., None], b / np.where(ok, n, 1.0)[..., None], 0.0)
@@ -416,19 +478,19 @@ class StrainLimiter:
         points = self.points
         cone_cos, cone_sin = self.cone_cos, self.cone_sin
         U, P = self.n_units, self.n_particles
-        goal_dir = [row[i:i + 3] for i in range(0, 3 * U, 3)]
-        seg_len = row[3 * U:4 * U]
+        goal_dir = [row[i : i + 3] for i in range(0, 3 * U, 3)]
+        seg_len = row[3 * U : 4 * U]
         o = 4 * U
         targets = [None] * P
         pinned = []
         for j, pin in self.pins:
             xj = x[j]
-            gx, gy, gz = row[o:o + 3]
+            gx, gy, gz = row[o : o + 3]
             o += 3
             pin = 0.0 if hold else pin
             targets[j] = (xj[0] + pin * (gx - xj[0]), xj[1] + pin * (gy - xj[1]), xj[2] + pin * (gz - xj[2]))
             pinned.append(j)
-        xr, gr, pp = x[self.root], row[o:o + 3], 0.0 if hold else self.pin_pelvis
+        xr, gr, pp = x[self.root], row[o : o + 3], 0.0 if hold else self.pin_pelvis
         o += 3
         base = (xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2]))
         if self.tether is not None:
@@ -440,22 +502,22 @@ class StrainLimiter:
         offsets, centred = [None] * U, [None] * U
         for u in self.clusters:
             n = 3 * len(points[u])
-            offsets[u] = [row[k:k + 3] for k in range(o, o + n, 3)]
-            centred[u] = ([row[k:k + 3] for k in range(o + n, o + 2 * n, 3)], row[o + 2 * n:o + 2 * n + 3])
+            offsets[u] = [row[k : k + 3] for k in range(o, o + n, 3)]
+            centred[u] = ([row[k : k + 3] for k in range(o + n, o + 2 * n, 3)], row[o + 2 * n : o + 2 * n + 3])
             o += 2 * n + 3
         side = [None] * U
         for u in self.hinges:
-            b = row[o:o + 3]
+            b = row[o : o + 3]
             o += 3
             if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0:
                 side[u] = b
         joint_goal = [None] * U
         for u in self.reach_units:
-            joint_goal[u] = row[o:o + 3]
+            joint_goal[u] = row[o : o + 3]
             o += 3
         lower_goal = [None] * U
         for u in self.split_units:
-            lower_goal[u] = row[o:o + 3]
+            lower_goal[u] = row[o : o + 3]
             o += 3
         bend = [None] * U
         for u in self.bent:
@@ -463,7 +525,7 @@ class StrainLimiter:
             o += 2
         dirs = [None] * U
 
-        pos = list(x)             # its entries are replaced, never changed in place
+        pos = list(x)  # its entries are replaced, never changed in place
         rots = [_IDENT] * U
         warm = self.warm
         self.age += 1
@@ -489,8 +551,7 @@ class StrainLimiter:
             # Then the root: when the contacts are still out of reach after two thirds of the
             # iterations, the root moves toward where the chains to the held contacts want it
             # (a standing rider's legs hold the pelvis; a seated one's within the tether).
-            free_root = iteration > max(2, (2 * self.iterations) // 3) and err > self.tolerance \
-                and self.root_pulls
+            free_root = iteration > max(2, (2 * self.iterations) // 3) and err > self.tolerance and self.root_pulls
             # Backward: tips to root. desired[c] starts as the contact target, if any; a point
             # heading one unit gets that unit's proposal, one heading several their centroid,
             # a free end stays where it is.
@@ -526,8 +587,11 @@ class StrainLimiter:
                     desired[h] = cand
                 else:
                     s = csum.get(h)
-                    csum[h] = (cand[0], cand[1], cand[2], 1) if s is None else \
-                        (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2], s[3] + 1)
+                    csum[h] = (
+                        (cand[0], cand[1], cand[2], 1)
+                        if s is None
+                        else (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2], s[3] + 1)
+                    )
 
             # Forward: root to tips. A segment's rotation (the shortest arc from its goal
             # direction) is made only when a child needs it: a cone child first tries the
@@ -559,16 +623,24 @@ class StrainLimiter:
                         if len(upper) == 1 and len(lower) == 1:
                             dvec = _two_bone(ph, dvec, t, seg_len[u], seg_len[lower[0]], joint_goal[u])
                         else:
-                            dvec = self._split_reach(u, ph, desired[joint], t, joint_goal[u], lower_goal[u],
-                                                     goal_dir, seg_len, aim, dvec)
-                    if limits and pu >= 0 and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u])):
+                            dvec = self._split_reach(
+                                u, ph, desired[joint], t, joint_goal[u], lower_goal[u], goal_dir, seg_len, aim, dvec
+                            )
+                    if (
+                        limits
+                        and pu >= 0
+                        and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u]))
+                    ):
                         rp = rots[pu]
                         if rp is None:
                             rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
                         if cone:
                             r0, r1, r2, r3, r4, r5, r6, r7, r8 = rp
-                            ref = (r0 * g[0] + r1 * g[1] + r2 * g[2], r3 * g[0] + r4 * g[1] + r5 * g[2],
-                                   r6 * g[0] + r7 * g[1] + r8 * g[2])
+                            ref = (
+                                r0 * g[0] + r1 * g[1] + r2 * g[2],
+                                r3 * g[0] + r4 * g[1] + r5 * g[2],
+                                r6 * g[0] + r7 * g[1] + r8 * g[2],
+                            )
                             if dvec[0] * ref[0] + dvec[1] * ref[1] + dvec[2] * ref[2] < cone_cos[u]:
                                 dvec = _cone(dvec, ref, cone_cos[u], cone_sin[u])
                         else:
@@ -584,9 +656,15 @@ class StrainLimiter:
                         d = desired[c]
                         tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
                         ox, oy, oz = o
-                        a0 += tx * ox; a1 += tx * oy; a2 += tx * oz
-                        a3 += ty * ox; a4 += ty * oy; a5 += ty * oz
-                        a6 += tz * ox; a7 += tz * oy; a8 += tz * oz
+                        a0 += tx * ox
+                        a1 += tx * oy
+                        a2 += tx * oz
+                        a3 += ty * ox
+                        a4 += ty * oy
+                        a5 += ty * oz
+                        a6 += tz * ox
+                        a7 += tz * oy
+                        a8 += tz * oz
                     r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u], exact=False)
                     if limits and pu >= 0:
                         g = goal_dir[u]
@@ -605,8 +683,11 @@ class StrainLimiter:
                     rots[u] = r
                     r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
                     for c, (ox, oy, oz) in zip(pts, offs):
-                        pos[c] = (ph[0] + r0 * ox + r1 * oy + r2 * oz, ph[1] + r3 * ox + r4 * oy + r5 * oz,
-                                  ph[2] + r6 * ox + r7 * oy + r8 * oz)
+                        pos[c] = (
+                            ph[0] + r0 * ox + r1 * oy + r2 * oz,
+                            ph[1] + r3 * ox + r4 * oy + r5 * oz,
+                            ph[2] + r6 * ox + r7 * oy + r8 * oz,
+                        )
 
             err = 0.0
             for j in pinned:
@@ -646,7 +727,7 @@ class StrainLimiter:
                 aim[k] = (ph[0] + o[0], ph[1] + o[1], ph[2] + o[2])
         e = (ph[0] + l1 * chord[0], ph[1] + l1 * chord[1], ph[2] + l1 * chord[2])
         if len(upper) > 1:
-            aim[upper[-1]] = e                  # the joint itself, not its rounding
+            aim[upper[-1]] = e  # the joint itself, not its rounding
         ex, ey, ez = target[0] - e[0], target[1] - e[1], target[2] - e[2]
         m = math.sqrt(ex * ex + ey * ey + ez * ez)
         if len(lower) > 1 and m > 1e-12:
@@ -689,11 +770,19 @@ class StrainLimiter:
         for c, o in zip(pts, offs):
             d = desired[c]
             tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-            sx += tx; sy += ty; sz += tz
+            sx += tx
+            sy += ty
+            sz += tz
             ox, oy, oz = o
-            a0 += tx * ox; a1 += tx * oy; a2 += tx * oz
-            a3 += ty * ox; a4 += ty * oy; a5 += ty * oz
-            a6 += tz * ox; a7 += tz * oy; a8 += tz * oz
+            a0 += tx * ox
+            a1 += tx * oy
+            a2 += tx * oz
+            a3 += ty * ox
+            a4 += ty * oy
+            a5 += ty * oz
+            a6 += tz * ox
+            a7 += tz * oy
+            a8 += tz * oz
         r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm, iterations=1, exact=False)
         n = len(pts) + 1.0
         ro = mat_vec(r, head_off)

@@ -26,8 +26,7 @@ def _mirror(bones):
                 mname = name.replace(left, right)
                 mparent = parent.replace(left, right) if parent else parent
                 mrole = role.replace(".L", ".R") if role else role
-                out.append((mname, mparent, (-head[0], head[1], head[2]), (-tail[0], tail[1], tail[2]),
-                            mrole, conn))
+                out.append((mname, mparent, (-head[0], head[1], head[2]), (-tail[0], tail[1], tail[2]), mrole, conn))
                 break
     return out
 
@@ -59,7 +58,7 @@ def split_limb_rider(bend: float = 0.0) -> Body:
     out, split = [], set()
     for name, parent, head, tail, role, conn in _metarig_bones():
         if parent in split:
-            parent += ".001"                     # children hang off the second half
+            parent += ".001"  # children hang off the second half
         if base_role(role) in ("upper_arm", "forearm", "thigh", "shin"):
             d = np.subtract(tail, head)
             side = np.cross(d, [1.0, 0.0, 0.0])
@@ -181,11 +180,12 @@ def braking_distance(t: np.ndarray, v0: float, decel: float, t_brake: float) -> 
     t = np.asarray(t, float)
     t_stop = t_brake + v0 / decel
     tb = np.clip(t - t_brake, 0.0, t_stop - t_brake)
-    return v0 * np.minimum(t, t_brake) + v0 * tb - 0.5 * decel * tb ** 2
+    return v0 * np.minimum(t, t_brake) + v0 * tb - 0.5 * decel * tb**2
 
 
-def braking_vehicle(fps: float, duration: float = 6.0, v0: float = 14.0, decel: float = 8.0,
-                    t_brake: float = 1.0) -> np.ndarray:
+def braking_vehicle(
+    fps: float, duration: float = 6.0, v0: float = 14.0, decel: float = 8.0, t_brake: float = 1.0
+) -> np.ndarray:
     """(F, 4, 4) a car driving forward (-Y) at v0 m/s that brakes at `decel` m/s^2 and stops."""
     t = np.arange(int(round(duration * fps)) + 1) / fps
     d = braking_distance(t, v0, decel, t_brake)

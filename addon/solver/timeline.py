@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import math
 import time
-from itertools import chain
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 
@@ -20,8 +20,7 @@ from . import motion, pose
 from .balance import BalanceModel
 from .body import Body
 from .errors import InputError
-from .integrate import (MAX_REACH, State, bound, effective_stiffness, held_back, particle_stiffness,
-                        reach_radii, step)
+from .integrate import MAX_REACH, State, bound, effective_stiffness, held_back, particle_stiffness, reach_radii, step
 from .settings import Settings
 from .strain import StrainLimiter
 
@@ -122,7 +121,7 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
     return F
 
 
-_BLOCK = 256        # ticks per block of plain-list inputs in the per-tick loop
+_BLOCK = 256  # ticks per block of plain-list inputs in the per-tick loop
 # A held contact farther than this from its place at an output frame is reported as let go.
 CONTACT_TOLERANCE = 1e-3
 
@@ -138,10 +137,16 @@ def _contact_report(positions, goals, held, first_frame):
     if not lost.any():
         return err, lost, None
     worst = int(np.argmax(err))
-    return err, lost, (f"hands or feet let go of their contacts on {int(lost.sum())} of {F} frames "
-                       f"(worst {err[worst] * 1000:.1f} mm at frame {first_frame + worst}): the "
-                       "body cannot reach them within its joint limits and the pelvis tether; "
-                       "lower the stiffness, widen tether_radius or check the authored pose")
+    return (
+        err,
+        lost,
+        (
+            f"hands or feet let go of their contacts on {int(lost.sum())} of {F} frames "
+            f"(worst {err[worst] * 1000:.1f} mm at frame {first_frame + worst}): the "
+            "body cannot reach them within its joint limits and the pelvis tether; "
+            "lower the stiffness, widen tether_radius or check the authored pose"
+        ),
+    )
 
 
 def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
@@ -193,8 +198,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
     h = settings.tick
-    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps,
-                                    settings.cut_acceleration)
+    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps, settings.cut_acceleration)
     bounds = starts + [F]
 
     # The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
@@ -231,16 +235,21 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     mass = settings.body_mass
     gravity = (settings.gravity_scale - 1.0) * motion.GRAVITY
     positions = np.empty_like(goals)
-    stats = {"ticks": 0, "max_length_error": 0.0, "max_iterations": 0,
-             "mean_iterations": 0.0, "balance_iterations": balanced.iterations,
-             "balanced_frames": int(balanced.balanced[pre:].sum())}
+    stats = {
+        "ticks": 0,
+        "max_length_error": 0.0,
+        "max_iterations": 0,
+        "mean_iterations": 0.0,
+        "balance_iterations": balanced.iterations,
+        "balanced_frames": int(balanced.balanced[pre:].sum()),
+    }
     iter_total = 0
     t_loop = 0.0
     for s, e, K, tk, acc in clocks:
         n = e - s
         seg_goals, seg_axes = goals[s:e], x_axes[s:e]
 
-        def block(ticks):
+        def block(ticks, seg_goals=seg_goals, seg_axes=seg_axes, tk=tk):
             """Goals and unit geometry at some ticks: made a block at a time, so memory stays
             flat however long the shot."""
             g = motion.catmull_rom(seg_goals, fps, tk[ticks])
@@ -276,8 +285,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
             iter_total += iters
             stats["max_iterations"] = max(stats["max_iterations"], iters)
             if j == len(gk) - 1:
-                stats["max_length_error"] = max(stats["max_length_error"],
-                                                _length_error(body, gk + dev[b], gk))
+                stats["max_length_error"] = max(stats["max_length_error"], _length_error(body, gk + dev[b], gk))
         t_loop += time.perf_counter() - t0
         stats["ticks"] += K - 1
         # Sample the deviation from the goals at the frame times (linear between ticks) and add
@@ -288,7 +296,8 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
         k1 = np.minimum(k0 + 1, K - 1)
         positions[s:e] = goals[s:e] + (1 - w) * dev[k0] + w * dev[k1]
         stats["frames_restored"] = stats.get("frames_restored", 0) + _restore_frames(
-            body, settings, positions[s:e], goals[s:e], x_axes[s:e])
+            body, settings, positions[s:e], goals[s:e], x_axes[s:e]
+        )
     stats["mean_iterations"] = iter_total / max(stats["ticks"], 1)
 
     out = slice(pre, F)
@@ -316,7 +325,18 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     stats["seconds_pose_out"] = t2 - t1
     stats["seconds_total"] = t2 - t_start
     cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
-    return Result(positions=positions, goals=goals, armature=arm_out, pose=pose_arm, body=body,
-                  location=loc, rotation=quat, scale=scale, cuts=cuts, stats=stats,
-                  warnings=balanced.warnings + ((lost,) if lost else ()),
-                  contact_error=contact_error, contact_lost=contact_lost)
+    return Result(
+        positions=positions,
+        goals=goals,
+        armature=arm_out,
+        pose=pose_arm,
+        body=body,
+        location=loc,
+        rotation=quat,
+        scale=scale,
+        cuts=cuts,
+        stats=stats,
+        warnings=balanced.warnings + ((lost,) if lost else ()),
+        contact_error=contact_error,
+        contact_lost=contact_lost,
+    )

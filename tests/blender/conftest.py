@@ -28,6 +28,7 @@ def fresh():
 def demo_file(tmp_path_factory):
     """The braking demo shot (121 frames at 24 fps), saved as a .blend file."""
     from addon.blender import demo_scene
+
     fresh_scene()
     demo_scene.build_braking_scene()
     path = str(tmp_path_factory.mktemp("demo") / "braking.blend")

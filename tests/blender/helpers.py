@@ -40,6 +40,7 @@ def action_keys(action, obj=None):
 
 def baked_actions():
     from addon.blender.bake import BAKED_TAG
+
     return [a for a in bpy.data.actions if a.get(BAKED_TAG)]
 
 

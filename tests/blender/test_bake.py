@@ -35,8 +35,7 @@ def authored(demo_file):
 
 def test_rigid_preset_reproduces_the_authored_pose(demo_file, authored, tmp_path):
     out = str(tmp_path / "rigid.blend")
-    code, _o, err = run_cli(demo_file, "--armature", "rider", "--vehicle", "car", "--output", out,
-                            "--preset", "rigid")
+    code, _o, err = run_cli(demo_file, "--armature", "rider", "--vehicle", "car", "--output", out, "--preset", "rigid")
     assert code == 0, err
     frames, w0, _rel, names = authored
     rider, _car, _scene = _open(out)
@@ -50,8 +49,7 @@ def test_braking_bake_moves_the_head_and_holds_the_hands(demo_file, authored, tm
     before = md5(demo_file)
     out = str(tmp_path / "braked.blend")
     report = str(tmp_path / "report.json")
-    code, _o, err = run_cli(demo_file, "--armature", "rider", "--vehicle", "car", "--output", out,
-                            "--report", report)
+    code, _o, err = run_cli(demo_file, "--armature", "rider", "--vehicle", "car", "--output", out, "--report", report)
     assert code == 0, err
     assert md5(demo_file) == before, "the input file must not change"
     frames, _w0, rel0, names = authored
@@ -63,9 +61,11 @@ def test_braking_bake_moves_the_head_and_holds_the_hands(demo_file, authored, tm
     rel1 = relative_to(car, frames, world_joints(rider, frames, names))
     t = (np.array(frames) - frames[0]) / 24.0
     head = names.index("spine.006")
-    forward = -(rel1[:, head, 1, 1] - rel0[:, head, 1, 1])      # the car drives along -Y
+    forward = -(rel1[:, head, 1, 1] - rel0[:, head, 1, 1])  # the car drives along -Y
     braking = (t > 1.4) & (t < 2.7)
-    assert forward[braking].min() > 0.01, f"the head should be thrown forward by centimetres, got {forward[braking].min():.4f} m"
+    assert forward[braking].min() > 0.01, (
+        f"the head should be thrown forward by centimetres, got {forward[braking].min():.4f} m"
+    )
     assert forward.max() < 0.3
     assert abs(forward[-1]) < 1e-3, "after the stop the head comes back"
     for hand in ("hand.L", "hand.R"):
@@ -79,8 +79,19 @@ def test_braking_bake_moves_the_head_and_holds_the_hands(demo_file, authored, tm
 
 def test_cli_and_direct_bake_give_identical_keys(demo_file, tmp_path):
     out = str(tmp_path / "cli.blend")
-    code, _o, err = run_cli(demo_file, "--armature", "rider", "--vehicle", "car", "--output", out,
-                            "--set", "stiffness_spine=0.07", "--frames", "5:90")
+    code, _o, err = run_cli(
+        demo_file,
+        "--armature",
+        "rider",
+        "--vehicle",
+        "car",
+        "--output",
+        out,
+        "--set",
+        "stiffness_spine=0.07",
+        "--frames",
+        "5:90",
+    )
     assert code == 0, err
     rider, _car, _scene = _open(out)
     cli = action_keys(keys.assigned(rider)[0])
@@ -106,8 +117,9 @@ def test_authored_action_is_kept_reverted_and_rebaked_cleanly(demo_file):
     assert set(second) == first, "a re-bake must leave no stale curves"
     assert all(len(v) == 40 for k, v in second.items() if "spine" in k[0] and "rotation" in k[0])
     after = action_keys(authored)
-    assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before), \
+    assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before), (
         "the authored action was modified"
+    )
     assert bk.revert(rider)
     assert keys.assigned(rider)[0] == authored and len(baked_actions()) == 1, "revert keeps the bake"
     assert not bk.revert(rider), "nothing left to revert"
@@ -216,19 +228,22 @@ def test_a_failing_bake_restores_the_previous_bake(demo_file, monkeypatch):
     assert action_keys(first).keys() == first_keys.keys()
 
 
-@pytest.mark.parametrize("args, words", [
-    (["MISSING.blend", "--armature", "rider", "--vehicle", "car"], "not found"),
-    (["IN", "--armature", "nobody", "--vehicle", "car"], "'nobody'"),
-    (["IN", "--armature", "rider", "--vehicle", "nothing"], "'nothing'"),
-    (["IN", "--armature", "car", "--vehicle", "rider"], "not an armature"),
-    (["IN", "--armature", "rider", "--vehicle", "rider"], "same object"),
-    (["IN", "--armature", "rider", "--vehicle", "car", "--frames", "30:10"], "reversed"),
-    (["IN", "--armature", "rider", "--vehicle", "car", "--frames", "a:b"], "START:END"),
-    (["IN", "--armature", "rider", "--vehicle", "car", "--set", "stifness=1"], "'stifness'"),
-    (["IN", "--armature", "rider", "--vehicle", "car", "--set", "stiffness_arms=1.5"], "stiffness_arms"),
-    (["IN", "--armature", "rider", "--vehicle", "car", "--set", "calm_enabled=maybe"], "calm_enabled"),
-    (["IN", "--armature", "rider", "--vehicle", "car", "--preset", "bouncy"], "'bouncy'"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["MISSING.blend", "--armature", "rider", "--vehicle", "car"], "not found"),
+        (["IN", "--armature", "nobody", "--vehicle", "car"], "'nobody'"),
+        (["IN", "--armature", "rider", "--vehicle", "nothing"], "'nothing'"),
+        (["IN", "--armature", "car", "--vehicle", "rider"], "not an armature"),
+        (["IN", "--armature", "rider", "--vehicle", "rider"], "same object"),
+        (["IN", "--armature", "rider", "--vehicle", "car", "--frames", "30:10"], "reversed"),
+        (["IN", "--armature", "rider", "--vehicle", "car", "--frames", "a:b"], "START:END"),
+        (["IN", "--armature", "rider", "--vehicle", "car", "--set", "stifness=1"], "'stifness'"),
+        (["IN", "--armature", "rider", "--vehicle", "car", "--set", "stiffness_arms=1.5"], "stiffness_arms"),
+        (["IN", "--armature", "rider", "--vehicle", "car", "--set", "calm_enabled=maybe"], "calm_enabled"),
+        (["IN", "--armature", "rider", "--vehicle", "car", "--preset", "bouncy"], "'bouncy'"),
+    ],
+)
 def test_cli_bad_input(demo_file, tmp_path, args, words):
     before = md5(demo_file)
     out = str(tmp_path / "out.blend")
@@ -243,6 +258,7 @@ def test_cli_bad_input(demo_file, tmp_path, args, words):
 
 def test_cli_refuses_to_overwrite_the_input_without_in_place(demo_file, tmp_path):
     import shutil
+
     copy = str(tmp_path / "copy.blend")
     shutil.copy(demo_file, copy)
     before = md5(copy)
@@ -283,8 +299,10 @@ def test_riders_baked_in_one_sweep_get_the_keys_of_separate_bakes(tmp_path):
     import sys
 
     from .conftest import ROOT
+
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bench
+
     car, arms = bench.build(40, 2)
     path = str(tmp_path / "two.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)

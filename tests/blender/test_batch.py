@@ -19,10 +19,18 @@ def _manifest(tmp_path, out_dir):
     shots = []
     for name, s in info.items():
         shot = s["shots"][0]
-        shots.append({"name": name, "input": os.path.join(SAMPLES, s["file"]), "armature": shot["armature"],
-                      "vehicle": shot["vehicle"], "preset": shot["preset"], "frames": "1:40",
-                      "output": f"{out_dir}/{name}.blend"})
-    shots[2]["vehicle"] = "no_such_truck"            # broken on purpose
+        shots.append(
+            {
+                "name": name,
+                "input": os.path.join(SAMPLES, s["file"]),
+                "armature": shot["armature"],
+                "vehicle": shot["vehicle"],
+                "preset": shot["preset"],
+                "frames": "1:40",
+                "output": f"{out_dir}/{name}.blend",
+            }
+        )
+    shots[2]["vehicle"] = "no_such_truck"  # broken on purpose
     path = tmp_path / f"{out_dir}.json"
     path.write_text(json.dumps({"shots": shots}))
     os.makedirs(tmp_path / out_dir, exist_ok=True)
@@ -58,7 +66,7 @@ def test_batch_goes_on_past_a_failed_shot_and_jobs_agree(tmp_path):
 def test_toml_manifest_and_bad_manifests(tmp_path):
     toml = tmp_path / "shots.toml"
     toml.write_text(f'''[[shots]]
-input = "{os.path.join(SAMPLES, 'car_crash.blend')}"
+input = "{os.path.join(SAMPLES, "car_crash.blend")}"
 armature = "rider"
 vehicle = "car"
 output = "crash.blend"

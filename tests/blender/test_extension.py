@@ -8,7 +8,7 @@ import sys
 
 from .conftest import ROOT
 
-CHILD = r'''
+CHILD = r"""
 import json, sys
 import bpy, addon_utils
 zip_path, out = sys.argv[1], sys.argv[2]
@@ -45,28 +45,37 @@ for _ in range(2):
     addon_utils.enable(mod)
     res.setdefault("after_enable", []).append(hasattr(bpy.types.Object, "ridealong"))
 json.dump(res, open(out, "w"))
-'''
+"""
 
 
 def test_zip_builds_installs_and_works(tmp_path):
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import build_extension
+
     zip_path = build_extension.build(str(tmp_path / "dist"))
     assert os.path.isfile(zip_path) and zip_path.endswith(".zip")
     child = tmp_path / "child.py"
     child.write_text(CHILD)
     out = tmp_path / "result.json"
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
-    p = subprocess.run([sys.executable, str(child), zip_path, str(out), ROOT], env=env,
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, str(child), zip_path, str(out), ROOT], env=env, capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(out.read_text())
     assert res["install"] == ["FINISHED"] and res["module"] == ["bl_ext.user_default.ridealong"]
     assert res["bake"] == ["FINISHED"] and res["baked_action"] == "rider_ridealong"
     assert res["revert"] == ["FINISHED"] and res["reverted_to_authored"]
     assert res["show"] == ["FINISHED"] and res["clear"] == ["FINISHED"] and res["cleared"]
-    assert set(res["presets"]) >= {"car_driver", "car_passenger", "motorbike_rider", "tractor_driver",
-                                   "speedboat_passenger", "truck_bed_standing", "rigid"}
+    assert set(res["presets"]) >= {
+        "car_driver",
+        "car_passenger",
+        "motorbike_rider",
+        "tractor_driver",
+        "speedboat_passenger",
+        "truck_bed_standing",
+        "rigid",
+    }
     assert all(v == ["FINISHED"] for v in res["presets"].values())
     assert res["preset_add"] == ["FINISHED"] and res["user_preset_files"] == ["my_rider.py"]
     assert res["after_disable"] == [[False, False], [False, False]], "disabling must leave nothing behind"

@@ -70,7 +70,7 @@ def test_output_that_is_a_folder_or_in_a_read_only_folder(shot):
     ro.mkdir()
     os.chmod(ro, 0o555)
     immutable = False
-    if os.geteuid() == 0:          # root writes anywhere a mode allows: make the folder immutable
+    if os.geteuid() == 0:  # root writes anywhere a mode allows: make the folder immutable
         immutable = subprocess.run(["chattr", "+i", str(ro)], capture_output=True).returncode == 0
     try:
         try:
@@ -111,11 +111,14 @@ def _into_collection(name):
     return coll
 
 
-@pytest.mark.parametrize("how, words", [
-    ("excluded", "excluded from the view layer"),
-    ("disabled", "disabled in viewports"),
-    ("collection_disabled", "collection 'Riders' is disabled in viewports"),
-])
+@pytest.mark.parametrize(
+    "how, words",
+    [
+        ("excluded", "excluded from the view layer"),
+        ("disabled", "disabled in viewports"),
+        ("collection_disabled", "collection 'Riders' is disabled in viewports"),
+    ],
+)
 def test_a_rider_the_view_layer_does_not_evaluate_is_refused(demo_file, tmp_path, how, words):
     path = str(tmp_path / f"{how}.blend")
 
@@ -165,7 +168,7 @@ def test_objects_in_a_second_scene_bake_in_that_scene(demo_file, tmp_path):
         ride.name = "Ride"
         empty = bpy.data.scenes.new("Empty")
         empty.frame_start, empty.frame_end = 1, 10
-        bpy.context.window.scene = empty            # saved as the active scene
+        bpy.context.window.scene = empty  # saved as the active scene
 
     _save_variant(demo_file, path, change)
     before = md5(path)
@@ -235,8 +238,9 @@ def test_frames_blender_cannot_hold_are_refused_and_negative_frames_parse(shot):
 
 
 def _start(args):
-    return subprocess.Popen([sys.executable, BAKE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=ROOT)
+    return subprocess.Popen(
+        [sys.executable, BAKE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+    )
 
 
 def _wait_for_temp(folder, timeout=60.0):
@@ -282,9 +286,12 @@ def test_a_killed_bake_leaves_no_output_and_the_retry_cleans_up(shot):
 
 def test_a_batch_may_not_write_over_its_own_files(tmp_path):
     src = os.path.join(SAMPLES, "car_crash.blend")
-    shots = [{"input": src, "armature": "rider", "vehicle": "car", "output": "a.blend"},
-             {"input": src, "armature": "rider", "vehicle": "car", "output": "a.blend"}]
+    shots = [
+        {"input": src, "armature": "rider", "vehicle": "car", "output": "a.blend"},
+        {"input": src, "armature": "rider", "vehicle": "car", "output": "a.blend"},
+    ]
     import json
+
     m = tmp_path / "m.json"
     m.write_text(json.dumps(shots))
     code, _o, err = run_cli("--batch", str(m))
@@ -299,8 +306,19 @@ def test_a_batch_may_not_write_over_its_own_files(tmp_path):
 def test_car_crash_with_200_fabrik_iterations_bakes(tmp_path):
     src = os.path.join(SAMPLES, "car_crash.blend")
     before = md5(src)
-    code, _o, err = run_cli(src, "--armature", "rider", "--vehicle", "car", "--output", str(tmp_path / "o.blend"),
-                            "--set", "fabrik_iterations=200", "--preset", "car_driver")
+    code, _o, err = run_cli(
+        src,
+        "--armature",
+        "rider",
+        "--vehicle",
+        "car",
+        "--output",
+        str(tmp_path / "o.blend"),
+        "--set",
+        "fabrik_iterations=200",
+        "--preset",
+        "car_driver",
+    )
     assert code == 0, err
     assert md5(src) == before
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "o.blend"))

@@ -18,8 +18,15 @@ def _bones_from_body(body, rename=None):
         p = body.parents[i]
         head = body.rest[i, :3, 3]
         tail = head + body.rest[i, :3, 1] * body.lengths[i]
-        out.append((rename.get(n, n), rename.get(body.names[p], body.names[p]) if p >= 0 else None,
-                    tuple(head), tuple(tail), False))
+        out.append(
+            (
+                rename.get(n, n),
+                rename.get(body.names[p], body.names[p]) if p >= 0 else None,
+                tuple(head),
+                tuple(tail),
+                False,
+            )
+        )
     return out
 
 
@@ -39,15 +46,31 @@ def test_mixamo_names_map(fresh):
     assert "mixamorig:LeftForeArmTwist" not in sum(m.found.values(), [])
 
 
-UNREAL = {"mixamorig:Hips": "pelvis", "mixamorig:Spine": "spine_01", "mixamorig:Spine1": "spine_02",
-          "mixamorig:Spine2": "spine_03", "mixamorig:Spine3": "spine_04", "mixamorig:Neck": "neck_01",
-          "mixamorig:Head": "head", "mixamorig:HeadTop_End": "head_end"}
+UNREAL = {
+    "mixamorig:Hips": "pelvis",
+    "mixamorig:Spine": "spine_01",
+    "mixamorig:Spine1": "spine_02",
+    "mixamorig:Spine2": "spine_03",
+    "mixamorig:Spine3": "spine_04",
+    "mixamorig:Neck": "neck_01",
+    "mixamorig:Head": "head",
+    "mixamorig:HeadTop_End": "head_end",
+}
 for _s, _u in (("Left", "l"), ("Right", "r")):
-    UNREAL.update({f"mixamorig:{_s}Shoulder": f"clavicle_{_u}", f"mixamorig:{_s}Arm": f"upperarm_{_u}",
-                   f"mixamorig:{_s}ForeArm": f"lowerarm_{_u}", f"mixamorig:{_s}ForeArmTwist": f"lowerarm_twist_01_{_u}",
-                   f"mixamorig:{_s}Hand": f"hand_{_u}", f"mixamorig:{_s}HandIndex1": f"index_01_{_u}",
-                   f"mixamorig:{_s}UpLeg": f"thigh_{_u}", f"mixamorig:{_s}Leg": f"calf_{_u}",
-                   f"mixamorig:{_s}Foot": f"foot_{_u}", f"mixamorig:{_s}ToeBase": f"ball_{_u}"})
+    UNREAL.update(
+        {
+            f"mixamorig:{_s}Shoulder": f"clavicle_{_u}",
+            f"mixamorig:{_s}Arm": f"upperarm_{_u}",
+            f"mixamorig:{_s}ForeArm": f"lowerarm_{_u}",
+            f"mixamorig:{_s}ForeArmTwist": f"lowerarm_twist_01_{_u}",
+            f"mixamorig:{_s}Hand": f"hand_{_u}",
+            f"mixamorig:{_s}HandIndex1": f"index_01_{_u}",
+            f"mixamorig:{_s}UpLeg": f"thigh_{_u}",
+            f"mixamorig:{_s}Leg": f"calf_{_u}",
+            f"mixamorig:{_s}Foot": f"foot_{_u}",
+            f"mixamorig:{_s}ToeBase": f"ball_{_u}",
+        }
+    )
 
 
 def test_unreal_names_map(fresh):
@@ -81,30 +104,91 @@ def test_manual_map_wins_and_is_checked(fresh):
 
 def _leg(side, sx):
     s = side[0]
-    return (f"{s}HipJoint", (0, 0, 0), [
-        (f"{side}UpLeg", (sx * 1.36, -1.79, 0.84), [
-            (f"{side}Leg", (sx * 2.44, -6.72, 0), [
-                (f"{side}Foot", (sx * 2.56, -7.03, 0), [
-                    (f"{side}ToeBase", (sx * 0.16, -0.45, 2.16), [(None, (0, 0, 1.0), [])])])])])])
+    return (
+        f"{s}HipJoint",
+        (0, 0, 0),
+        [
+            (
+                f"{side}UpLeg",
+                (sx * 1.36, -1.79, 0.84),
+                [
+                    (
+                        f"{side}Leg",
+                        (sx * 2.44, -6.72, 0),
+                        [
+                            (
+                                f"{side}Foot",
+                                (sx * 2.56, -7.03, 0),
+                                [(f"{side}ToeBase", (sx * 0.16, -0.45, 2.16), [(None, (0, 0, 1.0), [])])],
+                            )
+                        ],
+                    )
+                ],
+            )
+        ],
+    )
 
 
 def _arm(side, sx):
-    return (f"{side}Shoulder", (0, 0, 0), [
-        (f"{side}Arm", (sx * 3.28, 0.41, 0.04), [
-            (f"{side}ForeArm", (sx * 5.04, 0, 0), [
-                (f"{side}Hand", (sx * 3.43, 0, 0), [(None, (sx * 1.0, 0, 0), [])])])])])
+    return (
+        f"{side}Shoulder",
+        (0, 0, 0),
+        [
+            (
+                f"{side}Arm",
+                (sx * 3.28, 0.41, 0.04),
+                [
+                    (
+                        f"{side}ForeArm",
+                        (sx * 5.04, 0, 0),
+                        [(f"{side}Hand", (sx * 3.43, 0, 0), [(None, (sx * 1.0, 0, 0), [])])],
+                    )
+                ],
+            )
+        ],
+    )
 
 
 # A CMU-style skeleton (Y up, as BVH files come), with the CMU hip joints between the hips and legs.
-CMU = ("Hips", (0, 0, 0), [
-    _leg("Left", 1), _leg("Right", -1),
-    ("LowerBack", (0, 0, 0), [
-        ("Spine", (0.03, 2.04, -0.06), [
-            ("Spine1", (0.05, 2.06, -0.03), [
-                ("Neck", (0, 0, 0), [
-                    ("Neck1", (-0.03, 1.66, 0.03), [
-                        ("Head", (-0.05, 1.67, -0.07), [(None, (0, 1.5, 0), [])])])]),
-                _arm("Left", 1), _arm("Right", -1)])])])])
+CMU = (
+    "Hips",
+    (0, 0, 0),
+    [
+        _leg("Left", 1),
+        _leg("Right", -1),
+        (
+            "LowerBack",
+            (0, 0, 0),
+            [
+                (
+                    "Spine",
+                    (0.03, 2.04, -0.06),
+                    [
+                        (
+                            "Spine1",
+                            (0.05, 2.06, -0.03),
+                            [
+                                (
+                                    "Neck",
+                                    (0, 0, 0),
+                                    [
+                                        (
+                                            "Neck1",
+                                            (-0.03, 1.66, 0.03),
+                                            [("Head", (-0.05, 1.67, -0.07), [(None, (0, 1.5, 0), [])])],
+                                        )
+                                    ],
+                                ),
+                                _arm("Left", 1),
+                                _arm("Right", -1),
+                            ],
+                        )
+                    ],
+                )
+            ],
+        ),
+    ],
+)
 
 
 def _bvh_text():
@@ -114,11 +198,11 @@ def _bvh_text():
         name, off, kids = node
         pad = "  " * depth
         if name is None:
-            lines.extend([pad + "End Site", pad + "{", pad + "  OFFSET %g %g %g" % off, pad + "}"])
+            lines.extend([pad + "End Site", pad + "{", pad + "  OFFSET {:g} {:g} {:g}".format(*off), pad + "}"])
             return
         lines.append(pad + ("ROOT " if root else "JOINT ") + name)
         lines.append(pad + "{")
-        lines.append(pad + "  OFFSET %g %g %g" % off)
+        lines.append(pad + "  OFFSET {:g} {:g} {:g}".format(*off))
         if root:
             lines.append(pad + "  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation")
             count[0] += 6

@@ -22,8 +22,14 @@ from .helpers import action_keys, build_armature
 # The seated rider's joints (armature space: it faces -Y, +X is its left), metres.
 PELVIS = ((0, 0.05, 0.55), (0, 0.04, 0.68))
 SPINE_TOP, NECK_TOP, HEAD_TOP = (0, 0.06, 1.08), (0, 0.035, 1.22), (0, 0.03, 1.42)
-ARM = [(0.02, 0.02, 1.04), (0.17, 0.05, 1.05), (0.19, 0.05, 1.03), (0.25, -0.16, 0.86), (0.22, -0.42, 0.96),
-       (0.21, -0.50, 0.98)]                    # clavicle head, tail; upper arm head, elbow, wrist, hand tip
+ARM = [
+    (0.02, 0.02, 1.04),
+    (0.17, 0.05, 1.05),
+    (0.19, 0.05, 1.03),
+    (0.25, -0.16, 0.86),
+    (0.22, -0.42, 0.96),
+    (0.21, -0.50, 0.98),
+]  # clavicle head, tail; upper arm head, elbow, wrist, hand tip
 LEG = [(0.10, 0.05, 0.53), (0.12, -0.38, 0.56), (0.12, -0.47, 0.13), (0.12, -0.60, 0.07), (0.12, -0.67, 0.07)]
 
 
@@ -65,8 +71,8 @@ def skeleton(s):
         for side in "LR":
             add(_sided(extra, side), head, _mirror((0.03, -0.08, 1.32), side), _mirror((0.03, -0.1, 1.32), side))
     for side in "LR":
-        m = lambda p: _mirror(p, side)          # noqa: E731
-        n = lambda key: _sided(s[key], side)    # noqa: E731
+        m = lambda p: _mirror(p, side)  # noqa: E731
+        n = lambda key: _sided(s[key], side)  # noqa: E731
         # Arm.
         parent = chest
         if "clavicle" in s:
@@ -90,7 +96,10 @@ def skeleton(s):
         for k, finger in enumerate(s.get("fingers", [])):
             f0 = _lerp(ARM[4], ARM[5], 1.0)
             add(_sided(finger, side), hand, m(f0), m(_lerp(f0, (0.21 - 0.01 * k, -0.55, 0.97), 1.0)))
-        for key, bone, a, b in (("upper_twist_leaf", upper, ARM[2], ARM[3]), ("forearm_twist_leaf", fore, ARM[3], ARM[4])):
+        for key, bone, a, b in (
+            ("upper_twist_leaf", upper, ARM[2], ARM[3]),
+            ("forearm_twist_leaf", fore, ARM[3], ARM[4]),
+        ):
             if key in s:
                 add(n(key), bone, m(_lerp(a, b, 0.5)), m(_lerp(a, b, 0.7)))
         # Leg.
@@ -127,82 +136,239 @@ def skeleton(s):
 
 def _sided(name, side):
     left = side == "L"
-    return (name.replace("{L}", side).replace("{l}", side.lower())
-            .replace("{Left}", "Left" if left else "Right"))
+    return name.replace("{L}", side).replace("{l}", side.lower()).replace("{Left}", "Left" if left else "Right")
 
 
 SCHEMES = {
-    "daz_genesis8": dict(pelvis="hip", pelvis_extra="pelvis", thigh="{l}ThighBend", thigh_twist="{l}ThighTwist",
-                         shin="{l}Shin", foot="{l}Foot", metatarsal="{l}Metatarsals", toe="{l}Toe",
-                         spine=["abdomenLower", "abdomenUpper", "chestLower", "chestUpper"],
-                         neck=["neckLower", "neckUpper"], head="head", clavicle="{l}Collar",
-                         upper_arm="{l}ShldrBend", upper_arm_twist="{l}ShldrTwist", forearm="{l}ForearmBend",
-                         forearm_twist="{l}ForearmTwist", hand="{l}Hand", fingers=["{l}Index1", "{l}Thumb1"],
-                         head_extras=["{l}Eye"]),
-    "character_creator": dict(root="CC_Base_BoneRoot", pelvis="CC_Base_Hip", pelvis_extra="CC_Base_Pelvis",
-                              thigh="CC_Base_{L}_Thigh", shin="CC_Base_{L}_Calf", foot="CC_Base_{L}_Foot",
-                              toe="CC_Base_{L}_ToeBase",
-                              spine=["CC_Base_Waist", "CC_Base_Spine01", "CC_Base_Spine02"],
-                              neck=["CC_Base_NeckTwist01", "CC_Base_NeckTwist02"], head="CC_Base_Head",
-                              clavicle="CC_Base_{L}_Clavicle", upper_arm="CC_Base_{L}_Upperarm",
-                              forearm="CC_Base_{L}_Forearm", hand="CC_Base_{L}_Hand",
-                              upper_twist_leaf="CC_Base_{L}_UpperarmTwist01",
-                              forearm_twist_leaf="CC_Base_{L}_ForearmTwist01",
-                              thigh_twist_leaf="CC_Base_{L}_ThighTwist01", shin_twist_leaf="CC_Base_{L}_CalfTwist01",
-                              fingers=["CC_Base_{L}_Index1"], head_extras=["CC_Base_{L}_Eye"]),
-    "vrm": dict(root="Root", pelvis="J_Bip_C_Hips", spine=["J_Bip_C_Spine", "J_Bip_C_Chest", "J_Bip_C_UpperChest"],
-                neck=["J_Bip_C_Neck"], head="J_Bip_C_Head", clavicle="J_Bip_{L}_Shoulder",
-                upper_arm="J_Bip_{L}_UpperArm", forearm="J_Bip_{L}_LowerArm", hand="J_Bip_{L}_Hand",
-                thigh="J_Bip_{L}_UpperLeg", shin="J_Bip_{L}_LowerLeg", foot="J_Bip_{L}_Foot", toe="J_Bip_{L}_ToeBase",
-                fingers=["J_Bip_{L}_Index1"], head_extras=["J_Adj_{L}_FaceEye", "J_Sec_Hair1_0{l}"]),
-    "unity_humanoid": dict(pelvis="Hips", spine=["Spine", "Chest", "UpperChest"], neck=["Neck"], head="Head",
-                           clavicle="{Left}Shoulder", upper_arm="{Left}UpperArm", forearm="{Left}LowerArm",
-                           hand="{Left}Hand", thigh="{Left}UpperLeg", shin="{Left}LowerLeg", foot="{Left}Foot",
-                           toe="{Left}Toes", fingers=["{Left}IndexProximal", "{Left}ThumbProximal"],
-                           head_extras=["{Left}Eye"]),
-    "makehuman": dict(pelvis="root", hip="pelvis.{L}", thigh="upperleg01.{L}", thigh_twist="upperleg02.{L}",
-                      shin="lowerleg01.{L}", shin_twist="lowerleg02.{L}", foot="foot.{L}", toe="toe1-1.{L}",
-                      spine=["spine05", "spine04", "spine03", "spine02", "spine01"], neck=["neck01", "neck02", "neck03"],
-                      head="head", clavicle="clavicle.{L}", shoulder2="shoulder01.{L}", upper_arm="upperarm01.{L}",
-                      upper_arm_twist="upperarm02.{L}", forearm="lowerarm01.{L}", forearm_twist="lowerarm02.{L}",
-                      hand="wrist.{L}", fingers=["finger2-1.{L}", "finger1-1.{L}"], head_extras=["eye.{L}"]),
-    "plain_dot_L": dict(pelvis="hips", spine=["spine1", "spine2", "chest"], neck=["neck"], head="head",
-                        clavicle="clavicle.{L}", upper_arm="upperarm.{L}", forearm="forearm.{L}", hand="hand.{L}",
-                        thigh="thigh.{L}", shin="shin.{L}", foot="foot.{L}", toe="toe.{L}",
-                        upper_twist_leaf="upperarm_twist.{L}", ik=["foot_ik.{L}", "knee_pole.{L}"]),
-    "plain_underscore_L": dict(pelvis="Hips", spine=["Spine_01", "Spine_02", "Chest"], neck=["Neck"], head="Head",
-                               clavicle="Clavicle_{L}", upper_arm="UpperArm_{L}", forearm="ForeArm_{L}",
-                               hand="Hand_{L}", thigh="Thigh_{L}", shin="Calf_{L}", foot="Foot_{L}", toe="Toe_{L}",
-                               upper_twist_leaf="UpperArm_Twist_{L}", head_end="Head_End"),
-    "plain_dash_l": dict(pelvis="pelvis", spine=["spine-1", "spine-2", "spine-3"], neck=["neck"], head="head",
-                         clavicle="collar-{l}", upper_arm="arm-{l}", forearm="elbow-{l}", hand="wrist-{l}",
-                         thigh="thigh-{l}", shin="knee-{l}", foot="ankle-{l}", toe="ball-{l}",
-                         forearm_twist_leaf="elbow-roll-{l}"),
-    "left_prefix": dict(pelvis="Pelvis", spine=["LowerSpine", "MiddleSpine", "UpperSpine"], neck=["Neck"],
-                        head="Head", clavicle="{Left}Clavicle", upper_arm="{Left}UpperArm",
-                        forearm="{Left}Forearm", hand="{Left}Hand", thigh="{Left}Thigh", shin="{Left}Shin",
-                        foot="{Left}Foot", toe="{Left}Toe", upper_twist_leaf="{Left}ArmRoll",
-                        fingers=["{Left}Finger1"]),
-    "unreal_l": dict(root="root", pelvis="pelvis", spine=["spine_01", "spine_02", "spine_03", "spine_04", "spine_05"],
-                     neck=["neck_01", "neck_02"], head="head", clavicle="clavicle_{l}", upper_arm="upperarm_{l}",
-                     forearm="lowerarm_{l}", hand="hand_{l}", thigh="thigh_{l}", shin="calf_{l}", foot="foot_{l}",
-                     toe="ball_{l}", upper_twist_leaf="upperarm_twist_01_{l}", forearm_twist_leaf="lowerarm_twist_01_{l}",
-                     thigh_twist_leaf="thigh_twist_01_{l}", shin_twist_leaf="calf_twist_01_{l}",
-                     ik=["ik_foot_{l}"], fingers=["index_01_{l}"]),
-    "mixamo_prefix": dict(pelvis="mixamorig:Hips", spine=["mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2"],
-                          neck=["mixamorig:Neck"], head="mixamorig:Head", head_end="mixamorig:HeadTop_End",
-                          clavicle="mixamorig:{Left}Shoulder", upper_arm="mixamorig:{Left}Arm",
-                          forearm="mixamorig:{Left}ForeArm", hand="mixamorig:{Left}Hand",
-                          thigh="mixamorig:{Left}UpLeg", shin="mixamorig:{Left}Leg", foot="mixamorig:{Left}Foot",
-                          toe="mixamorig:{Left}ToeBase", fingers=["mixamorig:{Left}HandIndex1"]),
-    "mixamo_no_prefix_no_toes": dict(pelvis="Hips", spine=["Spine", "Spine1", "Spine2"], neck=["Neck"], head="Head",
-                                     clavicle="{Left}Shoulder", upper_arm="{Left}Arm", forearm="{Left}ForeArm",
-                                     hand="{Left}Hand", thigh="{Left}UpLeg", shin="{Left}Leg", foot="{Left}Foot",
-                                     upper_twist_leaf="{Left}ArmTwist", fingers=["{Left}HandThumb1"]),
-    "cmu_bvh": dict(pelvis="Hips", hip="{L}HipJoint", thigh="{Left}UpLeg", shin="{Left}Leg", foot="{Left}Foot",
-                    toe="{Left}ToeBase", spine=["LowerBack", "Spine", "Spine1"], neck=["Neck", "Neck1"], head="Head",
-                    clavicle="{Left}Shoulder", upper_arm="{Left}Arm", forearm="{Left}ForeArm", hand="{Left}Hand",
-                    fingers=["{Left}FingerBase", "{L}Thumb"]),
+    "daz_genesis8": dict(
+        pelvis="hip",
+        pelvis_extra="pelvis",
+        thigh="{l}ThighBend",
+        thigh_twist="{l}ThighTwist",
+        shin="{l}Shin",
+        foot="{l}Foot",
+        metatarsal="{l}Metatarsals",
+        toe="{l}Toe",
+        spine=["abdomenLower", "abdomenUpper", "chestLower", "chestUpper"],
+        neck=["neckLower", "neckUpper"],
+        head="head",
+        clavicle="{l}Collar",
+        upper_arm="{l}ShldrBend",
+        upper_arm_twist="{l}ShldrTwist",
+        forearm="{l}ForearmBend",
+        forearm_twist="{l}ForearmTwist",
+        hand="{l}Hand",
+        fingers=["{l}Index1", "{l}Thumb1"],
+        head_extras=["{l}Eye"],
+    ),
+    "character_creator": dict(
+        root="CC_Base_BoneRoot",
+        pelvis="CC_Base_Hip",
+        pelvis_extra="CC_Base_Pelvis",
+        thigh="CC_Base_{L}_Thigh",
+        shin="CC_Base_{L}_Calf",
+        foot="CC_Base_{L}_Foot",
+        toe="CC_Base_{L}_ToeBase",
+        spine=["CC_Base_Waist", "CC_Base_Spine01", "CC_Base_Spine02"],
+        neck=["CC_Base_NeckTwist01", "CC_Base_NeckTwist02"],
+        head="CC_Base_Head",
+        clavicle="CC_Base_{L}_Clavicle",
+        upper_arm="CC_Base_{L}_Upperarm",
+        forearm="CC_Base_{L}_Forearm",
+        hand="CC_Base_{L}_Hand",
+        upper_twist_leaf="CC_Base_{L}_UpperarmTwist01",
+        forearm_twist_leaf="CC_Base_{L}_ForearmTwist01",
+        thigh_twist_leaf="CC_Base_{L}_ThighTwist01",
+        shin_twist_leaf="CC_Base_{L}_CalfTwist01",
+        fingers=["CC_Base_{L}_Index1"],
+        head_extras=["CC_Base_{L}_Eye"],
+    ),
+    "vrm": dict(
+        root="Root",
+        pelvis="J_Bip_C_Hips",
+        spine=["J_Bip_C_Spine", "J_Bip_C_Chest", "J_Bip_C_UpperChest"],
+        neck=["J_Bip_C_Neck"],
+        head="J_Bip_C_Head",
+        clavicle="J_Bip_{L}_Shoulder",
+        upper_arm="J_Bip_{L}_UpperArm",
+        forearm="J_Bip_{L}_LowerArm",
+        hand="J_Bip_{L}_Hand",
+        thigh="J_Bip_{L}_UpperLeg",
+        shin="J_Bip_{L}_LowerLeg",
+        foot="J_Bip_{L}_Foot",
+        toe="J_Bip_{L}_ToeBase",
+        fingers=["J_Bip_{L}_Index1"],
+        head_extras=["J_Adj_{L}_FaceEye", "J_Sec_Hair1_0{l}"],
+    ),
+    "unity_humanoid": dict(
+        pelvis="Hips",
+        spine=["Spine", "Chest", "UpperChest"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="{Left}Shoulder",
+        upper_arm="{Left}UpperArm",
+        forearm="{Left}LowerArm",
+        hand="{Left}Hand",
+        thigh="{Left}UpperLeg",
+        shin="{Left}LowerLeg",
+        foot="{Left}Foot",
+        toe="{Left}Toes",
+        fingers=["{Left}IndexProximal", "{Left}ThumbProximal"],
+        head_extras=["{Left}Eye"],
+    ),
+    "makehuman": dict(
+        pelvis="root",
+        hip="pelvis.{L}",
+        thigh="upperleg01.{L}",
+        thigh_twist="upperleg02.{L}",
+        shin="lowerleg01.{L}",
+        shin_twist="lowerleg02.{L}",
+        foot="foot.{L}",
+        toe="toe1-1.{L}",
+        spine=["spine05", "spine04", "spine03", "spine02", "spine01"],
+        neck=["neck01", "neck02", "neck03"],
+        head="head",
+        clavicle="clavicle.{L}",
+        shoulder2="shoulder01.{L}",
+        upper_arm="upperarm01.{L}",
+        upper_arm_twist="upperarm02.{L}",
+        forearm="lowerarm01.{L}",
+        forearm_twist="lowerarm02.{L}",
+        hand="wrist.{L}",
+        fingers=["finger2-1.{L}", "finger1-1.{L}"],
+        head_extras=["eye.{L}"],
+    ),
+    "plain_dot_L": dict(
+        pelvis="hips",
+        spine=["spine1", "spine2", "chest"],
+        neck=["neck"],
+        head="head",
+        clavicle="clavicle.{L}",
+        upper_arm="upperarm.{L}",
+        forearm="forearm.{L}",
+        hand="hand.{L}",
+        thigh="thigh.{L}",
+        shin="shin.{L}",
+        foot="foot.{L}",
+        toe="toe.{L}",
+        upper_twist_leaf="upperarm_twist.{L}",
+        ik=["foot_ik.{L}", "knee_pole.{L}"],
+    ),
+    "plain_underscore_L": dict(
+        pelvis="Hips",
+        spine=["Spine_01", "Spine_02", "Chest"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="Clavicle_{L}",
+        upper_arm="UpperArm_{L}",
+        forearm="ForeArm_{L}",
+        hand="Hand_{L}",
+        thigh="Thigh_{L}",
+        shin="Calf_{L}",
+        foot="Foot_{L}",
+        toe="Toe_{L}",
+        upper_twist_leaf="UpperArm_Twist_{L}",
+        head_end="Head_End",
+    ),
+    "plain_dash_l": dict(
+        pelvis="pelvis",
+        spine=["spine-1", "spine-2", "spine-3"],
+        neck=["neck"],
+        head="head",
+        clavicle="collar-{l}",
+        upper_arm="arm-{l}",
+        forearm="elbow-{l}",
+        hand="wrist-{l}",
+        thigh="thigh-{l}",
+        shin="knee-{l}",
+        foot="ankle-{l}",
+        toe="ball-{l}",
+        forearm_twist_leaf="elbow-roll-{l}",
+    ),
+    "left_prefix": dict(
+        pelvis="Pelvis",
+        spine=["LowerSpine", "MiddleSpine", "UpperSpine"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="{Left}Clavicle",
+        upper_arm="{Left}UpperArm",
+        forearm="{Left}Forearm",
+        hand="{Left}Hand",
+        thigh="{Left}Thigh",
+        shin="{Left}Shin",
+        foot="{Left}Foot",
+        toe="{Left}Toe",
+        upper_twist_leaf="{Left}ArmRoll",
+        fingers=["{Left}Finger1"],
+    ),
+    "unreal_l": dict(
+        root="root",
+        pelvis="pelvis",
+        spine=["spine_01", "spine_02", "spine_03", "spine_04", "spine_05"],
+        neck=["neck_01", "neck_02"],
+        head="head",
+        clavicle="clavicle_{l}",
+        upper_arm="upperarm_{l}",
+        forearm="lowerarm_{l}",
+        hand="hand_{l}",
+        thigh="thigh_{l}",
+        shin="calf_{l}",
+        foot="foot_{l}",
+        toe="ball_{l}",
+        upper_twist_leaf="upperarm_twist_01_{l}",
+        forearm_twist_leaf="lowerarm_twist_01_{l}",
+        thigh_twist_leaf="thigh_twist_01_{l}",
+        shin_twist_leaf="calf_twist_01_{l}",
+        ik=["ik_foot_{l}"],
+        fingers=["index_01_{l}"],
+    ),
+    "mixamo_prefix": dict(
+        pelvis="mixamorig:Hips",
+        spine=["mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2"],
+        neck=["mixamorig:Neck"],
+        head="mixamorig:Head",
+        head_end="mixamorig:HeadTop_End",
+        clavicle="mixamorig:{Left}Shoulder",
+        upper_arm="mixamorig:{Left}Arm",
+        forearm="mixamorig:{Left}ForeArm",
+        hand="mixamorig:{Left}Hand",
+        thigh="mixamorig:{Left}UpLeg",
+        shin="mixamorig:{Left}Leg",
+        foot="mixamorig:{Left}Foot",
+        toe="mixamorig:{Left}ToeBase",
+        fingers=["mixamorig:{Left}HandIndex1"],
+    ),
+    "mixamo_no_prefix_no_toes": dict(
+        pelvis="Hips",
+        spine=["Spine", "Spine1", "Spine2"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="{Left}Shoulder",
+        upper_arm="{Left}Arm",
+        forearm="{Left}ForeArm",
+        hand="{Left}Hand",
+        thigh="{Left}UpLeg",
+        shin="{Left}Leg",
+        foot="{Left}Foot",
+        upper_twist_leaf="{Left}ArmTwist",
+        fingers=["{Left}HandThumb1"],
+    ),
+    "cmu_bvh": dict(
+        pelvis="Hips",
+        hip="{L}HipJoint",
+        thigh="{Left}UpLeg",
+        shin="{Left}Leg",
+        foot="{Left}Foot",
+        toe="{Left}ToeBase",
+        spine=["LowerBack", "Spine", "Spine1"],
+        neck=["Neck", "Neck1"],
+        head="Head",
+        clavicle="{Left}Shoulder",
+        upper_arm="{Left}Arm",
+        forearm="{Left}ForeArm",
+        hand="{Left}Hand",
+        fingers=["{Left}FingerBase", "{L}Thumb"],
+    ),
 }
 
 
@@ -226,6 +392,7 @@ def test_naming_scheme_maps_every_role_to_its_bone(fresh, name):
 def _braking_car(frames=72):
     car = demo_scene._box("car", (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     from addon.solver.synthetic import braking_distance
+
     t = np.arange(frames) / 24.0
     y = -braking_distance(t, 14.0, 8.0, 0.5)
     for i in range(frames):
@@ -242,8 +409,12 @@ def _ends(arm, car, names):
     for f in range(scene.frame_start, scene.frame_end + 1):
         scene.frame_set(f)
         m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
-        out.append([[(m @ np.append(np.array(p), 1.0))[:3] for p in (arm.pose.bones[n].head, arm.pose.bones[n].tail)]
-                    for n in names])
+        out.append(
+            [
+                [(m @ np.append(np.array(p), 1.0))[:3] for p in (arm.pose.bones[n].head, arm.pose.bones[n].tail)]
+                for n in names
+            ]
+        )
     return np.array(out)
 
 
@@ -257,9 +428,9 @@ def test_naming_scheme_bakes_with_hands_and_feet_held(fresh, name):
     before = _ends(arm, car, held + heads)
     report = bk.bake(bpy.context.scene, arm, car, preset("car_driver"))
     after = _ends(arm, car, held + heads)
-    d = np.linalg.norm(after[:, :len(held)] - before[:, :len(held)], axis=-1).max()
+    d = np.linalg.norm(after[:, : len(held)] - before[:, : len(held)], axis=-1).max()
     assert d < 1e-3, f"{name}: a hand or foot leaves its contact by {d * 1000:.2f} mm"
-    moved = np.linalg.norm(after[:, len(held):] - before[:, len(held):], axis=-1).max()
+    moved = np.linalg.norm(after[:, len(held) :] - before[:, len(held) :], axis=-1).max()
     assert moved > 0.01, f"{name}: the braking must move the head, it moved {moved * 100:.2f} cm"
     assert report.solver["max_contact_error"] < 1e-3
 
@@ -290,16 +461,21 @@ def test_shape_alone_maps_an_anonymous_rig_with_split_limbs(fresh):
 
 def test_an_implausible_guess_is_refused_and_nothing_is_written(fresh, tmp_path):
     """No names to go by, no neck, and 'arms' shorter than the spine: refused, exit 2."""
-    rows = [("b0", None, (0, 0, 1.0), (0, 0, 1.1)),
-            ("b1", "b0", (0, 0, 1.1), (0, 0, 1.5)), ("b2", "b1", (0, 0, 1.5), (0, 0, 1.9)),
-            ("b3", "b2", (0, 0, 1.9), (0, 0, 2.1))]                         # spine and a head
+    rows = [
+        ("b0", None, (0, 0, 1.0), (0, 0, 1.1)),
+        ("b1", "b0", (0, 0, 1.1), (0, 0, 1.5)),
+        ("b2", "b1", (0, 0, 1.5), (0, 0, 1.9)),
+        ("b3", "b2", (0, 0, 1.9), (0, 0, 2.1)),
+    ]  # spine and a head
     for s, x in (("l", 1), ("r", -1)):
-        rows += [(f"a1{s}", "b2", (0.05 * x, 0, 1.88), (0.12 * x, 0, 1.86)),   # stubby arms
-                 (f"a2{s}", f"a1{s}", (0.12 * x, 0, 1.86), (0.18 * x, 0, 1.84)),
-                 (f"a3{s}", f"a2{s}", (0.18 * x, 0, 1.84), (0.22 * x, 0, 1.83)),
-                 (f"g1{s}", "b0", (0.1 * x, 0, 1.0), (0.1 * x, 0, 0.55)),
-                 (f"g2{s}", f"g1{s}", (0.1 * x, 0, 0.55), (0.1 * x, 0, 0.1)),
-                 (f"g3{s}", f"g2{s}", (0.1 * x, 0, 0.1), (0.1 * x, -0.12, 0.02))]
+        rows += [
+            (f"a1{s}", "b2", (0.05 * x, 0, 1.88), (0.12 * x, 0, 1.86)),  # stubby arms
+            (f"a2{s}", f"a1{s}", (0.12 * x, 0, 1.86), (0.18 * x, 0, 1.84)),
+            (f"a3{s}", f"a2{s}", (0.18 * x, 0, 1.84), (0.22 * x, 0, 1.83)),
+            (f"g1{s}", "b0", (0.1 * x, 0, 1.0), (0.1 * x, 0, 0.55)),
+            (f"g2{s}", f"g1{s}", (0.1 * x, 0, 0.55), (0.1 * x, 0, 0.1)),
+            (f"g3{s}", f"g2{s}", (0.1 * x, 0, 0.1), (0.1 * x, -0.12, 0.02)),
+        ]
     arm = build_armature("blob", [(n, p, h, t, False) for n, p, h, t in rows])
     with pytest.raises(rig_mapping.MappingError, match="upper_arm"):
         rig_mapping.detect(arm)
@@ -329,10 +505,26 @@ def test_a_side_crossing_the_body_is_refused(fresh):
 
 
 def _three_spine_manual():
-    return {"pelvis": ["hips"], "spine": ["spine1", "spine2", "chest"], "neck": ["neck"], "head": ["head"],
-            **{f"{r}.{s}": [f"{b}.{s}"] for s in "LR" for r, b in (
-                ("clavicle", "clavicle"), ("upper_arm", "upperarm"), ("forearm", "forearm"), ("hand", "hand"),
-                ("thigh", "thigh"), ("shin", "shin"), ("foot", "foot"), ("toe", "toe"))}}
+    return {
+        "pelvis": ["hips"],
+        "spine": ["spine1", "spine2", "chest"],
+        "neck": ["neck"],
+        "head": ["head"],
+        **{
+            f"{r}.{s}": [f"{b}.{s}"]
+            for s in "LR"
+            for r, b in (
+                ("clavicle", "clavicle"),
+                ("upper_arm", "upperarm"),
+                ("forearm", "forearm"),
+                ("hand", "hand"),
+                ("thigh", "thigh"),
+                ("shin", "shin"),
+                ("foot", "foot"),
+                ("toe", "toe"),
+            )
+        },
+    }
 
 
 def test_a_manual_map_with_three_spine_bones_bakes_all_three_and_the_cli_map_agrees(fresh, tmp_path):
@@ -346,6 +538,7 @@ def test_a_manual_map_with_three_spine_bones_bakes_all_three_and_the_cli_map_agr
     assert m.family == "manual" and m.found["spine"] == ["spine1", "spine2", "chest"]
     # Through the panel's list (several entries with the role 'spine').
     import addon
+
     addon.register()
     try:
         props = arm.ridealong
@@ -355,6 +548,7 @@ def test_a_manual_map_with_three_spine_bones_bakes_all_three_and_the_cli_map_agr
                 item = props.roles.add()
                 item.role, item.bone = role, b
         from addon.blender import properties
+
         stored = properties.manual_map(props)
         assert stored["spine"] == ["spine1", "spine2", "chest"]
         report = bk.bake(bpy.context.scene, arm, car, preset("car_driver"), manual_map=stored)
@@ -376,8 +570,19 @@ def test_a_manual_map_with_three_spine_bones_bakes_all_three_and_the_cli_map_agr
     mapfile = tmp_path / "map.json"
     mapfile.write_text(json.dumps(manual))
     out2 = str(tmp_path / "cli2.blend")
-    code, _o, err = run_cli(path, "--armature", "rider", "--vehicle", "car", "--output", out2, "--preset",
-                            "car_driver", "--map-file", str(mapfile))
+    code, _o, err = run_cli(
+        path,
+        "--armature",
+        "rider",
+        "--vehicle",
+        "car",
+        "--output",
+        out2,
+        "--preset",
+        "car_driver",
+        "--map-file",
+        str(mapfile),
+    )
     assert code == 0, err
     bpy.ops.wm.open_mainfile(filepath=out2)
     file_keys = action_keys(keys.assigned(bpy.data.objects["rider"])[0])

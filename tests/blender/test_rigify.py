@@ -82,12 +82,12 @@ def _check_bake(before, after, names, lengths, head="DEF-spine.006", hands=("DEF
     rel0, rel1 = _in_car(p0, cars, rigs0), _in_car(p1, cars, rigs1)
     t = np.arange(len(cars)) / FPS
     h = names.index(head)
-    forward = -(rel1[:, h, 1, 3] - rel0[:, h, 1, 3])             # the car drives along -Y
+    forward = -(rel1[:, h, 1, 3] - rel0[:, h, 1, 3])  # the car drives along -Y
     braking = (t > 2.7) & (t < 4.2)
     assert forward[braking].max() > 0.01, f"braking moves the head by {forward[braking].max() * 100:.2f} cm"
     for hand in hands:
         i = names.index(hand)
-        for end in (0.0, 1.0):           # the wrist and the hand's tip
+        for end in (0.0, 1.0):  # the wrist and the hand's tip
             tip0 = rel0[:, i, :3, 3] + end * rel0[:, i, :3, 1] * lengths[hand]
             tip1 = rel1[:, i, :3, 3] + end * rel1[:, i, :3, 1] * lengths[hand]
             d = np.linalg.norm(tip1 - tip0, axis=-1).max()
@@ -105,9 +105,20 @@ def _deform_lengths(rig, names):
 
 
 BODY = [f"DEF-spine{k}" for k in ("", ".001", ".002", ".003", ".004", ".005", ".006")] + [
-    f"DEF-{b}.{s}{half}" for s in "LR" for b, halves in (
-        ("shoulder", ("",)), ("upper_arm", ("", ".001")), ("forearm", ("", ".001")), ("hand", ("",)),
-        ("thigh", ("", ".001")), ("shin", ("", ".001")), ("foot", ("",)), ("toe", ("",))) for half in halves]
+    f"DEF-{b}.{s}{half}"
+    for s in "LR"
+    for b, halves in (
+        ("shoulder", ("",)),
+        ("upper_arm", ("", ".001")),
+        ("forearm", ("", ".001")),
+        ("hand", ("",)),
+        ("thigh", ("", ".001")),
+        ("shin", ("", ".001")),
+        ("foot", ("",)),
+        ("toe", ("",)),
+    )
+    for half in halves
+]
 
 
 def test_generated_rigify_rig_bakes_from_the_command_line(rigify_file, tmp_path):
@@ -117,8 +128,7 @@ def test_generated_rigify_rig_bakes_from_the_command_line(rigify_file, tmp_path)
     authored = _evaluate(rig, car, scene, mesh=mesh)
     lengths = _deform_lengths(rig, BODY)
     out, report = str(tmp_path / "baked.blend"), str(tmp_path / "report.json")
-    code, _o, err = run_cli(rigify_file, "--armature", "rider", "--vehicle", "car", "--output", out,
-                            "--report", report)
+    code, _o, err = run_cli(rigify_file, "--armature", "rider", "--vehicle", "car", "--output", out, "--report", report)
     assert code == 0, err
     assert md5(rigify_file) == before_md5
     data = json.load(open(report))
@@ -131,9 +141,13 @@ def test_generated_rigify_rig_bakes_from_the_command_line(rigify_file, tmp_path)
     # The face, the small pelvis bones and the fingers keep their authored place relative to
     # the bone they follow (their ends within a millimetre; under the IK-stretched forearm the
     # hand's twist can be off by about a degree, see keyable_channels); the controls stay.
-    for follower, leader in (("DEF-jaw", "DEF-spine.006"), ("DEF-pelvis.L", "DEF-spine"),
-                             ("DEF-f_index.03.L", "DEF-hand.L"), ("DEF-thumb.03.R", "DEF-hand.R"),
-                             ("DEF-breast.L", "DEF-spine.003")):
+    for follower, leader in (
+        ("DEF-jaw", "DEF-spine.006"),
+        ("DEF-pelvis.L", "DEF-spine"),
+        ("DEF-f_index.03.L", "DEF-hand.L"),
+        ("DEF-thumb.03.R", "DEF-hand.R"),
+        ("DEF-breast.L", "DEF-spine.003"),
+    ):
         i, j = names.index(follower), names.index(leader)
         length = rig.data.bones[follower].length
         a = np.linalg.inv(rel0[:, j]) @ rel0[:, i]
@@ -150,10 +164,13 @@ def test_generated_rigify_rig_bakes_from_the_command_line(rigify_file, tmp_path)
     group = mesh_group(bpy.data.objects["rider_mannequin"], "DEF-spine.006")
     moved = np.linalg.norm(v1[:, group] - v0[:, group], axis=-1).max()
     assert moved > 0.01, f"the head's mesh moves by {moved * 100:.2f} cm"
-    world0 = authored[3][:, None] @ authored[1][:, h:h + 1]
-    world1 = baked[3][:, None] @ baked[1][:, h:h + 1]
-    carried = np.einsum("fij,fnj->fni", (world1 @ np.linalg.inv(world0))[:, 0],
-                        np.concatenate([v0[:, group], np.ones(v0[:, group].shape[:2] + (1,))], -1))[..., :3]
+    world0 = authored[3][:, None] @ authored[1][:, h : h + 1]
+    world1 = baked[3][:, None] @ baked[1][:, h : h + 1]
+    carried = np.einsum(
+        "fij,fnj->fni",
+        (world1 @ np.linalg.inv(world0))[:, 0],
+        np.concatenate([v0[:, group], np.ones(v0[:, group].shape[:2] + (1,))], -1),
+    )[..., :3]
     assert np.abs(carried - v1[:, group]).max() < 1e-4, "the head's vertices ride on the baked head bone"
 
 
@@ -179,19 +196,22 @@ def test_operator_bake_equals_the_command_line_and_revert_restores_the_rig(rigif
         bpy.context.view_layer.objects.active = rig
         assert bpy.ops.ridealong.bake() == {"FINISHED"}
         ui = action_keys(keys.assigned(rig)[0])
-        assert ui.keys() == cli.keys() and all(np.array_equal(ui[k], cli[k]) for k in ui), \
+        assert ui.keys() == cli.keys() and all(np.array_equal(ui[k], cli[k]) for k in ui), (
             "the operator and the command line bake differently"
+        )
         muted = [k for k, v in _constraint_state(rig).items() if v[0] and not before_constraints[k][0]]
-        assert muted and all(k[0].startswith("DEF-") for k in muted), \
+        assert muted and all(k[0].startswith("DEF-") for k in muted), (
             "only the baked deform bones' constraints are muted"
+        )
         assert bpy.ops.ridealong.revert() == {"FINISHED"}
     finally:
         addon.unregister()
     assert keys.assigned(rig)[0] == authored_action
     assert _constraint_state(rig) == before_constraints, "revert must unmute exactly what the bake muted"
     after_keys = action_keys(authored_action)
-    assert after_keys.keys() == before_keys.keys() and all(np.array_equal(after_keys[k], before_keys[k])
-                                                           for k in after_keys), "the controls' keys changed"
+    assert after_keys.keys() == before_keys.keys() and all(
+        np.array_equal(after_keys[k], before_keys[k]) for k in after_keys
+    ), "the controls' keys changed"
     after = _evaluate(rig, car, scene)
     d = np.abs(after[1] - before[1]).max()
     assert d < 1e-6, f"after revert a bone's evaluated matrix is off by {d:.2e}"
@@ -215,8 +235,9 @@ def test_rigid_preset_reproduces_the_rigify_rig(rigify_file):
         # twist: within half a millimetre.
         limit = 1e-5 if n in keyed else 5e-4
         for end in (0.0, bone.length):
-            d = np.linalg.norm((p1[:, i, :3, 3] + end * p1[:, i, :3, 1]) - (p0[:, i, :3, 3] + end * p0[:, i, :3, 1]),
-                               axis=-1).max()
+            d = np.linalg.norm(
+                (p1[:, i, :3, 3] + end * p1[:, i, :3, 1]) - (p0[:, i, :3, 3] + end * p0[:, i, :3, 1]), axis=-1
+            ).max()
             assert d < limit, f"the rigid preset moves {n} by {d * 1000:.3f} mm"
         if n not in keyed:
             continue
@@ -231,8 +252,19 @@ def test_rigid_preset_reproduces_the_rigify_rig(rigify_file):
 
 def test_a_failed_bake_still_writes_its_report(rigify_file, tmp_path):
     report = tmp_path / "failed.json"
-    code, _o, err = run_cli(rigify_file, "--armature", "rider", "--vehicle", "car", "--output",
-                            str(tmp_path / "o.blend"), "--report", str(report), "--frames", "1048570:1048600")
+    code, _o, err = run_cli(
+        rigify_file,
+        "--armature",
+        "rider",
+        "--vehicle",
+        "car",
+        "--output",
+        str(tmp_path / "o.blend"),
+        "--report",
+        str(report),
+        "--frames",
+        "1048570:1048600",
+    )
     assert code == 2 and "outside the frames" in err
     data = json.load(open(report))
     assert data["status"] == "failed" and "outside the frames" in data["error"]
@@ -276,6 +308,7 @@ def _game_rig_shot(path):
     scene = bpy.context.scene
     scene.render.fps, scene.frame_start, scene.frame_end = FPS, 1, 133
     from addon.blender import demo_scene
+
     car = demo_scene._box("car", (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     rows = _mirrored(_GAME)
     bones = [("CTRL-" + n, "CTRL-" + p if p else None, h, t, False) for n, p, h, t in rows]

@@ -20,6 +20,7 @@ def registered(fresh):
 def _leftovers():
     """What registration leaves in Blender: classes, the property, the Pose menu entry."""
     from addon.blender import panels
+
     names = [n for n in dir(bpy.types) if n.startswith("RIDEALONG_")]
     if hasattr(bpy.types.Object, "ridealong"):
         names.append("Object.ridealong")
@@ -82,7 +83,7 @@ def test_polls_say_what_is_missing(registered):
     assert "armature the active object" in _poll_error(ops.bake)
     assert "armature the active object" in _poll_error(ops.detect_mapping)
     car, rider = demo_scene.build_braking_scene(duration=0.5)
-    rider.parent = None                      # parented, it would ride its parent by default
+    rider.parent = None  # parented, it would ride its parent by default
     _activate(rider)
     assert "Choose the vehicle" in _poll_error(ops.bake)
     rider.parent = car
@@ -143,7 +144,7 @@ def test_every_shipped_preset_applies(registered):
     _activate(rider)
     props = rider.ridealong
     for name in PRESETS:
-        props.stiffness_legs = 0.77                     # every preset must reset what it does not set
+        props.stiffness_legs = 0.77  # every preset must reset what it does not set
         assert bpy.ops.ridealong.apply_preset(name=name) == {"FINISHED"}
         assert addon.blender.properties.to_settings(props) == preset(name), name
         assert props.preset_name == name
@@ -156,8 +157,10 @@ def test_manual_mapping_list_keeps_several_bones_per_role(registered):
     props = arm.ridealong
     props.use_manual_map = True
     from addon.blender import properties
-    assert properties.manual_map(props)["spine"] == ["spine.001", "spine.002", "spine.003"], \
+
+    assert properties.manual_map(props)["spine"] == ["spine.001", "spine.002", "spine.003"], (
         "Detect Mapping then Manual Mapping keeps every bone it found"
+    )
     n = len(props.roles)
     props.active_role = 0
     assert bpy.ops.ridealong.role_add() == {"FINISHED"} and len(props.roles) == n + 1

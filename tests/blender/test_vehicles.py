@@ -25,7 +25,7 @@ from .helpers import action_keys
 from .test_naming import SCHEMES, _build
 
 FRAMES = 72
-BRAKE = 8.0      # m/s^2, the car rig
+BRAKE = 8.0  # m/s^2, the car rig
 
 
 def _mixamo(name, parent, bone=None, at=(0.0, 0.0, 0.0)):
@@ -70,7 +70,7 @@ def _car_rig(name="CarRig"):
     pb = rig.pose.bones["body"]
     pb.rotation_mode = "QUATERNION"
     for i in range(FRAMES):
-        pb.location = rest.T @ np.array([0.0, travel[i], 0.0])      # world -Y in the bone's axes
+        pb.location = rest.T @ np.array([0.0, travel[i], 0.0])  # world -Y in the bone's axes
         axis = rest.T @ np.array([1.0, 0.0, 0.0])
         pb.rotation_quaternion = Matrix.Rotation(-dive[i], 4, axis).to_quaternion()
         pb.keyframe_insert("location", frame=i + 1, group="body")
@@ -162,8 +162,9 @@ def test_car_rig_body_bone_from_the_parent_bone_matches_an_object_vehicle(car_ri
     frames = range(1, FRAMES + 1)
     for extra in ([], ["--vehicle", "CarRig"], ["--vehicle", "CarRig", "--vehicle-bone", "body"]):
         out, rep = str(tmp_path / "out.blend"), str(tmp_path / "out.json")
-        code, so, se = run_cli(path, "--armature", "rider", *extra, "--preset", "car_driver", "--output", out,
-                               "--report", rep)
+        code, so, se = run_cli(
+            path, "--armature", "rider", *extra, "--preset", "car_driver", "--output", out, "--report", rep
+        )
         assert code == 0, se
         data = json.load(open(rep))
         assert (data["vehicle"], data["vehicle_bone"]) == ("CarRig", "body"), (extra, data)
@@ -179,6 +180,7 @@ def test_car_rig_body_bone_from_the_parent_bone_matches_an_object_vehicle(car_ri
 
 def test_car_rig_bone_picked_in_the_panel(car_rig_file):
     import addon
+
     path, body = car_rig_file
     reference, _ = _reference(path, body)
     bpy.ops.wm.open_mainfile(filepath=path)
@@ -225,8 +227,17 @@ def test_the_wrong_vehicle_is_named(car_rig_file):
     assert any("the vehicle 'car' travels" in w for w in report.warnings), report.warnings
     bk.revert(arm)
     # And on the CLI: a warning line, exit 0 (the bake is the user's call).
-    code, so, se = run_cli(path, "--armature", "rider", "--vehicle", "Ground", "--frames", "1:30",
-                           "--output", path.replace(".blend", "_ground.blend"))
+    code, so, se = run_cli(
+        path,
+        "--armature",
+        "rider",
+        "--vehicle",
+        "Ground",
+        "--frames",
+        "1:30",
+        "--output",
+        path.replace(".blend", "_ground.blend"),
+    )
     assert code == 0 and "warning: the rider travels" in so and "'CarRig' bone 'body'" in so, (so, se)
 
 
@@ -268,7 +279,7 @@ def _rigid_body_car():
     world = scene.rigidbody_world
     world.point_cache.frame_start, world.point_cache.frame_end = 1, FRAMES
     ramp = demo_scene._box("ramp", (0, 0, 0), (6, 30, 0.4))
-    ramp.rotation_euler = (math.radians(-15), 0, 0)       # descends toward -Y, the car's nose
+    ramp.rotation_euler = (math.radians(-15), 0, 0)  # descends toward -Y, the car's nose
     car = demo_scene._box("rb_car", (0, 0, 0), (1.6, 3.6, 0.3))
     car.location = (0, 8.0, 0.2 + 8.0 * math.tan(math.radians(15)) + 0.3)
     car.rotation_euler = (math.radians(-15), 0, 0)
@@ -291,7 +302,7 @@ def test_cars_moved_by_what_blender_evaluates(fresh, kind):
     scene = bpy.context.scene
     car = _path_car() if kind == "follow_path" else _rigid_body_car()
     frames = range(1, FRAMES + 1)
-    truth = _frames_of(car, None, frames)               # stepped in order from the start
+    truth = _frames_of(car, None, frames)  # stepped in order from the start
     travel = np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=-1).sum()
     assert travel > 3.0, f"the {kind} car must move, it travelled {travel:.2f} m"
     twin = _twin("keyed_car", truth)
@@ -301,17 +312,18 @@ def test_cars_moved_by_what_blender_evaluates(fresh, kind):
     twin_arm, _ = _mixamo("twin_rider", twin, at=tuple(start))
     first, last = (1, FRAMES) if kind == "follow_path" else (30, FRAMES)
     window = range(first, last + 1)
-    sub = truth[first - 1:]
-    _frames_of(car, None, frames)                       # the simulation right, to read the authored pose
+    sub = truth[first - 1 :]
+    _frames_of(car, None, frames)  # the simulation right, to read the authored pose
     before = _head(arm, head, sub, window), _head(twin_arm, head, sub, window)
     if kind == "rigid_body":
-        car.rigid_body.friction = car.rigid_body.friction      # any change frees the cache
-        scene.frame_set(40)                                    # and the shot is looked at mid-way
+        car.rigid_body.friction = car.rigid_body.friction  # any change frees the cache
+        scene.frame_set(40)  # and the shot is looked at mid-way
         stale = _frames_of(car, None, [45])[0]
         assert np.abs(stale - truth[44]).max() > 0.1, "the freed cache must not know frame 45"
         scene.frame_set(40)
-    reports = bk.bake_many(scene, [bk.Rider(arm, car, preset("car_driver")),
-                                   bk.Rider(twin_arm, twin, preset("car_driver"))], first, last)
+    reports = bk.bake_many(
+        scene, [bk.Rider(arm, car, preset("car_driver")), bk.Rider(twin_arm, twin, preset("car_driver"))], first, last
+    )
     for r in reports:
         assert not [w for w in r.warnings if "does not ride" in w], r.warnings
     if kind == "rigid_body":
@@ -323,8 +335,10 @@ def test_cars_moved_by_what_blender_evaluates(fresh, kind):
 
 def test_a_bus_of_twelve_riders_bakes_in_one_sweep_as_twelve_bakes(fresh, tmp_path):
     import addon
+
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bench
+
     car, arms = bench.build(30, 12)
     path = str(tmp_path / "bus.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
@@ -332,13 +346,13 @@ def test_a_bus_of_twelve_riders_bakes_in_one_sweep_as_twelve_bakes(fresh, tmp_pa
     for i in range(12):
         bpy.ops.wm.open_mainfile(filepath=path)
         arm = bpy.data.objects[f"rider{i}"]
-        bk.bake(bpy.context.scene, arm, None, Settings())        # the car it is parented to
+        bk.bake(bpy.context.scene, arm, None, Settings())  # the car it is parented to
         alone.append(action_keys(keys.assigned(arm)[0]))
     bpy.ops.wm.open_mainfile(filepath=path)
     addon.register()
     try:
         arms = [bpy.data.objects[f"rider{i}"] for i in range(12)]
-        bpy.data.objects["car"].select_set(True)            # a selected non-rider is left alone
+        bpy.data.objects["car"].select_set(True)  # a selected non-rider is left alone
         for a in arms:
             a.select_set(True)
         bpy.context.view_layer.objects.active = arms[5]
@@ -355,6 +369,7 @@ def test_a_bus_of_twelve_riders_bakes_in_one_sweep_as_twelve_bakes(fresh, tmp_pa
 def test_cli_and_manifest_take_several_armatures(fresh, tmp_path):
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bench
+
     bench.build(20, 3)
     path = str(tmp_path / "three.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
@@ -368,8 +383,20 @@ def test_cli_and_manifest_take_several_armatures(fresh, tmp_path):
     assert [r["armature"] for r in data["riders"]] == ["rider0", "rider1", "rider2"]
     assert all(r["vehicle"] == "car" for r in data["riders"]) and so.count("baked rider") == 3
     manifest = tmp_path / "shots.json"
-    manifest.write_text(json.dumps({"shots": [{"input": path, "armature": ["rider0", "rider2"], "vehicle": "car",
-                                                "output": str(tmp_path / "m.blend")}]}))
+    manifest.write_text(
+        json.dumps(
+            {
+                "shots": [
+                    {
+                        "input": path,
+                        "armature": ["rider0", "rider2"],
+                        "vehicle": "car",
+                        "output": str(tmp_path / "m.blend"),
+                    }
+                ]
+            }
+        )
+    )
     code, so, se = run_cli("--batch", str(manifest))
     assert code == 0, so + se
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "m.blend"))

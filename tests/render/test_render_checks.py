@@ -17,7 +17,8 @@ with open(os.path.join(render_check.REFERENCES, "blender_version.txt")) as _fh:
 
 pytestmark = pytest.mark.skipif(
     bpy.app.version_string != REFERENCE_VERSION,
-    reason=f"the references are Blender {REFERENCE_VERSION} renders, this is {bpy.app.version_string}")
+    reason=f"the references are Blender {REFERENCE_VERSION} renders, this is {bpy.app.version_string}",
+)
 
 
 def test_every_sample_matches_its_references(tmp_path):
@@ -29,8 +30,12 @@ def test_every_sample_matches_its_references(tmp_path):
 
 def test_a_visible_change_of_motion_fails_the_check(tmp_path):
     before = sorted(os.listdir(render_check.REFERENCES))
-    results = render_check.run(only=["car_crash"], sets=["stiffness_spine=0.01", "stiffness_neck_head=0.01"],
-                               out_dir=str(tmp_path), log=lambda *_: None)
+    results = render_check.run(
+        only=["car_crash"],
+        sets=["stiffness_spine=0.01", "stiffness_neck_head=0.01"],
+        out_dir=str(tmp_path),
+        log=lambda *_: None,
+    )
     failed = [k for k, v in results.items() if v[0]]
     assert failed, "a floppier driver in a crash must not pass the render check"
     assert any(os.path.exists(tmp_path / (k[:-4] + "_diff.png")) for k in failed), "a failure writes a diff image"

@@ -41,10 +41,10 @@ def _jitter(rng, d, amount):
 
 def random_body(rng):
     """A random humanoid Body (rest pose seated or standing) and its bone-table description."""
-    size = float(rng.uniform(0.4, 2.3)) / 1.75            # a toddler to a giant
+    size = float(rng.uniform(0.4, 2.3)) / 1.75  # a toddler to a giant
     seated = bool(rng.random() < 0.6)
     jit = float(rng.uniform(0.0, 0.15))
-    bones = []                                             # (name, parent, head, tail, role)
+    bones = []  # (name, parent, head, tail, role)
 
     def add(name, parent, head, direction, length, role):
         tail = np.asarray(head, float) + size * length * _jitter(rng, direction, jit)
@@ -80,8 +80,7 @@ def random_body(rng):
         """One limb bone, or two halves of it (the second continues the role)."""
         if split:
             mid = add(name + side, parent, head, direction, length / 2, role + side)
-            return add(name + ".001" + side, name + side, mid, direction, length / 2, role + side), \
-                name + ".001" + side
+            return add(name + ".001" + side, name + side, mid, direction, length / 2, role + side), name + ".001" + side
         tail = add(name + side, parent, head, direction, length, role + side)
         if extra_twist:
             h = np.asarray(head, float)
@@ -120,10 +119,12 @@ def random_body(rng):
     tails = np.array([b[3] for b in bones])
     roles = [b[4] for b in bones]
     keep_flags = rng.random() < 0.6
-    connected = [bool(keep_flags and p >= 0 and np.linalg.norm(heads[i] - tails[p]) < 1e-9)
-                 for i, p in enumerate(parents)]
+    connected = [
+        bool(keep_flags and p >= 0 and np.linalg.norm(heads[i] - tails[p]) < 1e-9) for i, p in enumerate(parents)
+    ]
     rolls = rng.uniform(-math.pi, math.pi, len(bones)) if rng.random() < 0.5 else np.zeros(len(bones))
     from addon.solver.body import matrix_from_head_tail
+
     rest = np.stack([matrix_from_head_tail(heads[i], tails[i], rolls[i]) for i in range(len(bones))])
     body = Body.build(names, parents, heads, tails, roles, connected=connected, rest_matrices=rest)
     return body, seated
@@ -148,7 +149,7 @@ def random_settings(rng, seated, frames):
             if lo > 0 and hi / lo > 100 and rng.random() < 0.7:
                 v = math.exp(rng.uniform(math.log(lo), math.log(hi)))
             elif rng.random() < 0.15:
-                v = float(rng.choice([lo, hi]))            # the ends of the range
+                v = float(rng.choice([lo, hi]))  # the ends of the range
             else:
                 v = float(rng.uniform(lo, hi))
             changes[name] = int(round(v)) if f["type"] == "int" else float(v)
@@ -166,8 +167,11 @@ def _rot(axis, angle):
 def random_vehicle(rng, fps, n):
     """(n, 4, 4) world matrices of a violent vehicle motion sampled at fps; and its kind."""
     t = np.arange(n) / fps
-    kind = str(rng.choice(["crash", "speed", "rollover", "spin", "vibration", "teleport",
-                           "near_cut", "slope", "noise", "brake"]))
+    kind = str(
+        rng.choice(
+            ["crash", "speed", "rollover", "spin", "vibration", "teleport", "near_cut", "slope", "noise", "brake"]
+        )
+    )
     pos = np.zeros((n, 3))
     rot = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     fwd = np.array([0.0, -1.0, 0.0])
@@ -177,7 +181,7 @@ def random_vehicle(rng, fps, n):
         pulse = v0 / g
         th = rng.uniform(0, max(t[-1], 1e-3))
         tb = np.clip(t - th, 0, pulse)
-        d = v0 * np.minimum(t, th) + v0 * tb - 0.5 * g * tb ** 2
+        d = v0 * np.minimum(t, th) + v0 * tb - 0.5 * g * tb**2
         pos = d[:, None] * fwd
     elif kind == "speed":
         pos = (rng.uniform(30, 83.4) * t)[:, None] * fwd
@@ -201,7 +205,7 @@ def random_vehicle(rng, fps, n):
     else:
         v0, dec = rng.uniform(5, 40), rng.uniform(3, 12)
         tb = np.clip(t - 0.3, 0, v0 / dec)
-        pos = (v0 * np.minimum(t, 0.3) + v0 * tb - 0.5 * dec * tb ** 2)[:, None] * fwd
+        pos = (v0 * np.minimum(t, 0.3) + v0 * tb - 0.5 * dec * tb**2)[:, None] * fwd
     m = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
     m[:, :3, :3] = rot
     m[:, :3, 3] = pos
@@ -211,6 +215,7 @@ def random_vehicle(rng, fps, n):
 def preset_settings(rng, seated, frames):
     """The preset a user would pick for the body: a car driver when seated, else standing."""
     from addon.solver import preset
+
     return preset("car_driver" if seated else "truck_bed_standing")
 
 
@@ -254,7 +259,7 @@ def body_size(body):
             d = np.linalg.norm(body.rest_points[c] - body.rest_points[u.head])
             dist[u.head, c] = dist[c, u.head] = d
     for k in range(P):
-        dist = np.minimum(dist, dist[:, k:k + 1] + dist[k:k + 1, :])
+        dist = np.minimum(dist, dist[:, k : k + 1] + dist[k : k + 1, :])
     return float(dist.max())
 
 
@@ -263,8 +268,9 @@ def held_contacts(body, settings):
     out = []
     for group, parts in body.contacts.items():
         role = base_role(group)
-        if (role == "hand" and settings.contact_hands and settings.pin_hands == 1.0) or \
-                (role == "foot" and settings.contact_feet and settings.pin_feet == 1.0):
+        if (role == "hand" and settings.contact_hands and settings.pin_hands == 1.0) or (
+            role == "foot" and settings.contact_feet and settings.pin_feet == 1.0
+        ):
             out += list(parts)
     return sorted(set(out))
 
@@ -277,16 +283,16 @@ class Outcome:
     problem: str | None = None
     refused: str | None = None
     length_error: float = 0.0
-    contact_error: float = 0.0       # worst on frames the solver says the contacts are held
-    goal_distance: float = 0.0       # worst joint distance from its goal / (0.6 body size)
-    lost_frames: int = 0             # frames the solver reports as letting go of a contact
+    contact_error: float = 0.0  # worst on frames the solver says the contacts are held
+    goal_distance: float = 0.0  # worst joint distance from its goal / (0.6 body size)
+    lost_frames: int = 0  # frames the solver reports as letting go of a contact
 
 
 def check_case(seed, settings_maker=random_settings):
     """Run one case and measure it; never raises."""
     try:
         body, settings, inputs, fps, desc = random_case(seed, settings_maker)
-    except RidealongError as e:                        # the generator made something invalid
+    except RidealongError as e:  # the generator made something invalid
         return Outcome(f"seed {seed}", refused=f"generator: {e}")
     out = Outcome(desc)
     try:

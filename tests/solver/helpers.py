@@ -46,5 +46,5 @@ def crash_vehicle(fps, duration=2.0, v0=13.9, pulse=0.1, t_hit=0.5):
     """A car at v0 m/s that hits a wall at t_hit and stops over `pulse` seconds, then stands."""
     t = np.arange(int(duration * fps) + 1) / fps
     tb = np.clip(t - t_hit, 0, pulse)
-    d = v0 * np.minimum(t, t_hit) + v0 * tb - 0.5 * (v0 / pulse) * tb ** 2
+    d = v0 * np.minimum(t, t_hit) + v0 * tb - 0.5 * (v0 / pulse) * tb**2
     return syn.translation_track(d[:, None] * syn.FORWARD)

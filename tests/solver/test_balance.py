@@ -10,8 +10,7 @@ from addon.solver.pose import joint_points
 
 from .helpers import body_and_bones
 
-RIGID = dict(stiffness_pelvis=1.0, stiffness_spine=1.0, stiffness_neck_head=1.0,
-             stiffness_arms=1.0, stiffness_legs=1.0)
+RIGID = dict(stiffness_pelvis=1.0, stiffness_spine=1.0, stiffness_neck_head=1.0, stiffness_arms=1.0, stiffness_legs=1.0)
 STANDING = dict(balance_mode="STANDING", contact_hands=False)
 
 
@@ -40,7 +39,7 @@ def test_com_jacobian_matches_finite_differences(kind, mode):
     body, _, _ = body_and_bones(kind)
     model = BalanceModel(body, Settings(balance_mode=mode))
     rng = np.random.default_rng(11)
-    world = _random_pose(model, _world(body, _still(np.eye(4), 20)), rng)   # 20 random poses
+    world = _random_pose(model, _world(body, _still(np.eye(4), 20)), rng)  # 20 random poses
     jac = model.com_jacobian(world)
     eps = 1e-6
     U = model.n_units
@@ -48,14 +47,18 @@ def test_com_jacobian_matches_finite_differences(kind, mode):
     for col in range(3 * U):
         d = np.zeros((len(world), U, 3))
         d[:, col // 3, col % 3] = eps
-        fd[:, :, col] = (model.com(model.rotate_subtrees(world, d)) - model.com(model.rotate_subtrees(world, -d))) / (2 * eps)
+        fd[:, :, col] = (model.com(model.rotate_subtrees(world, d)) - model.com(model.rotate_subtrees(world, -d))) / (
+            2 * eps
+        )
     rel = np.linalg.norm(jac - fd, axis=(1, 2)) / np.linalg.norm(fd, axis=(1, 2))
     assert rel.max() < 1e-6, f"COM Jacobian off finite differences by {rel.max():.2e} (relative)"
     # Root translation moves the whole COM one for one.
     t = np.zeros((len(world), 3))
     t[:, 0] = eps
     zero = np.zeros((len(world), U, 3))
-    dx = (model.com(model.rotate_subtrees(world, zero, t)) - model.com(model.rotate_subtrees(world, zero, -t))) / (2 * eps)
+    dx = (model.com(model.rotate_subtrees(world, zero, t)) - model.com(model.rotate_subtrees(world, zero, -t))) / (
+        2 * eps
+    )
     assert np.abs(dx - [1, 0, 0]).max() < 1e-6
 
 
@@ -76,8 +79,9 @@ def test_contact_jacobian_matches_finite_differences():
         assert np.abs(jac[:, :, col] - fd).max() < 1e-6, f"column {col}"
 
 
-@pytest.mark.parametrize("kind, extra", [("metarig", {}), ("mixamo", {}),
-                                         ("standing", dict(STANDING, balance_reference="CLOSEST"))])
+@pytest.mark.parametrize(
+    "kind, extra", [("metarig", {}), ("mixamo", {}), ("standing", dict(STANDING, balance_reference="CLOSEST"))]
+)
 def test_balanced_pose_is_left_alone(kind, extra):
     """Level ground, no acceleration: the COM is over its reference, the pose must not change."""
     body = syn.standing_rider() if kind == "standing" else body_and_bones(kind)[0]
@@ -102,7 +106,7 @@ def test_balance_keeps_a_level_shot_exact_through_the_solver():
 @pytest.mark.parametrize("reference", ["CENTROID", "AUTHORED"])
 def test_standing_on_a_15_degree_slope(reference):
     body = syn.standing_rider()
-    veh = _still(syn.rotation_x(np.radians(-15)))          # the front (-Y) pitched up: uphill ahead
+    veh = _still(syn.rotation_x(np.radians(-15)))  # the front (-Y) pitched up: uphill ahead
     world = _world(body, veh)
     model = BalanceModel(body, Settings(**STANDING, balance_reference=reference))
     res = model.solve(world, veh, np.zeros((3, 3)))
@@ -123,7 +127,7 @@ def test_standing_on_a_15_degree_slope(reference):
 @pytest.mark.parametrize("kind", ["metarig", "mixamo"])
 def test_seated_on_a_10_degree_side_slope(kind):
     body, head, chest = body_and_bones(kind)
-    veh = _still(syn.rotation_y(np.radians(10)))           # the rider's left (+X) side down
+    veh = _still(syn.rotation_y(np.radians(10)))  # the rider's left (+X) side down
     world = _world(body, veh)
     s = Settings()
     model = BalanceModel(body, s)
@@ -137,7 +141,7 @@ def test_seated_on_a_10_degree_side_slope(kind):
     assert pelvis.max() <= s.tether_radius, "the pelvis left its tether"
     hands = list(body.contacts["hand.L"] + body.contacts["hand.R"])
     assert np.linalg.norm(p1[:, hands] - p0[:, hands], axis=-1).max() < 1e-3, "the hands left the wheel"
-    uphill = veh[0, :3, :3] @ np.array([-1.0, 0, 0])      # toward the raised right side
+    uphill = veh[0, :3, :3] @ np.array([-1.0, 0, 0])  # toward the raised right side
     assert ((p1[:, head] - p0[:, head]) @ uphill).min() > 0.02, "the body should lean uphill"
     assert ((p1[:, chest] - p0[:, chest]) @ uphill).min() > 0.0
 
@@ -164,7 +168,7 @@ def test_lean_into_acceleration_in_a_left_turn():
         r = simulate(body, Settings(**RIGID, lean_into_acceleration=k), inputs, 24)
         rel = syn.relative_to_vehicle(r.positions, veh)[:, head]
         rel0 = syn.relative_to_vehicle(joint_points(body, inputs.armature[:, None] @ inputs.pose), veh)[:, head]
-        lean[k] = (rel - rel0)[20:-20, 0]                    # +X: the rider's left
+        lean[k] = (rel - rel0)[20:-20, 0]  # +X: the rider's left
     assert np.abs(lean[0.0]).max() < 1e-9, "without the lean factor a flat turn changes nothing"
     assert lean[1.0].min() > 0.05, f"the rider should lean left into the turn, got {lean[1.0].min():.3f} m"
 
@@ -180,6 +184,7 @@ def test_no_support_contact_degrades_with_a_warning():
 def test_degenerate_support_polygon_degrades_with_a_warning():
     # Feet pointing sideways along one line: the support polygon has no area.
     from addon.solver import Body
+
     b0 = syn.standing_rider()
     heads = np.array([b0.rest[i, :3, 3] for i in range(b0.n_bones)])
     tails = heads + b0.rest[:, :3, 1] * b0.lengths[:, None]
@@ -188,8 +193,14 @@ def test_degenerate_support_polygon_degrades_with_a_warning():
         tails[i] = [sx * 0.11, 0.0, 0.02]
         heads[j], tails[j] = tails[i], [sx * 0.20, 0.0, 0.02]
         heads[k], tails[k] = tails[j], [sx * 0.26, 0.0, 0.02]
-    body = Body.build(b0.names, b0.parents, heads, tails, b0.roles,
-                      connected=[b0.head_particle[i] == b0.tail_particle[max(b0.parents[i], 0)] for i in range(b0.n_bones)])
+    body = Body.build(
+        b0.names,
+        b0.parents,
+        heads,
+        tails,
+        b0.roles,
+        connected=[b0.head_particle[i] == b0.tail_particle[max(b0.parents[i], 0)] for i in range(b0.n_bones)],
+    )
     veh = _still(syn.rotation_x(np.radians(-15)))
     world = _world(body, veh)
     res = BalanceModel(body, Settings(**STANDING, balance_reference="CENTROID")).solve(world, veh, np.zeros((3, 3)))
@@ -204,7 +215,8 @@ def test_unreachable_reference_degrades_with_a_warning(slope, max_shift, words):
     veh = _still(syn.rotation_x(np.radians(-slope)))
     world = _world(body, veh)
     res = BalanceModel(body, Settings(**STANDING, balance_max_shift=max_shift, balance_iterations=4)).solve(
-        world, veh, np.zeros((3, 3)))
+        world, veh, np.zeros((3, 3))
+    )
     assert np.isfinite(res.world).all()
     assert np.array_equal(res.world, world), "an impossible balance keeps the authored pose"
     assert any(words in w for w in res.warnings), res.warnings

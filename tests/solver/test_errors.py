@@ -15,10 +15,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _chain(**changes):
-    data = dict(names=["hips", "spine", "head"], parents=[-1, 0, 1],
-                heads=[[0, 0, 1], [0, 0, 1.1], [0, 0, 1.5]],
-                tails=[[0, 0, 1.1], [0, 0, 1.5], [0, 0, 1.7]],
-                roles=["pelvis", "spine", "head"])
+    data = dict(
+        names=["hips", "spine", "head"],
+        parents=[-1, 0, 1],
+        heads=[[0, 0, 1], [0, 0, 1.1], [0, 0, 1.5]],
+        tails=[[0, 0, 1.1], [0, 0, 1.5], [0, 0, 1.7]],
+        roles=["pelvis", "spine", "head"],
+    )
     data.update(changes)
     return data
 
@@ -28,13 +31,16 @@ def test_a_minimal_chain_builds():
     assert body.n_particles == 4 and len(body.units) == 3
 
 
-@pytest.mark.parametrize("changes, words", [
-    ({"stiffness_arms": 1.5}, ["stiffness_arms", "1.5"]),
-    ({"body_mass": -70.0}, ["body_mass", "-70"]),
-    ({"solver_rate": float("nan")}, ["solver_rate", "finite"]),
-    ({"fabrik_iterations": 2.5}, ["fabrik_iterations", "integer"]),
-    ({"calm_enabled": "yes"}, ["calm_enabled", "true or false"]),
-])
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        ({"stiffness_arms": 1.5}, ["stiffness_arms", "1.5"]),
+        ({"body_mass": -70.0}, ["body_mass", "-70"]),
+        ({"solver_rate": float("nan")}, ["solver_rate", "finite"]),
+        ({"fabrik_iterations": 2.5}, ["fabrik_iterations", "integer"]),
+        ({"calm_enabled": "yes"}, ["calm_enabled", "true or false"]),
+    ],
+)
 def test_bad_settings_name_the_field(changes, words):
     with pytest.raises(SettingsError) as info:
         Settings(**changes)
@@ -58,16 +64,19 @@ def test_every_field_is_described():
     assert parse_value("calm_enabled", "off") is False and parse_value("preroll_frames", "12") == 12
 
 
-@pytest.mark.parametrize("changes, words", [
-    ({"names": [], "parents": [], "heads": np.zeros((0, 3)), "tails": np.zeros((0, 3)), "roles": []}, ["empty"]),
-    ({"tails": [[0, 0, 1.1], [0, 0, 1.1], [0, 0, 1.7]]}, ["'spine'", "zero length"]),
-    ({"parents": [-1, 0, 7]}, ["'head'", "parent index 7"]),
-    ({"parents": [2, 0, 1]}, ["cycle"]),
-    ({"heads": [[0, 0, 1], [0, 0, np.nan], [0, 0, 1.5]]}, ["'spine'", "non-finite"]),
-    ({"roles": ["pelvis", "spine", "hat"]}, ["'head'", "'hat'"]),
-    ({"roles": ["", "", ""]}, ["no bone has a body role"]),
-    ({"roles": ["spine", "pelvis", "head"]}, ["'hips'", "pelvis"]),
-])
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        ({"names": [], "parents": [], "heads": np.zeros((0, 3)), "tails": np.zeros((0, 3)), "roles": []}, ["empty"]),
+        ({"tails": [[0, 0, 1.1], [0, 0, 1.1], [0, 0, 1.7]]}, ["'spine'", "zero length"]),
+        ({"parents": [-1, 0, 7]}, ["'head'", "parent index 7"]),
+        ({"parents": [2, 0, 1]}, ["cycle"]),
+        ({"heads": [[0, 0, 1], [0, 0, np.nan], [0, 0, 1.5]]}, ["'spine'", "non-finite"]),
+        ({"roles": ["pelvis", "spine", "hat"]}, ["'head'", "'hat'"]),
+        ({"roles": ["", "", ""]}, ["no bone has a body role"]),
+        ({"roles": ["spine", "pelvis", "head"]}, ["'hips'", "pelvis"]),
+    ],
+)
 def test_bad_bodies_name_the_bone(changes, words):
     with pytest.raises(BodyError) as info:
         Body.build(**_chain(**changes))
@@ -118,7 +127,9 @@ def test_bad_frame_inputs():
 
 
 def test_solver_imports_without_blender():
-    code = ("import sys, addon.solver, addon\n"
-            "bad = [m for m in sys.modules if m == 'bpy' or m.startswith(('bpy.', 'mathutils'))]\n"
-            "assert not bad, bad\n")
+    code = (
+        "import sys, addon.solver, addon\n"
+        "bad = [m for m in sys.modules if m == 'bpy' or m.startswith(('bpy.', 'mathutils'))]\n"
+        "assert not bad, bad\n"
+    )
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)

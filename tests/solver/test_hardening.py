@@ -29,10 +29,14 @@ def _reordered(body, first_roles=("thigh", "shin", "foot", "toe")):
     where = {b: i for i, b in enumerate(order)}
     heads = body.rest[:, :3, 3]
     tails = heads + body.rest[:, :3, 1] * body.lengths[:, None]
-    rebuilt = Body.build([body.names[b] for b in order],
-                         [where[body.parents[b]] if body.parents[b] >= 0 else -1 for b in order],
-                         heads[order], tails[order], [body.roles[b] for b in order],
-                         rest_matrices=body.rest[order])
+    rebuilt = Body.build(
+        [body.names[b] for b in order],
+        [where[body.parents[b]] if body.parents[b] >= 0 else -1 for b in order],
+        heads[order],
+        tails[order],
+        [body.roles[b] for b in order],
+        rest_matrices=body.rest[order],
+    )
     return rebuilt, order
 
 
@@ -66,16 +70,19 @@ def test_bone_order_does_not_matter_on_a_slope(make):
             assert d < 1e-5, f"{name} moves by {d:.2e} m when the bones come in another order"
 
 
-@pytest.mark.parametrize("changes", [
-    {"fabrik_iterations": 200},
-    {"cone_spine": 0.0, "cone_neck": 0.0, "fabrik_iterations": 200},
-    {"user_force_x": 1e5, "user_force_z": -1e5, "body_mass": 1.0},
-    {"gravity_scale": 10.0, "fabrik_iterations": 200, "hinge_max": 1.0},
-    {"stiffness_spine": 0.0, "stiffness_neck_head": 0.0, "stiffness_arms": 0.0, "calm_enabled": False},
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"fabrik_iterations": 200},
+        {"cone_spine": 0.0, "cone_neck": 0.0, "fabrik_iterations": 200},
+        {"user_force_x": 1e5, "user_force_z": -1e5, "body_mass": 1.0},
+        {"gravity_scale": 10.0, "fabrik_iterations": 200, "hinge_max": 1.0},
+        {"stiffness_spine": 0.0, "stiffness_neck_head": 0.0, "stiffness_arms": 0.0, "calm_enabled": False},
+    ],
+)
 def test_extreme_settings_in_a_120_fps_crash_keep_the_promises(changes):
     body = syn.metarig_rider()
-    veh = crash_vehicle(120, duration=1.2, v0=13.9, pulse=0.05)      # a 28 g pulse
+    veh = crash_vehicle(120, duration=1.2, v0=13.9, pulse=0.05)  # a 28 g pulse
     r = simulate(body, Settings(**changes), syn.static_inputs(body, veh), 120)
     assert np.isfinite(r.positions).all() and np.isfinite(r.rotation).all()
     err = _length_error(body, r)
@@ -84,15 +91,16 @@ def test_extreme_settings_in_a_120_fps_crash_keep_the_promises(changes):
     assert reach < 0.6 * body.size, f"{changes}: a joint is {reach:.2f} m from its goal"
     held = fuzzgen.held_contacts(body, Settings(**changes))
     measured = np.linalg.norm(r.positions[:, held] - r.goals[:, held], axis=-1).max(axis=1)
-    assert np.array_equal(measured > CONTACT_TOLERANCE, r.contact_lost), \
+    assert np.array_equal(measured > CONTACT_TOLERANCE, r.contact_lost), (
         "the frames reported as letting go must be exactly those that do"
+    )
     assert r.contact_lost.any() == any("let go" in w for w in r.warnings)
 
 
 def test_a_jump_just_under_the_cut_distance_is_a_cut_at_120_fps():
     body = syn.metarig_rider()
     pos = np.zeros((120, 3))
-    pos[60:] += [0.0, -4.9, 0.0]                  # 4.9 m in 1/120 s: 588 m/s
+    pos[60:] += [0.0, -4.9, 0.0]  # 4.9 m in 1/120 s: 588 m/s
     veh = syn.translation_track(pos)
     r = simulate(body, Settings(), syn.static_inputs(body, veh), 120)
     assert 60 in r.cuts, f"the jump must be a cut, cuts are {r.cuts}"
@@ -115,8 +123,14 @@ def test_a_cut_by_speed_is_not_repeated_on_the_frame_after_it():
 def test_no_stiffness_no_pelvis_contact_and_a_push_cannot_throw_the_rider_out():
     body = syn.metarig_rider()
     veh = syn.braking_vehicle(24, duration=4.0)
-    settings = Settings(stiffness_pelvis=0.0, contact_pelvis=False, contact_feet=False, contact_hands=False,
-                        user_force_y=2000.0, calm_enabled=False)
+    settings = Settings(
+        stiffness_pelvis=0.0,
+        contact_pelvis=False,
+        contact_feet=False,
+        contact_hands=False,
+        user_force_y=2000.0,
+        calm_enabled=False,
+    )
     r = simulate(body, settings, syn.static_inputs(body, veh), 24)
     root = body.root_particle
     off = np.linalg.norm(r.positions[:, root] - r.goals[:, root], axis=-1).max()
@@ -132,8 +146,9 @@ def test_bent_split_limb_halves_stay_exact_with_the_rigid_preset():
     r = simulate(body, preset("rigid"), syn.static_inputs(body, veh), 24)
     assert np.abs(r.positions - r.goals).max() < 1e-9
     r = simulate(body, Settings(), syn.static_inputs(body, veh), 24)
-    assert r.stats["max_contact_error"] < 1e-9 and r.stats["mean_iterations"] < 1.01, \
+    assert r.stats["max_contact_error"] < 1e-9 and r.stats["mean_iterations"] < 1.01, (
         "the reach holds bent halves on their contacts in one iteration"
+    )
 
 
 # The seeded fuzz. Each case is fuzzgen.check_case(seed): own bodies (any bone order), settings

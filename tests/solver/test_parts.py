@@ -9,9 +9,16 @@ from addon.solver import Settings, motion, simulate
 from addon.solver import synthetic as syn
 from addon.solver.body import DE_LEVA
 from addon.solver.integrate import effective_stiffness
-from addon.solver.pose import kabsch, make_continuous, matrix_from_quat, quat_from_matrix, shortest_arc
+from addon.solver.pose import (
+    joint_points,
+    kabsch,
+    make_continuous,
+    matrix_from_quat,
+    quat_from_matrix,
+    shortest_arc,
+    unit_geometry,
+)
 from addon.solver.strain import SEGMENT_CONE, StrainLimiter, fit_rotation
-from addon.solver.pose import joint_points, unit_geometry
 
 from .helpers import body_and_bones
 
@@ -38,8 +45,10 @@ def test_mixamo_body_detects_joints_without_connect_flags():
     assert body.root_particle == body.head_particle[hips]
     assert body.unit_of_bone[body.bone_index("root")] == -1
     assert body.unit_of_bone[body.bone_index("mixamorig:LeftForeArmTwist")] == -1
-    assert body.head_particle[body.bone_index("mixamorig:LeftHand")] == \
-        body.tail_particle[body.bone_index("mixamorig:LeftForeArm")]
+    assert (
+        body.head_particle[body.bone_index("mixamorig:LeftHand")]
+        == body.tail_particle[body.bone_index("mixamorig:LeftForeArm")]
+    )
 
 
 @pytest.mark.parametrize("kind", ["metarig", "mixamo"])
@@ -58,7 +67,7 @@ def test_fit_rotation_matches_svd_kabsch():
         n = int(rng.integers(2, 6))
         src = rng.normal(size=(n, 3))
         if trial % 3 == 0:
-            src[:, 1:] *= 0.05            # nearly collinear, like a clavicle cluster
+            src[:, 1:] *= 0.05  # nearly collinear, like a clavicle cluster
         rot = matrix_from_quat(rng.normal(size=4))
         dst = src @ rot.T + 0.05 * rng.normal(size=(n, 3))
         a = (dst - dst.mean(0)).T @ (src - src.mean(0))
@@ -73,7 +82,7 @@ def test_fit_rotation_matches_svd_kabsch():
 def test_kabsch_never_returns_a_reflection():
     rng = np.random.default_rng(4)
     src = rng.normal(size=(50, 6, 3))
-    dst = src * np.array([-1.0, 1.0, 1.0])          # a mirror image: the best proper rotation
+    dst = src * np.array([-1.0, 1.0, 1.0])  # a mirror image: the best proper rotation
     r = kabsch(src, dst)
     assert np.allclose(np.linalg.det(r), 1.0)
 
@@ -119,7 +128,7 @@ def test_fabrik_restores_lengths_shapes_and_contacts(kind):
             want = np.linalg.norm(g[c] - g[u.head])
             got = np.linalg.norm(pos[c] - pos[u.head])
             assert abs(got / want - 1) < 1e-6, f"{body.names[u.bone]}: length off by {got / want - 1:.2e}"
-        if len(u.points) > 1:   # clusters keep their whole shape
+        if len(u.points) > 1:  # clusters keep their whole shape
             idx = [u.head, *u.points]
             dg = np.linalg.norm(g[idx][:, None] - g[idx][None], axis=-1)
             dp = np.linalg.norm(pos[idx][:, None] - pos[idx][None], axis=-1)
@@ -141,8 +150,12 @@ def test_fabrik_leaves_a_solved_body_alone():
 def test_pin_strength_zero_lets_the_hands_go():
     body, g, x, gdir, glen, hinge = _perturbed("metarig", 0.03, seed=2)
     hand = body.contacts["hand.L"][1]
-    held = StrainLimiter(body, Settings()).solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0]
-    free = StrainLimiter(body, Settings(pin_hands=0.0)).solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0]
+    held = StrainLimiter(body, Settings()).solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[
+        0
+    ]
+    free = StrainLimiter(body, Settings(pin_hands=0.0)).solve(
+        x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
+    )[0]
     assert np.linalg.norm(np.subtract(held[hand], g[hand])) < 1e-4
     assert np.linalg.norm(np.subtract(free[hand], g[hand])) > 1e-3, "an unpinned hand is not held"
 
@@ -159,8 +172,11 @@ def test_joint_limits_keep_a_knee_from_bending_backwards():
     x[body.tail_particle[body.bone_index("foot.L")]] = x[ankle] + [0, -0.1, 0]
     x[body.tail_particle[body.bone_index("toe.L")]] = x[ankle] + [0, -0.17, 0]
     for limits in (True, False):
-        pos = np.array(StrainLimiter(body, s.replace(joint_limits=limits)).solve(
-            x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0])
+        pos = np.array(
+            StrainLimiter(body, s.replace(joint_limits=limits)).solve(
+                x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist()
+            )[0]
+        )
         thigh = pos[knee] - pos[body.head_particle[body.bone_index("thigh.L")]]
         shin = pos[ankle] - pos[knee]
         axis = hinge[body.unit_of_bone[body.bone_index("shin.L")]]
@@ -189,7 +205,7 @@ def test_catmull_rom_is_exact_for_linear_and_smooth_for_quadratic():
     lin = np.stack([3 * t + 1, -2 * t, 0 * t], -1)
     tk = np.arange(0, t[-1], 1 / 60)
     assert np.abs(motion.catmull_rom(lin, fps, tk) - np.stack([3 * tk + 1, -2 * tk, 0 * tk], -1)).max() < 1e-12
-    quad = np.stack([0.5 * 8 * t ** 2, 0 * t, 0 * t], -1)
+    quad = np.stack([0.5 * 8 * t**2, 0 * t, 0 * t], -1)
     acc = motion.acceleration(motion.catmull_rom(quad, fps, tk), 1 / 60, 0.0)[5:-60, 0]
     assert np.abs(acc - 8).max() < 0.5, "interpolated acceleration must not come as impulses"
 
@@ -197,7 +213,7 @@ def test_catmull_rom_is_exact_for_linear_and_smooth_for_quadratic():
 def test_cuts_split_the_shot():
     fps = 24
     pos = np.outer(np.arange(48) / fps * 10, syn.FORWARD)
-    pos[30:] += [50.0, 0, 0]                            # a teleport
+    pos[30:] += [50.0, 0, 0]  # a teleport
     veh = syn.translation_track(pos)
     assert motion.segment_starts(veh, 5.0, 45.0) == [0, 30]
     rot = syn.translation_track(np.outer(np.arange(48) / fps * 10, syn.FORWARD))
@@ -207,10 +223,11 @@ def test_cuts_split_the_shot():
 
 def test_a_cut_resets_the_body_onto_its_goals():
     from addon.solver import simulate
+
     body, head, _ = body_and_bones("metarig")
     fps = 24
     veh = syn.braking_vehicle(fps, duration=3.0)
-    veh[40:, :3, 3] += [100.0, 0, 0]                    # cut while braking hard
+    veh[40:, :3, 3] += [100.0, 0, 0]  # cut while braking hard
     r = simulate(body, Settings(), syn.static_inputs(body, veh), fps)
     assert 40 in r.cuts
     assert np.abs(r.positions[40] - r.goals[40]).max() < 1e-12, "a cut starts on the goals"
@@ -221,7 +238,7 @@ def test_rotation_fit_returns_a_rotation_from_a_drifted_warm_start():
     """The warm start is reused and composed tick after tick, so rounding makes it drift; a fit
     already at its optimum (no Newton step taken) must still hand back a proper rotation."""
     rng = np.random.default_rng(21)
-    src = rng.normal(size=(3, 3)) * [1.0, 0.05, 0.05]      # a nearly collinear cluster
+    src = rng.normal(size=(3, 3)) * [1.0, 0.05, 0.05]  # a nearly collinear cluster
     best = _axis_angle([0.3, 1.0, -0.2], 0.4)
     dst = src @ best.T
     a = (dst - dst.mean(0)).T @ (src - src.mean(0))
@@ -292,7 +309,7 @@ def test_a_straightened_limb_bends_to_the_side_of_the_goal_pose():
     x = g.copy()
     # Straighten the limb in the integrated positions: the middle joint onto the line a-c.
     ax = (g[c] - g[a]) / np.linalg.norm(g[c] - g[a])
-    noise = np.cross(ax, _bend_side(g, a, b, c))          # a quarter turn from the goal's side
+    noise = np.cross(ax, _bend_side(g, a, b, c))  # a quarter turn from the goal's side
     x[b] = g[a] + np.dot(g[b] - g[a], ax) * ax + 1e-6 * noise
     lim = StrainLimiter(body, Settings(joint_limits=False))
     pos = np.array(lim.solve(x.tolist(), g.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())[0])
@@ -309,7 +326,7 @@ def test_dropping_the_joint_limits_starts_again_from_the_integrated_positions():
     goal = g.copy()
     wrist, tip = body.contacts["hand.L"]
     shoulder = _limbs(body)[0][0]
-    goal[wrist] = g[shoulder] + [0.0, 0.35, 0.25]          # behind the shoulder, in reach
+    goal[wrist] = g[shoulder] + [0.0, 0.35, 0.25]  # behind the shoulder, in reach
     goal[tip] = goal[wrist] + (g[tip] - g[wrist])
     args = (x.tolist(), goal.tolist(), gdir.tolist(), glen.tolist(), hinge.tolist())
     limited = StrainLimiter(body, Settings())
@@ -338,12 +355,18 @@ def _controlled_rider():
     """metarig_rider's bones hung the way a generated Rigify rig hangs its deform bones: the
     pelvis under a root control, the thighs under an unsimulated hips bone, the clavicles and
     upper arms under unsimulated shoulder bones (not under each other)."""
-    extra = [("ctrl_root", None, (0, 0.3, 0.0), (0, 0.3, 0.3), "", False),
-             ("ORG-hips", "ctrl_root", (0, 0.05, 0.55), (0, 0.04, 0.68), "", False),
-             ("ORG-chest", "ORG-hips", (0, 0.05, 0.92), (0, 0.06, 1.08), "", False),
-             ("ORG-shoulder.L", "ORG-chest", (0.02, 0.02, 1.04), (0.17, 0.05, 1.05), "", False)]
-    moved = {"spine": "ctrl_root", "thigh.L": "ORG-hips", "shoulder.L": "ORG-shoulder.L",
-             "upper_arm.L": "ORG-shoulder.L"}
+    extra = [
+        ("ctrl_root", None, (0, 0.3, 0.0), (0, 0.3, 0.3), "", False),
+        ("ORG-hips", "ctrl_root", (0, 0.05, 0.55), (0, 0.04, 0.68), "", False),
+        ("ORG-chest", "ORG-hips", (0, 0.05, 0.92), (0, 0.06, 1.08), "", False),
+        ("ORG-shoulder.L", "ORG-chest", (0.02, 0.02, 1.04), (0.17, 0.05, 1.05), "", False),
+    ]
+    moved = {
+        "spine": "ctrl_root",
+        "thigh.L": "ORG-hips",
+        "shoulder.L": "ORG-shoulder.L",
+        "upper_arm.L": "ORG-shoulder.L",
+    }
     bones = [(n, moved.get(n, p), h, t, r, c) for n, p, h, t, r, c in syn._metarig_bones()]
     return syn._build(syn._mirror(extra + bones))
 
@@ -370,4 +393,5 @@ def test_a_body_hung_off_control_bones_moves_as_one_hung_off_itself():
     r = b.pose[:, hung.bone_index("ORG-shoulder.L")]
     assert np.abs(r - hung.rest[hung.bone_index("ORG-shoulder.L")]).max() < 1e-12
     from addon.solver.pose import forward_kinematics
+
     assert np.abs(forward_kinematics(hung, b.basis) - b.pose).max() < 1e-9

@@ -33,8 +33,9 @@ def _nodding_inputs(body, vehicle):
             q = np.stack([np.cos(ang / 2), np.sin(ang / 2), 0 * t, 0 * t], -1)
             basis[:, body.names.index(name), :3, :3] = matrix_from_quat(q)
     inputs = syn.static_inputs(body, vehicle)
-    return timeline.FrameInputs(vehicle=inputs.vehicle, armature=inputs.armature,
-                                pose=forward_kinematics(body, basis)), basis
+    return timeline.FrameInputs(
+        vehicle=inputs.vehicle, armature=inputs.armature, pose=forward_kinematics(body, basis)
+    ), basis
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -203,14 +204,20 @@ def test_same_input_same_output_bit_for_bit(kind):
 def test_random_stiffness_and_a_crash_stay_bounded(kind):
     body, head, _ = body_and_bones(kind)
     fps = 60
-    veh = crash_vehicle(fps, v0=29.4, pulse=0.1)    # METHOD property 9: 30 g for 0.1 s (106 km/h)
+    veh = crash_vehicle(fps, v0=29.4, pulse=0.1)  # METHOD property 9: 30 g for 0.1 s (106 km/h)
     rng = np.random.default_rng(7)
     trials = [Settings()]
     for _ in range(3):
         alphas = rng.uniform(0.0, 1.0, 5)
-        trials.append(Settings(stiffness_pelvis=alphas[0], stiffness_spine=alphas[1],
-                               stiffness_neck_head=alphas[2], stiffness_arms=alphas[3],
-                               stiffness_legs=alphas[4]))
+        trials.append(
+            Settings(
+                stiffness_pelvis=alphas[0],
+                stiffness_spine=alphas[1],
+                stiffness_neck_head=alphas[2],
+                stiffness_arms=alphas[3],
+                stiffness_legs=alphas[4],
+            )
+        )
     for trial, s in enumerate(trials):
         r = run(body, veh, fps, s)
         assert np.isfinite(r.positions).all() and np.isfinite(r.rotation).all()
@@ -231,5 +238,6 @@ def test_a_crash_at_24_fps_keeps_hands_and_lengths_at_the_frames(kind):
     assert err < 1e-3, f"hands {err * 1000:.2f} mm off the wheel at a frame"
     sim = body.sim_bones
     heads = r.world[:, sim][..., :3, 3]
-    assert np.abs(heads - r.positions[:, body.head_particle[sim]]).max() < 1e-6, \
+    assert np.abs(heads - r.positions[:, body.head_particle[sim]]).max() < 1e-6, (
         "the baked skeleton must pass through the particles"
+    )
