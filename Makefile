@@ -18,6 +18,7 @@ $(VENV)/.installed: requirements.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) scripts/checkout_path.py
 	@touch $@
 
 test: venv
@@ -28,6 +29,7 @@ $(VENV45)/.installed: requirements-4.5.txt
 	$(PYTHON45) -m venv $(VENV45)
 	$(VENV45)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV45)/bin/python -m pip install --quiet -r requirements-4.5.txt
+	$(VENV45)/bin/python scripts/checkout_path.py
 	@touch $@
 
 test-45: $(VENV45)/.installed

@@ -3,7 +3,7 @@
 With the bpy module:
     .venv/bin/python scripts/bake.py IN.blend --armature NAME --vehicle NAME --output OUT.blend
 With a Blender binary:
-    blender -b IN.blend --python scripts/bake.py -- --armature NAME --vehicle NAME --output OUT.blend
+    PYTHONPATH=CHECKOUT blender -b --python-use-system-env IN.blend --python scripts/bake.py -- --armature NAME ...
 
 Options: --armature repeatable (riders baked in one sweep), --vehicle-bone NAME (a car rig's
 body bone), --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
@@ -32,8 +32,6 @@ import sys
 import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 1

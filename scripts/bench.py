@@ -23,8 +23,6 @@ import time
 import tracemalloc
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import numpy as np  # noqa: E402
 
@@ -40,14 +38,14 @@ def build(frames, riders):
     import bpy
     from make_samples import SEATED, key_transform
 
-    from addon.blender import demo_scene
+    from devkit import demo_scene
 
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 24, 1.0
     scene.frame_start, scene.frame_end = 1, frames
     rows = (riders + 1) // 2
-    car = demo_scene._box("car", (0, 0.5 * max(0, rows - 2), 0.05), (2.4, max(4.0, rows + 2.0), 0.1))
+    car = demo_scene.box("car", (0, 0.5 * max(0, rows - 2), 0.05), (2.4, max(4.0, rows + 2.0), 0.1))
     arms = []
     for i in range(riders):
         arm = demo_scene.add_metarig(f"rider{i}")

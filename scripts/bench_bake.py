@@ -18,8 +18,6 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 
 def main(argv=None) -> int:
@@ -31,9 +29,9 @@ def main(argv=None) -> int:
     import bake as bake_cli
     import bpy
 
-    from addon.blender import demo_scene
     from addon.blender.bake import bake
     from addon.solver import Settings
+    from devkit import demo_scene
 
     tmp = tempfile.mkdtemp()
     src = os.path.join(tmp, "bench.blend")

@@ -19,12 +19,11 @@ import sys
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 
 def solver_arrays() -> dict:
     from addon.solver import Settings, preset, simulate
-    from addon.solver import synthetic as syn
+    from devkit import synthetic as syn
 
     out = {}
     shots = {
@@ -53,12 +52,10 @@ def solver_arrays() -> dict:
 
 def sample_keys() -> dict:
     import bpy
+    import render_check
 
     from addon.blender import keys
     from addon.blender.bake import BAKED_TAG
-
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
-    import render_check
 
     out = {}
     manifest = render_check.load_manifest()

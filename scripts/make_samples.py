@@ -20,15 +20,13 @@ import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import numpy as np  # noqa: E402
 
 FPS = 24
 G = 9.81
 
-from addon.blender.demo_scene import SEATED  # noqa: E402  (the driver's pose, shared with the demo scene)
+from devkit.demo_scene import SEATED  # noqa: E402  (the driver's pose, shared with the demo scene)
 
 PASSENGER = dict(SEATED, upper_arm=(0.12, -0.25, -0.96), forearm=(0.02, -0.95, -0.25), hand=(0.0, -0.9, -0.4))
 MOTORBIKE = {
@@ -95,16 +93,16 @@ def new_scene(seconds):
 
 
 def ground(size=400.0):
-    from addon.blender.demo_scene import _box
+    from devkit.demo_scene import box
 
-    g = _box("ground", (0, 0, -0.02), (size, size, 0.04))
+    g = box("ground", (0, 0, -0.02), (size, size, 0.04))
     g.color = (0.45, 0.5, 0.42, 1)
     return g
 
 
 def seated_rider(vehicle, directions, seat_height, name="rider"):
     """A posed metarig on `vehicle` with its mannequin; returns (rider, bone tails in vehicle space)."""
-    from addon.blender import demo_scene
+    from devkit import demo_scene
 
     rider = demo_scene.add_metarig(name)
     rider.parent = vehicle
@@ -122,23 +120,23 @@ def seated_rider(vehicle, directions, seat_height, name="rider"):
 
 
 def car(name="car", seat_height=0.45):
-    from addon.blender.demo_scene import _box
+    from devkit.demo_scene import box
 
-    body = _box(name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    body = box(name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     body.color = (0.25, 0.35, 0.6, 1)
-    _box(name + "_seat", (0, 0.05, seat_height / 2), (0.5, 0.5, seat_height), body)
+    box(name + "_seat", (0, 0.05, seat_height / 2), (0.5, 0.5, seat_height), body)
     return body
 
 
 def wheel_and_pedals(vehicle, tails, name):
-    from addon.blender.demo_scene import _box, _ring
+    from devkit.demo_scene import box, ring
 
     hands = np.array([tails["forearm.L"], tails["forearm.R"]])
     center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0])
-    _ring(name + "_wheel", center, float(np.linalg.norm(hands[0] - hands[1]) / 2), (0.0, 0.9, -0.45), vehicle)
-    _box(name + "_column", (0, center[1] - 0.25, center[2] - 0.25), (0.05, 0.5, 0.05), vehicle)
+    ring(name + "_wheel", center, float(np.linalg.norm(hands[0] - hands[1]) / 2), (0.0, 0.9, -0.45), vehicle)
+    box(name + "_column", (0, center[1] - 0.25, center[2] - 0.25), (0.05, 0.5, 0.05), vehicle)
     feet = np.array([tails["shin.L"], tails["shin.R"]])
-    _box(name + "_dashboard", (0, feet[0][1] - 0.3, 0.35), (1.5, 0.3, 0.6), vehicle)
+    box(name + "_dashboard", (0, feet[0][1] - 0.3, 0.35), (1.5, 0.3, 0.6), vehicle)
 
 
 def sample_car_crash():
@@ -152,9 +150,9 @@ def sample_car_crash():
     veh = car()
     rider, tails = seated_rider(veh, SEATED, 0.45)
     wheel_and_pedals(veh, tails, "car")
-    from addon.blender.demo_scene import _box, add_camera_and_light
+    from devkit.demo_scene import add_camera_and_light, box
 
-    wall = _box("wall", (0, -d[-1] - 2.35, 1.0), (6.0, 0.4, 2.0))
+    wall = box("wall", (0, -d[-1] - 2.35, 1.0), (6.0, 0.4, 2.0))
     wall.color = (0.6, 0.6, 0.6, 1)
     key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
     add_camera_and_light(veh)
@@ -168,13 +166,13 @@ def sample_rough_terrain():
     """A tractor over bumps: the hips leave the seat (talk figure 2)."""
     scene, t, frames = new_scene(4.0)
     ground()
-    from addon.blender.demo_scene import _box, add_camera_and_light
+    from devkit.demo_scene import add_camera_and_light, box
 
     veh = car("tractor", seat_height=0.7)
     veh.color = (0.7, 0.25, 0.15, 1)
     for x in (-0.9, 0.9):
         for y, r in ((-1.6, 0.35), (0.6, 0.65)):
-            _box(f"tractor_tyre_{x}_{y}", (x, y, r - 0.5), (0.35, 2 * r, 2 * r), veh).color = (0.1, 0.1, 0.1, 1)
+            box(f"tractor_tyre_{x}_{y}", (x, y, r - 0.5), (0.35, 2 * r, 2 * r), veh).color = (0.1, 0.1, 0.1, 1)
     rider, tails = seated_rider(veh, SEATED, 0.7)
     wheel_and_pedals(veh, tails, "tractor")
     z = 0.5 + 0.07 * np.sin(2 * math.pi * 1.3 * t) + 0.04 * np.sin(2 * math.pi * 2.9 * t + 1.0)
@@ -194,11 +192,11 @@ def sample_slopes():
     the same rider standing on sloped ground (talk figure 3)."""
     scene, t, frames = new_scene(8.0)
     ground()
-    from addon.blender.demo_scene import _box, add_camera_and_light, add_mannequin, add_metarig, pose_by_directions
+    from devkit.demo_scene import add_camera_and_light, add_mannequin, add_metarig, box, pose_by_directions
 
-    bed = _box("flatbed", (0, 0, 0.45), (2.2, 4.0, 0.1))
+    bed = box("flatbed", (0, 0, 0.45), (2.2, 4.0, 0.1))
     bed.color = (0.3, 0.45, 0.3, 1)
-    _box("flatbed_cab", (0, -2.8, 1.0), (2.2, 1.5, 1.6), bed)
+    box("flatbed_cab", (0, -2.8, 1.0), (2.2, 1.5, 1.6), bed)
     ang = math.radians(15)
     pitch = -ang * (smoothstep(t, 1.0, 1.6) - smoothstep(t, 3.0, 3.6)) + ang * (
         smoothstep(t, 4.0, 4.6) - smoothstep(t, 5.4, 6.0)
@@ -215,7 +213,7 @@ def sample_slopes():
     add_mannequin(rider).color = (0.85, 0.55, 0.35, 1)
     key_transform(bed, frames, loc, np.stack([pitch, roll, 0 * t], -1))
 
-    slope = _box("slope_ground", (0, 0, -0.05), (3.0, 3.0, 0.1))
+    slope = box("slope_ground", (0, 0, -0.05), (3.0, 3.0, 0.1))
     slope.color = (0.5, 0.45, 0.35, 1)
     slope.location = (4.0, 6.0, 0.8)
     slope.rotation_euler = (-ang, 0.0, 0.0)
@@ -240,16 +238,16 @@ def sample_motorbike():
     """A motorbike rider through S-bends, leaning into the turns."""
     scene, t, frames = new_scene(6.0)
     ground()
-    from addon.blender.demo_scene import _box, add_camera_and_light
+    from devkit.demo_scene import add_camera_and_light, box
 
-    bike = _box("motorbike", (0, -0.35, 0.45), (0.3, 1.5, 0.45))
+    bike = box("motorbike", (0, -0.35, 0.45), (0.3, 1.5, 0.45))
     bike.color = (0.7, 0.1, 0.1, 1)
     for y in (-1.05, 0.4):
-        _box(f"motorbike_tyre_{y}", (0, y, 0.32), (0.12, 0.64, 0.64), bike).color = (0.1, 0.1, 0.1, 1)
+        box(f"motorbike_tyre_{y}", (0, y, 0.32), (0.12, 0.64, 0.64), bike).color = (0.1, 0.1, 0.1, 1)
     rider, tails = seated_rider(bike, MOTORBIKE, 0.7)
     hands = np.array([tails["forearm.L"], tails["forearm.R"]])
     c = hands.mean(axis=0)
-    _box(
+    box(
         "motorbike_bars",
         (c[0], c[1] - 0.02, c[2] - 0.02),
         (float(abs(hands[0][0] - hands[1][0])) + 0.1, 0.04, 0.04),
@@ -257,7 +255,7 @@ def sample_motorbike():
     )
     for side in ("L", "R"):
         a = tails[f"shin.{side}"]
-        _box(f"motorbike_peg.{side}", (a[0], a[1], a[2] - 0.08), (0.12, 0.06, 0.03), bike)
+        box(f"motorbike_peg.{side}", (a[0], a[1], a[2] - 0.08), (0.12, 0.06, 0.03), bike)
     speed = 12.0
     rate = 0.45 * np.sin(2 * math.pi * t / 3.0) * smoothstep(t, 0.5, 1.0)
     yaw = np.cumsum(rate) / FPS
@@ -274,15 +272,15 @@ def sample_motorbike():
 def sample_speedboat():
     """A passenger over waves (pitch and heave)."""
     scene, t, frames = new_scene(5.0)
-    from addon.blender.demo_scene import _box, add_camera_and_light
+    from devkit.demo_scene import add_camera_and_light, box
 
-    water = _box("water", (0, 0, -0.2), (400, 400, 0.04))
+    water = box("water", (0, 0, -0.2), (400, 400, 0.04))
     water.color = (0.2, 0.35, 0.55, 1)
-    hull = _box("speedboat", (0, -0.6, 0.1), (1.8, 4.5, 0.5))
+    hull = box("speedboat", (0, -0.6, 0.1), (1.8, 4.5, 0.5))
     hull.color = (0.9, 0.9, 0.9, 1)
-    _box("speedboat_seat", (0, 0.05, 0.35), (0.6, 0.5, 0.3), hull)
+    box("speedboat_seat", (0, 0.05, 0.35), (0.6, 0.5, 0.3), hull)
     rider, tails = seated_rider(hull, PASSENGER, 0.5)
-    _box("speedboat_screen", (0, -1.2, 0.8), (1.6, 0.05, 0.5), hull)
+    box("speedboat_screen", (0, -1.2, 0.8), (1.6, 0.05, 0.5), hull)
     z = 0.22 * np.sin(2 * math.pi * 0.7 * t)
     pitch = 0.09 * np.sin(2 * math.pi * 0.7 * t + 1.2)
     roll = 0.035 * np.sin(2 * math.pi * 0.45 * t)
@@ -305,7 +303,7 @@ def sample_city_braking():
     veh = car()
     rider, tails = seated_rider(veh, SEATED, 0.45)
     wheel_and_pedals(veh, tails, "car")
-    from addon.blender.demo_scene import add_camera_and_light
+    from devkit.demo_scene import add_camera_and_light
 
     d = np.cumsum(speed) / FPS
     key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
@@ -323,7 +321,7 @@ def sample_rigify_driver():
     ground()
     import rigify_scene
 
-    from addon.blender.demo_scene import add_camera_and_light
+    from devkit.demo_scene import add_camera_and_light
 
     car, rig = rigify_scene.build_rigify_driver(fps=FPS)
     rigify_scene.add_deform_mannequin(rig).color = (0.85, 0.55, 0.35, 1)

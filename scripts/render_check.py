@@ -19,8 +19,6 @@ import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 SAMPLES = os.path.join(ROOT, "blend_samples")
 REFERENCES = os.path.join(SAMPLES, "references")

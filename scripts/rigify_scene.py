@@ -18,8 +18,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from addon.blender import demo_scene
 from addon.solver import pose as posemod
+from devkit import demo_scene
 
 SEAT = 0.45  # seat height above the car floor, m
 # The seated pose's directions in the rig's space (it faces -Y, +X is its left).
@@ -134,7 +134,7 @@ def add_deform_mannequin(rig, name=None):
             for f in ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))
         ]
         groups.append((bone.name, range(base, base + 8)))
-    ob = demo_scene._mesh(name or rig.name + "_mannequin", verts, faces, rig)
+    ob = demo_scene.mesh(name or rig.name + "_mannequin", verts, faces, rig)
     for bone_name, idx in groups:
         ob.vertex_groups.new(name=bone_name).add(list(idx), 1.0, "REPLACE")
     ob.modifiers.new("Armature", "ARMATURE").object = rig
@@ -145,7 +145,7 @@ def car_motion(t, v0=14.0, decel=8.0, t_bump=1.0, t_brake=2.5, bump=0.06):
     """(F, 3) locations and (F, 3) XYZ Euler rotations of a car driving along -Y at v0 m/s over
     a speed bump at t_bump (the front wheels, then the back: heave and pitch), braking at
     `decel` from t_brake to a stop."""
-    from addon.solver.synthetic import braking_distance
+    from devkit.synthetic import braking_distance
 
     y = -braking_distance(t, v0, decel, t_brake)
     front = np.clip((t - t_bump) / 0.15, 0.0, 1.0)
@@ -167,17 +167,17 @@ def build_rigify_driver(fps=24, duration=5.5, rider_name="rider", car_name="car"
     n = int(round(duration * fps)) + 1
     scene.frame_start, scene.frame_end = 1, n
     scene.frame_set(1)
-    car = demo_scene._box(car_name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    car = demo_scene.box(car_name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     car.color = (0.25, 0.35, 0.6, 1)
     rig = rig or generate_rig(rider_name)
     rig.parent = car
     grips, feet = pose_seated(rig, SEAT)
-    demo_scene._box(car_name + "_seat", (0, 0.1, SEAT / 2), (0.5, 0.5, SEAT), car).color = (0.3, 0.3, 0.3, 1)
+    demo_scene.box(car_name + "_seat", (0, 0.1, SEAT / 2), (0.5, 0.5, SEAT), car).color = (0.3, 0.3, 0.3, 1)
     center = (grips["L"] + grips["R"]) / 2 + np.array([0.0, -0.03, 0.0])
-    wheel = demo_scene._ring(
+    wheel = demo_scene.ring(
         car_name + "_wheel", center, float(np.linalg.norm(grips["L"] - grips["R"]) / 2), (0.0, 0.9, -0.45), car
     )
-    demo_scene._box(car_name + "_dashboard", (0, feet["L"][1] - 0.3, 0.35), (1.5, 0.3, 0.6), car)
+    demo_scene.box(car_name + "_dashboard", (0, feet["L"][1] - 0.3, 0.35), (1.5, 0.3, 0.6), car)
     bpy.context.view_layer.update()
     # The IK hands hold the wheel: Child Of, with the inverse that keeps them where they are.
     for side in ("L", "R"):

@@ -20,13 +20,12 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 import numpy as np  # noqa: E402
 
 from addon.solver import Settings, simulate  # noqa: E402
-from addon.solver import synthetic as syn  # noqa: E402
 from addon.solver.pose import joint_points, unit_geometry  # noqa: E402
+from devkit import synthetic as syn  # noqa: E402
 
 
 def main(argv=None) -> int:

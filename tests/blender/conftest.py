@@ -27,7 +27,7 @@ def fresh():
 @pytest.fixture(scope="session")
 def demo_file(tmp_path_factory):
     """The braking demo shot (121 frames at 24 fps), saved as a .blend file."""
-    from addon.blender import demo_scene
+    from devkit import demo_scene
 
     fresh_scene()
     demo_scene.build_braking_scene()

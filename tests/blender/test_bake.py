@@ -296,11 +296,7 @@ def test_cancelling_a_bake_midway_leaves_the_scene_as_it_was(demo_file):
 
 
 def test_riders_baked_in_one_sweep_get_the_keys_of_separate_bakes(tmp_path):
-    import sys
 
-    from .conftest import ROOT
-
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bench
 
     car, arms = bench.build(40, 2)

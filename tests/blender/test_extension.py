@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import zipfile
 
 from .conftest import ROOT
 
@@ -16,8 +17,7 @@ res = {}
 res["install"] = list(bpy.ops.extensions.package_install_files(
     filepath=zip_path, repo="user_default", enable_on_install=True))
 res["module"] = [m for m in bpy.context.preferences.addons.keys() if m.endswith("ridealong")]
-sys.path.insert(0, sys.argv[3])
-from addon.blender import demo_scene          # scene building only; the operators are the installed ones
+from devkit import demo_scene          # scene building only; the operators are the installed ones
 bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=False)
 car, rider = demo_scene.build_braking_scene(duration=1.5)
 bpy.context.view_layer.objects.active = rider
@@ -49,17 +49,23 @@ json.dump(res, open(out, "w"))
 
 
 def test_zip_builds_installs_and_works(tmp_path):
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import build_extension
 
     zip_path = build_extension.build(str(tmp_path / "dist"))
     assert os.path.isfile(zip_path) and zip_path.endswith(".zip")
+    with zipfile.ZipFile(zip_path) as z:
+        names = sorted(n for n in z.namelist() if not n.endswith("/"))
+    tracked = subprocess.run(["git", "ls-files", "addon"], cwd=ROOT, capture_output=True, text=True, check=True)
+    product = sorted(os.path.relpath(p, "addon") for p in tracked.stdout.split())
+    assert names == product, f"the zip must hold the product files, exactly: {sorted(set(names) ^ set(product))}"
+    unwanted = [n for n in names if any(w in n for w in ("test", "synthetic", "demo", "fuzz", "bench"))]
+    assert not unwanted, f"test or demo code in the extension: {unwanted}"
     child = tmp_path / "child.py"
     child.write_text(CHILD)
     out = tmp_path / "result.json"
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"), PYTHONPATH=ROOT)
     p = subprocess.run(
-        [sys.executable, str(child), zip_path, str(out), ROOT], env=env, capture_output=True, text=True, timeout=300
+        [sys.executable, str(child), zip_path, str(out)], env=env, capture_output=True, text=True, timeout=300
     )
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(out.read_text())

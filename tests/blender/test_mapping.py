@@ -5,8 +5,9 @@ import os
 import bpy
 import pytest
 
-from addon.blender import demo_scene, rig_mapping
-from addon.solver import synthetic as syn
+from addon.blender import rig_mapping
+from devkit import demo_scene
+from devkit import synthetic as syn
 
 from .helpers import build_armature
 

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from addon.blender import bake as bk
-from addon.blender import demo_scene, keys, rig_mapping
+from addon.blender import keys, rig_mapping
 from addon.solver import preset
+from devkit import demo_scene
 
 from .conftest import md5, run_cli
 from .helpers import action_keys, build_armature
@@ -390,8 +391,8 @@ def test_naming_scheme_maps_every_role_to_its_bone(fresh, name):
 
 
 def _braking_car(frames=72):
-    car = demo_scene._box("car", (0, -0.4, 0.05), (1.6, 3.6, 0.1))
-    from addon.solver.synthetic import braking_distance
+    car = demo_scene.box("car", (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    from devkit.synthetic import braking_distance
 
     t = np.arange(frames) / 24.0
     y = -braking_distance(t, 14.0, 8.0, 0.5)

@@ -5,22 +5,19 @@ the face follow, mute exactly what it must, and revert to the rig exactly as it 
 
 import json
 import os
-import sys
 
 import bpy
 import numpy as np
 import pytest
+import rigify_scene  # noqa: E402
 
 import addon
 from addon.blender import bake as bk
 from addon.blender import keys
 from addon.solver import Settings, preset
 
-from .conftest import ROOT, fresh_scene, md5, run_cli
+from .conftest import fresh_scene, md5, run_cli
 from .helpers import action_keys, build_armature
-
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
-import rigify_scene  # noqa: E402
 
 FPS = 24
 
@@ -307,9 +304,9 @@ def _game_rig_shot(path):
     fresh_scene()
     scene = bpy.context.scene
     scene.render.fps, scene.frame_start, scene.frame_end = FPS, 1, 133
-    from addon.blender import demo_scene
+    from devkit import demo_scene
 
-    car = demo_scene._box("car", (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    car = demo_scene.box("car", (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     rows = _mirrored(_GAME)
     bones = [("CTRL-" + n, "CTRL-" + p if p else None, h, t, False) for n, p, h, t in rows]
     bones += [("DEF-" + n, "DEF-" + p if p else None, h, t, False) for n, p, h, t in rows]

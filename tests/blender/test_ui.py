@@ -4,8 +4,9 @@ import bpy
 import pytest
 
 import addon
-from addon.blender import demo_scene, keys
+from addon.blender import keys
 from addon.solver.settings import PRESETS, Settings, preset
+from devkit import demo_scene
 
 from .helpers import baked_actions, build_armature
 

@@ -7,8 +7,6 @@ authored pose, in the vehicle's frame, on every frame."""
 
 import json
 import math
-import os
-import sys
 
 import bpy
 import numpy as np
@@ -16,11 +14,12 @@ import pytest
 from mathutils import Matrix
 
 from addon.blender import bake as bk
-from addon.blender import demo_scene, keys, sampling
+from addon.blender import keys, sampling
 from addon.solver import Settings, preset
-from addon.solver.synthetic import braking_distance
+from devkit import demo_scene
+from devkit.synthetic import braking_distance
 
-from .conftest import ROOT, run_cli
+from .conftest import run_cli
 from .helpers import action_keys
 from .test_naming import SCHEMES, _build
 
@@ -91,7 +90,7 @@ def _frames_of(obj, bone=None, frames=None):
 
 def _twin(name, frames_world, first=1):
     """An object keyed by hand, on every frame, with the given world frames."""
-    twin = demo_scene._box(name, (0, 0, 0.0), (1.6, 3.6, 0.1))
+    twin = demo_scene.box(name, (0, 0, 0.0), (1.6, 3.6, 0.1))
     twin.rotation_mode = "XYZ"
     prev = None
     for i, m in enumerate(frames_world):
@@ -137,7 +136,7 @@ def car_rig_file(fresh, tmp_path):
     car = _twin("car", body)
     _mixamo("rider", rig, "body")
     _mixamo("twin_rider", car)
-    ground = demo_scene._box("Ground", (0, 0, -0.05), (40, 80, 0.1))
+    ground = demo_scene.box("Ground", (0, 0, -0.05), (40, 80, 0.1))
     ground.hide_render = True
     path = str(tmp_path / "car_rig.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
@@ -262,7 +261,7 @@ def _path_car():
     curve.keyframe_insert("eval_time", frame=1)
     curve.eval_time = 100.0
     curve.keyframe_insert("eval_time", frame=FRAMES)
-    car = demo_scene._box("path_car", (0, 0, 0.05), (1.6, 3.6, 0.1))
+    car = demo_scene.box("path_car", (0, 0, 0.05), (1.6, 3.6, 0.1))
     c = car.constraints.new("FOLLOW_PATH")
     c.target, c.use_curve_follow = road, True
     c.forward_axis, c.up_axis = "TRACK_NEGATIVE_Y", "UP_Z"
@@ -278,9 +277,9 @@ def _rigid_body_car():
     bpy.ops.rigidbody.world_add()
     world = scene.rigidbody_world
     world.point_cache.frame_start, world.point_cache.frame_end = 1, FRAMES
-    ramp = demo_scene._box("ramp", (0, 0, 0), (6, 30, 0.4))
+    ramp = demo_scene.box("ramp", (0, 0, 0), (6, 30, 0.4))
     ramp.rotation_euler = (math.radians(-15), 0, 0)  # descends toward -Y, the car's nose
-    car = demo_scene._box("rb_car", (0, 0, 0), (1.6, 3.6, 0.3))
+    car = demo_scene.box("rb_car", (0, 0, 0), (1.6, 3.6, 0.3))
     car.location = (0, 8.0, 0.2 + 8.0 * math.tan(math.radians(15)) + 0.3)
     car.rotation_euler = (math.radians(-15), 0, 0)
     for obj, kind in ((ramp, "PASSIVE"), (car, "ACTIVE")):
@@ -334,10 +333,9 @@ def test_cars_moved_by_what_blender_evaluates(fresh, kind):
 
 
 def test_a_bus_of_twelve_riders_bakes_in_one_sweep_as_twelve_bakes(fresh, tmp_path):
-    import addon
-
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bench
+
+    import addon
 
     car, arms = bench.build(30, 12)
     path = str(tmp_path / "bus.blend")
@@ -367,7 +365,6 @@ def test_a_bus_of_twelve_riders_bakes_in_one_sweep_as_twelve_bakes(fresh, tmp_pa
 
 
 def test_cli_and_manifest_take_several_armatures(fresh, tmp_path):
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bench
 
     bench.build(20, 3)

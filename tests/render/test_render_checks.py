@@ -1,7 +1,6 @@
 """Render checks of the baked samples against the reference images (Workbench)."""
 
 import os
-import sys
 
 import pytest
 
@@ -9,7 +8,6 @@ bpy = pytest.importorskip("bpy")
 oiio = pytest.importorskip("OpenImageIO")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
 import render_check  # noqa: E402
 
 with open(os.path.join(render_check.REFERENCES, "blender_version.txt")) as _fh:

@@ -3,7 +3,7 @@
 import numpy as np
 
 from addon.solver import Settings, simulate
-from addon.solver import synthetic as syn
+from devkit import synthetic as syn
 
 BODIES = {
     "metarig": (syn.metarig_rider, "spine.006", "spine.003"),

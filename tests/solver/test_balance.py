@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from addon.solver import Settings, simulate
-from addon.solver import synthetic as syn
 from addon.solver.balance import BalanceModel, _plane_axes
 from addon.solver.pose import joint_points
+from devkit import synthetic as syn
 
 from .helpers import body_and_bones
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from addon.solver import Body, BodyError, InputError, RidealongError, Settings, SettingsError, preset, simulate
-from addon.solver import synthetic as syn
 from addon.solver.settings import describe_fields, parse_value
+from devkit import synthetic as syn
 
 ROOT = Path(__file__).resolve().parents[2]
 

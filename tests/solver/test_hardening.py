@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from addon.solver import Body, Settings, preset, simulate
-from addon.solver import synthetic as syn
 from addon.solver.body import base_role
 from addon.solver.timeline import CONTACT_TOLERANCE
+from devkit import synthetic as syn
 
 from . import fuzzgen
 from .helpers import crash_vehicle

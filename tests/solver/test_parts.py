@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from addon.solver import Settings, motion, simulate
-from addon.solver import synthetic as syn
 from addon.solver.body import DE_LEVA
 from addon.solver.integrate import effective_stiffness
 from addon.solver.pose import (
@@ -19,6 +18,7 @@ from addon.solver.pose import (
     unit_geometry,
 )
 from addon.solver.strain import SEGMENT_CONE, StrainLimiter, fit_rotation
+from devkit import synthetic as syn
 
 from .helpers import body_and_bones
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from addon.solver import Settings, preset, simulate, timeline
-from addon.solver import synthetic as syn
 from addon.solver.pose import forward_kinematics, matrix_from_quat
+from devkit import synthetic as syn
 
 from .helpers import body_and_bones, crash_vehicle, forward_excursion, pull_away_vehicle, run, steady_lag
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Body, base_role
-from .timeline import FrameInputs
+from addon.solver.body import Body, base_role
+from addon.solver.timeline import FrameInputs
 
 FORWARD = np.array([0.0, -1.0, 0.0])
 

@@ -12,8 +12,8 @@ import math
 import bpy
 import numpy as np
 
-from ..solver import pose as posemod
-from ..solver.synthetic import braking_distance
+from addon.solver import pose as posemod
+from devkit.synthetic import braking_distance
 
 # Desired directions (armature space; the rig faces -Y, +X is its left) of the seated pose.
 SEATED = {
@@ -171,15 +171,15 @@ def _order(parents):
     return out
 
 
-def _box(name, center, size, parent=None):
+def box(name, center, size, parent=None):
     cx, cy, cz = center
     sx, sy, sz = (s / 2 for s in size)
     verts = [(cx + x * sx, cy + y * sy, cz + z * sz) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
     faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    return _mesh(name, verts, faces, parent)
+    return mesh(name, verts, faces, parent)
 
 
-def _ring(name, center, radius, normal, parent=None, tube=0.015, n=24, m=6):
+def ring(name, center, radius, normal, parent=None, tube=0.015, n=24, m=6):
     normal = np.asarray(normal, float) / np.linalg.norm(normal)
     a = np.cross(normal, [1.0, 0, 0])
     a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-6 else np.array([0, 1.0, 0])
@@ -195,10 +195,10 @@ def _ring(name, center, radius, normal, parent=None, tube=0.015, n=24, m=6):
         for j in range(m):
             i2, j2 = (i + 1) % n, (j + 1) % m
             faces.append((i * m + j, i2 * m + j, i2 * m + j2, i * m + j2))
-    return _mesh(name, verts, faces, parent)
+    return mesh(name, verts, faces, parent)
 
 
-def _mesh(name, verts, faces, parent):
+def mesh(name, verts, faces, parent):
     me = bpy.data.meshes.new(name)
     me.from_pydata(verts, [], faces)
     me.update()
@@ -217,22 +217,22 @@ def build_braking_scene(fps=24, duration=5.0, v0=14.0, decel=8.0, t_brake=1.0, r
     scene.frame_start, scene.frame_end = 1, frames
     scene.frame_set(1)
 
-    car = _box(car_name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
+    car = box(car_name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     rider = add_metarig(rider_name)
     rider.parent = car
     _pose, tails, names = pose_by_directions(rider)
     pelvis_z = rider.data.bones["spine"].head_local.z
     rider.location = (0.0, 0.0, SEAT_HEIGHT + 0.08 - pelvis_z)
     offset = np.array(rider.location)
-    _box("seat", (0, 0.05, SEAT_HEIGHT / 2), (0.5, 0.5, SEAT_HEIGHT), car)
+    box("seat", (0, 0.05, SEAT_HEIGHT / 2), (0.5, 0.5, SEAT_HEIGHT), car)
     hands = np.array([tails[names.index("forearm.L")], tails[names.index("forearm.R")]]) + offset
     center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0])
     radius = float(np.linalg.norm(hands[0] - hands[1]) / 2)
-    _ring("steering_wheel", center, radius, (0.0, 0.9, -0.45), car)
+    ring("steering_wheel", center, radius, (0.0, 0.9, -0.45), car)
     feet = np.array([tails[names.index("shin.L")], tails[names.index("shin.R")]]) + offset
-    _box("dashboard", (0, feet[0][1] - 0.25, 0.35), (1.5, 0.3, 0.6), car)
+    box("dashboard", (0, feet[0][1] - 0.25, 0.35), (1.5, 0.3, 0.6), car)
     for side, f in zip("LR", feet):
-        _box(f"pedal.{side}", (f[0], f[1] - 0.1, max(f[2] - 0.1, 0.08)), (0.1, 0.04, 0.2), car)
+        box(f"pedal.{side}", (f[0], f[1] - 0.1, max(f[2] - 0.1, 0.08)), (0.1, 0.04, 0.2), car)
 
     # The authored pose: keyed once on the rider's pose bones.
     for pb in rider.pose.bones:
