@@ -447,7 +447,7 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             bpy.ops.wm.open_mainfile(filepath=path)
         except RuntimeError as e:
             raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
-    from addon.blender.bake import Rider, bake_many, default_vehicle
+    from addon.blender.bake import Rider, bake, default_vehicle
 
     riders = []
     for name in args.armature:
@@ -483,7 +483,7 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
     try:
-        results = bake_many(scene, riders, start, end)
+        results = bake(scene, riders, start, end)
     except RidealongError as e:
         raise CliError(str(e)) from None
     try:

@@ -67,7 +67,7 @@ def ridealong(car, arms, frames, trace=False):
     tracemalloc peak (traced runs are much slower, so they are not timed)."""
     import bpy
 
-    from addon.blender.bake import bake_many
+    from addon.blender.bake import Rider, bake
     from addon.solver import Settings
 
     gc.collect()
@@ -75,7 +75,7 @@ def ridealong(car, arms, frames, trace=False):
         tracemalloc.start()
     t0 = time.perf_counter()
     parts = {"sampling": 0.0, "balance": 0.0, "particles": 0.0, "pose out": 0.0, "keys": 0.0}
-    for rep in bake_many(bpy.context.scene, [(arm, car, Settings()) for arm in arms], 1, frames):
+    for rep in bake(bpy.context.scene, [Rider(arm, car, Settings()) for arm in arms], 1, frames):
         parts["sampling"] += rep.seconds["sampling"]
         parts["balance"] += rep.solver["seconds_balance"]
         parts["particles"] += rep.solver["seconds_loop"]
@@ -148,7 +148,7 @@ def bus(riders, frames, repeats):
     rider, the best of `repeats` runs of each, in the same run."""
     import bpy
 
-    from addon.blender.bake import bake_many
+    from addon.blender.bake import Rider, bake
     from addon.solver import Settings
 
     best_one = best_each = None
@@ -156,13 +156,13 @@ def bus(riders, frames, repeats):
         car, arms = build(frames, riders)
         gc.collect()
         t0 = time.perf_counter()
-        reps = bake_many(bpy.context.scene, [(a, car, Settings()) for a in arms], 1, frames)
+        reps = bake(bpy.context.scene, [Rider(a, car, Settings()) for a in arms], 1, frames)
         one = (time.perf_counter() - t0, sum(r.seconds["sampling"] for r in reps))
         car, arms = build(frames, riders)
         gc.collect()
         t0, sampling = time.perf_counter(), 0.0
         for a in arms:
-            sampling += bake_many(bpy.context.scene, [(a, car, Settings())], 1, frames)[0].seconds["sampling"]
+            sampling += bake(bpy.context.scene, Rider(a, car, Settings()), 1, frames)[0].seconds["sampling"]
         each = (time.perf_counter() - t0, sampling)
         best_one = one if best_one is None or one[0] < best_one[0] else best_one
         best_each = each if best_each is None or each[0] < best_each[0] else best_each

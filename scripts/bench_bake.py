@@ -29,7 +29,7 @@ def main(argv=None) -> int:
     import bake as bake_cli
     import bpy
 
-    from addon.blender.bake import bake
+    from addon.blender.bake import Rider, bake
     from addon.solver import Settings
     from devkit import demo_scene
 
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
         bpy.ops.wm.open_mainfile(filepath=src)
         rider, car = bpy.data.objects["rider"], bpy.data.objects["car"]
         t0 = time.perf_counter()
-        rep = bake(bpy.context.scene, rider, car, Settings(), 1, frames)
+        rep = bake(bpy.context.scene, Rider(rider, car, Settings()), 1, frames)[0]
         direct.append(time.perf_counter() - t0)
         split.append(rep.seconds)
 

@@ -37,15 +37,14 @@ def bake_sample(name, info, sets=()):
     import bake as bake_cli
     import bpy
 
-    from addon.blender.bake import bake
+    from addon.blender.bake import Rider, bake
 
     bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, info["file"]))
     reports = []
     for shot in info["shots"]:
         settings = bake_cli.build_settings(shot["preset"], list(sets))
-        reports.append(
-            bake(bpy.context.scene, bpy.data.objects[shot["armature"]], bpy.data.objects[shot["vehicle"]], settings)
-        )
+        rider = Rider(bpy.data.objects[shot["armature"]], bpy.data.objects[shot["vehicle"]], settings)
+        reports.append(bake(bpy.context.scene, rider)[0])
     return reports
 
 

@@ -1,6 +1,6 @@
-"""bake(scene, armature, vehicle, settings) -> BakeReport: the one bake path.
+"""bake(scene, riders) -> [BakeReport]: the one bake path.
 
-The command line, the operators and the tests all call `bake`. It samples the authored
+The command line, the operators and the tests all call `bake` (or its generator `bake_steps`). It samples the authored
 animation (with any previous bake taken off first), runs the solver, and writes the result into
 a new action with its own slot, assigned to the armature:
 
@@ -16,7 +16,7 @@ a new action with its own slot, assigned to the armature:
 
 The authored action is never modified. It gets a fake user while a bake is assigned, so it is
 not lost on save. A re-bake replaces the previous baked action. revert() restores the authored
-action and keeps the bake for comparison (apply() shows it again); clear() deletes it. On any
+action and keeps the bake for comparison (show_bake() shows it again); clear() deletes it. On any
 error, or a cancelled modal bake, the scene is left as it was.
 """
 
@@ -33,7 +33,7 @@ from ..solver import pose as posemod
 from ..solver.timeline import FrameInputs
 from . import keys, record, rig_graph, rig_mapping, sampling
 
-BAKED_TAG = "ridealong_bake"  # ID property on the baked action itself
+BAKED_TAG = record.BAKED_TAG
 
 
 class BakeError(RidealongError):
@@ -196,36 +196,6 @@ def vehicle_label(vehicle, bone=None) -> str:
     return f"{vehicle.name!r} bone {bone!r}" if bone else repr(vehicle.name)
 
 
-def bake(
-    scene,
-    armature,
-    vehicle,
-    settings: Settings,
-    frame_start=None,
-    frame_end=None,
-    progress=None,
-    manual_map=None,
-    vehicle_bone=None,
-) -> BakeReport:
-    """Bake one rider's secondary motion over [frame_start, frame_end] (the scene range by
-    default). progress(fraction, stage) is called along the way. Raises BakeError (or another
-    RidealongError) with the scene unchanged."""
-    return bake_many(
-        scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)], frame_start, frame_end, progress
-    )[0]
-
-
-def bake_steps(
-    scene, armature, vehicle, settings: Settings, frame_start=None, frame_end=None, manual_map=None, vehicle_bone=None
-):
-    """`bake` as a generator of (fraction, stage); its return value is the BakeReport.
-    Closing the generator before it ends (a cancelled modal bake) leaves the scene as it was."""
-    reports = yield from bake_many_steps(
-        scene, [Rider(armature, vehicle, settings, manual_map, vehicle_bone)], frame_start, frame_end
-    )
-    return reports[0]
-
-
 def run_steps(steps, progress=None):
     """Run a bake generator to its end, calling progress(fraction, stage) on the way; returns
     its value."""
@@ -238,21 +208,31 @@ def run_steps(steps, progress=None):
             progress(fraction, stage)
 
 
-def bake_many(scene, riders, frame_start=None, frame_end=None, progress=None) -> list:
-    """Bake several riders with one frame sweep (a bus of passengers): riders is a list of
-    Rider (or (armature, vehicle, settings[, manual_map]) tuples). Same keys as baking each
-    alone, at the cost of one sweep. Returns one BakeReport per rider; on error nothing changes."""
-    return run_steps(bake_many_steps(scene, riders, frame_start, frame_end), progress)
+def _scaled(steps, offset, share):
+    """A sub-generator's (fraction, stage) steps mapped into [offset, offset + share]; returns
+    its value."""
+    while True:
+        try:
+            fraction, stage = next(steps)
+        except StopIteration as done:
+            return done.value
+        yield offset + share * fraction, stage
 
 
-def _as_rider(r) -> Rider:
-    return r if isinstance(r, Rider) else Rider(*r)
+def bake(scene, riders, frame_start=None, frame_end=None, progress=None) -> list[BakeReport]:
+    """Bake riders (a Rider, or a list of them: a bus of passengers) over [frame_start,
+    frame_end] (the scene range by default) with one frame sweep; each gets the keys a bake of
+    it alone would. progress(fraction, stage) is called along the way. Returns one BakeReport
+    per rider. Raises BakeError (or another RidealongError) with the scene unchanged."""
+    return run_steps(bake_steps(scene, riders, frame_start, frame_end), progress)
 
 
-def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
-    """The bake of several riders as a generator of (fraction, stage) returning their reports.
-    All riders are sampled in one sweep."""
-    riders = [_as_rider(r) for r in riders]
+def bake_steps(scene, riders, frame_start=None, frame_end=None):
+    """`bake` as a generator of (fraction, stage) whose return value is the reports. Closing it
+    before it ends (a cancelled modal bake) leaves the scene as it was."""
+    riders = [riders] if isinstance(riders, Rider) else list(riders)
+    if not riders or not all(isinstance(r, Rider) for r in riders):
+        raise BakeError("bake() takes a Rider or a list of Riders")
     frame_range(scene, frame_start, frame_end)  # a bad range fails before anything else
     if scene != bpy.context.scene:
         raise BakeError(
@@ -275,15 +255,10 @@ def bake_many_steps(scene, riders, frame_start=None, frame_end=None):
             started.append(j)
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_many_steps(
+        sweep = sampling.sample_steps(
             scene, [(j.armature, j.vehicle, j.vehicle_bone, j.sampled) for j in jobs], frames, view_layer=view_layer
         )
-        while True:
-            try:
-                yield 0.7 * next(sweep), "sampling"
-            except StopIteration as done:
-                sampled = done.value
-                break
+        sampled = yield from _scaled(sweep, 0.0, 0.7)
         t2 = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
         for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
@@ -564,7 +539,7 @@ def has_bake(armature) -> bool:
 
 
 def revert(armature) -> bool:
-    """Give the armature its authored action back; the bake is kept (apply() shows it again,
+    """Give the armature its authored action back; the bake is kept (show_bake() shows it again,
     clear() deletes it). False if there is nothing to revert."""
     if not is_baked(armature):
         return False
@@ -576,7 +551,7 @@ def revert(armature) -> bool:
     return True
 
 
-def apply(armature) -> bool:
+def show_bake(armature) -> bool:
     """Show the kept bake again after a revert. False if there is none or it is shown."""
     if not has_bake(armature) or is_baked(armature):
         return False

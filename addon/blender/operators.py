@@ -99,7 +99,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
     def _start(self, context):
         props = rider(context).ridealong
         start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
-        return bake_mod.bake_many_steps(context.scene, [_rider_job(a) for a in riders_to_bake(context)], start, end)
+        return bake_mod.bake_steps(context.scene, [_rider_job(a) for a in riders_to_bake(context)], start, end)
 
     def _finish(self, reports):
         first = reports[0]
@@ -119,14 +119,9 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         try:
-            gen = self._start(context)
-            while True:
-                try:
-                    fraction, _stage = next(gen)
-                    wm.progress_update(int(100 * fraction))
-                except StopIteration as done:
-                    self._finish(done.value)
-                    return {"FINISHED"}
+            reports = bake_mod.run_steps(self._start(context), lambda f, _stage: wm.progress_update(int(100 * f)))
+            self._finish(reports)
+            return {"FINISHED"}
         except RidealongError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -232,7 +227,7 @@ class RIDEALONG_OT_show_bake(_BakeStateOperator, bpy.types.Operator):
             return "Nothing baked on this rider yet"
         return "The bake is already shown" if bake_mod.is_baked(arm) else None
 
-    act = staticmethod(bake_mod.apply)
+    act = staticmethod(bake_mod.show_bake)
 
 
 class RIDEALONG_OT_clear(_BakeStateOperator, bpy.types.Operator):

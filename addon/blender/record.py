@@ -22,6 +22,7 @@ BAKED = "ridealong_baked"
 MUTED = "ridealong_muted"
 CHANNELS = "ridealong_channels"
 KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS)
+BAKED_TAG = "ridealong_bake"  # on the baked action itself: made by Ridealong
 
 _CHANNELS = (
     ("location", 3),

@@ -81,12 +81,12 @@ def _rigid_body_start(scene, first):
     return min(first, int(world.point_cache.frame_start))
 
 
-def sample_many_steps(scene, riders, frames, every=10, view_layer=None):
+def sample_steps(scene, riders, frames, every=10, view_layer=None):
     """One frame sweep for several riders: riders is a list of (armature, vehicle object,
     vehicle bone name or None, bone indices to read). Every frame is evaluated once however many
     riders read it; returns one (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, n, 4, 4),
     user_force (F, 3) or None) per rider, the pose being PoseBone.matrix (armature space, after
-    constraints) of the bones asked for. Yields the share of frames done every `every` frames,
+    constraints) of the bones asked for. Yields (share of frames done, "sampling") every `every` frames,
     so a modal operator can show progress and cancel; closing it restores the current frame.
 
     A rigid-body simulation is only right when its frames are stepped in order from its start,
@@ -130,7 +130,7 @@ def sample_many_steps(scene, riders, frames, every=10, view_layer=None):
                 if r["force"] is not None:
                     r["force"][i] = tuple(r["arm"].ridealong.user_force)
             if i % every == every - 1:
-                yield (i + 1) / F
+                yield (i + 1) / F, "sampling"
     finally:
         scene.frame_set(frame0, subframe=sub0)
     return [(r["vehicle"], r["armature"], r["pose"], r["force"]) for r in out]

@@ -96,7 +96,7 @@ def test_cli_and_direct_bake_give_identical_keys(demo_file, tmp_path):
     rider, _car, _scene = _open(out)
     cli = action_keys(keys.assigned(rider)[0])
     rider, car, scene = _open(demo_file)
-    bk.bake(scene, rider, car, Settings(stiffness_spine=0.07), 5, 90)
+    bk.bake(scene, [bk.Rider(rider, car, Settings(stiffness_spine=0.07))], 5, 90)
     direct = action_keys(keys.assigned(rider)[0])
     assert cli.keys() == direct.keys()
     for k in cli:
@@ -107,11 +107,11 @@ def test_authored_action_is_kept_reverted_and_rebaked_cleanly(demo_file):
     rider, car, scene = _open(demo_file)
     authored = keys.assigned(rider)[0]
     before = action_keys(authored)
-    bk.bake(scene, rider, car, Settings(), 1, 40)
+    bk.bake(scene, [bk.Rider(rider, car, Settings())], 1, 40)
     assert keys.assigned(rider)[0] != authored
     assert authored.use_fake_user, "an unassigned authored action must survive a save"
     first = {k for k in action_keys(keys.assigned(rider)[0])}
-    bk.bake(scene, rider, car, Settings(stiffness_arms=0.2), 1, 40)
+    bk.bake(scene, [bk.Rider(rider, car, Settings(stiffness_arms=0.2))], 1, 40)
     assert len(baked_actions()) == 1, "a re-bake must replace the previous bake"
     second = action_keys(keys.assigned(rider)[0])
     assert set(second) == first, "a re-bake must leave no stale curves"
@@ -123,9 +123,9 @@ def test_authored_action_is_kept_reverted_and_rebaked_cleanly(demo_file):
     assert bk.revert(rider)
     assert keys.assigned(rider)[0] == authored and len(baked_actions()) == 1, "revert keeps the bake"
     assert not bk.revert(rider), "nothing left to revert"
-    assert bk.apply(rider) and keys.assigned(rider)[0] == baked_actions()[0], "the kept bake comes back"
+    assert bk.show_bake(rider) and keys.assigned(rider)[0] == baked_actions()[0], "the kept bake comes back"
     bk.revert(rider)
-    bk.bake(scene, rider, car, Settings(), 1, 40)
+    bk.bake(scene, [bk.Rider(rider, car, Settings())], 1, 40)
     assert len(baked_actions()) == 1, "baking after a revert replaces the kept bake"
     assert bk.clear(rider)
     assert keys.assigned(rider)[0] == authored and not baked_actions()
@@ -136,7 +136,7 @@ def test_authored_action_is_kept_reverted_and_rebaked_cleanly(demo_file):
 def test_unsimulated_bones_keep_their_authored_curves(demo_file):
     rider, car, scene = _open(demo_file)
     authored = action_keys(keys.assigned(rider)[0])
-    bk.bake(scene, rider, car, Settings(), 1, 30)
+    bk.bake(scene, [bk.Rider(rider, car, Settings())], 1, 30)
     baked = action_keys(keys.assigned(rider)[0])
     finger = [k for k in authored if k[0].startswith('pose.bones["f_index.01.L"]')]
     assert finger, "the demo keys the fingers"
@@ -155,14 +155,14 @@ def test_constraint_on_a_simulated_bone_is_baked_and_muted(demo_file):
     c.owner_space = c.target_space = "LOCAL"
     frames = list(range(1, 21))
     constrained = world_joints(rider, frames, ["spine.006"])
-    report = bk.bake(scene, rider, car, preset("rigid"), 1, 20)
+    report = bk.bake(scene, [bk.Rider(rider, car, preset("rigid"))], 1, 20)[0]
     assert any("spine.006: Copy Rotation" in w for w in report.warnings), report.warnings
     assert c.mute, "the constraint must be muted so it does not apply twice"
     baked = world_joints(rider, frames, ["spine.006"])
     assert np.abs(baked - constrained).max() < 1e-4, "the constrained (visual) pose must be baked"
     bk.revert(rider)
     assert not c.mute, "revert unmutes what the bake muted"
-    bk.apply(rider)
+    bk.show_bake(rider)
     assert c.mute, "showing the bake again mutes them again"
 
 
@@ -181,9 +181,9 @@ def test_scaled_rotated_rider_parented_or_not(demo_file, parented):
     names = ["spine.006", "hand.L", "spine.003"]
     w0 = world_joints(rider, frames, names)
     rel0 = relative_to(car, frames, w0)
-    bk.bake(scene, rider, car, preset("rigid"), 1, 60)
+    bk.bake(scene, [bk.Rider(rider, car, preset("rigid"))], 1, 60)
     assert np.abs(world_joints(rider, frames, names) - w0).max() < 1e-4
-    bk.bake(scene, rider, car, Settings(), 1, 60)
+    bk.bake(scene, [bk.Rider(rider, car, Settings())], 1, 60)
     rel1 = relative_to(car, frames, world_joints(rider, frames, names))
     moved = np.linalg.norm(rel1[:, 0, 1] - rel0[:, 0, 1], axis=-1).max()
     assert 0.005 < moved < 0.2, f"the head of the half-size rider moved {moved:.4f} m"
@@ -194,9 +194,9 @@ def test_bad_bake_requests_leave_the_scene_alone(demo_file):
     rider, car, scene = _open(demo_file)
     authored = keys.assigned(rider)[0]
     cases = [
-        (lambda: bk.bake(scene, car, rider, Settings()), "not an armature"),
-        (lambda: bk.bake(scene, rider, rider, Settings()), "same object"),
-        (lambda: bk.bake(scene, rider, car, Settings(), 20, 10), "reversed"),
+        (lambda: bk.bake(scene, [bk.Rider(car, rider, Settings())]), "not an armature"),
+        (lambda: bk.bake(scene, [bk.Rider(rider, rider, Settings())]), "same object"),
+        (lambda: bk.bake(scene, [bk.Rider(rider, car, Settings())], 20, 10), "reversed"),
     ]
     for call, words in cases:
         with pytest.raises(bk.BakeError, match=words):
@@ -208,13 +208,13 @@ def test_bad_bake_requests_leave_the_scene_alone(demo_file):
     rider.parent = None
     rider.matrix_world = world
     with pytest.raises(bk.BakeError, match="vehicle"):
-        bk.bake(scene, rider, None, Settings())
+        bk.bake(scene, [bk.Rider(rider, None, Settings())])
     assert keys.assigned(rider)[0] == authored and not baked_actions()
 
 
 def test_a_failing_bake_restores_the_previous_bake(demo_file, monkeypatch):
     rider, car, scene = _open(demo_file)
-    bk.bake(scene, rider, car, Settings(), 1, 20)
+    bk.bake(scene, [bk.Rider(rider, car, Settings())], 1, 20)
     first = keys.assigned(rider)[0]
     first_keys = action_keys(first)
 
@@ -223,7 +223,7 @@ def test_a_failing_bake_restores_the_previous_bake(demo_file, monkeypatch):
 
     monkeypatch.setattr(bk, "simulate", boom)
     with pytest.raises(RuntimeError):
-        bk.bake(scene, rider, car, Settings(stiffness_arms=0.3), 1, 20)
+        bk.bake(scene, [bk.Rider(rider, car, Settings(stiffness_arms=0.3))], 1, 20)
     assert keys.assigned(rider)[0] == first and baked_actions() == [first]
     assert action_keys(first).keys() == first_keys.keys()
 
@@ -281,11 +281,11 @@ def test_cli_lists_settings_and_presets():
 def test_cancelling_a_bake_midway_leaves_the_scene_as_it_was(demo_file):
     """What Esc does in the modal operator: close the bake generator part way."""
     rider, car, scene = _open(demo_file)
-    bk.bake(scene, rider, car, Settings(), 1, 30)
+    bk.bake(scene, [bk.Rider(rider, car, Settings())], 1, 30)
     shown = keys.assigned(rider)[0]
     scene.frame_set(17)
     names = set(bpy.data.actions.keys())
-    steps = bk.bake_steps(scene, rider, car, Settings(stiffness_arms=0.3))
+    steps = bk.bake_steps(scene, bk.Rider(rider, car, Settings(stiffness_arms=0.3)))
     for fraction, stage in steps:
         if stage == "sampling" and fraction > 0.2:
             break
@@ -303,16 +303,16 @@ def test_riders_baked_in_one_sweep_get_the_keys_of_separate_bakes(tmp_path):
     path = str(tmp_path / "two.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene = bpy.context.scene
-    reports = bk.bake_many(scene, [(a, car, Settings(stiffness_arms=0.1)) for a in arms])
+    reports = bk.bake(scene, [bk.Rider(a, car, Settings(stiffness_arms=0.1)) for a in arms])
     assert [r.armature for r in reports] == ["rider0", "rider1"]
     together = [action_keys(keys.assigned(a)[0]) for a in arms]
     bpy.ops.wm.open_mainfile(filepath=path)
     car = bpy.data.objects["car"]
     for i, name in enumerate(("rider0", "rider1")):
         arm = bpy.data.objects[name]
-        bk.bake(bpy.context.scene, arm, car, Settings(stiffness_arms=0.1))
+        bk.bake(bpy.context.scene, [bk.Rider(arm, car, Settings(stiffness_arms=0.1))])
         alone = action_keys(keys.assigned(arm)[0])
         assert alone.keys() == together[i].keys()
         assert all(np.array_equal(alone[k], together[i][k]) for k in alone), f"{name} differs"
     with pytest.raises(bk.BakeError, match="twice"):
-        bk.bake_many(bpy.context.scene, [(arm, car, Settings()), (arm, car, Settings())])
+        bk.bake(bpy.context.scene, [bk.Rider(arm, car, Settings()), bk.Rider(arm, car, Settings())])

@@ -427,7 +427,7 @@ def test_naming_scheme_bakes_with_hands_and_feet_held(fresh, name):
     held = [b for b, r in expected.items() if r in ("hand.L", "hand.R", "foot.L", "foot.R")]
     heads = [b for b, r in expected.items() if r == "head"]
     before = _ends(arm, car, held + heads)
-    report = bk.bake(bpy.context.scene, arm, car, preset("car_driver"))
+    report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"))])[0]
     after = _ends(arm, car, held + heads)
     d = np.linalg.norm(after[:, : len(held)] - before[:, : len(held)], axis=-1).max()
     assert d < 1e-3, f"{name}: a hand or foot leaves its contact by {d * 1000:.2f} mm"
@@ -552,7 +552,7 @@ def test_a_manual_map_with_three_spine_bones_bakes_all_three_and_the_cli_map_agr
 
         stored = properties.manual_map(props)
         assert stored["spine"] == ["spine1", "spine2", "chest"]
-        report = bk.bake(bpy.context.scene, arm, car, preset("car_driver"), manual_map=stored)
+        report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"), manual_map=stored)])[0]
     finally:
         addon.unregister()
     assert report.roles["spine"] == ["spine1", "spine2", "chest"]

@@ -220,7 +220,7 @@ def test_rigid_preset_reproduces_the_rigify_rig(rigify_file):
     inherits (keyable_channels keeps its Y axis exact, its twist within a few degrees)."""
     rig, car, scene = _open(rigify_file)
     before = _evaluate(rig, car, scene)
-    report = bk.bake(scene, rig, car, preset("rigid"))
+    report = bk.bake(scene, [bk.Rider(rig, car, preset("rigid"))])[0]
     after = _evaluate(rig, car, scene)
     names, p0, p1 = before[0], before[1], after[1]
     keyed = set(report.followers) | {b for bones in report.roles.values() for b in bones}
@@ -346,7 +346,7 @@ def test_deform_hierarchy_copying_controls_bakes_and_reverts(tmp_path):
     authored_keys = action_keys(authored)
     names = before[0]
     lengths = {n: rig.data.bones[n].length for n in names if n.startswith("DEF-")}
-    report = bk.bake(scene, rig, car, Settings())
+    report = bk.bake(scene, [bk.Rider(rig, car, Settings())])[0]
     assert report.family == "rigify_deform" and "DEF-f_index.01.L" in report.followers
     assert set(report.followers) == {"DEF-f_index.01.L", "DEF-f_index.01.R"}
     after = _evaluate(rig, car, scene)

@@ -150,7 +150,7 @@ def _reference(path, body):
     head = next(b.name for b in arm.data.bones if b.name.endswith("Head"))
     frames = range(1, FRAMES + 1)
     before = _head(arm, head, body, frames)
-    report = bk.bake(bpy.context.scene, arm, car, preset("car_driver"))
+    report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"))])[0]
     assert not [w for w in report.warnings if "does not ride" in w], report.warnings
     return _head(arm, head, body, frames) - before, before
 
@@ -215,14 +215,14 @@ def test_the_wrong_vehicle_is_named(car_rig_file):
     scene = bpy.context.scene
     arm, rig, ground = bpy.data.objects["rider"], bpy.data.objects["CarRig"], bpy.data.objects["Ground"]
     for vehicle, words in ((rig, "'CarRig' only"), (ground, "'Ground' only")):
-        report = bk.bake(scene, arm, vehicle, preset("car_driver"), 1, 30)
+        report = bk.bake(scene, [bk.Rider(arm, vehicle, preset("car_driver"))], 1, 30)[0]
         warned = [w for w in report.warnings if "does not ride" in w]
         assert len(warned) == 1 and words in warned[0], report.warnings
         assert "'CarRig' bone 'body'" in warned[0], "the warning must name the likely vehicle"
         bk.revert(arm)
     # The other way round: a rider that stays put while its "vehicle" drives off.
     arm.parent = None
-    report = bk.bake(scene, arm, bpy.data.objects["car"], Settings(), 1, 30)
+    report = bk.bake(scene, [bk.Rider(arm, bpy.data.objects["car"], Settings())], 1, 30)[0]
     assert any("the vehicle 'car' travels" in w for w in report.warnings), report.warnings
     bk.revert(arm)
     # And on the CLI: a warning line, exit 0 (the bake is the user's call).
@@ -320,7 +320,7 @@ def test_cars_moved_by_what_blender_evaluates(fresh, kind):
         stale = _frames_of(car, None, [45])[0]
         assert np.abs(stale - truth[44]).max() > 0.1, "the freed cache must not know frame 45"
         scene.frame_set(40)
-    reports = bk.bake_many(
+    reports = bk.bake(
         scene, [bk.Rider(arm, car, preset("car_driver")), bk.Rider(twin_arm, twin, preset("car_driver"))], first, last
     )
     for r in reports:
@@ -344,7 +344,7 @@ def test_a_bus_of_twelve_riders_bakes_in_one_sweep_as_twelve_bakes(fresh, tmp_pa
     for i in range(12):
         bpy.ops.wm.open_mainfile(filepath=path)
         arm = bpy.data.objects[f"rider{i}"]
-        bk.bake(bpy.context.scene, arm, None, Settings())  # the car it is parented to
+        bk.bake(bpy.context.scene, [bk.Rider(arm, None, Settings())])  # the car it is parented to
         alone.append(action_keys(keys.assigned(arm)[0]))
     bpy.ops.wm.open_mainfile(filepath=path)
     addon.register()
