@@ -1,8 +1,18 @@
 """Ridealong: physically plausible secondary motion for riders of vehicles, baked as keys.
 
 Only register()/unregister() live here. The Blender layer is imported inside them so that
-`import addon.solver` works in plain Python without bpy.
+`import addon.solver` works in plain Python without bpy. The version is written once, in
+blender_manifest.toml, and read from there.
 """
+
+import os
+import tomllib
+
+
+def version() -> str:
+    """The extension's version, from blender_manifest.toml."""
+    with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "blender_manifest.toml"), "rb") as fh:
+        return tomllib.load(fh)["version"]
 
 
 def register():

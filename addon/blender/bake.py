@@ -60,7 +60,10 @@ class BakeReport:
     muted: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The report as JSON-ready data, with the version of Ridealong that baked it."""
+        from .. import version
+
+        return {"ridealong_version": version(), **asdict(self)}
 
 
 def frame_range(scene, frame_start=None, frame_end=None, preroll=0):

@@ -2,6 +2,7 @@
 
 import json
 import os
+import tomllib
 
 import bpy
 import numpy as np
@@ -11,7 +12,7 @@ from addon.blender import bake as bk
 from addon.blender import keys
 from addon.solver import Settings, preset
 
-from .conftest import md5, run_cli
+from .conftest import ROOT, md5, run_cli
 from .helpers import action_keys, baked_actions, relative_to, world_joints
 
 
@@ -75,6 +76,8 @@ def test_braking_bake_moves_the_head_and_holds_the_hands(demo_file, authored, tm
     data = json.load(open(report))
     assert data["family"] == "rigify_metarig" and not data["missing_roles"]
     assert data["frames"] == len(frames) and data["bones_keyed"] == 23
+    with open(os.path.join(ROOT, "addon", "blender_manifest.toml"), "rb") as fh:
+        assert data["ridealong_version"] == tomllib.load(fh)["version"], "the report names the baking version"
 
 
 def test_cli_and_direct_bake_give_identical_keys(demo_file, tmp_path):
