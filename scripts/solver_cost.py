@@ -45,12 +45,12 @@ def main(argv=None) -> int:
     totals, loops = [], []
     for _ in range(args.repeats):
         res = simulate(body, settings, inputs, args.fps)
-        totals.append(res.stats["seconds_total"])
-        loops.append(res.stats["seconds_loop"])
+        totals.append(res.stats.seconds_total)
+        loops.append(res.stats.seconds_loop)
     n = args.frames
     total = statistics.median(totals) * 1000 / n
     loop = statistics.median(loops) * 1000 / n
-    ticks = res.stats["ticks"]
+    ticks = res.stats.ticks
     print(
         f"metarig rider: {body.n_bones} bones, {body.n_particles} particles, {len(body.units)} units; "
         f"{n} frames at {args.fps:g} fps, solver {settings.solver_rate:g} Hz ({ticks} ticks)"
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     print(f"  whole solver          {total:7.3f} ms/frame  (best of {args.repeats}: {min(totals) * 1000 / n:.3f})")
     print(
         f"  per-tick loop         {loop:7.3f} ms/frame  ({loop * n / ticks * 1000:6.1f} us/tick, "
-        f"{res.stats['mean_iterations']:.2f} FABRIK iterations/tick)"
+        f"{res.stats.mean_iterations:.2f} FABRIK iterations/tick)"
     )
     print(f"  interpolation, pose   {total - loop:7.3f} ms/frame")
 

@@ -531,7 +531,9 @@ class _Rider:
             missing_roles=list(mapping.missing),
             warnings=warnings,
             seconds=seconds,
-            solver={k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.items()},
+            solver={
+                k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.stats.as_dict().items()
+            },
             followers=list(self.followers),
             muted=[c.replace("\t", ": ") for c in self.constrained],
         )

@@ -25,8 +25,8 @@ import numpy as np
 
 from . import pose as posemod
 from .body import base_role
+from .limits import cone_limits, contact_groups
 from .motion import GRAVITY
-from .strain import SEGMENT_CONE
 
 # How much each region turns in the balance solve, relative to the others.
 _MOBILITY = {"neck": 0.3, "head": 0.3}
@@ -94,12 +94,8 @@ class BalanceModel:
                 owner[c] = i
         self.owner = owner
 
-        hold = []
-        for group, parts in body.contacts.items():
-            role = base_role(group)
-            if (role == "hand" and settings.contact_hands) or (role == "foot" and settings.contact_feet):
-                hold += list(parts)
-        self.contacts = np.array(sorted(set(hold)), dtype=np.int64)
+        hold = {p for parts, _pin in contact_groups(body, settings) for p in parts}
+        self.contacts = np.array(sorted(hold), dtype=np.int64)
         self.movers = np.array(
             [sub[:, owner[p]] if owner[p] >= 0 else np.zeros(U, bool) for p in self.contacts]
         ).reshape(len(self.contacts), U)
@@ -107,13 +103,7 @@ class BalanceModel:
 
         mob = np.ones(U)
         cone = np.full(U, math.pi)
-        limits = {
-            "spine": settings.cone_spine,
-            "neck": settings.cone_neck,
-            "limb": settings.cone_limb,
-            "extremity": settings.cone_extremity,
-            "segment": SEGMENT_CONE,
-        }
+        limits = cone_limits(settings)
         for i, u in enumerate(units):
             mob[i] = _MOBILITY.get(base_role(body.roles[u.bone]), 1.0)
             if settings.joint_limits:

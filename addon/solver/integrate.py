@@ -2,19 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .body import REGIONS
-
-
-@dataclass
-class State:
-    """Time-varying particle state. positions: (P, 3) m, world. velocities: (P, 3) m/s, world."""
-
-    positions: np.ndarray
-    velocities: np.ndarray
 
 
 def particle_stiffness(body, settings) -> np.ndarray:
@@ -37,8 +27,9 @@ def effective_stiffness(alpha: np.ndarray, accel_norm: np.ndarray, settings) -> 
     return alpha + np.maximum(settings.calm_stiffness - alpha, 0.0) * gauss[:, None]
 
 
-def step(state: State, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float) -> np.ndarray:
-    """Advance `state` in place by one tick and return the positions before the step.
+def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float) -> np.ndarray:
+    """Advance `state` (a model.State: positions, velocities) in place by one tick and return
+    the positions before the step.
 
     v(t+h) = alpha (g(t+h) - x(t)) / h + (1 - alpha) v(t) + h (1 - alpha) a_ext
     x(t+h) = x(t) + h v(t+h)
@@ -76,7 +67,7 @@ def reach_radii(body) -> np.ndarray:
     return r
 
 
-def bound(state: State, goals: np.ndarray, radii: np.ndarray) -> None:
+def bound(state, goals: np.ndarray, radii: np.ndarray) -> None:
     """Pull particles farther than `radii` (P,) from their goals (P, 3) back onto that sphere,
     in place. The velocity is made consistent by the caller's fix-up after strain limiting."""
     d = state.positions - goals

@@ -39,8 +39,8 @@ import math
 
 import numpy as np
 
-from .body import base_role
 from .integrate import ROOT_REACH
+from .limits import cone_limits, contact_groups
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 # Below this sine of the angle between a limb's first segment and the line to its contact, the
@@ -51,8 +51,6 @@ _STRAIGHT = 0.1
 _REORTHONORMALISE = 64
 # Levenberg shifts tried in turn by fit_rotation (fractions of |tr M|).
 _SHIFTS = (1e-9, 1e-3, 0.05, 0.5, 2.0)
-# Cone limit (degrees) of the second half of a limb bone split in two: it stays almost in line.
-SEGMENT_CONE = 10.0
 
 
 def mat_vec(r, v):
@@ -272,8 +270,21 @@ def _two_bone(ph, dvec, target, l1, l2, joint_goal):
     return ((a * ex + r * wx) / l1, (a * ey + r * wy) / l1, (a * ez + r * wz) / l1)
 
 
+class WarmStarts:
+    """What the strain limiting carries from one tick to the next: every unit's last fitted
+    rotation (the warm start of its cluster fit) and the ticks since they were last
+    re-orthonormalised. Part of the simulation's state; a new one at the start and at a cut."""
+
+    __slots__ = ("age", "rotations")
+
+    def __init__(self, n_units):
+        self.rotations = [_IDENT] * n_units
+        self.age = 0
+
+
 class StrainLimiter:
-    """Multi-chain FABRIK for one body, with per-unit warm starts kept across ticks."""
+    """Multi-chain FABRIK for one body: the static plan of the passes (units, pins, limits,
+    reaches), built once; what changes from tick to tick is in the WarmStarts handed to it."""
 
     def __init__(self, body, settings, reach=True):
         """reach=False: plain FABRIK without the two-bone reach (for comparison)."""
@@ -286,13 +297,7 @@ class StrainLimiter:
         self.clusters = [i for i, u in enumerate(units) if len(u.points) > 1]
         self.root = body.root_particle
         self.n_particles = body.n_particles
-        cone = {
-            "spine": settings.cone_spine,
-            "neck": settings.cone_neck,
-            "limb": settings.cone_limb,
-            "extremity": settings.cone_extremity,
-            "segment": SEGMENT_CONE,
-        }
+        cone = cone_limits(settings)
         self.limits = settings.joint_limits
         self.cone_cos = [math.cos(math.radians(cone.get(u.limit_group, 180.0))) for u in units]
         self.cone_sin = [math.sin(math.radians(cone.get(u.limit_group, 180.0))) for u in units]
@@ -303,14 +308,7 @@ class StrainLimiter:
         self.cos_hinge_max = math.cos(self.hinge_max)
         self.hinges = [i for i, u in enumerate(units) if u.kind == "hinge" and u.parent >= 0]
         # Contacts: (particle, pin strength) for enabled groups with a non-zero pin.
-        pins = []
-        for group, parts in body.contacts.items():
-            role = base_role(group)
-            if role == "hand" and settings.contact_hands and settings.pin_hands > 0:
-                pins += [(p, settings.pin_hands) for p in parts]
-            elif role == "foot" and settings.contact_feet and settings.pin_feet > 0:
-                pins += [(p, settings.pin_feet) for p in parts]
-        self.pins = sorted(set(pins))
+        self.pins = sorted({(p, pin) for parts, pin in contact_groups(body, settings) if pin > 0 for p in parts})
         # The contacts held exactly (pin strength 1): what the bake reports as held or let go.
         self.held = sorted({p for p, pin in self.pins if pin >= 1.0})
         # Two-bone reaches: an upper limb bone (upper arm, thigh) whose tail, not a contact itself,
@@ -402,14 +400,12 @@ class StrainLimiter:
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
         self.tolerance = settings.fabrik_tolerance
-        self.reset()
 
-    def reset(self):
-        """Forget the warm starts (at the start and after a cut)."""
-        self.warm = [_IDENT] * self.n_units
-        self.age = 0
+    def warm_starts(self) -> WarmStarts:
+        """Fresh warm starts for this body (identity rotations)."""
+        return WarmStarts(self.n_units)
 
-    def solve(self, x, goal, goal_dir, seg_len, hinge_axis, hold=False):
+    def solve(self, x, goal, goal_dir, seg_len, hinge_axis, hold=False, warm=None):
         """Strain-limit positions `x` for one tick; returns (positions, iterations, contact error).
 
         x, goal: P lists of 3 floats (world, m): integrated and goal positions.
@@ -417,10 +413,11 @@ class StrainLimiter:
         hinge_axis: the goal-pose hinge axes (unit, perpendicular to goal_dir), indexed by unit;
         only the hinge units' entries are read. hold: keep the contacts and the pelvis where x
         has them (no pull toward the goals), to restore lengths of an already solved pose.
+        warm: the WarmStarts to start from and update (fresh ones by default).
         """
         hinge = np.array([[hinge_axis[u] for u in self.hinges]], float).reshape(1, len(self.hinges), 3)
         row = self.prepare(np.array([goal], float), np.array([goal_dir], float), np.array([seg_len], float), hinge)
-        return self.solve_row(x, row.tolist()[0], hold)
+        return self.solve_row(x, row.tolist()[0], warm or self.warm_starts(), hold)
 
     def prepare(self, goals, goal_dir, seg_len, hinge_axes):
         """What solve_row reads of the goal pose, for K ticks at once: a (K, N) array (its rows,
@@ -473,8 +470,9 @@ class StrainLimiter:
             parts.append(np.stack([c, np.sqrt(1.0 - c * c)], -1).reshape(K, -1))
         return np.concatenate(parts, axis=1)
 
-    def solve_row(self, x, row, hold=False):
-        """`solve` for one tick of `prepare`'s output (a flat list of floats)."""
+    def solve_row(self, x, row, warm_starts: WarmStarts, hold=False):
+        """`solve` for one tick of `prepare`'s output (a flat list of floats), starting from and
+        updating `warm_starts`."""
         points = self.points
         cone_cos, cone_sin = self.cone_cos, self.cone_sin
         U, P = self.n_units, self.n_particles
@@ -527,12 +525,12 @@ class StrainLimiter:
 
         pos = list(x)  # its entries are replaced, never changed in place
         rots = [_IDENT] * U
-        warm = self.warm
-        self.age += 1
-        if self.age >= _REORTHONORMALISE:
+        warm = warm_starts.rotations
+        warm_starts.age += 1
+        if warm_starts.age >= _REORTHONORMALISE:
             # The warm starts are composed with small rotations tick after tick; rounding would
             # let them drift away from rotations over a long shot.
-            self.age = 0
+            warm_starts.age = 0
             for u in self.clusters:
                 warm[u] = orthonormal(warm[u])
         warm_start = warm[:]

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from itertools import chain
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -20,9 +19,9 @@ from . import motion, pose
 from .balance import BalanceModel
 from .body import Body
 from .errors import InputError
-from .integrate import MAX_REACH, State, bound, effective_stiffness, held_back, particle_stiffness, reach_radii, step
+from .integrate import effective_stiffness, held_back
+from .model import Model, State, step
 from .settings import Settings
-from .strain import StrainLimiter
 
 
 @dataclass(frozen=True)
@@ -69,7 +68,7 @@ class Result:
     rotation: np.ndarray
     scale: np.ndarray
     cuts: tuple
-    stats: dict = field(default_factory=dict)
+    stats: Stats = field(default_factory=lambda: Stats())
     warnings: tuple = ()
     contact_error: np.ndarray | None = None
     contact_lost: np.ndarray | None = None
@@ -158,7 +157,7 @@ def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     return float(np.abs(got / want - 1.0).max())
 
 
-def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-6) -> int:
+def _restore_frames(model: Model, positions, goals, x_axes, tolerance=1e-6) -> int:
     """Give interpolated frames their exact bone lengths back, in place; returns how many.
 
     Between ticks the deviation is interpolated linearly, which shortens bones that turn fast
@@ -166,6 +165,7 @@ def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-6) ->
     Frames whose lengths drift by more than `tolerance` (relative) are strain-limited again,
     holding the contacts and the pelvis where the ticks put them.
     """
+    body, limiter = model.body, model.limiter
     heads = np.array([u.head for u in body.units for _ in u.points])
     pts = np.array([c for u in body.units for c in u.points])
     got = np.linalg.norm(positions[:, pts] - positions[:, heads], axis=-1)
@@ -173,37 +173,55 @@ def _restore_frames(body, settings, positions, goals, x_axes, tolerance=1e-6) ->
     bad = np.flatnonzero(np.abs(got / want - 1.0).max(axis=1) > tolerance)
     if not len(bad):
         return 0
-    limiter = StrainLimiter(body, settings)
     gdir, glen, hinge = pose.unit_geometry(body, goals[bad], x_axes[bad], limiter.hinges)
     rows = limiter.prepare(goals[bad], gdir, glen, hinge).tolist()
+    warm = limiter.warm_starts()
     for i, f in enumerate(bad):
-        solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], hold=True)
-        positions[f] = held_back(np.array(solved), goals[f], body.root_particle, MAX_REACH * body.size)
+        solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], warm, hold=True)
+        positions[f] = held_back(np.array(solved), goals[f], body.root_particle, model.reach)
     return len(bad)
 
 
-def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0) -> Result:
-    """Simulate the rider over the given frames and return the baked motion.
+@dataclass
+class Stats:
+    """What a simulation reports of itself. Errors are relative for lengths, metres for
+    contacts; seconds are wall-clock."""
 
-    The first `settings.preroll_frames` frames are simulated but not returned. The state starts
-    on the goals with their velocity, and resets the same way at every cut. first_frame: the
-    scene frame number of the first returned frame, for messages.
-    """
-    F = _validate(body, inputs, fps)
-    pre = settings.preroll_frames
-    if pre >= F:
-        raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
-    t_start = time.perf_counter()
-    vehicle = np.asarray(inputs.vehicle, float)
-    armature = np.asarray(inputs.armature, float)
-    world = armature[:, None] @ np.asarray(inputs.pose, float)
+    ticks: int = 0  # solver ticks simulated (preroll included)
+    max_length_error: float = 0.0  # worst relative bone-length or cluster-shape error (ticks, frames)
+    max_iterations: int = 0  # FABRIK iterations of the worst tick
+    mean_iterations: float = 0.0
+    balance_iterations: int = 0  # of the balance solve's worst frame
+    balanced_frames: int = 0  # output frames the balance IK changed
+    frames_restored: int = 0  # output frames strain-limited again (see _restore_frames)
+    max_contact_error: float = 0.0  # m, the farthest a held contact is from its place
+    seconds_balance: float = 0.0
+    seconds_loop: float = 0.0  # the per-tick loop: chase, bound, strain limiting
+    seconds_pose_out: float = 0.0
+    seconds_total: float = 0.0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class _Clock:
+    """One continuous segment [s, e) of frames: its K solver ticks at times tk (seconds from its
+    first frame) and the vehicle's smoothed acceleration at the seat at those ticks."""
+
+    s: int
+    e: int
+    K: int
+    tk: np.ndarray
+    acc: np.ndarray
+
+
+def _clocks(body, settings, vehicle, world, fps, starts, F):
+    """The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
+    the seat (the authored pelvis, fixed in the vehicle's frame) at its ticks and at the frames."""
     h = settings.tick
-    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps, settings.cut_acceleration)
-    bounds = starts + [F]
-
-    # The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
-    # the seat (the authored pelvis, fixed in the vehicle's frame) on it and at the frames.
     authored_root = world[:, body.sim_bones[0], :3, 3]
+    bounds = starts + [F]
     clocks = []
     accel_frames = np.zeros((F, 3))
     for s, e in zip(bounds[:-1], bounds[1:]):
@@ -215,115 +233,136 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
         acc = motion.acceleration(seat, h, settings.accel_smoothing)
         tf = np.arange(n) / fps
         accel_frames[s:e] = np.stack([np.interp(tf, tk, acc[:, k]) for k in range(3)], -1)
-        clocks.append((s, e, K, tk, acc))
+        clocks.append(_Clock(s, e, K, tk, acc))
+    return clocks, accel_frames
+
+
+def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats):
+    """Simulate one continuous segment tick by tick; returns the particles' deviation from their
+    goals at every tick, (K, P, 3)."""
+    body, settings, limiter = model.body, model.settings, model.limiter
+    h, K, tk = settings.tick, clock.K, clock.tk
+    seg_goals, seg_axes = goals[clock.s : clock.e], x_axes[clock.s : clock.e]
+
+    def block(ticks):
+        """Goals and unit geometry at some ticks: made a block at a time, so memory stays flat
+        however long the shot."""
+        g = motion.catmull_rom(seg_goals, fps, tk[ticks])
+        return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]), limiter.hinges)
+
+    alpha_k = effective_stiffness(model.alpha, np.linalg.norm(clock.acc, axis=-1), settings)
+    if user_force is not None:
+        force = motion.catmull_rom(np.asarray(user_force, float)[clock.s : clock.e], fps, tk)
+    else:
+        force = np.broadcast_to(np.array(settings.user_force, float), (K, 3))
+    ext = model.gravity + force / settings.body_mass
+
+    dev = np.zeros((K,) + goals.shape[1:])
+    g01 = block(slice(0, 2))[0]
+    state = State.start(model, g01[0], g01[1] if K > 1 else None, h)
+    iterations = 0
+    for k in range(1, K):
+        j = (k - 1) % _BLOCK
+        if j == 0:
+            b = slice(k, min(k + _BLOCK, K))
+            gk, gdir, glen, hinge = block(b)
+            # The loop reads plain lists (see strain.py).
+            rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
+        iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h)
+        dev[k] = state.positions - gk[j]
+        iterations += iters
+        stats.max_iterations = max(stats.max_iterations, iters)
+        if j == len(gk) - 1:
+            stats.max_length_error = max(stats.max_length_error, _length_error(body, gk + dev[b], gk))
+    stats.ticks += K - 1
+    return dev, iterations
+
+
+def _at_frames(goals, dev, n, fps, h):
+    """The deviation sampled at the frame times (linear between ticks) added to the exact goals
+    of those frames: (n, P, 3) positions."""
+    K = len(dev)
+    kf = np.arange(n) / fps / h
+    k0 = np.clip(np.floor(kf + 1e-9).astype(np.int64), 0, max(K - 2, 0))
+    w = (kf - k0)[:, None, None]
+    k1 = np.minimum(k0 + 1, K - 1)
+    return goals + (1 - w) * dev[k0] + w * dev[k1]
+
+
+def _pose_out(body, goal_world, positions, goals, armature):
+    """The bones' armature-space matrices and keyable channels from the particles, a block of
+    frames at a time (flat memory on long shots): pose (F, B, 4, 4), location, sign-continuous
+    quaternions, scale."""
+    Fo, B = goal_world.shape[:2]
+    pose_arm = np.empty((Fo, B, 4, 4))
+    loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
+    arm_inv = pose.affine_inverse(armature)
+    keyed = np.asarray(body.unit_of_bone) >= 0
+    for c in range(0, Fo, _BLOCK):
+        sl = slice(c, c + _BLOCK)
+        world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
+        pose_arm[sl] = arm_inv[sl][:, None] @ world_c
+        loc[sl], quat[sl], scale[sl] = pose.keyable_channels(body, pose_arm[sl], keyed)
+    return pose_arm, loc, pose.make_continuous(quat, axis=0), scale
+
+
+def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0) -> Result:
+    """Simulate the rider over the given frames and return the baked motion.
+
+    The first `settings.preroll_frames` frames are simulated but not returned. The state starts
+    on the goals with their velocity, and resets the same way at every cut. first_frame: the
+    scene frame number of the first returned frame, for messages.
+
+    The stages: the cuts and each segment's clock; the balance IK (the goal pose leaned over its
+    support); the tick loop of every segment (model.step); the deviation at the frames, with
+    exact bone lengths restored; pose out.
+    """
+    F = _validate(body, inputs, fps)
+    pre = settings.preroll_frames
+    if pre >= F:
+        raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
+    t_start = time.perf_counter()
+    vehicle = np.asarray(inputs.vehicle, float)
+    armature = np.asarray(inputs.armature, float)
+    world = armature[:, None] @ np.asarray(inputs.pose, float)
+    starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps, settings.cut_acceleration)
+    clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F)
 
     t_bal = time.perf_counter()
     balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames)
     t_bal = time.perf_counter() - t_bal
     goal_world = balanced.world
     goals = pose.joint_points(body, goal_world)
-    limiter = StrainLimiter(body, settings)
+    model = Model.build(body, settings)
     # The bone X axes of the hinge units (their bend axis where the limb is straight).
-    hinges = limiter.hinges
-    P = body.n_particles
-    x_axes = goal_world[:, [body.units[u].bone for u in hinges]][..., :3, 0]
+    x_axes = goal_world[:, [body.units[u].bone for u in model.limiter.hinges]][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
 
-    alpha = particle_stiffness(body, settings)
-    radii = reach_radii(body)
-    reach = MAX_REACH * body.size
-    mass = settings.body_mass
-    gravity = (settings.gravity_scale - 1.0) * motion.GRAVITY
+    stats = Stats(balance_iterations=balanced.iterations, balanced_frames=int(balanced.balanced[pre:].sum()))
     positions = np.empty_like(goals)
-    stats = {
-        "ticks": 0,
-        "max_length_error": 0.0,
-        "max_iterations": 0,
-        "mean_iterations": 0.0,
-        "balance_iterations": balanced.iterations,
-        "balanced_frames": int(balanced.balanced[pre:].sum()),
-    }
     iter_total = 0
-    t_loop = 0.0
-    for s, e, K, tk, acc in clocks:
-        n = e - s
-        seg_goals, seg_axes = goals[s:e], x_axes[s:e]
-
-        def block(ticks, seg_goals=seg_goals, seg_axes=seg_axes, tk=tk):
-            """Goals and unit geometry at some ticks: made a block at a time, so memory stays
-            flat however long the shot."""
-            g = motion.catmull_rom(seg_goals, fps, tk[ticks])
-            return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]), hinges)
-
-        alpha_k = effective_stiffness(alpha, np.linalg.norm(acc, axis=-1), settings)
-        if inputs.user_force is not None:
-            force = motion.catmull_rom(np.asarray(inputs.user_force, float)[s:e], fps, tk)
-        else:
-            force = np.broadcast_to(np.array(settings.user_force, float), (K, 3))
-        ext = gravity + force / mass
-
-        dev = np.zeros((K,) + goals.shape[1:])
-        g01 = block(slice(0, 2))[0]
-        state = State(g01[0].copy(), (g01[1] - g01[0]) / h if K > 1 else np.zeros_like(g01[0]))
-        limiter.reset()
+    for clock in clocks:
         t0 = time.perf_counter()
-        for k in range(1, K):
-            j = (k - 1) % _BLOCK
-            if j == 0:
-                b = slice(k, min(k + _BLOCK, K))
-                gk, gdir, glen, hinge = block(b)
-                # The loop reads plain lists (see strain.py).
-                rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
-            before = step(state, gk[j], alpha_k[k], ext[k], h)
-            bound(state, gk[j], radii)
-            solved, iters, _err = limiter.solve_row(state.positions.tolist(), rows[j])
-            x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
-            x_new = held_back(x_new, gk[j], body.root_particle, reach)
-            state.velocities = (x_new - before) / h
-            state.positions = x_new
-            dev[k] = x_new - gk[j]
-            iter_total += iters
-            stats["max_iterations"] = max(stats["max_iterations"], iters)
-            if j == len(gk) - 1:
-                stats["max_length_error"] = max(stats["max_length_error"], _length_error(body, gk + dev[b], gk))
-        t_loop += time.perf_counter() - t0
-        stats["ticks"] += K - 1
-        # Sample the deviation from the goals at the frame times (linear between ticks) and add
-        # it to the exact goals of those frames.
-        kf = np.arange(n) / fps / h
-        k0 = np.clip(np.floor(kf + 1e-9).astype(np.int64), 0, max(K - 2, 0))
-        w = (kf - k0)[:, None, None]
-        k1 = np.minimum(k0 + 1, K - 1)
-        positions[s:e] = goals[s:e] + (1 - w) * dev[k0] + w * dev[k1]
-        stats["frames_restored"] = stats.get("frames_restored", 0) + _restore_frames(
-            body, settings, positions[s:e], goals[s:e], x_axes[s:e]
-        )
-    stats["mean_iterations"] = iter_total / max(stats["ticks"], 1)
+        dev, iterations = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats)
+        stats.seconds_loop += time.perf_counter() - t0
+        iter_total += iterations
+        s, e = clock.s, clock.e
+        positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
+        stats.frames_restored += _restore_frames(model, positions[s:e], goals[s:e], x_axes[s:e])
+    stats.mean_iterations = iter_total / max(stats.ticks, 1)
 
     out = slice(pre, F)
     goal_world, goals, positions = goal_world[out], goals[out], positions[out]
     arm_out = armature[out]
     t1 = time.perf_counter()
-    Fo, B = goal_world.shape[:2]
-    pose_arm = np.empty((Fo, B, 4, 4))
-    loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
-    arm_inv = pose.affine_inverse(arm_out)
-    keyed = np.asarray(body.unit_of_bone) >= 0
-    for c in range(0, Fo, _BLOCK):
-        # Pose out a block of frames at a time, for flat memory on long shots.
-        sl = slice(c, c + _BLOCK)
-        world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
-        pose_arm[sl] = arm_inv[sl][:, None] @ world_c
-        loc[sl], quat[sl], scale[sl] = pose.keyable_channels(body, pose_arm[sl], keyed)
-    quat = pose.make_continuous(quat, axis=0)
+    pose_arm, loc, quat, scale = _pose_out(body, goal_world, positions, goals, arm_out)
     t2 = time.perf_counter()
-    contact_error, contact_lost, lost = _contact_report(positions, goals, limiter.held, first_frame)
-    stats["max_contact_error"] = float(contact_error.max(initial=0.0))
-    stats["max_length_error"] = max(stats["max_length_error"], _length_error(body, positions, goals))
-    stats["seconds_balance"] = t_bal
-    stats["seconds_loop"] = t_loop
-    stats["seconds_pose_out"] = t2 - t1
-    stats["seconds_total"] = t2 - t_start
+    contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
+    stats.max_contact_error = float(contact_error.max(initial=0.0))
+    stats.max_length_error = max(stats.max_length_error, _length_error(body, positions, goals))
+    stats.seconds_balance = t_bal
+    stats.seconds_pose_out = t2 - t1
+    stats.seconds_total = t2 - t_start
     cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
     return Result(
         positions=positions,

@@ -100,7 +100,7 @@ def test_balance_keeps_a_level_shot_exact_through_the_solver():
     r = simulate(body, Settings(**RIGID), syn.static_inputs(body, veh), 24)
     assert np.abs(r.positions - r.goals).max() < 1e-9
     assert np.abs(r.pose - syn.static_inputs(body, veh).pose).max() < 1e-9
-    assert r.stats["balanced_frames"] == 0
+    assert r.stats.balanced_frames == 0
 
 
 @pytest.mark.parametrize("reference", ["CENTROID", "AUTHORED"])
@@ -226,7 +226,7 @@ def test_balance_feeds_the_goals_and_reports_warnings():
     body = syn.standing_rider()
     veh = np.broadcast_to(syn.rotation_x(np.radians(-15)), (25, 4, 4)).copy()
     r = simulate(body, Settings(**STANDING), syn.static_inputs(body, veh), 24)
-    assert r.stats["balanced_frames"] == 25
+    assert r.stats.balanced_frames == 25
     inp = syn.static_inputs(body, veh)
     authored = joint_points(body, inp.armature[:, None] @ inp.pose)
     assert np.abs(r.goals - authored).max() > 0.1, "the goals are the balanced pose"

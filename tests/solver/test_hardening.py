@@ -61,7 +61,7 @@ def test_bone_order_does_not_matter_on_a_slope(make):
     a = simulate(body, settings, syn.static_inputs(body, veh), 24)
     other, order = _reordered(body)
     b = simulate(other, settings, syn.static_inputs(other, veh), 24)
-    assert b.stats["balanced_frames"] == a.stats["balanced_frames"] > 0, "the slope must need balance"
+    assert b.stats.balanced_frames == a.stats.balanced_frames > 0, "the slope must need balance"
     for name in ("spine.006", "mixamorig:Head", "hand.L", "mixamorig:LeftHand"):
         if name in body.names:
             i, j = body.names.index(name), other.names.index(name)
@@ -146,7 +146,7 @@ def test_bent_split_limb_halves_stay_exact_with_the_rigid_preset():
     r = simulate(body, preset("rigid"), syn.static_inputs(body, veh), 24)
     assert np.abs(r.positions - r.goals).max() < 1e-9
     r = simulate(body, Settings(), syn.static_inputs(body, veh), 24)
-    assert r.stats["max_contact_error"] < 1e-9 and r.stats["mean_iterations"] < 1.01, (
+    assert r.stats.max_contact_error < 1e-9 and r.stats.mean_iterations < 1.01, (
         "the reach holds bent halves on their contacts in one iteration"
     )
 

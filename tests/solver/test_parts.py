@@ -8,6 +8,7 @@ import pytest
 from addon.solver import Settings, motion, simulate
 from addon.solver.body import DE_LEVA
 from addon.solver.integrate import effective_stiffness
+from addon.solver.limits import SEGMENT_CONE
 from addon.solver.pose import (
     joint_points,
     kabsch,
@@ -17,7 +18,7 @@ from addon.solver.pose import (
     shortest_arc,
     unit_geometry,
 )
-from addon.solver.strain import SEGMENT_CONE, StrainLimiter, fit_rotation
+from addon.solver.strain import StrainLimiter, fit_rotation
 from devkit import synthetic as syn
 
 from .helpers import body_and_bones
@@ -381,7 +382,7 @@ def test_a_body_hung_off_control_bones_moves_as_one_hung_off_itself():
     for veh in (syn.braking_vehicle(24, duration=4.0), np.stack([syn.rotation_y(0.17)] * 30)):
         a = simulate(plain, Settings(), syn.static_inputs(plain, veh), 24)
         b = simulate(hung, Settings(), syn.static_inputs(hung, veh), 24)
-        assert a.stats["balanced_frames"] == b.stats["balanced_frames"]
+        assert a.stats.balanced_frames == b.stats.balanced_frames
         for name in plain.names:
             i, j = plain.names.index(name), hung.names.index(name)
             d = np.abs(a.world[:, i] - b.world[:, j]).max()

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from addon.solver import Settings, preset, simulate, timeline
+from addon.solver import Settings, integrate, preset, simulate, timeline
 from addon.solver.pose import forward_kinematics, matrix_from_quat
 from devkit import synthetic as syn
 
@@ -65,7 +65,7 @@ def test_goal_taken_at_start_of_step_would_be_caught(monkeypatch):
     t = np.arange(49) / 24.0
     speed = 20.0
     veh = syn.translation_track(np.outer(t * speed, syn.FORWARD))
-    real_step = timeline.step
+    real_step = integrate.step
     last = {}
 
     def lagging_step(state, goals, alpha, ext, h):
@@ -73,7 +73,7 @@ def test_goal_taken_at_start_of_step_would_be_caught(monkeypatch):
         last["g"] = goals.copy()
         return real_step(state, prev, alpha, ext, h)
 
-    monkeypatch.setattr(timeline, "step", lagging_step)
+    monkeypatch.setattr(integrate, "step", lagging_step)
     r = run(body, veh, 24)
     err = np.abs(r.positions - r.goals).max()
     assert err > 0.5 * speed / 60.0, f"the lagging step should be off by about V*h, got {err:.3g} m"
@@ -140,8 +140,8 @@ def test_contacts_held_and_values_finite(braking):
             continue
         err = np.linalg.norm(r.positions[:, list(parts)] - r.goals[:, list(parts)], axis=-1).max()
         assert err < 1e-3, f"contact {group} drifted {err * 1000:.3f} mm"
-    assert r.stats["max_contact_error"] < 1e-3
-    assert r.stats["max_length_error"] < 1e-6, "strain limiting must restore every bone length"
+    assert r.stats.max_contact_error < 1e-3
+    assert r.stats.max_length_error < 1e-6, "strain limiting must restore every bone length"
 
 
 def test_baked_bases_rebuild_the_simulated_skeleton(braking):
@@ -223,7 +223,7 @@ def test_random_stiffness_and_a_crash_stay_bounded(kind):
         assert np.isfinite(r.positions).all() and np.isfinite(r.rotation).all()
         dev = np.linalg.norm(r.positions - r.goals, axis=-1).max()
         assert dev < 2.0, f"trial {trial}: a joint flew {dev:.2f} m from its goal"
-        assert r.stats["max_contact_error"] < 1e-3, f"trial {trial}: hands or feet let go in the crash"
+        assert r.stats.max_contact_error < 1e-3, f"trial {trial}: hands or feet let go in the crash"
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -1,0 +1,82 @@
+"""The solver's model, state and step.
+
+Model: what is built once from a Body and Settings and never changes during a shot (the
+stiffness of every particle, how far each may stray, the strain limiter's plan of passes with
+its pins, cones and reaches). State: what changes every tick (positions, velocities, the
+strain limiter's warm starts). step(): one tick, the only place the state advances: the
+damped goal chase (integrate.py), the bound on how far a joint may stray, multi-chain FABRIK
+(strain.py), the last guard, and the velocity fix-up that makes the strain limiting's
+corrections part of the motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import chain
+
+import numpy as np
+
+from . import integrate, motion
+from .body import Body
+from .settings import Settings
+from .strain import StrainLimiter, WarmStarts
+
+
+@dataclass(frozen=True)
+class Model:
+    """The static model of one body under one set of settings."""
+
+    body: Body
+    settings: Settings
+    limiter: StrainLimiter
+    alpha: np.ndarray  # (P,) stiffness of every particle, from its region's setting
+    radii: np.ndarray  # (P,) m: how far each particle may be from its goal after the chase
+    reach: float  # m: the farthest any joint may end a tick from its goal
+    gravity: np.ndarray  # (3,) m/s^2: gravity beyond the 1 g the authored pose already holds
+
+    @classmethod
+    def build(cls, body: Body, settings: Settings) -> Model:
+        return cls(
+            body=body,
+            settings=settings,
+            limiter=StrainLimiter(body, settings),
+            alpha=integrate.particle_stiffness(body, settings),
+            radii=integrate.reach_radii(body),
+            reach=integrate.MAX_REACH * body.size,
+            gravity=(settings.gravity_scale - 1.0) * motion.GRAVITY,
+        )
+
+
+@dataclass
+class State:
+    """What changes tick by tick. positions, velocities: (P, 3) world, m and m/s; warm: the
+    strain limiter's warm starts."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    warm: WarmStarts = field(default=None)
+
+    @classmethod
+    def start(cls, model: Model, goal0: np.ndarray, goal1: np.ndarray | None, h: float) -> State:
+        """On the goals with their velocity (at the first tick and after every cut)."""
+        v = (goal1 - goal0) / h if goal1 is not None else np.zeros_like(goal0)
+        return cls(goal0.copy(), v, model.limiter.warm_starts())
+
+
+def step(model: Model, state: State, goals: np.ndarray, row: list, alpha: np.ndarray, ext: np.ndarray, h: float):
+    """Advance the state by one tick of h seconds toward `goals` (P, 3) at its end; returns the
+    strain limiting's iterations.
+
+    row: the strain limiter's inputs at this tick (StrainLimiter.prepare); alpha: (P,) the
+    stiffness at this tick; ext: (3,) the external acceleration (extra gravity and the user
+    force), m/s^2.
+    """
+    before = integrate.step(state, goals, alpha, ext, h)
+    integrate.bound(state, goals, model.radii)
+    P = model.body.n_particles
+    solved, iterations, _err = model.limiter.solve_row(state.positions.tolist(), row, state.warm)
+    x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
+    x_new = integrate.held_back(x_new, goals, model.body.root_particle, model.reach)
+    state.velocities = (x_new - before) / h  # the corrections become motion
+    state.positions = x_new
+    return iterations
