@@ -36,6 +36,7 @@ per-call cost, so it is written as plain float arithmetic on lists.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -282,6 +283,56 @@ class WarmStarts:
         self.age = 0
 
 
+class _Tick(NamedTuple):
+    """One tick's inputs to the passes, read out of its row: per unit the goal direction and
+    length; per point the contact target (None where there is none) and the pinned points; the
+    root's place and its goal; per cluster its goal offsets from its head and centred; per unit
+    where it is a hinge the authored bend side, where it starts a two-bone reach the goal joint
+    (and the lower chord of a split limb), and where it is a bent cone unit the goal angle's
+    cosine and sine to its parent."""
+
+    goal_dir: list
+    seg_len: list
+    targets: list
+    pinned: list
+    base: tuple
+    root_goal: list
+    offsets: list
+    centred: list
+    side: list
+    joint_goal: list
+    lower_goal: list
+    bend: list
+
+
+class RowLayout(NamedTuple):
+    """Where each part of a tick's flat row starts (StrainLimiter.prepare writes them in this
+    order, _read_row reads them): goal directions (3 per unit) and lengths (1 per unit) at 0,
+    then the pins' goals, the root's goal, the clusters' shapes, the hinges' bend sides, the
+    reaches' goal joints, the split limbs' lower chords, the bent units' goal angles."""
+
+    pins: int
+    root: int
+    clusters: int
+    hinges: int
+    reach: int
+    split: int
+    bent: int
+    size: int
+
+    @classmethod
+    def of(cls, limiter) -> RowLayout:
+        u = limiter.n_units
+        pins = 4 * u
+        root = pins + 3 * len(limiter.pins)
+        clusters = root + 3
+        hinges = clusters + sum(6 * len(limiter.points[c]) + 3 for c in limiter.clusters)
+        reach = hinges + 3 * len(limiter.hinges)
+        split = reach + 3 * len(limiter.reach_units)
+        bent = split + 3 * len(limiter.split_units)
+        return cls(pins, root, clusters, hinges, reach, split, bent, bent + 2 * len(limiter.bent))
+
+
 class StrainLimiter:
     """Multi-chain FABRIK for one body: the static plan of the passes (units, pins, limits,
     reaches), built once; what changes from tick to tick is in the WarmStarts handed to it."""
@@ -400,6 +451,7 @@ class StrainLimiter:
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
         self.tolerance = settings.fabrik_tolerance
+        self.layout = RowLayout.of(self)
 
     def warm_starts(self) -> WarmStarts:
         """Fresh warm starts for this body (identity rotations)."""
@@ -468,61 +520,19 @@ class StrainLimiter:
             a, b = goal_dir[:, [self.parents[u] for u in self.bent]], goal_dir[:, self.bent]
             c = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
             parts.append(np.stack([c, np.sqrt(1.0 - c * c)], -1).reshape(K, -1))
-        return np.concatenate(parts, axis=1)
+        rows = np.concatenate(parts, axis=1)
+        assert rows.shape[1] == self.layout.size, "prepare and RowLayout disagree"
+        return rows
 
     def solve_row(self, x, row, warm_starts: WarmStarts, hold=False):
         """`solve` for one tick of `prepare`'s output (a flat list of floats), starting from and
-        updating `warm_starts`."""
-        points = self.points
-        cone_cos, cone_sin = self.cone_cos, self.cone_sin
-        U, P = self.n_units, self.n_particles
-        goal_dir = [row[i : i + 3] for i in range(0, 3 * U, 3)]
-        seg_len = row[3 * U : 4 * U]
-        o = 4 * U
-        targets = [None] * P
-        pinned = []
-        for j, pin in self.pins:
-            xj = x[j]
-            gx, gy, gz = row[o : o + 3]
-            o += 3
-            pin = 0.0 if hold else pin
-            targets[j] = (xj[0] + pin * (gx - xj[0]), xj[1] + pin * (gy - xj[1]), xj[2] + pin * (gz - xj[2]))
-            pinned.append(j)
-        xr, gr, pp = x[self.root], row[o : o + 3], 0.0 if hold else self.pin_pelvis
-        o += 3
-        base = (xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2]))
-        if self.tether is not None:
-            dx, dy, dz = base[0] - gr[0], base[1] - gr[1], base[2] - gr[2]
-            n = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if n > self.tether:
-                s = self.tether / n
-                base = (gr[0] + dx * s, gr[1] + dy * s, gr[2] + dz * s)
-        offsets, centred = [None] * U, [None] * U
-        for u in self.clusters:
-            n = 3 * len(points[u])
-            offsets[u] = [row[k : k + 3] for k in range(o, o + n, 3)]
-            centred[u] = ([row[k : k + 3] for k in range(o + n, o + 2 * n, 3)], row[o + 2 * n : o + 2 * n + 3])
-            o += 2 * n + 3
-        side = [None] * U
-        for u in self.hinges:
-            b = row[o : o + 3]
-            o += 3
-            if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0:
-                side[u] = b
-        joint_goal = [None] * U
-        for u in self.reach_units:
-            joint_goal[u] = row[o : o + 3]
-            o += 3
-        lower_goal = [None] * U
-        for u in self.split_units:
-            lower_goal[u] = row[o : o + 3]
-            o += 3
-        bend = [None] * U
-        for u in self.bent:
-            bend[u] = (row[o], row[o + 1])
-            o += 2
+        updating `warm_starts`: read the row, then iterate backward and forward passes until
+        the held contacts are reached (limits dropped after a third of the iterations, the root
+        freed after two thirds, when they are not)."""
+        tick = self._read_row(x, row, hold)
+        base = tick.base
+        U = self.n_units
         dirs = [None] * U
-
         pos = list(x)  # its entries are replaced, never changed in place
         rots = [_IDENT] * U
         warm = warm_starts.rotations
@@ -550,153 +560,230 @@ class StrainLimiter:
             # iterations, the root moves toward where the chains to the held contacts want it
             # (a standing rider's legs hold the pelvis; a seated one's within the tether).
             free_root = iteration > max(2, (2 * self.iterations) // 3) and err > self.tolerance and self.root_pulls
-            # Backward: tips to root. desired[c] starts as the contact target, if any; a point
-            # heading one unit gets that unit's proposal, one heading several their centroid,
-            # a free end stays where it is.
-            desired = targets[:]
-            csum = {}
-            for u, h, pts, tail, mode in self.backward:
-                if tail >= 0:
-                    d = desired[tail]
-                    if d is None:
-                        s = csum.get(tail)
-                        d = desired[tail] = pos[tail] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
-                else:
-                    for c in pts:
-                        if desired[c] is None:
-                            s = csum.get(c)
-                            desired[c] = pos[c] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
-                if not mode:
-                    continue
-                ph = pos[h]
-                if tail >= 0:
-                    dx, dy, dz = ph[0] - d[0], ph[1] - d[1], ph[2] - d[2]
-                    n = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    L = seg_len[u]
-                    if n < 1e-12:
-                        g = goal_dir[u]
-                        cand = (d[0] - L * g[0], d[1] - L * g[1], d[2] - L * g[2])
-                    else:
-                        k = L / n
-                        cand = (d[0] + k * dx, d[1] + k * dy, d[2] + k * dz)
-                else:
-                    cand = self._fit_cluster_head(u, ph, pts, desired, centred[u], warm[u])
-                if mode == 1:
-                    desired[h] = cand
-                else:
-                    s = csum.get(h)
-                    csum[h] = (
-                        (cand[0], cand[1], cand[2], 1)
-                        if s is None
-                        else (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2], s[3] + 1)
-                    )
-
-            # Forward: root to tips. A segment's rotation (the shortest arc from its goal
-            # direction) is made only when a child needs it: a cone child first tries the
-            # cheap sufficient test of _inside_cone.
+            desired = self._backward(pos, tick, warm)
             if free_root:
-                base = self._shifted_root(base, gr, pos, desired)
+                base = self._shifted_root(base, tick.root_goal, pos, desired)
             pos[self.root] = base
-            aim = [None] * U if self.split_reach else self.no_aims
-            for u, h, pts, tail, pu, rch, seg_parent, cone in self.forward:
-                ph = pos[h]
-                if tail >= 0:
-                    d = desired[tail] if aim[u] is None else aim[u]
-                    g = goal_dir[u]
-                    dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-                    n = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    if n < 1e-12:
-                        if pu >= 0:
-                            rp = rots[pu]
-                            if rp is None:
-                                rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
-                            dvec = mat_vec(rp, g)
-                        else:
-                            dvec = g
-                    else:
-                        dvec = (dx / n, dy / n, dz / n)
-                    if rch is not None:
-                        upper, lower, joint, contact = rch
-                        t = targets[contact]
-                        if len(upper) == 1 and len(lower) == 1:
-                            dvec = _two_bone(ph, dvec, t, seg_len[u], seg_len[lower[0]], joint_goal[u])
-                        else:
-                            dvec = self._split_reach(
-                                u, ph, desired[joint], t, joint_goal[u], lower_goal[u], goal_dir, seg_len, aim, dvec
-                            )
-                    if (
-                        limits
-                        and pu >= 0
-                        and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u]))
-                    ):
-                        rp = rots[pu]
-                        if rp is None:
-                            rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
-                        if cone:
-                            r0, r1, r2, r3, r4, r5, r6, r7, r8 = rp
-                            ref = (
-                                r0 * g[0] + r1 * g[1] + r2 * g[2],
-                                r3 * g[0] + r4 * g[1] + r5 * g[2],
-                                r6 * g[0] + r7 * g[1] + r8 * g[2],
-                            )
-                            if dvec[0] * ref[0] + dvec[1] * ref[1] + dvec[2] * ref[2] < cone_cos[u]:
-                                dvec = _cone(dvec, ref, cone_cos[u], cone_sin[u])
-                        else:
-                            dvec = self._limit(u, dvec, g, rp, goal_dir, side)
-                    L = seg_len[u]
-                    pos[tail] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
-                    dirs[u] = dvec
-                    rots[u] = None
-                else:
-                    offs = offsets[u]
-                    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
-                    for c, o in zip(pts, offs):
-                        d = desired[c]
-                        tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-                        ox, oy, oz = o
-                        a0 += tx * ox
-                        a1 += tx * oy
-                        a2 += tx * oz
-                        a3 += ty * ox
-                        a4 += ty * oy
-                        a5 += ty * oz
-                        a6 += tz * ox
-                        a7 += tz * oy
-                        a8 += tz * oz
-                    r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u], exact=False)
-                    if limits and pu >= 0:
-                        g = goal_dir[u]
-                        cur = mat_vec(r, g)
-                        if not (seg_parent and cone and _inside_cone(cur, dirs[pu], bend[u], cone_cos[u])):
-                            rp = rots[pu]
-                            if rp is None:
-                                rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
-                            lim = self._limit(u, cur, g, rp, goal_dir, side)
-                            if lim is not cur:
-                                # arc() of a direction nearly opposite its limit loses
-                                # orthogonality at 1e-7; kept warm over many iterations it
-                                # would compound, so the product is made a rotation again.
-                                r = orthonormal(mat_mul(arc(cur, lim), r))
-                    warm[u] = r
-                    rots[u] = r
-                    r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
-                    for c, (ox, oy, oz) in zip(pts, offs):
-                        pos[c] = (
-                            ph[0] + r0 * ox + r1 * oy + r2 * oz,
-                            ph[1] + r3 * ox + r4 * oy + r5 * oz,
-                            ph[2] + r6 * ox + r7 * oy + r8 * oz,
-                        )
-
-            err = 0.0
-            for j in pinned:
-                p, t = pos[j], targets[j]
-                e = (p[0] - t[0]) ** 2 + (p[1] - t[1]) ** 2 + (p[2] - t[2]) ** 2
-                if e > err:
-                    err = e
-            err = math.sqrt(err)
+            self._forward(pos, desired, tick, warm, dirs, rots, limits)
+            err = self._contact_error(pos, tick)
             if err < self.tolerance:
                 break
         return pos, iteration, err
+
+    def _read_row(self, x, row, hold):
+        """The tick's inputs out of its flat row (see RowLayout), with the contact targets and
+        the root's place made from the integrated positions x."""
+        points = self.points
+        U, P = self.n_units, self.n_particles
+        goal_dir = [row[i : i + 3] for i in range(0, 3 * U, 3)]
+        seg_len = row[3 * U : 4 * U]
+        lay = self.layout
+        o = lay.pins
+        targets = [None] * P
+        pinned = []
+        for j, pin in self.pins:
+            xj = x[j]
+            gx, gy, gz = row[o : o + 3]
+            o += 3
+            pin = 0.0 if hold else pin
+            targets[j] = (xj[0] + pin * (gx - xj[0]), xj[1] + pin * (gy - xj[1]), xj[2] + pin * (gz - xj[2]))
+            pinned.append(j)
+        o = lay.root
+        xr, gr, pp = x[self.root], row[o : o + 3], 0.0 if hold else self.pin_pelvis
+        base = (xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2]))
+        if self.tether is not None:
+            dx, dy, dz = base[0] - gr[0], base[1] - gr[1], base[2] - gr[2]
+            n = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if n > self.tether:
+                s = self.tether / n
+                base = (gr[0] + dx * s, gr[1] + dy * s, gr[2] + dz * s)
+        offsets, centred = [None] * U, [None] * U
+        o = lay.clusters
+        for u in self.clusters:
+            n = 3 * len(points[u])
+            offsets[u] = [row[k : k + 3] for k in range(o, o + n, 3)]
+            centred[u] = ([row[k : k + 3] for k in range(o + n, o + 2 * n, 3)], row[o + 2 * n : o + 2 * n + 3])
+            o += 2 * n + 3
+        side = [None] * U
+        o = lay.hinges
+        for u in self.hinges:
+            b = row[o : o + 3]
+            o += 3
+            if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0:
+                side[u] = b
+        joint_goal = [None] * U
+        o = lay.reach
+        for u in self.reach_units:
+            joint_goal[u] = row[o : o + 3]
+            o += 3
+        lower_goal = [None] * U
+        o = lay.split
+        for u in self.split_units:
+            lower_goal[u] = row[o : o + 3]
+            o += 3
+        bend = [None] * U
+        o = lay.bent
+        for u in self.bent:
+            bend[u] = (row[o], row[o + 1])
+            o += 2
+        return _Tick(goal_dir, seg_len, targets, pinned, base, gr, offsets, centred, side, joint_goal, lower_goal, bend)
+
+    def _backward(self, pos, tick, warm):
+        """The backward pass, tips to root; returns the desired position of every point."""
+        goal_dir, seg_len, centred = tick.goal_dir, tick.seg_len, tick.centred
+        # Backward: tips to root. desired[c] starts as the contact target, if any; a point
+        # heading one unit gets that unit's proposal, one heading several their centroid,
+        # a free end stays where it is.
+        desired = tick.targets[:]
+        csum = {}
+        for u, h, pts, tail, mode in self.backward:
+            if tail >= 0:
+                d = desired[tail]
+                if d is None:
+                    s = csum.get(tail)
+                    d = desired[tail] = pos[tail] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
+            else:
+                for c in pts:
+                    if desired[c] is None:
+                        s = csum.get(c)
+                        desired[c] = pos[c] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
+            if not mode:
+                continue
+            ph = pos[h]
+            if tail >= 0:
+                dx, dy, dz = ph[0] - d[0], ph[1] - d[1], ph[2] - d[2]
+                n = math.sqrt(dx * dx + dy * dy + dz * dz)
+                L = seg_len[u]
+                if n < 1e-12:
+                    g = goal_dir[u]
+                    cand = (d[0] - L * g[0], d[1] - L * g[1], d[2] - L * g[2])
+                else:
+                    k = L / n
+                    cand = (d[0] + k * dx, d[1] + k * dy, d[2] + k * dz)
+            else:
+                cand = self._fit_cluster_head(u, ph, pts, desired, centred[u], warm[u])
+            if mode == 1:
+                desired[h] = cand
+            else:
+                s = csum.get(h)
+                csum[h] = (
+                    (cand[0], cand[1], cand[2], 1)
+                    if s is None
+                    else (s[0] + cand[0], s[1] + cand[1], s[2] + cand[2], s[3] + 1)
+                )
+
+        return desired
+
+    def _forward(self, pos, desired, tick, warm, dirs, rots, limits):
+        """The forward pass, root to tips, in place on pos (and the warm starts, directions and
+        rotations of the units). A segment's rotation (the shortest arc from its goal
+        direction) is made only when a child needs it: a cone child first tries the cheap
+        sufficient test of _inside_cone."""
+        goal_dir, seg_len, targets, offsets = tick.goal_dir, tick.seg_len, tick.targets, tick.offsets
+        side, joint_goal, lower_goal, bend = tick.side, tick.joint_goal, tick.lower_goal, tick.bend
+        cone_cos, cone_sin = self.cone_cos, self.cone_sin
+        U = self.n_units
+        aim = [None] * U if self.split_reach else self.no_aims
+        for u, h, pts, tail, pu, rch, seg_parent, cone in self.forward:
+            ph = pos[h]
+            if tail >= 0:
+                d = desired[tail] if aim[u] is None else aim[u]
+                g = goal_dir[u]
+                dx, dy, dz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
+                n = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if n < 1e-12:
+                    if pu >= 0:
+                        rp = rots[pu]
+                        if rp is None:
+                            rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
+                        dvec = mat_vec(rp, g)
+                    else:
+                        dvec = g
+                else:
+                    dvec = (dx / n, dy / n, dz / n)
+                if rch is not None:
+                    upper, lower, joint, contact = rch
+                    t = targets[contact]
+                    if len(upper) == 1 and len(lower) == 1:
+                        dvec = _two_bone(ph, dvec, t, seg_len[u], seg_len[lower[0]], joint_goal[u])
+                    else:
+                        dvec = self._split_reach(
+                            u, ph, desired[joint], t, joint_goal[u], lower_goal[u], goal_dir, seg_len, aim, dvec
+                        )
+                if (
+                    limits
+                    and pu >= 0
+                    and not (seg_parent and cone and _inside_cone(dvec, dirs[pu], bend[u], cone_cos[u]))
+                ):
+                    rp = rots[pu]
+                    if rp is None:
+                        rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
+                    if cone:
+                        r0, r1, r2, r3, r4, r5, r6, r7, r8 = rp
+                        ref = (
+                            r0 * g[0] + r1 * g[1] + r2 * g[2],
+                            r3 * g[0] + r4 * g[1] + r5 * g[2],
+                            r6 * g[0] + r7 * g[1] + r8 * g[2],
+                        )
+                        if dvec[0] * ref[0] + dvec[1] * ref[1] + dvec[2] * ref[2] < cone_cos[u]:
+                            dvec = _cone(dvec, ref, cone_cos[u], cone_sin[u])
+                    else:
+                        dvec = self._limit(u, dvec, g, rp, goal_dir, side)
+                L = seg_len[u]
+                pos[tail] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
+                dirs[u] = dvec
+                rots[u] = None
+            else:
+                offs = offsets[u]
+                a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
+                for c, o in zip(pts, offs):
+                    d = desired[c]
+                    tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
+                    ox, oy, oz = o
+                    a0 += tx * ox
+                    a1 += tx * oy
+                    a2 += tx * oz
+                    a3 += ty * ox
+                    a4 += ty * oy
+                    a5 += ty * oz
+                    a6 += tz * ox
+                    a7 += tz * oy
+                    a8 += tz * oz
+                r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u], exact=False)
+                if limits and pu >= 0:
+                    g = goal_dir[u]
+                    cur = mat_vec(r, g)
+                    if not (seg_parent and cone and _inside_cone(cur, dirs[pu], bend[u], cone_cos[u])):
+                        rp = rots[pu]
+                        if rp is None:
+                            rp = rots[pu] = arc(goal_dir[pu], dirs[pu])
+                        lim = self._limit(u, cur, g, rp, goal_dir, side)
+                        if lim is not cur:
+                            # arc() of a direction nearly opposite its limit loses
+                            # orthogonality at 1e-7; kept warm over many iterations it
+                            # would compound, so the product is made a rotation again.
+                            r = orthonormal(mat_mul(arc(cur, lim), r))
+                warm[u] = r
+                rots[u] = r
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
+                for c, (ox, oy, oz) in zip(pts, offs):
+                    pos[c] = (
+                        ph[0] + r0 * ox + r1 * oy + r2 * oz,
+                        ph[1] + r3 * ox + r4 * oy + r5 * oz,
+                        ph[2] + r6 * ox + r7 * oy + r8 * oz,
+                    )
+
+    @staticmethod
+    def _contact_error(pos, tick):
+        """The farthest a pinned point is from its target, m."""
+        err = 0.0
+        targets = tick.targets
+        for j in tick.pinned:
+            p, t = pos[j], targets[j]
+            e = (p[0] - t[0]) ** 2 + (p[1] - t[1]) ** 2 + (p[2] - t[2]) ** 2
+            if e > err:
+                err = e
+        return math.sqrt(err)
 
     def _split_reach(self, u, ph, joint_now, target, upper_chord, lower_chord, goal_dir, seg_len, aim, dvec):
         """The two-bone reach of a limb whose bones are split in halves (deform rigs): each half
