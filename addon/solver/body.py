@@ -193,195 +193,23 @@ class Body:
         bone_masses: optional (B,) kilograms overriding de Leva for simulated bones; the body is
         then scaled to the settings' body mass.
         """
-        names = tuple(str(n) for n in names)
+        names, parents, heads, tails, roles, lengths = _checked(names, parents, heads, tails, roles)
         B = len(names)
-        if B == 0:
-            raise BodyError("the body is empty: it has no bones")
-        parents = np.asarray(parents, dtype=np.int64).reshape(-1)
-        heads = np.asarray(heads, dtype=np.float64)
-        tails = np.asarray(tails, dtype=np.float64)
-        roles = tuple("" if r is None else str(r) for r in roles)
-        for label, arr in (("parents", parents), ("roles", roles)):
-            if len(arr) != B:
-                raise BodyError(f"{label} has {len(arr)} entries for {B} bones")
-        for label, arr in (("heads", heads), ("tails", tails)):
-            if arr.shape != (B, 3):
-                raise BodyError(f"{label} must have shape ({B}, 3), got {arr.shape}")
-            bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
-            if len(bad):
-                raise BodyError(f"bone {names[bad[0]]!r} has a non-finite {label[:-1]} position")
-        for i, p in enumerate(parents):
-            if p < -1 or p >= B or p == i:
-                raise BodyError(f"bone {names[i]!r} has parent index {int(p)}, out of range for {B} bones")
-        lengths = np.linalg.norm(tails - heads, axis=1)
-        for i in np.flatnonzero(lengths < 1e-6):
-            raise BodyError(f"bone {names[i]!r} has zero length; every bone needs a head and a tail apart")
-        for i, r in enumerate(roles):
-            if r and r not in ROLES:
-                raise BodyError(f"bone {names[i]!r} has unknown role {r!r}; roles are: {', '.join(ROLES)}")
-
         order = _topological_order(names, parents)
-        if rest_matrices is None:
-            rest = np.stack([matrix_from_head_tail(heads[i], tails[i]) for i in range(B)])
-        else:
-            rest = np.asarray(rest_matrices, dtype=np.float64)
-            if rest.shape != (B, 4, 4) or not np.isfinite(rest).all():
-                raise BodyError(f"rest_matrices must be finite with shape ({B}, 4, 4)")
-
-        sim = np.array([bool(r) for r in roles])
-        if not sim.any():
-            raise BodyError("no bone has a body role: nothing to simulate (map the roles first)")
-        # Nearest simulated ancestor of every bone.
-        sim_parent = np.full(B, -1, dtype=np.int64)
-        for b in order:
-            p = parents[b]
-            while p >= 0 and not sim[p]:
-                p = parents[p]
-            sim_parent[b] = p
-        # A simulated bone whose Blender parents reach no simulated bone (a deform bone hanging
-        # off a control or mechanism bone, as in a generated Rigify rig) is joined to the body
-        # part its role hangs from: the solver's tree comes from the roles there.
-        role_parented = np.zeros(B, dtype=bool)
-        orphans = [b for b in order if sim[b] and sim_parent[b] < 0]
-        pelvises = [b for b in orphans if base_role(roles[b]) == "pelvis"]
-        if len(orphans) > 1:
-            if len(pelvises) != 1:
-                raise BodyError(
-                    "the simulated bones must form one tree, but "
-                    + " and ".join(repr(names[b]) for b in orphans[:3])
-                    + " have no simulated parent and "
-                    + ("no pelvis" if not pelvises else "several pelvis bones")
-                    + " joins them; map the pelvis role to one bone"
-                )
-            for b in orphans:
-                if b != pelvises[0]:
-                    sim_parent[b] = _anatomical_parent(b, names, roles, sim, heads, tails)
-                    role_parented[b] = True
-        sim_roots = [b for b in order if sim[b] and sim_parent[b] < 0]
-        for b in order:
-            r = roles[b]
-            if r and side_of(r) and roles.count(r) > 1:
-                # A sided role may continue down a chain (Rigify splits limb bones in two), but
-                # not sit on two separate bones.
-                firsts = [i for i in range(B) if roles[i] == r and (sim_parent[i] < 0 or roles[sim_parent[i]] != r)]
-                if len(firsts) > 1 or base_role(r) in ("hand", "foot"):
-                    others = [names[i] for i in range(B) if roles[i] == r and i != b]
-                    raise BodyError(
-                        f"role {r!r} is given to more than one bone ({names[b]!r} and "
-                        f"{others[0]!r}); a role may only continue down one chain"
-                    )
-        root = sim_roots[0]
-        if base_role(roles[root]) != "pelvis":
-            raise BodyError(
-                f"the root of the simulated bones, {names[root]!r}, has role {roles[root]!r}; it must be the pelvis"
-            )
-        # The solver's order: its own tree, parents first (the Blender order need not be).
-        kids: dict[int, list] = {}
-        for b in order:
-            if sim[b] and sim_parent[b] >= 0:
-                kids.setdefault(int(sim_parent[b]), []).append(b)
-        sim_bones, stack = [], [root]
-        while stack:
-            b = stack.pop()
-            sim_bones.append(b)
-            stack.extend(reversed(kids.get(b, [])))
-        if len(sim_bones) != int(sim.sum()):
-            lost = [names[b] for b in order if sim[b] and b not in set(sim_bones)]
-            raise BodyError(
-                f"the simulated bones {', '.join(map(repr, lost[:3]))} do not hang from the pelvis "
-                "through their parents or roles; check the role map"
-            )
-        # How each bone moves with the others: role-joined bones with their solver parent,
-        # every other bone with its Blender parent.
-        motion_parent = np.where(role_parented, sim_parent, parents)
-        _topological_order(names, motion_parent)  # no cycle through the role joins
-
-        if connected is None:
-            connected = np.zeros(B, dtype=bool)
-        connected = np.asarray(connected, dtype=bool).reshape(-1)
-        if len(connected) != B:
-            raise BodyError(f"connected has {len(connected)} entries for {B} bones")
-
-        head_p = np.full(B, -1, dtype=np.int64)
-        tail_p = np.full(B, -1, dtype=np.int64)
-        joined = np.zeros(B, dtype=bool)  # head shares the simulated parent's tail particle
-        points: list[np.ndarray] = []
-        for b in sim_bones:
-            p = sim_parent[b]
-            if p >= 0:
-                gap = np.linalg.norm(heads[b] - tails[p])
-                joined[b] = (connected[b] and parents[b] == p) or gap <= 1e-5 + 1e-4 * lengths[p]
-            if joined[b]:
-                head_p[b] = tail_p[p]
-            else:
-                head_p[b] = len(points)
-                points.append(heads[b])
-            tail_p[b] = len(points)
-            points.append(tails[b])
-        rest_points = np.array(points)
-        P = len(rest_points)
-
-        unit_of_bone = np.full(B, -1, dtype=np.int64)
-        units = []
-        for b in sim_bones:
-            unit_of_bone[b] = len(units)
-            extra = tuple(int(head_p[c]) for c in sim_bones if sim_parent[c] == b and not joined[c])
-            role = base_role(roles[b])
-            if sim_parent[b] < 0:
-                kind, group = "root", ""
-            elif roles[sim_parent[b]] == roles[b] and side_of(roles[b]):
-                kind, group = "cone", "segment"  # the second half of a split limb bone
-            elif role in HINGE_ROLES:
-                kind, group = "hinge", ""
-            else:
-                kind = "cone"
-                group = {
-                    "spine": "spine",
-                    "clavicle": "spine",
-                    "pelvis": "spine",
-                    "neck": "neck",
-                    "head": "neck",
-                    "upper_arm": "limb",
-                    "thigh": "limb",
-                }.get(role, "extremity")
-            units.append(
-                Unit(
-                    bone=int(b),
-                    head=int(head_p[b]),
-                    points=(int(tail_p[b]),) + extra,
-                    parent=int(unit_of_bone[sim_parent[b]]) if sim_parent[b] >= 0 else -1,
-                    kind=kind,
-                    limit_group=group,
-                )
-            )
-
+        rest = _rest_matrices(heads, tails, rest_matrices)
+        sim, sim_parent, role_parented, sim_bones, motion_parent = _solver_tree(
+            names, parents, heads, tails, roles, order
+        )
+        root = sim_bones[0]
+        head_p, tail_p, joined, rest_points = _particles(
+            sim_bones, sim_parent, parents, heads, tails, lengths, connected
+        )
+        units, unit_of_bone = _units(sim_bones, sim_parent, roles, head_p, tail_p, joined, B)
         bone_mass = _bone_masses(names, roles, lengths, sim, bone_masses)
-        particle_mass = np.zeros(P)
-        particle_region = np.zeros(P, dtype=np.int64)
-        starts = np.zeros(P, dtype=bool)
-        for b in sim_bones:
-            starts[head_p[b]] = True
-        for b in reversed(sim_bones):  # parents last, so a shared particle takes the parent's region
-            region = REGIONS.index(_REGION_OF[base_role(roles[b])])
-            particle_region[head_p[b]] = region
-            if not starts[tail_p[b]]:
-                particle_region[tail_p[b]] = region
-        for b in sim_bones:
-            if starts[tail_p[b]]:
-                particle_mass[head_p[b]] += bone_mass[b]
-            else:
-                particle_mass[head_p[b]] += (1 - LEAF_SHARE) * bone_mass[b]
-                particle_mass[tail_p[b]] += LEAF_SHARE * bone_mass[b]
-        # Particles that only end segments inside a cluster still need a mass for f/m.
-        particle_mass = np.maximum(particle_mass, 1e-4)
-        particle_mass /= particle_mass.sum()
-
-        contacts = {}
-        for b in sim_bones:
-            r = roles[b]
-            if base_role(r) in ("hand", "foot"):
-                contacts[r] = (int(head_p[b]), int(tail_p[b]))
-        contacts["pelvis"] = (int(head_p[root]),)
+        particle_region, particle_mass = _regions_and_masses(
+            sim_bones, roles, head_p, tail_p, bone_mass, len(rest_points)
+        )
+        contacts = _contacts(sim_bones, roles, head_p, tail_p, root)
 
         return Body(
             names=names,
@@ -405,6 +233,235 @@ class Body:
             bone_mass=bone_mass,
             contacts=contacts,
         )
+
+
+def _checked(names, parents, heads, tails, roles):
+    """The rest data as arrays, refused by name where it cannot make a body."""
+    names = tuple(str(n) for n in names)
+    B = len(names)
+    if B == 0:
+        raise BodyError("the body is empty: it has no bones")
+    parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+    heads = np.asarray(heads, dtype=np.float64)
+    tails = np.asarray(tails, dtype=np.float64)
+    roles = tuple("" if r is None else str(r) for r in roles)
+    for label, arr in (("parents", parents), ("roles", roles)):
+        if len(arr) != B:
+            raise BodyError(f"{label} has {len(arr)} entries for {B} bones")
+    for label, arr in (("heads", heads), ("tails", tails)):
+        if arr.shape != (B, 3):
+            raise BodyError(f"{label} must have shape ({B}, 3), got {arr.shape}")
+        bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+        if len(bad):
+            raise BodyError(f"bone {names[bad[0]]!r} has a non-finite {label[:-1]} position")
+    for i, p in enumerate(parents):
+        if p < -1 or p >= B or p == i:
+            raise BodyError(f"bone {names[i]!r} has parent index {int(p)}, out of range for {B} bones")
+    lengths = np.linalg.norm(tails - heads, axis=1)
+    for i in np.flatnonzero(lengths < 1e-6):
+        raise BodyError(f"bone {names[i]!r} has zero length; every bone needs a head and a tail apart")
+    for i, r in enumerate(roles):
+        if r and r not in ROLES:
+            raise BodyError(f"bone {names[i]!r} has unknown role {r!r}; roles are: {', '.join(ROLES)}")
+
+    return names, parents, heads, tails, roles, lengths
+
+
+def _rest_matrices(heads, tails, rest_matrices):
+    """(B, 4, 4) rest matrices: as given, or with zero roll from the heads and tails."""
+    B = len(heads)
+    if rest_matrices is None:
+        rest = np.stack([matrix_from_head_tail(heads[i], tails[i]) for i in range(B)])
+    else:
+        rest = np.asarray(rest_matrices, dtype=np.float64)
+        if rest.shape != (B, 4, 4) or not np.isfinite(rest).all():
+            raise BodyError(f"rest_matrices must be finite with shape ({B}, 4, 4)")
+
+    return rest
+
+
+def _solver_tree(names, parents, heads, tails, roles, order):
+    """The simulated bones as one tree under the pelvis: whether each bone is simulated, its
+    solver parent (nearest simulated ancestor, or the body part its role hangs from), whether
+    that came from the role, the simulated bones in the solver's order (parents first, the
+    pelvis first) and the parent each bone moves with."""
+    B = len(names)
+    sim = np.array([bool(r) for r in roles])
+    if not sim.any():
+        raise BodyError("no bone has a body role: nothing to simulate (map the roles first)")
+    # Nearest simulated ancestor of every bone.
+    sim_parent = np.full(B, -1, dtype=np.int64)
+    for b in order:
+        p = parents[b]
+        while p >= 0 and not sim[p]:
+            p = parents[p]
+        sim_parent[b] = p
+    # A simulated bone whose Blender parents reach no simulated bone (a deform bone hanging
+    # off a control or mechanism bone, as in a generated Rigify rig) is joined to the body
+    # part its role hangs from: the solver's tree comes from the roles there.
+    role_parented = np.zeros(B, dtype=bool)
+    orphans = [b for b in order if sim[b] and sim_parent[b] < 0]
+    pelvises = [b for b in orphans if base_role(roles[b]) == "pelvis"]
+    if len(orphans) > 1:
+        if len(pelvises) != 1:
+            raise BodyError(
+                "the simulated bones must form one tree, but "
+                + " and ".join(repr(names[b]) for b in orphans[:3])
+                + " have no simulated parent and "
+                + ("no pelvis" if not pelvises else "several pelvis bones")
+                + " joins them; map the pelvis role to one bone"
+            )
+        for b in orphans:
+            if b != pelvises[0]:
+                sim_parent[b] = _anatomical_parent(b, names, roles, sim, heads, tails)
+                role_parented[b] = True
+    sim_roots = [b for b in order if sim[b] and sim_parent[b] < 0]
+    for b in order:
+        r = roles[b]
+        if r and side_of(r) and roles.count(r) > 1:
+            # A sided role may continue down a chain (Rigify splits limb bones in two), but
+            # not sit on two separate bones.
+            firsts = [i for i in range(B) if roles[i] == r and (sim_parent[i] < 0 or roles[sim_parent[i]] != r)]
+            if len(firsts) > 1 or base_role(r) in ("hand", "foot"):
+                others = [names[i] for i in range(B) if roles[i] == r and i != b]
+                raise BodyError(
+                    f"role {r!r} is given to more than one bone ({names[b]!r} and "
+                    f"{others[0]!r}); a role may only continue down one chain"
+                )
+    root = sim_roots[0]
+    if base_role(roles[root]) != "pelvis":
+        raise BodyError(
+            f"the root of the simulated bones, {names[root]!r}, has role {roles[root]!r}; it must be the pelvis"
+        )
+    # The solver's order: its own tree, parents first (the Blender order need not be).
+    kids: dict[int, list] = {}
+    for b in order:
+        if sim[b] and sim_parent[b] >= 0:
+            kids.setdefault(int(sim_parent[b]), []).append(b)
+    sim_bones, stack = [], [root]
+    while stack:
+        b = stack.pop()
+        sim_bones.append(b)
+        stack.extend(reversed(kids.get(b, [])))
+    if len(sim_bones) != int(sim.sum()):
+        lost = [names[b] for b in order if sim[b] and b not in set(sim_bones)]
+        raise BodyError(
+            f"the simulated bones {', '.join(map(repr, lost[:3]))} do not hang from the pelvis "
+            "through their parents or roles; check the role map"
+        )
+    # How each bone moves with the others: role-joined bones with their solver parent,
+    # every other bone with its Blender parent.
+    motion_parent = np.where(role_parented, sim_parent, parents)
+    _topological_order(names, motion_parent)  # no cycle through the role joins
+
+    return sim, sim_parent, role_parented, sim_bones, motion_parent
+
+
+def _particles(sim_bones, sim_parent, parents, heads, tails, lengths, connected):
+    """Head and tail particle of every simulated bone (a head on its solver parent's tail shares
+    that particle), which heads are so joined, and the particles' rest positions."""
+    B = len(parents)
+    if connected is None:
+        connected = np.zeros(B, dtype=bool)
+    connected = np.asarray(connected, dtype=bool).reshape(-1)
+    if len(connected) != B:
+        raise BodyError(f"connected has {len(connected)} entries for {B} bones")
+
+    head_p = np.full(B, -1, dtype=np.int64)
+    tail_p = np.full(B, -1, dtype=np.int64)
+    joined = np.zeros(B, dtype=bool)  # head shares the simulated parent's tail particle
+    points: list[np.ndarray] = []
+    for b in sim_bones:
+        p = sim_parent[b]
+        if p >= 0:
+            gap = np.linalg.norm(heads[b] - tails[p])
+            joined[b] = (connected[b] and parents[b] == p) or gap <= 1e-5 + 1e-4 * lengths[p]
+        if joined[b]:
+            head_p[b] = tail_p[p]
+        else:
+            head_p[b] = len(points)
+            points.append(heads[b])
+        tail_p[b] = len(points)
+        points.append(tails[b])
+    rest_points = np.array(points)
+    return head_p, tail_p, joined, rest_points
+
+
+def _units(sim_bones, sim_parent, roles, head_p, tail_p, joined, B):
+    """One unit per simulated bone (its tail, plus the heads of children not joined to it, form
+    a cluster), of kind root, hinge or cone with its limit group; and each bone's unit."""
+    unit_of_bone = np.full(B, -1, dtype=np.int64)
+    units = []
+    for b in sim_bones:
+        unit_of_bone[b] = len(units)
+        extra = tuple(int(head_p[c]) for c in sim_bones if sim_parent[c] == b and not joined[c])
+        role = base_role(roles[b])
+        if sim_parent[b] < 0:
+            kind, group = "root", ""
+        elif roles[sim_parent[b]] == roles[b] and side_of(roles[b]):
+            kind, group = "cone", "segment"  # the second half of a split limb bone
+        elif role in HINGE_ROLES:
+            kind, group = "hinge", ""
+        else:
+            kind = "cone"
+            group = {
+                "spine": "spine",
+                "clavicle": "spine",
+                "pelvis": "spine",
+                "neck": "neck",
+                "head": "neck",
+                "upper_arm": "limb",
+                "thigh": "limb",
+            }.get(role, "extremity")
+        units.append(
+            Unit(
+                bone=int(b),
+                head=int(head_p[b]),
+                points=(int(tail_p[b]),) + extra,
+                parent=int(unit_of_bone[sim_parent[b]]) if sim_parent[b] >= 0 else -1,
+                kind=kind,
+                limit_group=group,
+            )
+        )
+
+    return units, unit_of_bone
+
+
+def _regions_and_masses(sim_bones, roles, head_p, tail_p, bone_mass, P):
+    """The stiffness region of every particle and its share of the body's mass."""
+    particle_mass = np.zeros(P)
+    particle_region = np.zeros(P, dtype=np.int64)
+    starts = np.zeros(P, dtype=bool)
+    for b in sim_bones:
+        starts[head_p[b]] = True
+    for b in reversed(sim_bones):  # parents last, so a shared particle takes the parent's region
+        region = REGIONS.index(_REGION_OF[base_role(roles[b])])
+        particle_region[head_p[b]] = region
+        if not starts[tail_p[b]]:
+            particle_region[tail_p[b]] = region
+    for b in sim_bones:
+        if starts[tail_p[b]]:
+            particle_mass[head_p[b]] += bone_mass[b]
+        else:
+            particle_mass[head_p[b]] += (1 - LEAF_SHARE) * bone_mass[b]
+            particle_mass[tail_p[b]] += LEAF_SHARE * bone_mass[b]
+    # Particles that only end segments inside a cluster still need a mass for f/m.
+    particle_mass = np.maximum(particle_mass, 1e-4)
+    particle_mass /= particle_mass.sum()
+
+    return particle_region, particle_mass
+
+
+def _contacts(sim_bones, roles, head_p, tail_p, root):
+    """The contact groups: each hand's and foot's two particles, and the pelvis."""
+    contacts = {}
+    for b in sim_bones:
+        r = roles[b]
+        if base_role(r) in ("hand", "foot"):
+            contacts[r] = (int(head_p[b]), int(tail_p[b]))
+    contacts["pelvis"] = (int(head_p[root]),)
+
+    return contacts
 
 
 # Where each role hangs from, in order of preference: the first of these roles that some
