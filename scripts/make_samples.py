@@ -19,14 +19,14 @@ import math
 import os
 import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 FPS = 24
 G = 9.81
 
 from devkit.demo_scene import SEATED  # noqa: E402  (the driver's pose, shared with the demo scene)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 PASSENGER = dict(SEATED, upper_arm=(0.12, -0.25, -0.96), forearm=(0.02, -0.95, -0.25), hand=(0.0, -0.9, -0.4))
 MOTORBIKE = {

@@ -19,13 +19,13 @@ import statistics
 import sys
 import time
 
+import numpy as np
+
+from addon.solver import Settings, simulate
+from addon.solver.pose import joint_points, unit_geometry
+from devkit import synthetic as syn
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-import numpy as np  # noqa: E402
-
-from addon.solver import Settings, simulate  # noqa: E402
-from addon.solver.pose import joint_points, unit_geometry  # noqa: E402
-from devkit import synthetic as syn  # noqa: E402
 
 
 def main(argv=None) -> int:

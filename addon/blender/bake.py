@@ -202,13 +202,15 @@ def vehicle_label(vehicle, bone=None) -> str:
 def run_steps(steps, progress=None):
     """Run a bake generator to its end, calling progress(fraction, stage) on the way; returns
     its value."""
-    while True:
-        try:
-            fraction, stage = next(steps)
-        except StopIteration as done:
-            return done.value
+    value = []
+
+    def relay():
+        value.append((yield from steps))
+
+    for fraction, stage in relay():
         if progress is not None:
             progress(fraction, stage)
+    return value[0]
 
 
 def _scaled(steps, offset, share):

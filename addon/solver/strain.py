@@ -212,6 +212,30 @@ def orthonormal(r):
     return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
+def _covariance(ph, pts, desired, offs):
+    """The cross-covariance (row-major 3x3) of the desired points' offsets from the head ph
+    against their goal offsets `offs`, and the sum of the desired offsets."""
+    sx = sy = sz = 0.0
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
+    for c, o in zip(pts, offs):
+        d = desired[c]
+        tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
+        sx += tx
+        sy += ty
+        sz += tz
+        ox, oy, oz = o
+        a0 += tx * ox
+        a1 += tx * oy
+        a2 += tx * oz
+        a3 += ty * ox
+        a4 += ty * oy
+        a5 += ty * oz
+        a6 += tz * ox
+        a7 += tz * oy
+        a8 += tz * oz
+    return (a0, a1, a2, a3, a4, a5, a6, a7, a8), (sx, sy, sz)
+
+
 def _inside_cone(d, parent_dir, bend, cc):
     """A sufficient test that direction d is inside its cone (cosine cc) about ref = R g, where
     R is the shortest arc taking the parent's goal direction to parent_dir and g the unit's goal
@@ -735,21 +759,7 @@ class StrainLimiter:
                 rots[u] = None
             else:
                 offs = offsets[u]
-                a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
-                for c, o in zip(pts, offs):
-                    d = desired[c]
-                    tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-                    ox, oy, oz = o
-                    a0 += tx * ox
-                    a1 += tx * oy
-                    a2 += tx * oz
-                    a3 += ty * ox
-                    a4 += ty * oy
-                    a5 += ty * oz
-                    a6 += tz * ox
-                    a7 += tz * oy
-                    a8 += tz * oz
-                r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm[u], exact=False)
+                r = fit_rotation(_covariance(ph, pts, desired, offs)[0], warm[u], exact=False)
                 if limits and pu >= 0:
                     g = goal_dir[u]
                     cur = mat_vec(r, g)
@@ -850,25 +860,8 @@ class StrainLimiter:
         and return where the fit puts the head. centred: the goal offsets of the points and of
         the head from the goal centroid (they sum to zero, so the targets need no centring)."""
         offs, head_off = centred
-        sx = sy = sz = 0.0
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = 0.0
-        for c, o in zip(pts, offs):
-            d = desired[c]
-            tx, ty, tz = d[0] - ph[0], d[1] - ph[1], d[2] - ph[2]
-            sx += tx
-            sy += ty
-            sz += tz
-            ox, oy, oz = o
-            a0 += tx * ox
-            a1 += tx * oy
-            a2 += tx * oz
-            a3 += ty * ox
-            a4 += ty * oy
-            a5 += ty * oz
-            a6 += tz * ox
-            a7 += tz * oy
-            a8 += tz * oz
-        r = fit_rotation((a0, a1, a2, a3, a4, a5, a6, a7, a8), warm, iterations=1, exact=False)
+        a, (sx, sy, sz) = _covariance(ph, pts, desired, offs)
+        r = fit_rotation(a, warm, iterations=1, exact=False)
         n = len(pts) + 1.0
         ro = mat_vec(r, head_off)
         return (ph[0] + sx / n + ro[0], ph[1] + sy / n + ro[1], ph[2] + sz / n + ro[2])
