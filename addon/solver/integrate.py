@@ -24,10 +24,25 @@ def effective_stiffness(alpha: np.ndarray, accel_norm: np.ndarray, settings) -> 
     if not settings.calm_enabled:
         return np.broadcast_to(alpha, (len(accel_norm), len(alpha))).copy()
     gauss = np.exp(-np.square(accel_norm) / (2.0 * settings.calm_sigma**2))
+    if settings.calm_rise_time > 0 and len(gauss) > 1:
+        # Rising by at most h / rise_time a tick, falling at once: w_k = min(gauss_k, w_(k-1) + c),
+        # which is c k + the running minimum of gauss_j - c j.
+        c = settings.tick / settings.calm_rise_time
+        ramp = c * np.arange(len(gauss))
+        gauss = np.minimum.accumulate(gauss - ramp) + ramp
     return alpha + np.maximum(settings.calm_stiffness - alpha, 0.0) * gauss[:, None]
 
 
-def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float) -> np.ndarray:
+def damping(alpha: np.ndarray, settings) -> np.ndarray | None:
+    """(K, P) the share of the velocity relative to the goal's that a tick removes, for the
+    damping ratio `recovery_damping` of the spring that alpha makes (omega = sqrt(alpha) / h,
+    so beta = 2 zeta sqrt(alpha), at most 1); None for the talk's own (1 - alpha)."""
+    if settings.recovery_damping <= 0:
+        return None
+    return np.minimum(2.0 * settings.recovery_damping * np.sqrt(alpha), 1.0)
+
+
+def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float, beta=None, goals_before=None):
     """Advance `state` (a model.State: positions, velocities) in place by one tick and return
     the positions before the step.
 
@@ -39,10 +54,23 @@ def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: 
     The external term is weighted by (1 - alpha) so that a uniform acceleration deflects a
     particle exactly as far as the opposite acceleration of its goal would, and alpha = 1 stays
     exactly on the goal.
+
+    beta: (P,) with goals_before (P, 3), the goals at the start of the step: the velocity
+    relative to the goal's, vg = (goals - goals_before) / h, keeps (1 - beta) of itself instead
+    of (1 - alpha),
+        v(t+h) = vg + alpha (g(t) - x(t)) / h + (1 - beta) (v(t) - vg) + h (1 - alpha) a_ext,
+    which is the equation above when beta = alpha; beta = 2 zeta sqrt(alpha) makes the return a
+    spring of damping ratio zeta (see `damping`).
     """
     x, v = state.positions, state.velocities
     a = alpha[:, None]
-    v_new = a * (goals - x) / h + (1.0 - a) * v + h * (1.0 - a) * ext_accel
+    if beta is None:
+        v_new = a * (goals - x) / h + (1.0 - a) * v + h * (1.0 - a) * ext_accel
+    else:
+        # The same pull, with its own damping of the velocity relative to the goal's: with
+        # beta = alpha this is the line above.
+        vg = (goals - goals_before) / h
+        v_new = vg + a * (goals_before - x) / h + (1.0 - beta[:, None]) * (v - vg) + h * (1.0 - a) * ext_accel
     state.velocities = v_new
     state.positions = x + h * v_new
     return x

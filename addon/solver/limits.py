@@ -20,6 +20,13 @@ def cone_limits(settings) -> dict:
     }
 
 
+def chest_particle(body) -> int | None:
+    """The top of the spine, where a shoulder belt crosses the chest: the tail of the last spine
+    bone in the solver's order (None without a spine)."""
+    spine = [int(b) for b in body.sim_bones if base_role(body.roles[b]) == "spine"]
+    return int(body.tail_particle[spine[-1]]) if spine else None
+
+
 def contact_groups(body, settings) -> list:
     """[(particles, pin strength)] of the hand and foot contact groups the settings turn on."""
     out = []

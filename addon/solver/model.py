@@ -18,6 +18,7 @@ import numpy as np
 
 from . import integrate, motion
 from .body import Body
+from .limits import chest_particle
 from .settings import Settings
 from .strain import StrainLimiter, WarmStarts
 
@@ -41,10 +42,19 @@ class Model:
             settings=settings,
             limiter=StrainLimiter(body, settings),
             alpha=integrate.particle_stiffness(body, settings),
-            radii=integrate.reach_radii(body),
+            radii=_belted(integrate.reach_radii(body), body, settings),
             reach=integrate.MAX_REACH * body.size,
             gravity=(settings.gravity_scale - 1.0) * motion.GRAVITY,
         )
+
+
+def _belted(radii, body, settings):
+    """The reach radii with the shoulder belt's slack at the chest, when the rider wears one."""
+    chest = chest_particle(body)
+    if settings.shoulder_belt > 0 and chest is not None:
+        radii = radii.copy()
+        radii[chest] = min(radii[chest], settings.shoulder_belt)
+    return radii
 
 
 @dataclass
@@ -63,15 +73,26 @@ class State:
         return cls(goal0.copy(), v, model.limiter.warm_starts())
 
 
-def step(model: Model, state: State, goals: np.ndarray, row: list, alpha: np.ndarray, ext: np.ndarray, h: float):
+def step(
+    model: Model,
+    state: State,
+    goals: np.ndarray,
+    row: list,
+    alpha: np.ndarray,
+    ext: np.ndarray,
+    h: float,
+    beta: np.ndarray | None = None,
+    goals_before: np.ndarray | None = None,
+):
     """Advance the state by one tick of h seconds toward `goals` (P, 3) at its end; returns the
     strain limiting's iterations.
 
     row: the strain limiter's inputs at this tick (StrainLimiter.prepare); alpha: (P,) the
     stiffness at this tick; ext: (3,) the external acceleration (extra gravity and the user
-    force), m/s^2.
+    force), m/s^2; beta, goals_before: the damping of the return and the goals at the start of
+    the tick (integrate.step).
     """
-    before = integrate.step(state, goals, alpha, ext, h)
+    before = integrate.step(state, goals, alpha, ext, h, beta, goals_before)
     integrate.bound(state, goals, model.radii)
     P = model.body.n_particles
     solved, iterations, _err = model.limiter.solve_row(state.positions.tolist(), row, state.warm)

@@ -30,6 +30,16 @@ class Settings:
     stiffness_neck_head: float = _f(0.04, "1/tick", 0.0, 1.0, "Stiffness of the neck and head", group="stiffness")
     stiffness_arms: float = _f(0.08, "1/tick", 0.0, 1.0, "Stiffness of the arms and hands", group="stiffness")
     stiffness_legs: float = _f(0.2, "1/tick", 0.0, 1.0, "Stiffness of the legs and feet", group="stiffness")
+    recovery_damping: float = _f(
+        0.6,
+        "ratio",
+        0.0,
+        2.0,
+        "Damping ratio of a body part's return to its pose: 1 comes back without a whip or an overshoot, as "
+        "muscles do; 0 keeps the talk's equation, whose only damping is the (1 - stiffness) kept of the "
+        "velocity (a ratio near 0.1 at the default stiffness)",
+        group="stiffness",
+    )
 
     # Oscillation removal (talk section 1.3).
     calm_enabled: bool = _f(
@@ -42,6 +52,15 @@ class Settings:
         1e-3,
         100.0,
         "Width of the Gaussian: accelerations well above it leave stiffness as set",
+        group="calm",
+    )
+    calm_rise_time: float = _f(
+        0.5,
+        "s",
+        0.0,
+        10.0,
+        "Time the stiffening takes to rise fully once the vehicle is calm (a person re-bracing after a jolt); "
+        "it falls at once when the vehicle moves. 0 follows the acceleration at once",
         group="calm",
     )
     accel_smoothing: float = _f(
@@ -125,6 +144,15 @@ class Settings:
     )
     tether_radius: float = _f(
         0.05, "m", 0.0, 1.0, "How far the pelvis may leave its authored position on the seat", group="contacts"
+    )
+    shoulder_belt: float = _f(
+        0.0,
+        "m",
+        0.0,
+        1.0,
+        "A shoulder belt: how far the top of the spine (the chest, where the belt crosses it) may leave its "
+        "authored place on the seat; 0 is no belt. The lap belt is the pelvis tether",
+        group="contacts",
     )
     fabrik_iterations: int = _f(10, "count", 1, 200, "Cap on FABRIK iterations per solver tick", group="contacts")
     fabrik_tolerance: float = _f(
@@ -305,6 +333,16 @@ PRESETS: dict[str, dict] = {
     "default": {},
     "car_driver": {},
     "car_passenger": {"contact_hands": False, "stiffness_arms": 0.1},
+    # Lap belt: the pelvis tether at 3 cm; shoulder belt: the chest within 5 cm; a belted body
+    # braced against the belt comes back more damped.
+    "car_driver_belted": {"shoulder_belt": 0.05, "tether_radius": 0.03, "recovery_damping": 0.8},
+    "car_passenger_belted": {
+        "contact_hands": False,
+        "stiffness_arms": 0.1,
+        "shoulder_belt": 0.05,
+        "tether_radius": 0.03,
+        "recovery_damping": 0.8,
+    },
     "motorbike_rider": {
         "stiffness_spine": 0.08,
         "stiffness_neck_head": 0.06,
@@ -338,6 +376,8 @@ PRESET_DOCS = {
     "default": "The defaults: a seated driver",
     "car_driver": "Seated, hands on the wheel, feet on the pedals",
     "car_passenger": "Seated, hands free, feet on the floor",
+    "car_driver_belted": "The car driver with lap and shoulder belt",
+    "car_passenger_belted": "The car passenger with lap and shoulder belt",
     "motorbike_rider": "Hands on the bars, feet on the pegs, leaning into turns",
     "tractor_driver": "Seated on rough ground: the hips move on the seat",
     "speedboat_passenger": "Seated, hands free, over waves",

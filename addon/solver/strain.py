@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .integrate import ROOT_REACH
-from .limits import cone_limits, contact_groups
+from .limits import chest_particle, cone_limits, contact_groups
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 # Below this sine of the angle between a limb's first segment and the line to its contact, the
@@ -236,6 +236,30 @@ def _covariance(ph, pts, desired, offs):
     return (a0, a1, a2, a3, a4, a5, a6, a7, a8), (sx, sy, sz)
 
 
+def _within(p, goal, slack):
+    """p moved onto the sphere of radius slack about goal when it is outside it."""
+    ex, ey, ez = p[0] - goal[0], p[1] - goal[1], p[2] - goal[2]
+    n = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if n <= slack:
+        return p
+    k = slack / n
+    return (goal[0] + k * ex, goal[1] + k * ey, goal[2] + k * ez)
+
+
+def _belted(ph, dvec, L, goal, slack):
+    """The direction from ph (length L) that keeps its end within `slack` of `goal`, nearest
+    dvec: unchanged when it already does; else toward the point of the slack sphere nearest the
+    unbelted end (exact when the spheres meet there, nearest otherwise)."""
+    ex, ey, ez = ph[0] + L * dvec[0] - goal[0], ph[1] + L * dvec[1] - goal[1], ph[2] + L * dvec[2] - goal[2]
+    n = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if n <= slack:
+        return dvec
+    k = slack / n
+    tx, ty, tz = goal[0] + k * ex - ph[0], goal[1] + k * ey - ph[1], goal[2] + k * ez - ph[2]
+    m = math.sqrt(tx * tx + ty * ty + tz * tz)
+    return dvec if m < 1e-12 else (tx / m, ty / m, tz / m)
+
+
 def _inside_cone(d, parent_dir, bend, cc):
     """A sufficient test that direction d is inside its cone (cosine cc) about ref = R g, where
     R is the shortest arc taking the parent's goal direction to parent_dir and g the unit's goal
@@ -327,6 +351,7 @@ class _Tick(NamedTuple):
     joint_goal: list
     lower_goal: list
     bend: list
+    belt_goal: list | None
 
 
 class RowLayout(NamedTuple):
@@ -342,6 +367,7 @@ class RowLayout(NamedTuple):
     reach: int
     split: int
     bent: int
+    belt: int
     size: int
 
     @classmethod
@@ -354,7 +380,8 @@ class RowLayout(NamedTuple):
         reach = hinges + 3 * len(limiter.hinges)
         split = reach + 3 * len(limiter.reach_units)
         bent = split + 3 * len(limiter.split_units)
-        return cls(pins, root, clusters, hinges, reach, split, bent, bent + 2 * len(limiter.bent))
+        belt = bent + 2 * len(limiter.bent)
+        return cls(pins, root, clusters, hinges, reach, split, bent, belt, belt + (3 if limiter.belt >= 0 else 0))
 
 
 class StrainLimiter:
@@ -475,6 +502,10 @@ class StrainLimiter:
         self.pin_pelvis = settings.pin_pelvis if settings.contact_pelvis else 0.0
         self.iterations = settings.fabrik_iterations
         self.tolerance = settings.fabrik_tolerance
+        # A shoulder belt: the chest point kept within belt_slack of its goal (-1: no belt).
+        chest = chest_particle(body)
+        self.belt = chest if settings.shoulder_belt > 0 and chest is not None else -1
+        self.belt_slack = settings.shoulder_belt
         self.layout = RowLayout.of(self)
 
     def warm_starts(self) -> WarmStarts:
@@ -544,6 +575,8 @@ class StrainLimiter:
             a, b = goal_dir[:, [self.parents[u] for u in self.bent]], goal_dir[:, self.bent]
             c = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
             parts.append(np.stack([c, np.sqrt(1.0 - c * c)], -1).reshape(K, -1))
+        if self.belt >= 0:
+            parts.append(goals[:, self.belt])
         rows = np.concatenate(parts, axis=1)
         assert rows.shape[1] == self.layout.size, "prepare and RowLayout disagree"
         return rows
@@ -650,7 +683,22 @@ class StrainLimiter:
         for u in self.bent:
             bend[u] = (row[o], row[o + 1])
             o += 2
-        return _Tick(goal_dir, seg_len, targets, pinned, base, gr, offsets, centred, side, joint_goal, lower_goal, bend)
+        belt_goal = row[lay.belt : lay.belt + 3] if self.belt >= 0 else None
+        return _Tick(
+            goal_dir,
+            seg_len,
+            targets,
+            pinned,
+            base,
+            gr,
+            offsets,
+            centred,
+            side,
+            joint_goal,
+            lower_goal,
+            bend,
+            belt_goal,
+        )
 
     def _backward(self, pos, tick, warm):
         """The backward pass, tips to root; returns the desired position of every point."""
@@ -671,6 +719,11 @@ class StrainLimiter:
                     if desired[c] is None:
                         s = csum.get(c)
                         desired[c] = pos[c] if s is None else (s[0] / s[3], s[1] / s[3], s[2] / s[3])
+            if self.belt >= 0 and (tail == self.belt or self.belt in pts):
+                # The belt holds the chest: what the chains above want of it is kept within
+                # the belt's slack, and the spine below is drawn to that.
+                desired[self.belt] = _within(desired[self.belt], tick.belt_goal, self.belt_slack)
+                d = desired[tail] if tail >= 0 else d
             if not mode:
                 continue
             ph = pos[h]
@@ -707,6 +760,7 @@ class StrainLimiter:
         side, joint_goal, lower_goal, bend = tick.side, tick.joint_goal, tick.lower_goal, tick.bend
         cone_cos, cone_sin = self.cone_cos, self.cone_sin
         U = self.n_units
+        belt = self.belt
         aim = [None] * U if self.split_reach else self.no_aims
         for u, h, pts, tail, pu, rch, seg_parent, cone in self.forward:
             ph = pos[h]
@@ -754,6 +808,8 @@ class StrainLimiter:
                     else:
                         dvec = self._limit(u, dvec, g, rp, goal_dir, side)
                 L = seg_len[u]
+                if tail == belt:
+                    dvec = _belted(ph, dvec, L, tick.belt_goal, self.belt_slack)
                 pos[tail] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
                 dirs[u] = dvec
                 rots[u] = None
@@ -773,6 +829,8 @@ class StrainLimiter:
                             # orthogonality at 1e-7; kept warm over many iterations it
                             # would compound, so the product is made a rotation again.
                             r = orthonormal(mat_mul(arc(cur, lim), r))
+                if belt >= 0 and belt in pts:
+                    r = self._belt_cluster(r, ph, pts, offs, tick.belt_goal)
                 warm[u] = r
                 rots[u] = r
                 r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
@@ -782,6 +840,17 @@ class StrainLimiter:
                         ph[1] + r3 * ox + r4 * oy + r5 * oz,
                         ph[2] + r6 * ox + r7 * oy + r8 * oz,
                     )
+
+    def _belt_cluster(self, r, ph, pts, offs, goal):
+        """A cluster's rotation turned so that its belted point stays within the slack of its
+        goal."""
+        ox, oy, oz = offs[pts.index(self.belt)]
+        L = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if L < 1e-12:
+            return r
+        cur = mat_vec(r, (ox / L, oy / L, oz / L))
+        new = _belted(ph, cur, L, goal, self.belt_slack)
+        return r if new is cur else orthonormal(mat_mul(arc(cur, new), r))
 
     @staticmethod
     def _contact_error(pos, tick):

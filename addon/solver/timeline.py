@@ -19,7 +19,7 @@ from . import motion, pose
 from .balance import BalanceModel
 from .body import Body
 from .errors import InputError
-from .integrate import effective_stiffness, held_back
+from .integrate import damping, effective_stiffness, held_back
 from .model import Model, State, step
 from .settings import Settings
 
@@ -251,6 +251,7 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
         return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]), limiter.hinges)
 
     alpha_k = effective_stiffness(model.alpha, np.linalg.norm(clock.acc, axis=-1), settings)
+    beta_k = damping(alpha_k, settings)
     if user_force is not None:
         force = motion.catmull_rom(np.asarray(user_force, float)[clock.s : clock.e], fps, tk)
     else:
@@ -260,6 +261,7 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
     dev = np.zeros((K,) + goals.shape[1:])
     g01 = block(slice(0, 2))[0]
     state = State.start(model, g01[0], g01[1] if K > 1 else None, h)
+    goal_before = g01[0]
     iterations = 0
     for k in range(1, K):
         j = (k - 1) % _BLOCK
@@ -268,7 +270,11 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
             gk, gdir, glen, hinge = block(b)
             # The loop reads plain lists (see strain.py).
             rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
-        iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h)
+        if beta_k is None:
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h)
+        else:
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h, beta_k[k], goal_before)
+            goal_before = gk[j]
         dev[k] = state.positions - gk[j]
         iterations += iters
         stats.max_iterations = max(stats.max_iterations, iters)

@@ -174,7 +174,9 @@ def test_car_rig_body_bone_from_the_parent_bone_matches_an_object_vehicle(car_ri
         bpy.ops.wm.open_mainfile(filepath=out)
         moved = _head(bpy.data.objects["rider"], "mixamorig:Head", body, frames) - before
         size = _agree(moved, reference, f"the CLI with {extra or 'no vehicle'}")
-    assert size > 0.05, f"braking at 8 m/s^2 must move the head by centimetres, not {size * 100:.2f} cm"
+    assert size > 0.02, (
+        f"braking at 8 m/s^2 must move the head by centimetres (0.17 cm was the bug), not {size * 100:.2f} cm"
+    )
 
 
 def test_car_rig_bone_picked_in_the_panel(car_rig_file):

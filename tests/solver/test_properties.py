@@ -68,10 +68,10 @@ def test_goal_taken_at_start_of_step_would_be_caught(monkeypatch):
     real_step = integrate.step
     last = {}
 
-    def lagging_step(state, goals, alpha, ext, h):
-        prev = last.get("g", goals)
-        last["g"] = goals.copy()
-        return real_step(state, prev, alpha, ext, h)
+    def lagging_step(state, goals, alpha, ext, h, beta=None, goals_before=None):
+        prev, prev_before = last.get("g", goals), last.get("b", goals_before)
+        last["g"], last["b"] = goals.copy(), goals_before
+        return real_step(state, prev, alpha, ext, h, beta, prev_before)
 
     monkeypatch.setattr(integrate, "step", lagging_step)
     r = run(body, veh, 24)
@@ -165,10 +165,10 @@ def test_baked_quaternions_are_sign_continuous(braking):
     assert dots.min() >= 0, "neighbouring quaternion keys must not flip sign"
 
 
-def _after_stop(kind, calm):
+def _after_stop(kind, calm, **settings):
     body, head, _ = body_and_bones(kind)
     veh = syn.braking_vehicle(24, duration=6.0)
-    r = run(body, veh, 24, Settings(calm_enabled=calm))
+    r = run(body, veh, 24, Settings(calm_enabled=calm, **settings))
     t = np.arange(len(veh)) / 24.0
     f = forward_excursion(r, veh, head)
     return f, f[t > T_STOP]
@@ -176,8 +176,9 @@ def _after_stop(kind, calm):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_stiffening_halves_the_rebound_after_a_stop(kind):
-    f_on, after_on = _after_stop(kind, True)
-    f_off, after_off = _after_stop(kind, False)
+    """On the talk's own equation (no recovery damping), where a stop makes the body swing."""
+    f_on, after_on = _after_stop(kind, True, recovery_damping=0.0, calm_rise_time=0.0)
+    f_off, after_off = _after_stop(kind, False, recovery_damping=0.0, calm_rise_time=0.0)
     rebound_on, rebound_off = -after_on.min(), -after_off.min()
     assert rebound_off > 0.005, f"without stiffening the body should swing back, got {rebound_off:.4f} m"
     assert rebound_on <= 0.5 * rebound_off, f"rebound {rebound_on:.4f} m vs {rebound_off:.4f} m unstiffened"
@@ -189,6 +190,18 @@ def test_stiffening_halves_the_rebound_after_a_stop(kind):
 
     assert crossings(after_on) < crossings(after_off), "stiffening should leave fewer swings"
     assert abs(f_on.max() - f_off.max()) < 0.1 * f_off.max(), "the peak response to braking stays"
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_defaults_rebound_less_than_half_of_the_undamped_unstiffened_body(kind):
+    """The shipped defaults (recovery damping, the stiffening rising over calm_rise_time) keep
+    the no-wobble property against the talk's equation without stiffening."""
+    f_def, after_def = _after_stop(kind, True)
+    f_off, after_off = _after_stop(kind, False, recovery_damping=0.0, calm_rise_time=0.0)
+    rebound_def, rebound_off = -after_def.min(), -after_off.min()
+    assert rebound_off > 0.005, f"the undamped, unstiffened body should swing back, got {rebound_off:.4f} m"
+    assert rebound_def <= 0.5 * rebound_off, f"rebound {rebound_def:.4f} m vs {rebound_off:.4f} m undamped"
+    assert f_def.max() > 0.3 * f_off.max(), "the braking must still throw the head forward"
 
 
 @pytest.mark.parametrize("kind", KINDS)
