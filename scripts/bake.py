@@ -192,6 +192,23 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--detect", action="store_true", help="print the rider's mapping and exit without baking")
     ap.add_argument("--batch", metavar="MANIFEST", help="bake the shots listed in a JSON or TOML file")
     ap.add_argument("--jobs", type=int, default=1, help="shots baked at once in --batch (default 1)")
+    ap.add_argument(
+        "--shot",
+        type=int,
+        metavar="N",
+        help="with --batch: bake only shot N (1 = the first), in this process: one farm task",
+    )
+    ap.add_argument(
+        "--reports",
+        metavar="DIR",
+        help="with --batch: write each shot's report to DIR/shot-N.json (unless the shot names its own)",
+    )
+    ap.add_argument(
+        "--gather",
+        metavar="DIR",
+        help="with --batch: read the shots' reports from DIR (as --reports "
+        "wrote them) into DIR/summary.json and a table; exit 1 if a shot failed or left no report",
+    )
     ap.add_argument("--list-settings", action="store_true", help="list every settings field and exit")
     ap.add_argument("--list-presets", action="store_true", help="list the presets and exit")
     return ap
@@ -524,8 +541,18 @@ def load_manifest(path):
     return shots
 
 
-def shot_command(shot, base):
-    """The command line baking one shot, or a CliError naming what the shot lacks."""
+def shot_report(shot, index, base, reports):
+    """Where shot `index` (0-based) writes its report: its own `report`, else reports/shot-N.json
+    with --reports, else nowhere (None)."""
+    if isinstance(shot, dict) and shot.get("report"):
+        r = str(shot["report"])
+        return r if os.path.isabs(r) else os.path.join(base, r)
+    return os.path.join(reports, f"shot-{index + 1}.json") if reports else None
+
+
+def shot_command(shot, base, report=None):
+    """The command line baking one shot, or a CliError naming what the shot lacks. report:
+    where its report goes when the shot names none."""
     if not isinstance(shot, dict):
         raise CliError("a shot must be a table of input, armature, output ...")
     missing = [k for k in ("input", "armature", "output") if not shot.get(k)]
@@ -544,8 +571,8 @@ def shot_command(shot, base):
         args += ["--preset", str(shot["preset"])]
     if shot.get("frames"):
         args += [f"--frames={shot['frames']}"]
-    if shot.get("report"):
-        args += ["--report", here(shot["report"])]
+    if shot.get("report") or report:
+        args += ["--report", here(shot["report"]) if shot.get("report") else report]
     for k, v in (shot.get("settings") or {}).items():
         args += ["--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
     for role, bones in (shot.get("map") or {}).items():
@@ -581,7 +608,60 @@ def check_batch_outputs(shots, base):
                 taken[real] = f"the {key} of shot {i + 1}"
 
 
-def run_batch(manifest, jobs):
+def run_one_shot(manifest, number, reports):
+    """Bake shot `number` (1-based) of the manifest in this process: a farm task."""
+    shots = load_manifest(manifest)
+    base = os.path.dirname(os.path.abspath(manifest))
+    if not 1 <= number <= len(shots):
+        raise CliError(f"--shot {number}: the manifest has shots 1 to {len(shots)}")
+    check_batch_outputs(shots, base)
+    if reports:
+        os.makedirs(reports, exist_ok=True)
+    cmd = shot_command(shots[number - 1], base, shot_report(shots[number - 1], number - 1, base, reports))
+    return main([os.path.abspath(__file__), *cmd[cmd.index(os.path.abspath(__file__)) + 1 :]])
+
+
+def gather(manifest, reports):
+    """The shots' reports into reports/summary.json and a table; 1 if any shot failed or left
+    no report."""
+    shots = load_manifest(manifest)
+    base = os.path.dirname(os.path.abspath(manifest))
+    rows = []
+    for i, shot in enumerate(shots):
+        path = shot_report(shot, i, base, reports)
+        name = (shot.get("name") if isinstance(shot, dict) else None) or f"shot {i + 1}"
+        try:
+            with open(path) as fh:
+                data = json.load(fh)
+            status, error = data.get("status", "failed"), data.get("error", "")
+        except (OSError, ValueError, TypeError):
+            status, error = "missing", f"no report at {path}"
+        rows.append(
+            {
+                "shot": i + 1,
+                "name": name,
+                "status": status,
+                "error": error,
+                "report": path,
+                "output": shot.get("output") if isinstance(shot, dict) else None,
+            }
+        )
+    os.makedirs(reports, exist_ok=True)
+    out = OutputFile(os.path.join(reports, "summary.json"), "--gather")
+    try:
+        with open(out.tmp, "w") as fh:
+            json.dump({"shots": rows, "failed": sum(r["status"] != "ok" for r in rows)}, fh, indent=2)
+        out.commit()
+    finally:
+        out.discard()
+    for r in rows:
+        print(f"{r['shot']:4d}  {r['status']:8}  {r['name']}" + (f": {r['error']}" if r["error"] else ""))
+    bad = [r for r in rows if r["status"] != "ok"]
+    print(f"gather: {len(rows) - len(bad)} baked, {len(bad)} failed or missing")
+    return 1 if bad else 0
+
+
+def run_batch(manifest, jobs, reports=None):
     import subprocess
     import threading
     import time
@@ -603,7 +683,7 @@ def run_batch(manifest, jobs):
         shot = shots[i]
         t0 = time.perf_counter()
         try:
-            cmd = shot_command(shot, base)
+            cmd = shot_command(shot, base, shot_report(shot, i, base, reports))
         except CliError as e:
             return i, False, str(e), 0.0
         if stopping.is_set():
@@ -658,7 +738,13 @@ def main(argv=None) -> int:
         if args.batch:
             if args.jobs < 1:
                 raise CliError("--jobs must be 1 or more")
-            return run_batch(args.batch, args.jobs)
+            if args.gather:
+                return gather(args.batch, args.gather)
+            if args.shot is not None:
+                return run_one_shot(args.batch, args.shot, args.reports)
+            if args.reports:
+                os.makedirs(args.reports, exist_ok=True)
+            return run_batch(args.batch, args.jobs, args.reports)
         data = run(args)
     except CliError as e:
         print(f"bake.py: error: {e}", file=sys.stderr)

@@ -1,0 +1,166 @@
+"""Farm baking through Open Job Description (issue 17): the job template farm/ridealong-bake.yaml
+run by openjd-cli on this machine, as an AWS Deadline Cloud worker runs it."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from addon.blender import keys
+
+from .conftest import ROOT, run_cli
+from .helpers import action_keys
+from .test_hardening import _wait_for_temp
+
+OPENJD = shutil.which("openjd", path=os.path.dirname(sys.executable)) or shutil.which("openjd")
+pytestmark = pytest.mark.skipif(OPENJD is None, reason="openjd-cli is not installed (pip install openjd-cli)")
+TEMPLATE = os.path.join(ROOT, "farm", "ridealong-bake.yaml")
+SAMPLES = os.path.join(ROOT, "blend_samples")
+
+
+def _params(manifest, shots, reports):
+    return [
+        a
+        for k, v in {
+            "Manifest": manifest,
+            "ShotCount": shots,
+            "ReportDir": reports,
+            "Python": sys.executable,
+            "BakeScript": os.path.join(ROOT, "scripts", "bake.py"),
+        }.items()
+        for a in ("-p", f"{k}={v}")
+    ]
+
+
+def _openjd(*args, **kw):
+    return subprocess.run([OPENJD, *args], capture_output=True, text=True, cwd=ROOT, **kw)
+
+
+def _manifest(path, shots):
+    path.write_text(json.dumps({"shots": shots}))
+    return str(path)
+
+
+def _keys(path, armature):
+    bpy.ops.wm.open_mainfile(filepath=path)
+    return action_keys(keys.assigned(bpy.data.objects[armature])[0])
+
+
+def test_the_template_validates_and_the_submitter_checks_the_manifest(tmp_path):
+    p = _openjd("check", TEMPLATE)
+    assert p.returncode == 0 and "passes validation" in p.stdout, p.stdout + p.stderr
+    good = _manifest(tmp_path / "good.json", [{"input": "a.blend", "armature": "r", "output": "a_out.blend"}])
+    submit = [sys.executable, os.path.join(ROOT, "scripts", "farm_submit.py")]
+    p = subprocess.run(
+        [*submit, good, "--reports", str(tmp_path / "r"), "--bundle", str(tmp_path / "b")],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "openjd run" in p.stdout and "ShotCount=1" in p.stdout and "deadline bundle submit" in p.stdout
+    assert sorted(os.listdir(tmp_path / "b")) == ["parameter_values.yaml", "template.yaml"]
+    bad = _manifest(tmp_path / "bad.json", [{"input": "a.blend", "armature": "r", "output": "a.blend"}])
+    p = subprocess.run([*submit, bad, "--reports", str(tmp_path / "r")], capture_output=True, text=True)
+    assert p.returncode == 2 and "input of shot 1" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+
+
+def test_openjd_bakes_the_samples_with_the_keys_of_the_batch(tmp_path):
+    info = json.load(open(os.path.join(SAMPLES, "samples.json")))
+    shots = []
+    for name, sample in info.items():
+        if name == "rigify_driver":  # the six samples of the metarig rider; the Rigify one is slow
+            continue
+        shot = sample["shots"][0]
+        shots.append(
+            {
+                "name": name,
+                "input": os.path.join(SAMPLES, sample["file"]),
+                "armature": shot["armature"],
+                "vehicle": shot["vehicle"],
+                "preset": shot["preset"],
+                "output": f"farm/{name}.blend",
+            }
+        )
+    assert len(shots) == 6
+    (tmp_path / "farm").mkdir()
+    (tmp_path / "batch").mkdir()
+    farm = _manifest(tmp_path / "farm.json", shots)
+    batch = _manifest(tmp_path / "batch.json", [dict(s, output=f"batch/{s['name']}.blend") for s in shots])
+    reports = str(tmp_path / "reports")
+    p = _openjd("run", TEMPLATE, *_params(farm, 6, reports), "--step", "Gather", "--run-dependencies")
+    assert p.returncode == 0, p.stdout[-3000:]
+    assert "gather: 6 baked, 0 failed or missing" in p.stdout
+    summary = json.load(open(os.path.join(reports, "summary.json")))
+    assert [r["status"] for r in summary["shots"]] == ["ok"] * 6 and summary["failed"] == 0
+    code, out, err = run_cli("--batch", batch)
+    assert code == 0, out + err
+    for s in shots:
+        a = _keys(str(tmp_path / "farm" / f"{s['name']}.blend"), s["armature"])
+        b = _keys(str(tmp_path / "batch" / f"{s['name']}.blend"), s["armature"])
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), f"{s['name']} differs"
+
+
+def test_a_broken_shot_fails_only_its_own_task_and_the_gather_says_so(demo_file, tmp_path):
+    shots = [
+        {"input": demo_file, "armature": "rider", "vehicle": "car", "output": str(tmp_path / "one.blend")},
+        {"input": demo_file, "armature": "nobody", "vehicle": "car", "output": str(tmp_path / "two.blend")},
+        {"input": demo_file, "armature": "rider", "vehicle": "car", "output": str(tmp_path / "three.blend")},
+    ]
+    manifest = _manifest(tmp_path / "shots.json", shots)
+    reports = str(tmp_path / "reports")
+    params = _params(manifest, 3, reports)
+    codes = [
+        _openjd("run", TEMPLATE, *params, "--step", "Bake", "--task-param", f"Shot={n}").returncode for n in (1, 2, 3)
+    ]
+    assert codes[0] == 0 and codes[1] != 0 and codes[2] == 0, codes
+    assert os.path.isfile(shots[0]["output"]) and os.path.isfile(shots[2]["output"])
+    assert not os.path.exists(shots[1]["output"])
+    p = _openjd("run", TEMPLATE, *params, "--step", "Gather", "--no-run-dependencies")
+    assert p.returncode != 0 and "gather: 2 baked, 1 failed or missing" in p.stdout, p.stdout[-2000:]
+    summary = json.load(open(os.path.join(reports, "summary.json")))
+    assert [r["status"] for r in summary["shots"]] == ["ok", "failed", "ok"]
+    assert "'nobody'" in summary["shots"][1]["error"]
+
+
+def test_a_task_cancelled_half_way_leaves_nothing_and_its_retry_succeeds(demo_file, tmp_path):
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    output = str(out_dir / "baked.blend")
+    manifest = _manifest(
+        tmp_path / "shots.json",
+        [
+            {
+                "input": demo_file,
+                "armature": "rider",
+                "vehicle": "car",
+                "output": output,
+                "frames": "1:120",
+                "settings": {"solver_rate": 600},
+            }
+        ],
+    )
+    args = [
+        OPENJD,
+        "run",
+        TEMPLATE,
+        *_params(manifest, 1, str(tmp_path / "reports")),
+        "--step",
+        "Bake",
+        "--task-param",
+        "Shot=1",
+    ]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    _wait_for_temp(str(out_dir))
+    p.send_signal(signal.SIGTERM)  # the worker cancels the task: openjd passes SIGTERM on to bake.py
+    p.communicate(timeout=120)
+    assert p.returncode != 0
+    assert os.listdir(out_dir) == [], f"a cancelled task left {os.listdir(out_dir)}"
+    retry = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert retry.returncode == 0, retry.stdout[-2000:]
+    assert os.listdir(out_dir) == ["baked.blend"]
