@@ -15,7 +15,9 @@ Batch: --batch MANIFEST.json|.toml bakes a list of shots, each in its own proces
 once), prints a line per shot, goes on past a failed shot, and ends with a summary; exit 1 if
 any shot failed. A shot has input, armature (or a list), output, and optionally vehicle,
 vehicle_bone, preset, settings (a table of field = value), frames ("START:END"), report, map,
-map_file; paths are relative to the manifest.
+map_file; paths are relative to the manifest. On a farm, --batch M --shot N --reports DIR bakes
+shot N alone (one task) and --batch M --gather DIR sums up the shots' reports
+(farm/ridealong-bake.yaml runs both as an Open Job Description job).
 """
 
 from __future__ import annotations

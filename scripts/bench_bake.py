@@ -27,6 +27,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import bake as bake_cli
+    import bench
     import bpy
 
     from addon.blender.bake import Rider, bake
@@ -58,22 +59,7 @@ def main(argv=None) -> int:
         split.append(rep.seconds)
 
         bpy.ops.wm.open_mainfile(filepath=src)
-        rider = bpy.data.objects["rider"]
-        bpy.context.view_layer.objects.active = rider
-        rider.select_set(True)
-        bpy.ops.object.mode_set(mode="POSE")
-        bpy.ops.pose.select_all(action="SELECT")
-        t0 = time.perf_counter()
-        bpy.ops.nla.bake(
-            frame_start=1,
-            frame_end=frames,
-            only_selected=False,
-            visual_keying=True,
-            bake_types={"POSE"},
-            use_current_action=False,
-        )
-        nla.append(time.perf_counter() - t0)
-        bpy.ops.object.mode_set(mode="OBJECT")
+        nla.append(bench.nla_bake([bpy.data.objects["rider"]], frames))
 
     med = statistics.median
     per = 1000.0 / frames
