@@ -13,34 +13,10 @@ from . import properties, rig_mapping
 
 PRESET_SUBDIR = "ridealong"
 _PRESET_ITEMS = [(n, n.replace("_", " ").title(), PRESET_DOCS[n]) for n in PRESETS]
-_MAPPING_CACHE: dict = {}
-
-
-def rider(context):
-    """The armature being worked on: the active object, if it is an armature."""
-    obj = context.active_object if hasattr(context, "active_object") else None
-    return obj if obj is not None and obj.type == "ARMATURE" else None
-
-
-def mapping_status(arm):
-    """The mapping the bake would use (cached per armature and manual map, for drawing)."""
-    props = arm.ridealong
-    manual = properties.manual_map(props)
-    key = (arm.as_pointer(), len(arm.data.bones), tuple(sorted((k, tuple(v)) for k, v in (manual or {}).items())))
-    hit = _MAPPING_CACHE.get(key)
-    if hit is None:
-        try:
-            hit = rig_mapping.detect(arm, manual)
-        except RidealongError as e:
-            hit = e
-        if len(_MAPPING_CACHE) > 64:
-            _MAPPING_CACHE.clear()
-        _MAPPING_CACHE[key] = hit
-    return hit
 
 
 def _poll_rider(cls, context):
-    arm = rider(context)
+    arm = properties.rider(context)
     if arm is None:
         cls.poll_message_set("Make the rider's armature the active object")
         return None
@@ -50,7 +26,7 @@ def _poll_rider(cls, context):
 def riders_to_bake(context):
     """The active rider, and every other selected armature that rides the same vehicle or has
     a vehicle of its own set: all baked in one frame sweep."""
-    arm = rider(context)
+    arm = properties.rider(context)
     out = [arm]
     ride = properties.vehicle_of(arm)
     for obj in getattr(context, "selected_objects", []) or []:
@@ -86,7 +62,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         if properties.vehicle_of(arm)[0] is None:
             cls.poll_message_set("Choose the vehicle in the Ridealong panel (the rider is parented to nothing)")
             return False
-        m = mapping_status(arm)
+        m = properties.mapping_status(arm)
         if isinstance(m, Exception):
             manual = properties.manual_map(arm.ridealong)
             cls.poll_message_set(f"Fix the manual mapping: {m}" if manual else f"No body found on this rig: {m}")
@@ -97,7 +73,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         return True
 
     def _start(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
         return bake_mod.bake_steps(context.scene, [_rider_job(a) for a in riders_to_bake(context)], start, end)
 
@@ -198,7 +174,7 @@ class _BakeStateOperator:
         return True
 
     def execute(self, context):
-        self.act(rider(context))
+        self.act(properties.rider(context))
         return {"FINISHED"}
 
 
@@ -255,7 +231,7 @@ class RIDEALONG_OT_detect_mapping(bpy.types.Operator):
         return _poll_rider(cls, context) is not None
 
     def execute(self, context):
-        arm = rider(context)
+        arm = properties.rider(context)
         props = arm.ridealong
         m = rig_mapping.detect(arm)
         props.roles.clear()
@@ -263,7 +239,7 @@ class RIDEALONG_OT_detect_mapping(bpy.types.Operator):
             for b in bones:
                 item = props.roles.add()
                 item.role, item.bone = role, b
-        _MAPPING_CACHE.clear()
+        properties.forget_mappings()
         if m.missing:
             self.report({"WARNING"}, f"{m.family}: missing " + ", ".join(m.missing))
         else:
@@ -284,12 +260,12 @@ class RIDEALONG_OT_role_add(bpy.types.Operator):
         return _poll_rider(cls, context) is not None
 
     def execute(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         item = props.roles.add()
         if len(props.roles) > 1:
             item.role = props.roles[min(props.active_role, len(props.roles) - 2)].role
         props.active_role = len(props.roles) - 1
-        _MAPPING_CACHE.clear()
+        properties.forget_mappings()
         return {"FINISHED"}
 
 
@@ -311,10 +287,10 @@ class RIDEALONG_OT_role_remove(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         props.roles.remove(min(props.active_role, len(props.roles) - 1))
         props.active_role = max(0, min(props.active_role, len(props.roles) - 1))
-        _MAPPING_CACHE.clear()
+        properties.forget_mappings()
         return {"FINISHED"}
 
 
@@ -332,7 +308,7 @@ class RIDEALONG_OT_apply_preset(bpy.types.Operator):
         return _poll_rider(cls, context) is not None
 
     def execute(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         properties.set_from_settings(props, preset(self.name))
         props.preset_name = self.name
         return {"FINISHED"}
@@ -414,4 +390,4 @@ def register():
 def unregister():
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-    _MAPPING_CACHE.clear()
+    properties.forget_mappings()

@@ -4,7 +4,6 @@ import bpy
 
 from . import bake as bake_mod
 from . import properties
-from .operators import RIDEALONG_MT_presets, mapping_status, rider
 
 CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
 
@@ -16,7 +15,7 @@ class _Base:
 
     @classmethod
     def poll(cls, context):
-        return rider(context) is not None
+        return properties.rider(context) is not None
 
 
 class RIDEALONG_PT_main(_Base, bpy.types.Panel):
@@ -28,7 +27,7 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        arm = rider(context)
+        arm = properties.rider(context)
         if arm is None:
             layout.label(text="Make the rider's armature active", icon="INFO")
             return
@@ -47,7 +46,7 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
             row.prop(props, "frame_start")
             row.prop(props, "frame_end")
         row = layout.row(align=True)
-        row.menu(RIDEALONG_MT_presets.__name__, text=props.preset_name.replace("_", " ").title())
+        row.menu("RIDEALONG_MT_presets", text=props.preset_name.replace("_", " ").title())
         row.operator("ridealong.preset_add", text="", icon="ADD")
         row.operator("ridealong.preset_add", text="", icon="REMOVE").remove_active = True
         layout.operator("ridealong.bake", icon="RENDER_ANIMATION")
@@ -68,7 +67,7 @@ class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):
     bl_parent_id = "RIDEALONG_PT_main"
 
     def draw(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         col = self.layout.column(align=True)
         for region in ("pelvis", "spine", "neck_head", "arms", "legs"):
             col.prop(props, "stiffness_" + region, text=region.replace("_", " and ").title(), slider=True)
@@ -81,10 +80,10 @@ class _Toggled(_Base):
     toggle = ""
 
     def draw_header(self, context):
-        self.layout.prop(rider(context).ridealong, self.toggle, text="")
+        self.layout.prop(properties.rider(context).ridealong, self.toggle, text="")
 
     def column(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         col = self.layout.column()
         col.active = getattr(props, self.toggle)
         return props, col
@@ -118,7 +117,7 @@ class RIDEALONG_PT_contacts(_Base, bpy.types.Panel):
     bl_parent_id = "RIDEALONG_PT_main"
 
     def draw(self, context):
-        arm = rider(context)
+        arm = properties.rider(context)
         props = arm.ridealong
         layout = self.layout
         for part, pin in (("hands", "pin_hands"), ("feet", "pin_feet"), ("pelvis", "pin_pelvis")):
@@ -128,7 +127,7 @@ class RIDEALONG_PT_contacts(_Base, bpy.types.Panel):
             sub.active = getattr(props, "contact_" + part)
             sub.prop(props, pin, text="Pin", slider=True)
         layout.prop(props, "tether_radius")
-        m = mapping_status(arm)
+        m = properties.mapping_status(arm)
         if isinstance(m, Exception):
             return
         box = layout.box()
@@ -158,10 +157,10 @@ class RIDEALONG_PT_mapping(_Base, bpy.types.Panel):
     bl_parent_id = "RIDEALONG_PT_main"
 
     def draw(self, context):
-        arm = rider(context)
+        arm = properties.rider(context)
         props = arm.ridealong
         layout = self.layout
-        m = mapping_status(arm)
+        m = properties.mapping_status(arm)
         if isinstance(m, Exception):
             row = layout.row()
             row.alert = True
@@ -194,7 +193,7 @@ class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        props = rider(context).ridealong
+        props = properties.rider(context).ridealong
         layout = self.layout
         layout.use_property_split = True
         col = layout.column(heading="Solver")

@@ -19,7 +19,9 @@ from bpy.props import (
 )
 
 from ..solver.body import ROLES
+from ..solver.errors import RidealongError
 from ..solver.settings import Settings, describe_fields
+from . import rig_mapping
 
 _FORCE = ("user_force_x", "user_force_y", "user_force_z")
 _ROLE_ITEMS = [(r, r, "") for r in ROLES]
@@ -201,3 +203,36 @@ def unregister():
     del bpy.types.Object.ridealong
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
+
+
+# What the panels draw and the operators poll, shared by both: the rider being worked on and
+# the mapping its bake would use (cached per armature and manual map).
+_MAPPING_CACHE: dict = {}
+
+
+def forget_mappings():
+    """Drop the cached mappings (after a change of the manual map, on unregister)."""
+    _MAPPING_CACHE.clear()
+
+
+def rider(context):
+    """The armature being worked on: the active object, if it is an armature."""
+    obj = context.active_object if hasattr(context, "active_object") else None
+    return obj if obj is not None and obj.type == "ARMATURE" else None
+
+
+def mapping_status(arm):
+    """The mapping the bake would use (cached per armature and manual map, for drawing)."""
+    props = arm.ridealong
+    manual = manual_map(props)
+    key = (arm.as_pointer(), len(arm.data.bones), tuple(sorted((k, tuple(v)) for k, v in (manual or {}).items())))
+    hit = _MAPPING_CACHE.get(key)
+    if hit is None:
+        try:
+            hit = rig_mapping.detect(arm, manual)
+        except RidealongError as e:
+            hit = e
+        if len(_MAPPING_CACHE) > 64:
+            _MAPPING_CACHE.clear()
+        _MAPPING_CACHE[key] = hit
+    return hit
