@@ -250,12 +250,11 @@ def _belted(ph, dvec, L, goal, slack):
     """The direction from ph (length L) that keeps its end within `slack` of `goal`, nearest
     dvec: unchanged when it already does; else toward the point of the slack sphere nearest the
     unbelted end (exact when the spheres meet there, nearest otherwise)."""
-    ex, ey, ez = ph[0] + L * dvec[0] - goal[0], ph[1] + L * dvec[1] - goal[1], ph[2] + L * dvec[2] - goal[2]
-    n = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if n <= slack:
+    end = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
+    held = _within(end, goal, slack)
+    if held is end:
         return dvec
-    k = slack / n
-    tx, ty, tz = goal[0] + k * ex - ph[0], goal[1] + k * ey - ph[1], goal[2] + k * ez - ph[2]
+    tx, ty, tz = held[0] - ph[0], held[1] - ph[1], held[2] - ph[2]
     m = math.sqrt(tx * tx + ty * ty + tz * tz)
     return dvec if m < 1e-12 else (tx / m, ty / m, tz / m)
 
