@@ -180,22 +180,32 @@ def box(name, center, size, parent=None):
 
 
 def ring(name, center, radius, normal, parent=None, tube=0.015, n=24, m=6):
-    normal = np.asarray(normal, float) / np.linalg.norm(normal)
-    a = np.cross(normal, [1.0, 0, 0])
-    a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-6 else np.array([0, 1.0, 0])
-    b = np.cross(normal, a)
+    """A steering wheel's rim: a torus of `radius` around `center` facing `normal`, as an object
+    whose own Z is the normal and whose origin is the centre (so its bounding box is the wheel's
+    disc, the box a collider fits to it)."""
+    z = np.asarray(normal, float) / np.linalg.norm(normal)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([0.0, 1.0, 0.0])
+    y = np.cross(z, x)
     verts, faces = [], []
     for i in range(n):
         t = 2 * math.pi * i / n
-        d = math.cos(t) * a + math.sin(t) * b
+        d = np.array([math.cos(t), math.sin(t), 0.0])
         for j in range(m):
             s = 2 * math.pi * j / m
-            verts.append(tuple(np.asarray(center) + radius * d + tube * (math.cos(s) * d + math.sin(s) * normal)))
+            verts.append(tuple(radius * d + tube * (math.cos(s) * d + math.sin(s) * np.array([0.0, 0.0, 1.0]))))
     for i in range(n):
         for j in range(m):
             i2, j2 = (i + 1) % n, (j + 1) % m
             faces.append((i * m + j, i2 * m + j, i2 * m + j2, i * m + j2))
-    return mesh(name, verts, faces, parent)
+    ob = mesh(name, verts, faces, parent)
+    basis = np.eye(4)
+    basis[:3, 0], basis[:3, 1], basis[:3, 2], basis[:3, 3] = x, y, z, center
+    from mathutils import Matrix
+
+    ob.matrix_basis = Matrix(basis.tolist())
+    bpy.context.view_layer.update()
+    return ob
 
 
 def mesh(name, verts, faces, parent):

@@ -6,18 +6,20 @@ With a Blender binary:
     PYTHONPATH=CHECKOUT blender -b --python-use-system-env IN.blend --python scripts/bake.py -- --armature NAME ...
 
 Options: --armature repeatable (riders baked in one sweep), --vehicle-bone NAME (a car rig's
-body bone), --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
+body bone), --colliders NAME[,NAME...] (objects or collections the body is kept out of; 'none'),
+--frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
 --in-place (write back to IN.blend), --map, --map-file, --detect, --list-settings, --list-presets.
---vehicle defaults to the rider's saved vehicle, else what it is parented to.
+--vehicle defaults to the rider's saved vehicle, else what it is parented to; --colliders to the
+rider's saved collider collection.
 Exit 0 on success; on bad input a one-line message on stderr, exit 2, and no file written.
 
 Batch: --batch MANIFEST.json|.toml bakes a list of shots, each in its own process (--jobs N at
 once), prints a line per shot, goes on past a failed shot, and ends with a summary; exit 1 if
 any shot failed. A shot has input, armature (or a list), output, and optionally vehicle,
-vehicle_bone, preset, settings (a table of field = value), frames ("START:END"), report, map,
-map_file; paths are relative to the manifest. On a farm, --batch M --shot N --reports DIR bakes
-shot N alone (one task) and --batch M --gather DIR sums up the shots' reports
-(farm/ridealong-bake.yaml runs both as an Open Job Description job).
+vehicle_bone, colliders (names, or "none"), preset, settings (a table of field = value), frames
+("START:END"), report, map, map_file; paths are relative to the manifest. On a farm,
+--batch M --shot N --reports DIR bakes shot N alone (one task) and --batch M --gather DIR sums
+up the shots' reports (farm/ridealong-bake.yaml runs both as an Open Job Description job).
 """
 
 from __future__ import annotations
@@ -167,6 +169,12 @@ def parser() -> argparse.ArgumentParser:
         "--vehicle-bone",
         help="the bone of the vehicle armature that carries its motion (a car "
         "rig's body bone); default: the bone of that armature the rider is parented to or follows",
+    )
+    ap.add_argument(
+        "--colliders",
+        metavar="NAME[,NAME...]",
+        help="objects or collections the body is kept out of (default: the rider's saved collider "
+        "collection); 'none' bakes without colliders",
     )
     ap.add_argument("--output", help="where to save the baked file")
     ap.add_argument("--scene", help="the scene to bake (default: the one that holds the rider and the vehicle)")
@@ -497,7 +505,7 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             raise CliError(str(e)) from None
         rider_map = manual or (properties.manual_map(props) if props is not None else None)
         found.setdefault("manual", rider_map)
-        riders.append(Rider(arm, veh, settings, rider_map, bone))
+        riders.append(Rider(arm, veh, settings, rider_map, bone, _colliders(args.colliders, props, arm)))
     scene = choose_scene(bpy, riders[0].armature, riders[0].vehicle, args.scene)
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
@@ -520,6 +528,24 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
     if report is not None:
         report.commit()
     return data
+
+
+def _colliders(option, props, arm) -> tuple:
+    """The collider objects of one rider: --colliders (object or collection names, 'none'), else
+    the rider's saved collection."""
+    from addon.blender import colliders, properties
+
+    if option is None:
+        return properties.colliders_of(arm) if props is not None else ()
+    names = [n.strip() for n in option.split(",") if n.strip()]
+    if [n.lower() for n in names] == ["none"]:
+        return ()
+    if not names:
+        raise CliError("--colliders needs object or collection names (or 'none')")
+    try:
+        return tuple(colliders.find(names))
+    except colliders.ColliderError as e:
+        raise CliError(str(e)) from None
 
 
 def load_manifest(path):
@@ -569,6 +595,9 @@ def shot_command(shot, base, report=None):
         args += ["--vehicle", str(shot["vehicle"])]
     if shot.get("vehicle_bone"):
         args += ["--vehicle-bone", str(shot["vehicle_bone"])]
+    if shot.get("colliders") is not None:
+        c = shot["colliders"]
+        args += ["--colliders", ",".join(c) if isinstance(c, list) else str(c) or "none"]
     if shot.get("preset"):
         args += ["--preset", str(shot["preset"])]
     if shot.get("frames"):

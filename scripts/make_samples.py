@@ -28,6 +28,7 @@ from devkit.demo_scene import SEATED  # noqa: E402  (the driver's pose, shared w
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+WHEEL_RADIUS = 0.25  # m: the hands (at the wrists) hold it at ten to two
 PASSENGER = dict(SEATED, upper_arm=(0.12, -0.25, -0.96), forearm=(0.02, -0.95, -0.25), hand=(0.0, -0.9, -0.4))
 MOTORBIKE = {
     "spine.001": (0.0, -0.35, 1.0),
@@ -120,23 +121,47 @@ def seated_rider(vehicle, directions, seat_height, name="rider"):
 
 
 def car(name="car", seat_height=0.45):
+    """A car floor with a seat (its top 1 cm under the seated pelvis's collision capsule) and a
+    seat back (1 cm behind the back's)."""
     from devkit.demo_scene import box
 
     body = box(name, (0, -0.4, 0.05), (1.6, 3.6, 0.1))
     body.color = (0.25, 0.35, 0.6, 1)
-    box(name + "_seat", (0, 0.05, seat_height / 2), (0.5, 0.5, seat_height), body)
+    top = seat_height - 0.01
+    box(name + "_seat", (0, 0.05, top / 2), (0.5, 0.5, top), body)
+    box(name + "_seat_back", (0, 0.2, seat_height + 0.35), (0.5, 0.08, 0.7), body).color = (0.2, 0.2, 0.22, 1)
     return body
 
 
 def wheel_and_pedals(vehicle, tails, name):
+    """The steering wheel at the hands, its column, and the dashboard in front of the toes."""
     from devkit.demo_scene import box, ring
 
     hands = np.array([tails["forearm.L"], tails["forearm.R"]])
-    center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0])
-    ring(name + "_wheel", center, float(np.linalg.norm(hands[0] - hands[1]) / 2), (0.0, 0.9, -0.45), vehicle)
+    # The hands at ten to two on a wheel of WHEEL_RADIUS: its centre is below them in its plane.
+    normal = np.array([0.0, 0.9, -0.45]) / np.linalg.norm([0.0, 0.9, -0.45])
+    up = np.cross(normal, [1.0, 0.0, 0.0])
+    up = up if up[2] > 0 else -up
+    half = float(np.linalg.norm(hands[0] - hands[1]) / 2)
+    center = hands.mean(axis=0) + np.array([0.0, -0.03, 0.0]) - math.sqrt(WHEEL_RADIUS**2 - half**2) * up
+    ring(name + "_wheel", center, WHEEL_RADIUS, normal, vehicle)
     box(name + "_column", (0, center[1] - 0.25, center[2] - 0.25), (0.05, 0.5, 0.05), vehicle)
-    feet = np.array([tails["shin.L"], tails["shin.R"]])
-    box(name + "_dashboard", (0, feet[0][1] - 0.3, 0.35), (1.5, 0.3, 0.6), vehicle)
+    # The dashboard's back face 1 cm in front of the toes' collision capsules.
+    toes = float(min(tails["toe.L"][1], tails["toe.R"][1]))
+    box(name + "_dashboard", (0, toes - 0.03 - 0.01 - 0.15, 0.35), (1.5, 0.3, 0.6), vehicle)
+
+
+def colliders(rider, name, parts):
+    """A collection `name` of the vehicle's parts the rider collides with, saved as the rider's
+    colliders (the panel's Colliders, what the command line bakes with by default)."""
+    import bpy
+
+    coll = bpy.data.collections.new(name)
+    bpy.context.scene.collection.children.link(coll)
+    for part in parts:
+        coll.objects.link(bpy.data.objects[part])
+    rider.ridealong.colliders = coll
+    return coll
 
 
 def sample_car_crash():
@@ -150,6 +175,7 @@ def sample_car_crash():
     veh = car()
     rider, tails = seated_rider(veh, SEATED, 0.45)
     wheel_and_pedals(veh, tails, "car")
+    colliders(rider, "car_colliders", ("car_wheel", "car_dashboard", "car_seat", "car_seat_back"))
     from devkit.demo_scene import add_camera_and_light, box
 
     wall = box("wall", (0, -d[-1] - 2.35, 1.0), (6.0, 0.4, 2.0))
@@ -175,6 +201,7 @@ def sample_rough_terrain():
             box(f"tractor_tyre_{x}_{y}", (x, y, r - 0.5), (0.35, 2 * r, 2 * r), veh).color = (0.1, 0.1, 0.1, 1)
     rider, tails = seated_rider(veh, SEATED, 0.7)
     wheel_and_pedals(veh, tails, "tractor")
+    colliders(rider, "tractor_colliders", ("tractor_wheel", "tractor_dashboard", "tractor_seat", "tractor_seat_back"))
     z = 0.5 + 0.07 * np.sin(2 * math.pi * 1.3 * t) + 0.04 * np.sin(2 * math.pi * 2.9 * t + 1.0)
     pitch = 0.06 * np.sin(2 * math.pi * 1.3 * t + 0.6)
     roll = 0.05 * np.sin(2 * math.pi * 0.9 * t)
@@ -303,6 +330,7 @@ def sample_city_braking():
     veh = car()
     rider, tails = seated_rider(veh, SEATED, 0.45)
     wheel_and_pedals(veh, tails, "car")
+    colliders(rider, "car_colliders", ("car_wheel", "car_dashboard", "car_seat", "car_seat_back"))
     from devkit.demo_scene import add_camera_and_light
 
     d = np.cumsum(speed) / FPS
@@ -353,6 +381,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import bpy
 
+    from addon.blender import properties
+
+    if not hasattr(bpy.types.Object, "ridealong"):
+        properties.register()  # the riders' saved settings (their colliders)
     os.makedirs(args.out, exist_ok=True)
     manifest = {}
     for name in args.only or SAMPLES:

@@ -31,6 +31,7 @@ import numpy as np
 from ..solver import RidealongError, Settings, simulate
 from ..solver import pose as posemod
 from ..solver.timeline import FrameInputs
+from . import colliders as colliders_mod
 from . import keys, record, rig_graph, rig_mapping, sampling
 
 BAKED_TAG = record.BAKED_TAG
@@ -58,6 +59,7 @@ class BakeReport:
     solver: dict = field(default_factory=dict)
     followers: list = field(default_factory=list)
     muted: list = field(default_factory=list)
+    colliders: list = field(default_factory=list)  # "name: kind" of every collider
 
     def to_dict(self) -> dict:
         """The report as JSON-ready data, with the version of Ridealong that baked it."""
@@ -171,13 +173,15 @@ def is_baked(armature) -> bool:
 class Rider:
     """One rider to bake: its armature; the vehicle it rides, an object or a bone of an
     armature (vehicle_bone: a car rig's body bone); its settings; an optional manual role map
-    (role -> bone names) that replaces the automatic mapping."""
+    (role -> bone names) that replaces the automatic mapping; colliders: objects the body is
+    kept out of (see colliders.py for what each becomes)."""
 
     armature: object
     vehicle: object = None
     settings: Settings = field(default_factory=Settings)
     manual_map: dict | None = None
     vehicle_bone: str | None = None
+    colliders: tuple = ()
 
 
 def default_vehicle(armature):
@@ -261,18 +265,25 @@ def bake_steps(scene, riders, frame_start=None, frame_end=None):
         yield 0.0, "sampling"
         t1 = time.perf_counter()
         sweep = sampling.sample_steps(
-            scene, [(j.armature, j.vehicle, j.vehicle_bone, j.sampled) for j in jobs], frames, view_layer=view_layer
+            scene,
+            [(j.armature, j.vehicle, j.vehicle_bone, j.sampled, j.collider_objects) for j in jobs],
+            frames,
+            view_layer=view_layer,
         )
         sampled = yield from _scaled(sweep, 0.0, 0.7)
         t2 = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
-        for n, (j, (veh_m, arm_m, pose_m, force)) in enumerate(zip(jobs, sampled)):
+        for n, (j, (veh_m, arm_m, pose_m, force, coll_m)) in enumerate(zip(jobs, sampled)):
             yield 0.7 + 0.2 * n / len(jobs), "simulating"
             cut = slice(pre - j.settings.preroll_frames, None)  # each rider's own preroll
             j.check_vehicle(veh_m[pre:], arm_m[pre:])
             j.solve(
                 FrameInputs(
-                    veh_m[cut], arm_m[cut], pose_m[cut][:, j.solver_cols], None if force is None else force[cut]
+                    veh_m[cut],
+                    arm_m[cut],
+                    pose_m[cut][:, j.solver_cols],
+                    None if force is None else force[cut],
+                    colliders_mod.tracks(j.fitted, coll_m[cut]) if j.fitted else (),
                 ),
                 fps,
                 start,
@@ -324,6 +335,17 @@ class _Rider:
                     + ", ".join(b.name for b in list(vehicle.data.bones)[:12])
                 )
         self.armature, self.vehicle, self.settings = armature, vehicle, settings
+        depsgraph = view_layer.depsgraph
+        self.collider_objects = list(dict.fromkeys(rider.colliders or ()))
+        for obj in self.collider_objects:
+            if not isinstance(obj, bpy.types.Object):
+                raise BakeError(f"colliders must be Blender objects, got {obj!r}")
+            if view_layer.objects.get(obj.name) != obj:
+                raise BakeError(
+                    f"the collider {obj.name!r} is not in the view layer {view_layer.name!r} of the scene "
+                    f"{scene.name!r}: Blender does not evaluate its motion there"
+                )
+        self.fitted = [(o,) + colliders_mod.fit(o, armature, depsgraph) for o in self.collider_objects]
         self.vehicle_bone = bone
         self.vehicle_warning = None
         self.mapping = rig_mapping.detect(armature, manual_map)
@@ -538,6 +560,7 @@ class _Rider:
             },
             followers=list(self.followers),
             muted=[c.replace("\t", ": ") for c in self.constrained],
+            colliders=[f"{o.name}: {shape}" for o, shape, _lo, _hi in self.fitted],
         )
 
 

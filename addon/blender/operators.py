@@ -40,7 +40,9 @@ def riders_to_bake(context):
 def _rider_job(arm):
     props = arm.ridealong
     vehicle, bone = properties.vehicle_of(arm)
-    return bake_mod.Rider(arm, vehicle, properties.to_settings(props), properties.manual_map(props), bone)
+    return bake_mod.Rider(
+        arm, vehicle, properties.to_settings(props), properties.manual_map(props), bone, properties.colliders_of(arm)
+    )
 
 
 class RIDEALONG_OT_bake(bpy.types.Operator):

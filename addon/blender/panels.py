@@ -2,6 +2,7 @@
 
 import bpy
 
+from ..solver import collide
 from . import bake as bake_mod
 from . import properties
 
@@ -145,6 +146,38 @@ class RIDEALONG_PT_contacts(_Base, bpy.types.Panel):
             box.label(text="Turn on Manual Mapping to choose other bones", icon="INFO")
 
 
+class RIDEALONG_PT_colliders(_Base, bpy.types.Panel):
+    bl_label = "Colliders"
+    bl_parent_id = "RIDEALONG_PT_main"
+
+    def draw(self, context):
+        arm = properties.rider(context)
+        props = arm.ridealong
+        layout = self.layout
+        layout.prop(props, "colliders", text="")
+        objs = properties.colliders_of(arm)
+        if props.colliders is not None:
+            layout.label(text=f"{len(objs)} object(s) in the collection", icon="MESH_CUBE")
+        col = layout.column(align=True)
+        col.active = props.colliders is not None
+        col.prop(props, "collision_friction", slider=True)
+        size = properties.body_size(arm)
+        settings = properties.to_settings(props)
+        box = col.box()
+        box.label(text="Collision radius")
+        for region, role in (
+            ("pelvis", "pelvis"),
+            ("spine", "spine"),
+            ("neck_head", "head"),
+            ("arms", "upper_arm"),
+            ("legs", "thigh"),
+        ):
+            row = box.row(align=True)
+            row.prop(props, "collision_" + region, text=region.replace("_", " and ").title())
+            r = collide.radius(role, size, settings) if size else None
+            row.label(text=f"{role.replace('_', ' ')} {r * 100:.1f} cm" if r is not None else "")
+
+
 class RIDEALONG_UL_roles(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         row = layout.row(align=True)
@@ -234,6 +267,7 @@ CLASSES = (
     RIDEALONG_PT_calm,
     RIDEALONG_PT_balance,
     RIDEALONG_PT_contacts,
+    RIDEALONG_PT_colliders,
     RIDEALONG_UL_roles,
     RIDEALONG_PT_mapping,
     RIDEALONG_PT_advanced,

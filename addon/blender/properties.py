@@ -93,6 +93,16 @@ def vehicle_of(arm):
     return default_vehicle(arm)
 
 
+def colliders_of(arm) -> tuple:
+    """The objects of the rider's saved collider collection (none when it has no collection)."""
+    coll = arm.ridealong.colliders
+    if coll is None:
+        return ()
+    from .colliders import collection_objects
+
+    return tuple(collection_objects(coll))
+
+
 def _build_settings_group():
     ann = {}
     for f in describe_fields():
@@ -119,6 +129,14 @@ def _build_settings_group():
         options=set(),
         description="The bone of the vehicle armature that carries the motion "
         "(a car rig's body bone); empty: the armature object itself",
+    )
+    ann["colliders"] = PointerProperty(
+        name="Colliders",
+        type=bpy.types.Collection,
+        options=set(),
+        description="A collection of objects the body is kept out of (steering wheel, dashboard, seat, "
+        "roof): meshes as boxes fitted to their bounds, empties shown as a Cube or a Sphere; the custom "
+        "property ridealong_shape (box, sphere, capsule, plane) chooses another fit",
     )
     ann["use_scene_range"] = BoolProperty(
         name="Scene range", default=True, options=set(), description="Bake the scene's frame range"
@@ -213,6 +231,7 @@ _MAPPING_CACHE: dict = {}
 def forget_mappings():
     """Drop the cached mappings (after a change of the manual map, on unregister)."""
     _MAPPING_CACHE.clear()
+    _SIZE_CACHE.clear()
 
 
 def rider(context):
@@ -236,3 +255,25 @@ def mapping_status(arm):
             _MAPPING_CACHE.clear()
         _MAPPING_CACHE[key] = hit
     return hit
+
+
+_SIZE_CACHE: dict = {}
+
+
+def body_size(arm):
+    """The rider's Body.size (m) under the mapping its bake would use, or None when it has no
+    usable mapping (cached, for drawing)."""
+    m = mapping_status(arm)
+    if isinstance(m, Exception):
+        return None
+    key = (arm.as_pointer(), id(m))
+    if key not in _SIZE_CACHE:
+        from . import sampling
+
+        try:
+            _SIZE_CACHE[key] = sampling.rest_body(arm, m.roles, sampling.needed_bones(arm, m.roles)).size
+        except RidealongError:
+            _SIZE_CACHE[key] = None
+        if len(_SIZE_CACHE) > 64:
+            _SIZE_CACHE.clear()
+    return _SIZE_CACHE[key]

@@ -83,9 +83,10 @@ def _rigid_body_start(scene, first):
 
 def sample_steps(scene, riders, frames, every=10, view_layer=None):
     """One frame sweep for several riders: riders is a list of (armature, vehicle object,
-    vehicle bone name or None, bone indices to read). Every frame is evaluated once however many
-    riders read it; returns one (vehicle (F, 4, 4), armature (F, 4, 4), pose (F, n, 4, 4),
-    user_force (F, 3) or None) per rider, the pose being PoseBone.matrix (armature space, after
+    vehicle bone name or None, bone indices to read[, collider objects]). Every frame is
+    evaluated once however many riders read it; returns one (vehicle (F, 4, 4), armature
+    (F, 4, 4), pose (F, n, 4, 4), user_force (F, 3) or None, colliders (F, C, 4, 4) world
+    matrices) per rider, the pose being PoseBone.matrix (armature space, after
     constraints) of the bones asked for. Yields (share of frames done, "sampling") every `every` frames,
     so a modal operator can show progress and cancel; closing it restores the current frame.
 
@@ -95,7 +96,8 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
     default)."""
     F = len(frames)
     out = []
-    for arm_obj, vehicle_obj, bone, subset in riders:
+    for arm_obj, vehicle_obj, bone, subset, *more in riders:
+        colliders = list(more[0]) if more else []
         B = len(arm_obj.pose.bones)
         keep = np.arange(B) if subset is None else np.asarray(subset)
         props = getattr(arm_obj, "ridealong", None)
@@ -111,6 +113,8 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 "armature": np.empty((F, 4, 4)),
                 "pose": np.empty((F, len(keep), 4, 4)),
                 "force": np.zeros((F, 3)) if animated else None,
+                "colliders": colliders,
+                "collider_m": np.empty((F, len(colliders), 4, 4)),
             }
         )
     frame0, sub0 = scene.frame_current, scene.frame_subframe
@@ -129,11 +133,13 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 r["pose"][i] = r["buf"][r["keep"]].reshape(-1, 4, 4).transpose(0, 2, 1)
                 if r["force"] is not None:
                     r["force"][i] = tuple(r["arm"].ridealong.user_force)
+                for c, obj in enumerate(r["colliders"]):
+                    r["collider_m"][i, c] = np.array(obj.evaluated_get(dg).matrix_world)
             if i % every == every - 1:
                 yield (i + 1) / F, "sampling"
     finally:
         scene.frame_set(frame0, subframe=sub0)
-    return [(r["vehicle"], r["armature"], r["pose"], r["force"]) for r in out]
+    return [(r["vehicle"], r["armature"], r["pose"], r["force"], r["collider_m"]) for r in out]
 
 
 def _is_animated(obj, path) -> bool:

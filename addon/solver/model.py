@@ -18,6 +18,7 @@ import numpy as np
 
 from . import integrate, motion
 from .body import Body
+from .collide import Collisions, NearCache
 from .limits import chest_particle
 from .settings import Settings
 from .strain import StrainLimiter, WarmStarts
@@ -34,17 +35,22 @@ class Model:
     radii: np.ndarray  # (P,) m: how far each particle may be from its goal after the chase
     reach: float  # m: the farthest any joint may end a tick from its goal
     gravity: np.ndarray  # (3,) m/s^2: gravity beyond the 1 g the authored pose already holds
+    collisions: Collisions | None = None  # the body's capsules against the shot's colliders
 
     @classmethod
-    def build(cls, body: Body, settings: Settings) -> Model:
+    def build(cls, body: Body, settings: Settings, shapes=()) -> Model:
+        """shapes: the shot's colliders as collide.checked gives them (none: no collisions)."""
+        limiter = StrainLimiter(body, settings)
+        collisions = Collisions(body, settings, shapes, limiter) if shapes else None
         return cls(
             body=body,
             settings=settings,
-            limiter=StrainLimiter(body, settings),
+            limiter=limiter,
             alpha=integrate.particle_stiffness(body, settings),
             radii=_belted(integrate.reach_radii(body), body, settings),
             reach=integrate.MAX_REACH * body.size,
             gravity=(settings.gravity_scale - 1.0) * motion.GRAVITY,
+            collisions=collisions,
         )
 
 
@@ -65,12 +71,15 @@ class State:
     positions: np.ndarray
     velocities: np.ndarray
     warm: WarmStarts = field(default=None)
+    touching: bool = False  # whether the last tick turned a body part out of a collider
+    near: NearCache | None = None  # the capsule-shape pairs the ticks check (with colliders)
 
     @classmethod
     def start(cls, model: Model, goal0: np.ndarray, goal1: np.ndarray | None, h: float) -> State:
         """On the goals with their velocity (at the first tick and after every cut)."""
         v = (goal1 - goal0) / h if goal1 is not None else np.zeros_like(goal0)
-        return cls(goal0.copy(), v, model.limiter.warm_starts())
+        near = NearCache() if model.collisions is not None else None
+        return cls(goal0.copy(), v, model.limiter.warm_starts(), near=near)
 
 
 def step(
@@ -83,6 +92,7 @@ def step(
     h: float,
     beta: np.ndarray | None = None,
     goals_before: np.ndarray | None = None,
+    shapes=None,
 ):
     """Advance the state by one tick of h seconds toward `goals` (P, 3) at its end; returns the
     strain limiting's iterations.
@@ -90,14 +100,24 @@ def step(
     row: the strain limiter's inputs at this tick (StrainLimiter.prepare); alpha: (P,) the
     stiffness at this tick; ext: (3,) the external acceleration (extra gravity and the user
     force), m/s^2; beta, goals_before: the damping of the return and the goals at the start of
-    the tick (integrate.step).
+    the tick (integrate.step). shapes: with colliders, (their matrices at the end and at the
+    start of the tick, how deep the authored pose puts each capsule in each of them): the body
+    is kept out of them inside the strain limiting, checked along its motion from the start of
+    the tick, and slowed by friction where it touches them; state.touching says whether it did.
     """
     before = integrate.step(state, goals, alpha, ext, h, beta, goals_before)
     integrate.bound(state, goals, model.radii)
     P = model.body.n_particles
-    solved, iterations, _err = model.limiter.solve_row(state.positions.tolist(), row, state.warm)
+    contact = None
+    if shapes is not None:
+        now, then, allow = shapes
+        contact = model.collisions.tick(now, then, before, state.positions, allow, state.near)
+    solved, iterations, _err = model.limiter.solve_row(state.positions.tolist(), row, state.warm, collide=contact)
     x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
     x_new = integrate.held_back(x_new, goals, model.body.root_particle, model.reach)
     state.velocities = (x_new - before) / h  # the corrections become motion
+    if contact is not None:
+        contact.friction(x_new, state.velocities, h)
+        state.touching = bool(contact.touching)
     state.positions = x_new
     return iterations

@@ -159,6 +159,37 @@ class Settings:
         1e-4, "m", 1e-9, 0.1, "FABRIK stops when every contact is this close", group="contacts"
     )
 
+    # Colliders (the shapes come with the shot: FrameInputs.colliders).
+    collision_pelvis: float = _f(
+        1.0,
+        "x",
+        0.0,
+        3.0,
+        "Collision radius of the pelvis, as a share of an adult's in proportion to the body's size (8 cm at "
+        "1.75 m); 0: the pelvis passes through colliders",
+        group="colliders",
+    )
+    collision_spine: float = _f(
+        1.0, "x", 0.0, 3.0, "Collision radius of the spine and clavicles (chest 10 cm at 1.75 m)", group="colliders"
+    )
+    collision_neck_head: float = _f(
+        1.0, "x", 0.0, 3.0, "Collision radius of the neck and head (head 10 cm at 1.75 m)", group="colliders"
+    )
+    collision_arms: float = _f(
+        1.0, "x", 0.0, 3.0, "Collision radius of the arms and hands (upper arm 4.5 cm at 1.75 m)", group="colliders"
+    )
+    collision_legs: float = _f(
+        1.0, "x", 0.0, 3.0, "Collision radius of the legs and feet (thigh 7 cm at 1.75 m)", group="colliders"
+    )
+    collision_friction: float = _f(
+        0.3,
+        "fraction",
+        0.0,
+        1.0,
+        "Share of a body part's sliding speed along a collider lost every 1/60 s while it touches it",
+        group="colliders",
+    )
+
     # Joint limits, relative to the authored pose.
     joint_limits: bool = _f(
         True, "bool", doc="Limit joints: hinges at elbows and knees, cones elsewhere", group="limits"

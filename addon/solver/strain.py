@@ -580,13 +580,21 @@ class StrainLimiter:
         assert rows.shape[1] == self.layout.size, "prepare and RowLayout disagree"
         return rows
 
-    def solve_row(self, x, row, warm_starts: WarmStarts, hold=False):
+    def solve_row(self, x, row, warm_starts: WarmStarts, hold=False, collide=None):
         """`solve` for one tick of `prepare`'s output (a flat list of floats), starting from and
         updating `warm_starts`: read the row, then iterate backward and forward passes until
         the held contacts are reached (limits dropped after a third of the iterations, the root
-        freed after two thirds, when they are not)."""
+        freed after two thirds, when they are not).
+
+        collide: the tick's collide.Contact, or None: the forward pass then turns every unit it
+        places out of the colliders about its head (the pelvis is moved out first), so the
+        lengths stay exact and each joint is clear when its children are placed from it."""
         tick = self._read_row(x, row, hold)
         base = tick.base
+        if collide is not None and collide.active:
+            base = collide.root(base)
+        else:
+            collide = None
         U = self.n_units
         dirs = [None] * U
         pos = list(x)  # its entries are replaced, never changed in place
@@ -620,7 +628,7 @@ class StrainLimiter:
             if free_root:
                 base = self._shifted_root(base, tick.root_goal, pos, desired)
             pos[self.root] = base
-            self._forward(pos, desired, tick, warm, dirs, rots, limits)
+            self._forward(pos, desired, tick, warm, dirs, rots, limits, collide)
             err = self._contact_error(pos, tick)
             if err < self.tolerance:
                 break
@@ -750,7 +758,7 @@ class StrainLimiter:
 
         return desired
 
-    def _forward(self, pos, desired, tick, warm, dirs, rots, limits):
+    def _forward(self, pos, desired, tick, warm, dirs, rots, limits, collide=None):
         """The forward pass, root to tips, in place on pos (and the warm starts, directions and
         rotations of the units). A segment's rotation (the shortest arc from its goal
         direction) is made only when a child needs it: a cone child first tries the cheap
@@ -809,7 +817,13 @@ class StrainLimiter:
                 L = seg_len[u]
                 if tail == belt:
                     dvec = _belted(ph, dvec, L, tick.belt_goal, self.belt_slack)
-                pos[tail] = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
+                pt = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
+                if collide is not None and collide.plan.unit_caps[u] is not None:
+                    out = collide.segment(u, ph, pt, L)
+                    if out is not pt:
+                        pt = out
+                        dvec = ((pt[0] - ph[0]) / L, (pt[1] - ph[1]) / L, (pt[2] - ph[2]) / L)
+                pos[tail] = pt
                 dirs[u] = dvec
                 rots[u] = None
             else:
@@ -830,6 +844,8 @@ class StrainLimiter:
                             r = orthonormal(mat_mul(arc(cur, lim), r))
                 if belt >= 0 and belt in pts:
                     r = self._belt_cluster(r, ph, pts, offs, tick.belt_goal)
+                if collide is not None and collide.plan.unit_caps[u] is not None:
+                    r = collide.cluster(u, ph, pts, offs, r)
                 warm[u] = r
                 rots[u] = r
                 r0, r1, r2, r3, r4, r5, r6, r7, r8 = r

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import motion, pose
+from . import collide, motion, pose
 from .balance import BalanceModel
 from .body import Body
 from .errors import InputError
@@ -33,12 +33,15 @@ class FrameInputs:
     pose: (F, B, 4, 4) authored pose matrices in armature space (Blender's PoseBone.matrix).
     user_force: optional (F, 3) whole-body force in newtons, world axes; replaces the settings'
     constant user force when given (it is keyframable in Blender).
+    colliders: collide.Collider shapes (their matrices over the same frames) the body is kept
+    out of; none by default.
     """
 
     vehicle: np.ndarray
     armature: np.ndarray
     pose: np.ndarray
     user_force: np.ndarray | None = None
+    colliders: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -148,6 +151,34 @@ def _contact_report(positions, goals, held, first_frame):
     )
 
 
+def _collision_report(model, shapes, positions, out, allow, first_frame, stats) -> tuple:
+    """The deepest penetration at the output frames into stats, and the warning naming the
+    body part the authored pose puts deepest inside a collider (it is kept there), if any."""
+    if model.collisions is None:
+        return ()
+    coll = model.collisions
+    frames = np.arange(out.start, out.start + len(positions))
+    allow = allow[out]
+    stats.max_penetration = float(
+        coll.frame_depths(positions, allow, collide.at_frames(shapes, frames)).max(initial=0.0)
+    )
+    # The parts the strain limiting turns out of colliders (held hands and feet are on them by
+    # definition).
+    mine = sorted({ci for cis in coll.unit_caps if cis is not None for ci in cis})
+    deep = allow[:, mine].max(axis=0) if mine else np.zeros((0, len(shapes)))
+    if not (deep > collide.AUTHORED_REPORT).any():
+        return ()
+    n, sh = np.unravel_index(int(np.argmax(deep)), deep.shape)
+    first = int(np.argmax(allow[:, mine[n], sh] > collide.AUTHORED_REPORT))
+    others = int((deep > collide.AUTHORED_REPORT).sum()) - 1
+    return (
+        f"the authored pose puts {coll.capsule_names[mine[n]]!r} {deep[n, sh] * 1000:.0f} mm inside the collider "
+        f"{coll.names[sh]!r} (first at frame {first_frame + first})"
+        + (f", and {others} other part(s) in colliders" if others else "")
+        + ": it is kept as authored there; move the collider or the pose, or lower that region's collision radius",
+    )
+
+
 def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     """Worst relative error of every unit's head-to-point distance against the goal pose's."""
     heads = np.array([u.head for u in body.units for _ in u.points])
@@ -157,27 +188,35 @@ def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     return float(np.abs(got / want - 1.0).max())
 
 
-def _restore_frames(model: Model, positions, goals, x_axes, tolerance=1e-6) -> int:
+def _restore_frames(model: Model, positions, goals, x_axes, tolerance=1e-6, shapes_at=None, allow=None) -> int:
     """Give interpolated frames their exact bone lengths back, in place; returns how many.
 
     Between ticks the deviation is interpolated linearly, which shortens bones that turn fast
     (a crash), and the baked rotations would carry that error down the chain into the hands.
     Frames whose lengths drift by more than `tolerance` (relative) are strain-limited again,
-    holding the contacts and the pelvis where the ticks put them.
+    holding the contacts and the pelvis where the ticks put them. With colliders (shapes_at:
+    the shapes' matrices at these frames, collide.at_frames; allow: the authored penetrations
+    there, (F, N, C)), a frame where a capsule is inside a collider is strain-limited again
+    too, with the collisions.
     """
     body, limiter = model.body, model.limiter
     heads = np.array([u.head for u in body.units for _ in u.points])
     pts = np.array([c for u in body.units for c in u.points])
     got = np.linalg.norm(positions[:, pts] - positions[:, heads], axis=-1)
     want = np.linalg.norm(goals[:, pts] - goals[:, heads], axis=-1)
-    bad = np.flatnonzero(np.abs(got / want - 1.0).max(axis=1) > tolerance)
+    drift = np.abs(got / want - 1.0).max(axis=1) > tolerance
+    coll = model.collisions
+    if coll is not None:
+        drift |= coll.frame_depths(positions, allow, shapes_at) > collide.TOLERANCE
+    bad = np.flatnonzero(drift)
     if not len(bad):
         return 0
     gdir, glen, hinge = pose.unit_geometry(body, goals[bad], x_axes[bad], limiter.hinges)
     rows = limiter.prepare(goals[bad], gdir, glen, hinge).tolist()
     warm = limiter.warm_starts()
     for i, f in enumerate(bad):
-        solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], warm, hold=True)
+        contact = None if coll is None else coll.tick(shapes_at[f], None, None, positions[f], allow[f].tolist())
+        solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], warm, hold=True, collide=contact)
         positions[f] = held_back(np.array(solved), goals[f], body.root_particle, model.reach)
     return len(bad)
 
@@ -194,6 +233,8 @@ class Stats:
     balance_iterations: int = 0  # of the balance solve's worst frame
     balanced_frames: int = 0  # output frames the balance IK changed
     frames_restored: int = 0  # output frames strain-limited again (see _restore_frames)
+    max_penetration: float = 0.0  # m, the deepest a body capsule is in a collider at a frame (beyond the authored)
+    collision_ticks: int = 0  # ticks where a capsule was pushed out of a collider
     max_contact_error: float = 0.0  # m, the farthest a held contact is from its place
     seconds_balance: float = 0.0
     seconds_loop: float = 0.0  # the per-tick loop: chase, bound, strain limiting
@@ -237,9 +278,10 @@ def _clocks(body, settings, vehicle, world, fps, starts, F):
     return clocks, accel_frames
 
 
-def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats):
+def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None):
     """Simulate one continuous segment tick by tick; returns the particles' deviation from their
-    goals at every tick, (K, P, 3)."""
+    goals at every tick, (K, P, 3). shapes, allow: the colliders (collide.checked) and how deep
+    the authored pose puts each capsule in each of them at every frame (F, N, C)."""
     body, settings, limiter = model.body, model.settings, model.limiter
     h, K, tk = settings.tick, clock.K, clock.tk
     seg_goals, seg_axes = goals[clock.s : clock.e], x_axes[clock.s : clock.e]
@@ -263,6 +305,11 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
     state = State.start(model, g01[0], g01[1] if K > 1 else None, h)
     goal_before = g01[0]
     iterations = 0
+    coll = model.collisions
+    if coll is not None:
+        seg_shapes = np.stack([m[clock.s : clock.e] for _n, _c, _s, m in shapes], 1)
+        shapes_before = collide.interpolated(seg_shapes, fps, tk[:1])[0]
+    at = None
     for k in range(1, K):
         j = (k - 1) % _BLOCK
         if j == 0:
@@ -270,11 +317,21 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
             gk, gdir, glen, hinge = block(b)
             # The loop reads plain lists (see strain.py).
             rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
+            if coll is not None:
+                shapes_now = collide.interpolated(seg_shapes, fps, tk[b])
+                # A tick may go as deep as the authored pose does at the frames either side.
+                f0 = np.minimum(np.floor(tk[b] * fps + 1e-9).astype(np.int64), clock.e - clock.s - 1) + clock.s
+                allow_k = np.maximum(allow[f0], allow[np.minimum(f0 + 1, clock.e - 1)]).tolist()
+        if coll is not None:
+            now = shapes_now[j]
+            at = (now, shapes_before, allow_k[j])
+            shapes_before = now
         if beta_k is None:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h)
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h, shapes=at)
         else:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h, beta_k[k], goal_before)
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h, beta_k[k], goal_before, at)
             goal_before = gk[j]
+        stats.collision_ticks += state.touching
         dev[k] = state.positions - gk[j]
         iterations += iters
         stats.max_iterations = max(stats.max_iterations, iters)
@@ -339,7 +396,13 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     t_bal = time.perf_counter() - t_bal
     goal_world = balanced.world
     goals = pose.joint_points(body, goal_world)
-    model = Model.build(body, settings)
+    shapes = collide.checked(inputs.colliders, F)
+    model = Model.build(body, settings, shapes)
+    allow = None
+    if shapes:
+        # How deep the authored pose (before the balance leans it) puts each capsule in each
+        # collider: kept there, never deeper.
+        allow = model.collisions.allowances(pose.joint_points(body, world), collide.at_frames(shapes, np.arange(F)))
     # The bone X axes of the hinge units (their bend axis where the limb is straight).
     x_axes = goal_world[:, [body.units[u].bone for u in model.limiter.hinges]][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
@@ -349,12 +412,20 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     iter_total = 0
     for clock in clocks:
         t0 = time.perf_counter()
-        dev, iterations = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats)
+        dev, iterations = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow)
         stats.seconds_loop += time.perf_counter() - t0
         iter_total += iterations
         s, e = clock.s, clock.e
         positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
-        stats.frames_restored += _restore_frames(model, positions[s:e], goals[s:e], x_axes[s:e])
+        shapes_at = collide.at_frames(shapes, np.arange(s, e)) if shapes else None
+        stats.frames_restored += _restore_frames(
+            model,
+            positions[s:e],
+            goals[s:e],
+            x_axes[s:e],
+            shapes_at=shapes_at,
+            allow=None if allow is None else allow[s:e],
+        )
     stats.mean_iterations = iter_total / max(stats.ticks, 1)
 
     out = slice(pre, F)
@@ -364,6 +435,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     pose_arm, loc, quat, scale = _pose_out(body, goal_world, positions, goals, arm_out)
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
+    collided = _collision_report(model, shapes, positions, out, allow, first_frame, stats)
     stats.max_contact_error = float(contact_error.max(initial=0.0))
     stats.max_length_error = max(stats.max_length_error, _length_error(body, positions, goals))
     stats.seconds_balance = t_bal
@@ -381,7 +453,7 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
         scale=scale,
         cuts=cuts,
         stats=stats,
-        warnings=balanced.warnings + ((lost,) if lost else ()),
+        warnings=balanced.warnings + ((lost,) if lost else ()) + collided,
         contact_error=contact_error,
         contact_lost=contact_lost,
     )
