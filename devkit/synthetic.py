@@ -208,3 +208,53 @@ def relative_to_vehicle(points: np.ndarray, vehicle: np.ndarray) -> np.ndarray:
     """(F, P, 3) world points expressed in the vehicle's frame at each frame."""
     inv = np.linalg.inv(vehicle)
     return np.einsum("fij,fpj->fpi", inv[:, :3, :3], points) + inv[:, None, :3, 3]
+
+
+def box_frame(center, normal=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """(4, 4) a rigid frame at `center` whose Z is `normal` (its X as near world X as it can be)."""
+    z = np.asarray(normal, float) / np.linalg.norm(normal)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([0.0, 1.0, 0.0])
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, np.cross(z, x), z, center
+    return m
+
+
+WHEEL_RADIUS = 0.25
+WHEEL_NORMAL = (0.0, 0.9, -0.45)  # the wheel faces the driver (+Y), tilted up
+
+
+def car_colliders(body: Body, vehicle: np.ndarray, settings=None) -> tuple:
+    """The colliders of a car for a seated metarig_rider, as the car samples have them: a
+    steering wheel (a disc 3 cm thick held at ten to two by the wrists), the seat (its top 1 cm
+    under the pelvis's capsules), the seat back (1 cm behind the back's) and the dashboard (1 cm
+    in front of the toes'), riding `vehicle` (F, 4, 4)."""
+    from addon.solver.collide import Collider, capsules
+    from addon.solver.settings import Settings
+
+    caps = capsules(body, settings or Settings())
+    pts = body.rest_points
+
+    def extreme(axis, sign, names=None):
+        vals = [sign * pts[p][axis] + r for a, b, r, n in caps if names is None or n in names for p in (a, b)]
+        return sign * max(vals)
+
+    wrists = pts[[body.head_particle[body.bone_index(n)] for n in ("hand.L", "hand.R")]]
+    normal = np.asarray(WHEEL_NORMAL) / np.linalg.norm(WHEEL_NORMAL)
+    up = np.cross(normal, [1.0, 0.0, 0.0])
+    up = up if up[2] > 0 else -up
+    half = float(np.linalg.norm(wrists[0] - wrists[1]) / 2)
+    center = wrists.mean(axis=0) + np.array([0.0, -0.03, 0.0]) - np.sqrt(WHEEL_RADIUS**2 - half**2) * up
+    seat_top = extreme(2, -1, {"spine", "thigh.L", "thigh.R"}) - 0.01
+    back = extreme(1, 1, {n for n in body.names if n.startswith("spine")}) + 0.01
+    toes = extreme(1, -1, {"toe.L", "toe.R"}) - 0.01
+
+    def track(m):
+        return vehicle @ m
+
+    return (
+        Collider("wheel", "box", (WHEEL_RADIUS, WHEEL_RADIUS, 0.015), track(box_frame(center, normal))),
+        Collider("seat", "box", (0.25, 0.25, seat_top / 2), track(box_frame((0.0, 0.05, seat_top / 2)))),
+        Collider("seat_back", "box", (0.25, 0.04, 0.35), track(box_frame((0.0, back + 0.04, seat_top + 0.36)))),
+        Collider("dashboard", "box", (0.75, 0.15, 0.3), track(box_frame((0.0, toes - 0.15, 0.35)))),
+    )

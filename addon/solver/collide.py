@@ -194,6 +194,7 @@ class Collisions:
         self.capsules, self.capsule_names = [], []
         self.unit_caps = [None] * len(body.units)
         self.cap_points = [None] * len(body.units)
+        self.caps_of = [[] for _ in body.units]
         radii = [radius(body.roles[unit.bone], body.size, settings) for unit in body.units]
         # The thickest unit hanging from each joint: a unit places its points clear of the shapes
         # by that much too, so that its children can turn about a joint that is clear for them
@@ -219,10 +220,20 @@ class Collisions:
                 mine.append(len(self.capsules))
                 self.capsules.append((c, c, rc))
                 self.capsule_names.append(body.names[unit.bone])
+            self.caps_of[u] = mine
             if mine and not held:
                 self.unit_caps[u] = mine
                 # Which of the unit's points each capsule ends at (its offset in a cluster).
                 self.cap_points[u] = [unit.points.index(self.capsules[ci][1]) for ci in mine]
+        # A two-bone reach to a held contact (upper arm and forearm, thigh and shin, not split)
+        # keeps its contact and turns its elbow or knee about the line from its root to the
+        # contact, out of the shapes (see `elbow`).
+        self.reach_caps = [None] * len(body.units)
+        for u, rch in enumerate(limiter.reach):
+            if rch is not None and len(rch[0]) == 1 and len(rch[1]) == 1:
+                both = self.caps_of[rch[0][0]] + self.caps_of[rch[1][0]]
+                if both:
+                    self.reach_caps[u] = both
         self.root = body.root_particle
         self.root_radius = radius("pelvis", body.size, settings)
         self.shapes = [(code, size) for _n, code, size, _m in shapes]
@@ -282,7 +293,7 @@ class Collisions:
 
 
 # How far (m, at the reference size) the pairs a tick checks reach beyond the step's motion.
-MARGIN = 0.15
+MARGIN = 0.08
 
 
 class NearCache:
@@ -309,7 +320,7 @@ class Contact:
     the pelvis out of the shapes, segment() turns a segment about its head out of them,
     cluster() turns a cluster. Only the pairs near enough this tick are checked (`near`)."""
 
-    __slots__ = ("plan", "now", "before", "start", "allow", "planes", "touching", "near", "active")
+    __slots__ = ("plan", "now", "before", "start", "fast", "allow", "planes", "touching", "near", "active")
 
     def __init__(self, plan, now, before, start, x, allow, cache=None):
         self.plan = plan
@@ -321,14 +332,22 @@ class Contact:
         # Every particle in every shape's frame; the pairs near enough are chosen again only
         # when a particle has moved more than the margin (in a shape's frame) since they were.
         loc = (np.asarray(x, float)[None] - m[:, None, 9:]) @ m[:, :9].reshape(C, 3, 3)
-        sweep = start is not None and before is not None
-        self.start = start.tolist() if sweep else None
+        ends = plan.ends
+        self.start, self.fast = None, ()
+        if start is not None and before is not None:
+            mb = np.asarray(before, float).reshape(C, 12)
+            loc0 = (start[None] - mb[:, None, 9:]) @ mb[:, :9].reshape(C, 3, 3)
+            # The pairs whose capsule moves in the shape's frame by more than half its radius
+            # over the tick's step are swept (see _sweep); the others move too little to skip.
+            moved = np.abs(loc - loc0).max(axis=-1)  # (C, P)
+            fast = np.maximum(moved[:, ends[:, 0]], moved[:, ends[:, 1]]) > 0.5 * plan.radii
+            if fast.any():
+                self.start = start.tolist()
+                self.fast = {(int(n), int(c)) for c, n in zip(*np.nonzero(fast))}
+        sweep = self.start is not None
         if cache is None or cache.ref is None or np.abs(loc - cache.ref).max() > plan.margin:
-            ends = plan.ends
             ea, eb = loc[:, ends[:, 0]], loc[:, ends[:, 1]]
             if sweep:
-                mb = np.asarray(before, float).reshape(C, 12)
-                loc0 = (start[None] - mb[:, None, 9:]) @ mb[:, :9].reshape(C, 3, 3)
                 ea = np.stack([ea, eb, loc0[:, ends[:, 0]], loc0[:, ends[:, 1]]])
                 lo, hi = ea.min(axis=0), ea.max(axis=0)
             else:
@@ -365,7 +384,7 @@ class Contact:
         for sh in self.near[ci]:
             la, lb = self.local(ph, sh), self.local(tail, sh)
             key = (ci, sh)
-            if self.start is not None:
+            if key in self.fast:
                 if key not in self.planes:
                     a, b, _r = plan.capsules[ci]
                     self.planes[key] = self._sweep(
@@ -434,6 +453,54 @@ class Contact:
             tail = (ph[0] + s * q[0], ph[1] + s * q[1], ph[2] + s * q[2])
             self.touching[self.plan.capsules[ci][1]] = (sh, n)
         return tail
+
+    def elbow(self, u, root, joint, end):
+        """The joint (elbow, knee) of unit u's two-bone reach from root to its held end, turned
+        about the line root-end (so both bones keep their lengths and the end its contact) to
+        where its capsules are out of the shapes: the nearest of the turns tried (steps of
+        15 degrees each way) that is clear, else the least deep; `joint` itself when clear."""
+        cis = self.plan.reach_caps[u]
+        if not any(self.near[ci] for ci in cis):
+            return joint
+        caps = self.plan.capsules
+        first = caps[cis[0]][0]  # the reach's root particle: the upper bone's capsules start there
+
+        def depth(j):
+            worst = 0.0
+            for ci in cis:
+                if self.near[ci]:
+                    a, b, _r = caps[ci]
+                    ends = (j, j) if a == b else ((root, j) if a == first else (j, end))
+                    hit = self._deepest(ci, *ends)
+                    if hit is not None and hit[0] > worst:
+                        worst = hit[0]
+            return worst
+
+        best = depth(joint)
+        if best <= 0.5 * TOLERANCE:
+            return joint
+        ax = (end[0] - root[0], end[1] - root[1], end[2] - root[2])
+        n = math.sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2])
+        if n < 1e-9:
+            return joint
+        ax = (ax[0] / n, ax[1] / n, ax[2] / n)
+        v = (joint[0] - root[0], joint[1] - root[1], joint[2] - root[2])
+        along = v[0] * ax[0] + v[1] * ax[1] + v[2] * ax[2]
+        c = (root[0] + along * ax[0], root[1] + along * ax[1], root[2] + along * ax[2])
+        v = (joint[0] - c[0], joint[1] - c[1], joint[2] - c[2])
+        w = (ax[1] * v[2] - ax[2] * v[1], ax[2] * v[0] - ax[0] * v[2], ax[0] * v[1] - ax[1] * v[0])
+        chosen = joint
+        for k in range(1, 13):
+            for sign in (1.0, -1.0):
+                a = sign * k * math.pi / 12
+                ca, sa = math.cos(a), math.sin(a)
+                j = (c[0] + ca * v[0] + sa * w[0], c[1] + ca * v[1] + sa * w[1], c[2] + ca * v[2] + sa * w[2])
+                d = depth(j)
+                if d <= 0.5 * TOLERANCE:
+                    return j
+                if d < best:
+                    best, chosen = d, j
+        return chosen
 
     def cluster(self, u, ph, pts, offs, r):
         """Unit u's cluster rotation r (its points at ph + r offs) turned about ph so that its

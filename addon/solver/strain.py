@@ -818,8 +818,13 @@ class StrainLimiter:
                 if tail == belt:
                     dvec = _belted(ph, dvec, L, tick.belt_goal, self.belt_slack)
                 pt = (ph[0] + L * dvec[0], ph[1] + L * dvec[1], ph[2] + L * dvec[2])
-                if collide is not None and collide.plan.unit_caps[u] is not None:
-                    out = collide.segment(u, ph, pt, L)
+                if collide is not None:
+                    if collide.plan.unit_caps[u] is not None:
+                        out = collide.segment(u, ph, pt, L)
+                    elif rch is not None and collide.plan.reach_caps[u] is not None:
+                        out = collide.elbow(u, ph, pt, targets[rch[3]])
+                    else:
+                        out = pt
                     if out is not pt:
                         pt = out
                         dvec = ((pt[0] - ph[0]) / L, (pt[1] - ph[1]) / L, (pt[2] - ph[2]) / L)
