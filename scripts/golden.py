@@ -5,8 +5,9 @@
 
 What is saved: the Result arrays (positions, goals, pose, rotation, location, scale) of the
 synthetic riders in a few shots (braking, a crash, a slope, standing), and the keys of every
-curve of every baked action of every sample in blend_samples/ with its preset. A refactoring
-must leave all of them bit-identical; compare prints each array that differs and by how much,
+curve of every baked action of every sample in blend_samples/ with its preset, baked without
+colliders ("colliders" as the third argument: the samples with their saved colliders only). A
+refactoring must leave all of them bit-identical; compare prints each array that differs and by how much,
 and exits 1 if any does.
 """
 
@@ -50,7 +51,7 @@ def solver_arrays() -> dict:
     return out
 
 
-def sample_keys() -> dict:
+def sample_keys(colliders=False) -> dict:
     import bpy
     import render_check
 
@@ -60,7 +61,7 @@ def sample_keys() -> dict:
     out = {}
     manifest = render_check.load_manifest()
     for name, info in manifest.items():
-        render_check.bake_sample(name, info)
+        render_check.bake_sample(name, info, colliders=colliders)
         for action in sorted((a for a in bpy.data.actions if a.get(BAKED_TAG)), key=lambda a: a.name):
             for fc in keys.fcurves_of(action):
                 out[f"sample/{name}/{action.name}/{fc.data_path}/{fc.array_index}"] = keys.curve_keys(fc)
@@ -73,6 +74,8 @@ def collect(which) -> dict:
         data.update(solver_arrays())
     if which in ("all", "samples"):
         data.update(sample_keys())
+    if which == "colliders":
+        data.update(sample_keys(colliders=True))
     return data
 
 

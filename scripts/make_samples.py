@@ -305,9 +305,10 @@ def sample_speedboat():
     water.color = (0.2, 0.35, 0.55, 1)
     hull = box("speedboat", (0, -0.6, 0.1), (1.8, 4.5, 0.5))
     hull.color = (0.9, 0.9, 0.9, 1)
-    box("speedboat_seat", (0, 0.05, 0.35), (0.6, 0.5, 0.3), hull)
+    box("speedboat_seat", (0, 0.05, 0.345), (0.6, 0.5, 0.29), hull)  # its top 1 cm under the pelvis's capsule
     rider, tails = seated_rider(hull, PASSENGER, 0.5)
     box("speedboat_screen", (0, -1.2, 0.8), (1.6, 0.05, 0.5), hull)
+    colliders(rider, "speedboat_colliders", ("speedboat_seat", "speedboat_screen"))
     z = 0.22 * np.sin(2 * math.pi * 0.7 * t)
     pitch = 0.09 * np.sin(2 * math.pi * 0.7 * t + 1.2)
     roll = 0.035 * np.sin(2 * math.pi * 0.45 * t)
@@ -353,6 +354,7 @@ def sample_rigify_driver():
 
     car, rig = rigify_scene.build_rigify_driver(fps=FPS)
     rigify_scene.add_deform_mannequin(rig).color = (0.85, 0.55, 0.35, 1)
+    colliders(rig, "car_colliders", ("car_wheel", "car_dashboard", "car_seat"))
     add_camera_and_light(car)
     # Rigify's metarig and generator differ between Blender versions: the file is what this
     # version builds (see references/blender_version.txt for the one that built it).

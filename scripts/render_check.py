@@ -32,19 +32,30 @@ def load_manifest():
         return json.load(fh)
 
 
-def bake_sample(name, info, sets=()):
-    """Open a sample and bake all its shots in place (in memory); returns the reports."""
+def bake_sample(name, info, sets=(), colliders=True):
+    """Open a sample and bake all its shots in place (in memory), each rider with its saved
+    colliders (colliders=False: none); returns the reports."""
     import bake as bake_cli
     import bpy
 
+    from addon.blender import properties
     from addon.blender.bake import Rider, bake
 
-    bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, info["file"]))
-    reports = []
-    for shot in info["shots"]:
-        settings = bake_cli.build_settings(shot["preset"], list(sets))
-        rider = Rider(bpy.data.objects[shot["armature"]], bpy.data.objects[shot["vehicle"]], settings)
-        reports.append(bake(bpy.context.scene, rider)[0])
+    own = not hasattr(bpy.types.Object, "ridealong")
+    if own:
+        properties.register()  # the riders' saved colliders
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, info["file"]))
+        reports = []
+        for shot in info["shots"]:
+            settings = bake_cli.build_settings(shot["preset"], list(sets))
+            arm = bpy.data.objects[shot["armature"]]
+            shapes = properties.colliders_of(arm) if colliders else ()
+            rider = Rider(arm, bpy.data.objects[shot["vehicle"]], settings, colliders=shapes)
+            reports.append(bake(bpy.context.scene, rider)[0])
+    finally:
+        if own:
+            properties.unregister()
     return reports
 
 

@@ -172,12 +172,15 @@ def build_rigify_driver(fps=24, duration=5.5, rider_name="rider", car_name="car"
     rig = rig or generate_rig(rider_name)
     rig.parent = car
     grips, feet = pose_seated(rig, SEAT)
-    demo_scene.box(car_name + "_seat", (0, 0.1, SEAT / 2), (0.5, 0.5, SEAT), car).color = (0.3, 0.3, 0.3, 1)
+    # The seat's top 2 cm under the seat height and the dashboard 42 cm ahead of the feet: clear
+    # of the pelvis's and the toes' collision capsules (the seat and the dashboard are colliders).
+    top = SEAT - 0.02
+    demo_scene.box(car_name + "_seat", (0, 0.1, top / 2), (0.5, 0.5, top), car).color = (0.3, 0.3, 0.3, 1)
     center = (grips["L"] + grips["R"]) / 2 + np.array([0.0, -0.03, 0.0])
     wheel = demo_scene.ring(
         car_name + "_wheel", center, float(np.linalg.norm(grips["L"] - grips["R"]) / 2), (0.0, 0.9, -0.45), car
     )
-    demo_scene.box(car_name + "_dashboard", (0, feet["L"][1] - 0.3, 0.35), (1.5, 0.3, 0.6), car)
+    demo_scene.box(car_name + "_dashboard", (0, feet["L"][1] - 0.42, 0.35), (1.5, 0.3, 0.6), car)
     bpy.context.view_layer.update()
     # The IK hands hold the wheel: Child Of, with the inverse that keeps them where they are.
     for side in ("L", "R"):
