@@ -9,7 +9,9 @@ per-tick loop), pose out and keys; the time of bpy.ops.nla.bake (visual keying, 
 of the same armatures, same frames); the ratio; the solver's ms per frame and rider (balance IK,
 particles and strain limiting; and with pose out added). Then how
 the cost grows with frames and riders, and the extra memory of a --memory frames bake (the peak
-of memory allocated during it, by tracemalloc, in a separate untimed run).
+of memory allocated during it, by tracemalloc, in a separate untimed run). Last, the samples
+with colliders baked with and without them (--colliders): the solver's ms per frame and the
+whole bake's seconds.
 """
 
 from __future__ import annotations
@@ -174,6 +176,37 @@ def bus(riders, frames, repeats):
     )
 
 
+def collider_rows(names, repeats):
+    """The samples' bakes with their saved colliders and without: the solver's ms per frame
+    (balance IK, particles, strain limiting and collisions) and the whole bake, best of
+    `repeats` each, alternated."""
+    import render_check
+
+    manifest = render_check.load_manifest()
+    print()
+    head = (
+        f"{'sample':>14} {'frames':>6} {'colliders':>9} | {'solver ms/f':>11} {'without':>8} {'ratio':>5} | "
+        f"{'bake s':>6} {'without':>7}"
+    )
+    print(head)
+    print("-" * len(head))
+    for name in names:
+        info = manifest[name]
+        best = {True: None, False: None}
+        for _ in range(repeats):
+            for on in (True, False):
+                t0 = time.perf_counter()
+                reps = render_check.bake_sample(name, info, colliders=on)
+                total = time.perf_counter() - t0
+                frames = sum(r.frames for r in reps)
+                solver = sum(r.solver["seconds_balance"] + r.solver["seconds_loop"] for r in reps)
+                got = (1000 * solver / frames, total, frames, len(reps[0].colliders))
+                if best[on] is None or got[0] < best[on][0]:
+                    best[on] = got
+        (ms, total, frames, n), (ms0, total0, _f, _n) = best[True], best[False]
+        print(f"{name:>14} {frames:>6} {n:>9} | {ms:11.3f} {ms0:8.3f} {ms / ms0:5.2f} | {total:6.2f} {total0:7.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", default="250,1000,4000")
@@ -185,6 +218,11 @@ def main(argv=None) -> int:
         "--bus", type=int, default=12, help="riders of the bus row: one sweep against one bake each (0: skip)"
     )
     ap.add_argument("--bus-frames", type=int, default=250, help="frames of the bus row")
+    ap.add_argument(
+        "--colliders",
+        default="car_crash,city_braking,rough_terrain,speedboat",
+        help="samples baked with and without their colliders ('' to skip)",
+    )
     args = ap.parse_args(argv)
     frame_counts = [int(x) for x in args.frames.split(",")]
     rider_counts = [int(x) for x in args.riders.split(",")]
@@ -243,6 +281,8 @@ def main(argv=None) -> int:
             print(f"{frames} frames: {b} riders ({b * 23} simulated bones) cost {grow:.2f}x {a} rider ({a * 23} bones)")
     if args.bus:
         bus(args.bus, args.bus_frames, args.repeats)
+    if args.colliders:
+        collider_rows([n for n in args.colliders.split(",") if n], args.repeats)
     if args.memory:
         car, arms = build(args.memory, 1)
         _parts, peak = ridealong(car, arms, args.memory, trace=True)

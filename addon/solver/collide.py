@@ -320,7 +320,7 @@ class Contact:
     the pelvis out of the shapes, segment() turns a segment about its head out of them,
     cluster() turns a cluster. Only the pairs near enough this tick are checked (`near`)."""
 
-    __slots__ = ("plan", "now", "before", "start", "fast", "allow", "planes", "touching", "near", "active")
+    __slots__ = ("plan", "now", "before", "start", "allow", "planes", "touching", "near", "active")
 
     def __init__(self, plan, now, before, start, x, allow, cache=None):
         self.plan = plan
@@ -333,21 +333,12 @@ class Contact:
         # when a particle has moved more than the margin (in a shape's frame) since they were.
         loc = (np.asarray(x, float)[None] - m[:, None, 9:]) @ m[:, :9].reshape(C, 3, 3)
         ends = plan.ends
-        self.start, self.fast = None, ()
-        if start is not None and before is not None:
-            mb = np.asarray(before, float).reshape(C, 12)
-            loc0 = (start[None] - mb[:, None, 9:]) @ mb[:, :9].reshape(C, 3, 3)
-            # The pairs whose capsule moves in the shape's frame by more than half its radius
-            # over the tick's step are swept (see _sweep); the others move too little to skip.
-            moved = np.abs(loc - loc0).max(axis=-1)  # (C, P)
-            fast = np.maximum(moved[:, ends[:, 0]], moved[:, ends[:, 1]]) > 0.5 * plan.radii
-            if fast.any():
-                self.start = start.tolist()
-                self.fast = {(int(n), int(c)) for c, n in zip(*np.nonzero(fast))}
-        sweep = self.start is not None
+        sweep = start is not None and before is not None
         if cache is None or cache.ref is None or np.abs(loc - cache.ref).max() > plan.margin:
             ea, eb = loc[:, ends[:, 0]], loc[:, ends[:, 1]]
             if sweep:
+                mb = np.asarray(before, float).reshape(C, 12)
+                loc0 = (start[None] - mb[:, None, 9:]) @ mb[:, :9].reshape(C, 3, 3)
                 ea = np.stack([ea, eb, loc0[:, ends[:, 0]], loc0[:, ends[:, 1]]])
                 lo, hi = ea.min(axis=0), ea.max(axis=0)
             else:
@@ -362,6 +353,7 @@ class Contact:
                 cache = NearCache()
             cache.ref, cache.near, cache.active = loc, lists, bool(near.any())
         self.near, self.active = cache.near, cache.active
+        self.start = start.tolist() if sweep and self.active else None
 
     def local(self, p, sh, mats=None):
         """Point p (world) in shape sh's frame (at `now`, or in `mats`)."""
@@ -384,20 +376,9 @@ class Contact:
         for sh in self.near[ci]:
             la, lb = self.local(ph, sh), self.local(tail, sh)
             key = (ci, sh)
-            if key in self.fast:
-                if key not in self.planes:
-                    a, b, _r = plan.capsules[ci]
-                    self.planes[key] = self._sweep(
-                        plan.shapes[sh],
-                        self.local(self.start[a], sh, self.before),
-                        self.local(self.start[b], sh, self.before),
-                        la,
-                        lb,
-                        r,
-                    )
-                plane = self.planes[key]
-            else:
-                plane = None
+            plane = self.planes.get(key, False)
+            if plane is False:
+                plane = self.planes[key] = self._swept(ci, sh, la, lb, r) if self.start is not None else None
             if plane is not None:
                 nl, off = plane
                 phi = nl[0] * lb[0] + nl[1] * lb[1] + nl[2] * lb[2] - off - r
@@ -447,10 +428,7 @@ class Contact:
             if hit is None:
                 return tail
             depth, t, n, sh = hit
-            k = depth / max(t, 0.25)  # the tail moves k for the deepest point to move depth
-            q = (tail[0] + k * n[0] - ph[0], tail[1] + k * n[1] - ph[1], tail[2] + k * n[2] - ph[2])
-            s = L / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
-            tail = (ph[0] + s * q[0], ph[1] + s * q[1], ph[2] + s * q[2])
+            tail = _turned(ph, tail, L, n, depth / max(t, 0.25))
             self.touching[self.plan.capsules[ci][1]] = (sh, n)
         return tail
 
@@ -526,13 +504,29 @@ class Contact:
             if worst is None:
                 return r
             (depth, t, n, sh), v, ci = worst
-            k = depth / max(t, 0.25)
-            w = (v[0] + k * n[0], v[1] + k * n[1], v[2] + k * n[2])
             nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            p = _turned((0.0, 0.0, 0.0), v, nv, n, depth / max(t, 0.25))
+            w = (p[0], p[1], p[2])
             nw = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
             r = orthonormal(mat_mul(arc((v[0] / nv, v[1] / nv, v[2] / nv), (w[0] / nw, w[1] / nw, w[2] / nw)), r))
             self.touching[self.plan.capsules[ci][1]] = (sh, n)
         return r
+
+    def _swept(self, ci, sh, la, lb, r):
+        """The sweep of capsule ci against shape sh over the tick (see _sweep), when its ends
+        move in the shape's frame by more than half its radius; None otherwise (it moves too
+        little to skip anything: the ordinary push holds it)."""
+        a, b, _r = self.plan.capsules[ci]
+        a0, b0 = self.local(self.start[a], sh, self.before), self.local(self.start[b], sh, self.before)
+        moved = max(
+            abs(la[0] - a0[0]),
+            abs(la[1] - a0[1]),
+            abs(la[2] - a0[2]),
+            abs(lb[0] - b0[0]),
+            abs(lb[1] - b0[1]),
+            abs(lb[2] - b0[2]),
+        )
+        return self._sweep(self.plan.shapes[sh], a0, b0, la, lb, r) if moved > 0.5 * r else None
 
     def _sweep(self, shape, a0, b0, la, lb, r):
         """The contact plane (shape-local normal, offset) where the capsule, moving from the
@@ -583,6 +577,23 @@ class Contact:
             vn = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2]
             tang = np.array((rel[0] - vn * n[0], rel[1] - vn * n[1], rel[2] - vn * n[2]))
             velocities[p] = v - (1.0 - keep) * tang
+
+
+def _turned(ph, tail, L, n, k):
+    """The tail of a bone of length L from ph, turned about ph by the least angle that moves it
+    k along the unit vector n (its nearest point on the sphere |x - ph| = L with
+    n . x >= n . tail + k); as far along n as it goes when that is out of reach."""
+    vx, vy, vz = tail[0] - ph[0], tail[1] - ph[1], tail[2] - ph[2]
+    h = vx * n[0] + vy * n[1] + vz * n[2] + k  # the height along n the tail must reach
+    if h >= L:
+        return (ph[0] + L * n[0], ph[1] + L * n[1], ph[2] + L * n[2])
+    wx, wy, wz = vx - (h - k) * n[0], vy - (h - k) * n[1], vz - (h - k) * n[2]  # across n
+    w = math.sqrt(wx * wx + wy * wy + wz * wz)
+    rho = math.sqrt(max(L * L - h * h, 0.0))
+    if w < 1e-12:
+        return (ph[0] + L * n[0], ph[1] + L * n[1], ph[2] + L * n[2]) if h > 0 else tail
+    s = rho / w
+    return (ph[0] + h * n[0] + s * wx, ph[1] + h * n[1] + s * wy, ph[2] + h * n[2] + s * wz)
 
 
 def _extents(code, size):
