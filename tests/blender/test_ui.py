@@ -168,3 +168,49 @@ def test_manual_mapping_list_keeps_several_bones_per_role(registered):
     props.roles[-1].bone = "spine.004"
     assert props.roles[-1].role == props.roles[0].role
     assert bpy.ops.ridealong.role_remove() == {"FINISHED"} and len(props.roles) == n
+
+
+class _Layout:
+    """A stand-in for a panel's layout: every call gives another, and every prop it is asked to
+    draw is checked to exist on its data."""
+
+    drawn: list = []
+
+    def __getattr__(self, name):
+        def call(*args, **kw):
+            if name in ("prop", "prop_search") and args:
+                data, prop = args[0], args[1]
+                assert prop in data.bl_rna.properties, f"{type(data).__name__} has no property {prop!r}"
+                _Layout.drawn.append(prop)
+            return _Layout()
+
+        return call
+
+    def __setattr__(self, name, value):
+        pass
+
+
+def test_every_panel_draws_with_the_properties_it_names(registered):
+    """Panels do not draw headless; their draw code runs here against a stand-in layout, so a
+    misspelt property or a failing call shows (the Colliders panel with its radii too)."""
+    from types import SimpleNamespace
+
+    from addon.blender import panels
+
+    car, rider = demo_scene.build_braking_scene()
+    coll = bpy.data.collections.new("car_colliders")
+    bpy.context.scene.collection.children.link(coll)
+    coll.objects.link(bpy.data.objects["steering_wheel"])
+    rider.ridealong.colliders = coll
+    bpy.context.view_layer.objects.active = rider
+    _Layout.drawn = []
+    for cls in panels.CLASSES:
+        if issubclass(cls, bpy.types.Panel):
+            ns = SimpleNamespace(layout=_Layout(), toggle=getattr(cls, "toggle", ""), column=None)
+            if hasattr(cls, "column"):
+                ns.column = lambda context, c=cls, n=ns: c.column(n, context)
+            if hasattr(cls, "draw_header") and getattr(cls, "toggle", ""):
+                cls.draw_header(ns, bpy.context)
+            cls.draw(ns, bpy.context)
+    for name in ("colliders", "collision_friction", "collision_neck_head", "vehicle", "stiffness_spine"):
+        assert name in _Layout.drawn, name
