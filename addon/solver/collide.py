@@ -244,6 +244,7 @@ class Collisions:
         # How far the strain limiting may carry a joint from where the step put it, for the
         # choice of the pairs a tick checks (the sweep covers the step's own motion).
         self.margin = MARGIN * body.size / REFERENCE_SIZE
+        self.thinnest = float(self.radii.min()) if len(self.radii) else 0.0
         self.grow = self.extents[:, None, :] + (self.radii + 2.0 * self.margin)[None, :, None]
         self.friction = settings.collision_friction
 
@@ -297,13 +298,17 @@ MARGIN = 0.08
 
 
 class NearCache:
-    """Which capsule-shape pairs a tick checks, carried from tick to tick (part of the state):
-    chosen again when a particle has moved more than the margin in a shape's frame since."""
+    """What the collisions carry from tick to tick (part of the state): which capsule-shape
+    pairs a tick checks, chosen again when a particle has moved more than the margin in a
+    shape's frame since, and how far each pair was last found clear, and where (a pair whose
+    ends have moved less than that since is clear without measuring it again)."""
 
-    __slots__ = ("ref", "near", "active")
+    __slots__ = ("ref", "near", "active", "clear")
 
     def __init__(self):
         self.ref, self.near, self.active = None, None, False
+        # (capsule, shape) -> (how far it was clear, its ends in the shape's frame then)
+        self.clear = {}
 
 
 class _Empty(dict):
@@ -320,7 +325,7 @@ class Contact:
     the pelvis out of the shapes, segment() turns a segment about its head out of them,
     cluster() turns a cluster. Only the pairs near enough this tick are checked (`near`)."""
 
-    __slots__ = ("plan", "now", "before", "start", "allow", "planes", "touching", "near", "active")
+    __slots__ = ("plan", "now", "before", "start", "allow", "planes", "touching", "near", "active", "seen", "clear")
 
     def __init__(self, plan, now, before, start, x, allow, cache=None):
         self.plan = plan
@@ -353,14 +358,34 @@ class Contact:
                 cache = NearCache()
             cache.ref, cache.near, cache.active = loc, lists, bool(near.any())
         self.near, self.active = cache.near, cache.active
-        self.start = start.tolist() if sweep and self.active else None
+        self.clear = cache.clear
+        self.start = None
+        self.seen = {}
+        if sweep and self.active:
+            # Sweeps only when some particle moves, in some shape's frame, by more than half the
+            # thinnest capsule's radius over the tick's step (see _swept).
+            mb = np.asarray(before, float).reshape(C, 12)
+            loc0 = (start[None] - mb[:, None, 9:]) @ mb[:, :9].reshape(C, 3, 3)
+            if np.abs(loc - loc0).max() > 0.5 * plan.thinnest:
+                self.start = start.tolist()
 
     def local(self, p, sh, mats=None):
-        """Point p (world) in shape sh's frame (at `now`, or in `mats`)."""
-        mats = self.now if mats is None else mats
+        """Point p (world) in shape sh's frame (at `now`, or in `mats`); those at `now` are
+        remembered for the tick (a joint is the tail of one unit and the head of the next)."""
+        if mats is None:
+            key = (p, sh)
+            got = self.seen.get(key)
+            if got is not None:
+                return got
+            mats = self.now
+        else:
+            key = None
         r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = mats[12 * sh : 12 * sh + 12]
         dx, dy, dz = p[0] - tx, p[1] - ty, p[2] - tz
-        return (r0 * dx + r3 * dy + r6 * dz, r1 * dx + r4 * dy + r7 * dz, r2 * dx + r5 * dy + r8 * dz)
+        out = (r0 * dx + r3 * dy + r6 * dz, r1 * dx + r4 * dy + r7 * dz, r2 * dx + r5 * dy + r8 * dz)
+        if key is not None:
+            self.seen[key] = out
+        return out
 
     def world_normal(self, n, sh):
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = self.now[12 * sh : 12 * sh + 9]
@@ -373,6 +398,7 @@ class Contact:
         plan = self.plan
         r = plan.capsules[ci][2]
         worst = None
+        clear = self.clear
         for sh in self.near[ci]:
             la, lb = self.local(ph, sh), self.local(tail, sh)
             key = (ci, sh)
@@ -384,7 +410,24 @@ class Contact:
                 phi = nl[0] * lb[0] + nl[1] * lb[1] + nl[2] * lb[2] - off - r
                 t = 1.0
             else:
+                was = clear.get(key)
+                if was is not None:
+                    # Clear by `gap` where its ends were at a0, b0 (in the shape's frame): no
+                    # point of its axis has moved farther than its ends, so it is clear still.
+                    gap, a0, b0 = was
+                    moved = max(
+                        abs(la[0] - a0[0]),
+                        abs(la[1] - a0[1]),
+                        abs(la[2] - a0[2]),
+                        abs(lb[0] - b0[0]),
+                        abs(lb[1] - b0[1]),
+                        abs(lb[2] - b0[2]),
+                    )
+                    if 1.7320508 * moved < gap:
+                        continue
                 phi, t, nl = _distance(plan.shapes[sh], la, lb, r)
+                if phi > 0:
+                    clear[key] = (phi, la, lb)
             if phi >= 0:
                 continue
             depth = -phi - self.allow[ci][sh]
@@ -564,7 +607,7 @@ class Contact:
         keep = (1.0 - mu) ** (60.0 * h) if mu < 1 else 0.0
         for p, (sh, n) in self.touching.items():
             x = positions[p]
-            lp = self.local(x, sh)
+            lp = self.local(x, sh, self.now)
             r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = self.before[12 * sh : 12 * sh + 12]
             was = (
                 r0 * lp[0] + r1 * lp[1] + r2 * lp[2] + tx,
@@ -678,26 +721,34 @@ def _box(h, a, b, r):
     """The capsule a-b against the box of half extents h: the least signed distance along the
     segment (a convex function of the parameter: golden-section search), less r."""
     dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    # Quick reject: the segment misses the box grown by r in every direction.
+    # Quick rejects return a lower bound of the gap (the separation along a separating axis, or
+    # 0 when it is not one of the box's), so that a caller may rely on it being clear by that.
+    # The segment entirely beyond a face grown by r:
+    for p0, p1, e in ((a[0], b[0], h[0] + r), (a[1], b[1], h[1] + r), (a[2], b[2], h[2] + r)):
+        if p0 > e and p1 > e:
+            return min(p0, p1) - e, 0.0, (0.0, 0.0, 1.0)
+        if p0 < -e and p1 < -e:
+            return -max(p0, p1) - e, 0.0, (0.0, 0.0, 1.0)
+    # The segment misses the grown box though within each of its slabs:
     lo, hi = 0.0, 1.0
     for p0, d, e in ((a[0], dx, h[0] + r), (a[1], dy, h[1] + r), (a[2], dz, h[2] + r)):
         if abs(d) < 1e-15:
-            if p0 < -e or p0 > e:
-                return 1.0, 0.0, (0.0, 0.0, 1.0)
             continue
         t0, t1 = (-e - p0) / d, (e - p0) / d
         if t0 > t1:
             t0, t1 = t1, t0
         lo, hi = max(lo, t0), min(hi, t1)
         if lo > hi:
-            return 1.0, 0.0, (0.0, 0.0, 1.0)
+            return 0.0, 0.0, (0.0, 0.0, 1.0)
     # The other separating axes of a segment and a box: the segment's direction across each
     # box axis (the segment projects to a point on them).
     h0, h1, h2 = h
     for ax, ay, az in ((0.0, dz, -dy), (-dz, 0.0, dx), (dy, -dx, 0.0)):
         n = math.sqrt(ax * ax + ay * ay + az * az)
-        if n > 1e-12 and abs(a[0] * ax + a[1] * ay + a[2] * az) > h0 * abs(ax) + h1 * abs(ay) + h2 * abs(az) + r * n:
-            return 1.0, 0.0, (0.0, 0.0, 1.0)
+        if n > 1e-12:
+            gap = abs(a[0] * ax + a[1] * ay + a[2] * az) - (h0 * abs(ax) + h1 * abs(ay) + h2 * abs(az)) - r * n
+            if gap > 0:
+                return gap / n, 0.0, (0.0, 0.0, 1.0)
 
     def f(t):
         return _box_sdf(h, (a[0] + t * dx, a[1] + t * dy, a[2] + t * dz))[0]
