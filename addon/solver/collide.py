@@ -16,6 +16,7 @@ wheel). Contacts win: a unit with a held point (forearm and hand, shin and foot)
 two-bone reach to one (upper arm, thigh) is placed to hold its contact and is not turned (hands
 on the wheel are on a collider by definition). A capsule the authored pose puts inside a shape
 may stay that deep and no deeper (the authored pose is kept there; the bake warns once).
+Friction: a segment turned out of a shape gives back a share of its slide along it over the tick.
 
 No tunnelling: a body part is checked along its motion over the tick, in the shape's own frame
 at the start and at the end of the tick, at steps shorter than its radius; a part that went
@@ -246,7 +247,10 @@ class Collisions:
         self.margin = MARGIN * body.size / REFERENCE_SIZE
         self.thinnest = float(self.radii.min()) if len(self.radii) else 0.0
         self.grow = self.extents[:, None, :] + (self.radii + 2.0 * self.margin)[None, :, None]
-        self.friction = settings.collision_friction
+        # The share of its slide along a shape a touching part loses per tick (the setting is
+        # per 1/60 s).
+        mu = settings.collision_friction
+        self.stick = 1.0 - (1.0 - mu) ** (60.0 * settings.tick) if mu < 1 else 1.0
 
     def tick(self, now, before, start, x, allow, cache=None):
         """The Contact of one tick: the shapes' matrices `now` and at the start of the tick
@@ -325,7 +329,20 @@ class Contact:
     the pelvis out of the shapes, segment() turns a segment about its head out of them,
     cluster() turns a cluster. Only the pairs near enough this tick are checked (`near`)."""
 
-    __slots__ = ("plan", "now", "before", "start", "allow", "planes", "touching", "near", "active", "seen", "clear")
+    __slots__ = (
+        "plan",
+        "now",
+        "before",
+        "start",
+        "origin",
+        "allow",
+        "planes",
+        "touching",
+        "near",
+        "active",
+        "seen",
+        "clear",
+    )
 
     def __init__(self, plan, now, before, start, x, allow, cache=None):
         self.plan = plan
@@ -361,6 +378,8 @@ class Contact:
         self.clear = cache.clear
         self.start = None
         self.seen = {}
+        # Where the particles were at the start of the tick, for the friction.
+        self.origin = start.tolist() if sweep and self.active and plan.stick > 0 else None
         if sweep and self.active:
             # Sweeps only when some particle moves, in some shape's frame, by more than half the
             # thinnest capsule's radius over the tick's step (see _swept).
@@ -462,7 +481,7 @@ class Contact:
         if not any(self.near[ci] for ci in cis):
             return tail
         ci = cis[0]
-        for _ in range(4):
+        for i in range(4):
             hit = None
             for cj in cis:  # the segment, then the sphere at its tail (if its child is thicker)
                 h = self._deepest(cj, tail if cj != ci else ph, tail) if self.near[cj] else None
@@ -472,8 +491,35 @@ class Contact:
                 return tail
             depth, t, n, sh = hit
             tail = _turned(ph, tail, L, n, depth / max(t, 0.25))
+            if self.origin is not None and i < 2:
+                tail = self._stick(ci, sh, ph, tail, L, n)  # the next turn lifts it out again
             self.touching[self.plan.capsules[ci][1]] = (sh, n)
         return tail
+
+    def _stick(self, ci, sh, ph, tail, L, n):
+        """Friction: the tail of a segment turned out of shape sh slides along it (relative to
+        the shape, since the start of the tick) less by the plan's share, on the sphere of its
+        length (the caller turns it out again if that dips it in)."""
+        x0 = self.origin[self.plan.capsules[ci][1]]
+        r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = self.now[12 * sh : 12 * sh + 12]
+        q = self.local(x0, sh, self.before)
+        was = (
+            r0 * q[0] + r1 * q[1] + r2 * q[2] + tx,
+            r3 * q[0] + r4 * q[1] + r5 * q[2] + ty,
+            r6 * q[0] + r7 * q[1] + r8 * q[2] + tz,
+        )
+        d = (tail[0] - was[0], tail[1] - was[1], tail[2] - was[2])
+        dn = d[0] * n[0] + d[1] * n[1] + d[2] * n[2]
+        k = self.plan.stick
+        v = (
+            tail[0] - k * (d[0] - dn * n[0]) - ph[0],
+            tail[1] - k * (d[1] - dn * n[1]) - ph[1],
+            tail[2] - k * (d[2] - dn * n[2]) - ph[2],
+        )
+        m = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if m < 1e-12:
+            return tail
+        return (ph[0] + L * v[0] / m, ph[1] + L * v[1] / m, ph[2] + L * v[2] / m)
 
     def elbow(self, u, root, joint, end):
         """The joint (elbow, knee) of unit u's two-bone reach from root to its held end, turned
@@ -596,30 +642,6 @@ class Contact:
                 q = (pa[0] + t * (pb[0] - pa[0]), pa[1] + t * (pb[1] - pa[1]), pa[2] + t * (pb[2] - pa[2]))
                 return nl, nl[0] * q[0] + nl[1] * q[1] + nl[2] * q[2] - phi - r
         return None
-
-    def friction(self, positions, velocities, h):
-        """Slow the sliding of the parts that touch a shape: their velocity along the surface,
-        relative to the shape's, loses `friction` of itself per 1/60 s. In place on
-        velocities ((P, 3) array); positions: (P, 3) at the end of the tick."""
-        mu = self.plan.friction
-        if mu <= 0 or not self.touching or self.before is None:
-            return
-        keep = (1.0 - mu) ** (60.0 * h) if mu < 1 else 0.0
-        for p, (sh, n) in self.touching.items():
-            x = positions[p]
-            lp = self.local(x, sh, self.now)
-            r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = self.before[12 * sh : 12 * sh + 12]
-            was = (
-                r0 * lp[0] + r1 * lp[1] + r2 * lp[2] + tx,
-                r3 * lp[0] + r4 * lp[1] + r5 * lp[2] + ty,
-                r6 * lp[0] + r7 * lp[1] + r8 * lp[2] + tz,
-            )
-            vs = ((x[0] - was[0]) / h, (x[1] - was[1]) / h, (x[2] - was[2]) / h)
-            v = velocities[p]
-            rel = (v[0] - vs[0], v[1] - vs[1], v[2] - vs[2])
-            vn = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2]
-            tang = np.array((rel[0] - vn * n[0], rel[1] - vn * n[1], rel[2] - vn * n[2]))
-            velocities[p] = v - (1.0 - keep) * tang
 
 
 def _turned(ph, tail, L, n, k):

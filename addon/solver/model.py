@@ -117,7 +117,6 @@ def step(
     x_new = integrate.held_back(x_new, goals, model.body.root_particle, model.reach)
     state.velocities = (x_new - before) / h  # the corrections become motion
     if contact is not None:
-        contact.friction(x_new, state.velocities, h)
         state.touching = bool(contact.touching)
     state.positions = x_new
     return iterations

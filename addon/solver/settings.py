@@ -186,7 +186,7 @@ class Settings:
         "fraction",
         0.0,
         1.0,
-        "Share of a body part's sliding speed along a collider lost every 1/60 s while it touches it",
+        "Share of a body part's slide along a collider (relative to it) held back every 1/60 s while it touches it",
         group="colliders",
     )
 

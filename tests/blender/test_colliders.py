@@ -306,10 +306,10 @@ def test_a_collider_follows_its_animation(tmp_path, fresh):
     top = (inv @ np.append(np.array(rider.pose.bones["spine.006"].tail), 1.0))[:3]  # in the car
     gap = 0.06  # the board's back face this far in front of the head's capsule
     y = top[1] - collide.radius("head", 2.5, collide_settings()) - gap - 0.01
-    board = demo_scene.box("visor", (0.0, 0.0, 0.0), (0.5, 0.02, 0.5), car)
+    board = demo_scene.box("visor", (0.0, 0.0, 0.0), (0.24, 0.02, 0.8), car)  # narrower than the shoulders
     board.location = (0.0, y, top[2] + 0.6)
     board.keyframe_insert("location", frame=1)
-    board.location = (0.0, y, top[2] - 0.15)
+    board.location = (0.0, y, top[2] - 0.3)
     board.keyframe_insert("location", frame=15)
     src = str(tmp_path / "visor.blend")
     bpy.ops.wm.save_as_mainfile(filepath=src)

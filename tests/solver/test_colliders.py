@@ -251,3 +251,28 @@ def test_bad_colliders_are_refused_by_name(collider, message):
     with pytest.raises(InputError, match=message) as err:
         simulate(body, preset("car_driver"), replace(inputs, colliders=(collider,)), 24)
     assert "'w'" in str(err.value)
+
+
+def test_friction_holds_a_part_that_slides_along_a_collider():
+    """A driver braking hard against a pad at the belly while the car turns: the trunk slides
+    sideways along the pad less with friction."""
+    fps = 24
+    body = syn.metarig_rider()
+    t = np.arange(int(4 * fps) + 1) / fps
+    side = 0.5 * 4.0 * np.clip(t - 1.2, 0, None) ** 2  # 4 m/s^2 across the car from t = 1.2 s
+    vehicle = syn.translation_track(
+        syn.braking_distance(t, 16.0, 8.0, 1.0)[:, None] * syn.FORWARD + side[:, None] * np.array([1.0, 0.0, 0.0])
+    )
+    inputs = syn.static_inputs(body, vehicle)
+    settings = preset("car_driver")
+    caps = [c for c in body_capsules(body, settings) if c[3].startswith("spine")]
+    front = min(body.rest_points[p][1] - r for a, b, r, _n in caps for p in (a, b) if body.rest_points[p][2] < 1.0)
+    pad = Collider("pad", "box", (0.5, 0.02, 0.15), vehicle @ syn.box_frame((0.0, front - 0.04, 0.86)))
+    belly = body.tail_particle[body.bone_index("spine.002")]
+    slide = {}
+    for mu in (0.0, 1.0):
+        res = simulate(body, settings.replace(collision_friction=mu), replace(inputs, colliders=(pad,)), fps)
+        rel = syn.relative_to_vehicle(res.positions, vehicle) - syn.relative_to_vehicle(res.goals, vehicle)
+        slide[mu] = np.abs(rel[:, belly, 0]).max()
+        assert res.stats.collision_ticks > 50 and res.stats.max_penetration <= 0.005
+    assert slide[1.0] < 0.95 * slide[0.0], slide
