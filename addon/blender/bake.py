@@ -345,6 +345,12 @@ class _Rider:
                     f"the collider {obj.name!r} is not in the view layer {view_layer.name!r} of the scene "
                     f"{scene.name!r}: Blender does not evaluate its motion there"
                 )
+            if not obj.evaluated_get(depsgraph).is_evaluated:
+                raise BakeError(
+                    f"the collider {obj.name!r} is not evaluated by the view layer {view_layer.name!r}: "
+                    f"{_why_not_evaluated(obj, view_layer)}, so it would stay where it was (to hide a "
+                    "collider, use the eye icon instead)"
+                )
         self.fitted = [(o,) + colliders_mod.fit(o, armature, depsgraph) for o in self.collider_objects]
         self.vehicle_bone = bone
         self.vehicle_warning = None

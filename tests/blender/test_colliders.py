@@ -232,6 +232,7 @@ def test_objects_become_the_shapes_they_show(fresh):
         ("mannequin", "moves with the rider"),
         ("shape", "ridealong_shape = 'torus'"),
         ("grows", "changes its scale during the shot"),
+        ("excluded", "is not in the view layer"),
     ],
 )
 def test_a_bad_collider_is_refused_with_one_line_and_no_file(what, message, tmp_path, fresh):
@@ -246,6 +247,16 @@ def test_a_bad_collider_is_refused_with_one_line_and_no_file(what, message, tmp_
     elif what == "shape":
         bpy.data.objects["car_seat"]["ridealong_shape"] = "torus"
         name = "car_seat"
+    elif what == "excluded":
+        from devkit import demo_scene
+
+        box = demo_scene.box("excluded_box", (0.0, -0.6, 1.0), (0.3, 0.1, 0.3), None)
+        coll = bpy.data.collections.new("helpers")
+        bpy.context.scene.collection.children.link(coll)
+        coll.objects.link(box)
+        bpy.context.scene.collection.objects.unlink(box)
+        bpy.context.view_layer.layer_collection.children["helpers"].exclude = True
+        name = "excluded_box"
     elif what == "grows":
         o = bpy.data.objects["car_dashboard"]
         o.animation_data_create()
