@@ -338,3 +338,18 @@ def test_a_collider_follows_its_animation(tmp_path, fresh):
     assert forward.max() < gap + 0.03, (
         f"the head went {forward.max() * 100:.1f} cm with the visor {gap * 100:.0f} cm away"
     )
+
+
+def test_a_batch_manifest_names_each_shots_colliders(tmp_path, fresh):
+    shots = [
+        {"input": SAMPLE, "armature": "rider", "frames": "1:30", "output": "saved.blend"},
+        {"input": SAMPLE, "armature": "rider", "frames": "1:30", "output": "wheel.blend", "colliders": ["car_wheel"]},
+        {"input": SAMPLE, "armature": "rider", "frames": "1:30", "output": "none.blend", "colliders": "none"},
+    ]
+    manifest = tmp_path / "shots.json"
+    manifest.write_text(json.dumps(shots))
+    reports = tmp_path / "reports"
+    code, _o, err = run_cli("--batch", str(manifest), "--reports", str(reports))
+    assert code == 0, err
+    got = [json.load(open(reports / f"shot-{i}.json"))["colliders"] for i in (1, 2, 3)]
+    assert [len(got[0]), got[1], got[2]] == [4, ["car_wheel: box"], []]
