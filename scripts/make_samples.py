@@ -385,18 +385,25 @@ def main(argv=None) -> int:
 
     from addon.blender import properties
 
-    if not hasattr(bpy.types.Object, "ridealong"):
-        properties.register()  # the riders' saved settings (their colliders)
+    # The riders' saved settings (their colliders); unregistered at the end, since the Blender
+    # 4.5 module hangs at exit with classes left registered.
+    own = not hasattr(bpy.types.Object, "ridealong")
+    if own:
+        properties.register()
     os.makedirs(args.out, exist_ok=True)
     manifest = {}
-    for name in args.only or SAMPLES:
-        info = SAMPLES[name]()
-        info["file"] = f"{name}.blend"
-        info["doc"] = inspect.cleandoc(SAMPLES[name].__doc__)  # the same text on every Python
-        bpy.context.scene.frame_set(1)
-        bpy.ops.wm.save_as_mainfile(filepath=os.path.join(args.out, info["file"]), compress=True)
-        manifest[name] = info
-        print(f"{name}: {info['file']}, frames {bpy.context.scene.frame_start}-{bpy.context.scene.frame_end}")
+    try:
+        for name in args.only or SAMPLES:
+            info = SAMPLES[name]()
+            info["file"] = f"{name}.blend"
+            info["doc"] = inspect.cleandoc(SAMPLES[name].__doc__)  # the same text on every Python
+            bpy.context.scene.frame_set(1)
+            bpy.ops.wm.save_as_mainfile(filepath=os.path.join(args.out, info["file"]), compress=True)
+            manifest[name] = info
+            print(f"{name}: {info['file']}, frames {bpy.context.scene.frame_start}-{bpy.context.scene.frame_end}")
+    finally:
+        if own:
+            properties.unregister()
     path = os.path.join(args.out, "samples.json")
     if args.only and os.path.exists(path):
         manifest = {**json.load(open(path)), **manifest}
