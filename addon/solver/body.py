@@ -21,7 +21,8 @@ SIDED_ROLES = ("clavicle", "upper_arm", "forearm", "hand", "thigh", "shin", "foo
 ROLES = CENTRAL_ROLES + tuple(r + s for r in SIDED_ROLES for s in SIDES)
 
 REGIONS = ("pelvis", "spine", "neck_head", "arms", "legs")
-_REGION_OF = {
+# The settings region of every base role (its stiffness, its collision radius).
+REGION_OF = {
     "pelvis": "pelvis",
     "spine": "spine",
     "clavicle": "spine",
@@ -435,7 +436,7 @@ def _regions_and_masses(sim_bones, roles, head_p, tail_p, bone_mass, P):
     for b in sim_bones:
         starts[head_p[b]] = True
     for b in reversed(sim_bones):  # parents last, so a shared particle takes the parent's region
-        region = REGIONS.index(_REGION_OF[base_role(roles[b])])
+        region = REGIONS.index(REGION_OF[base_role(roles[b])])
         particle_region[head_p[b]] = region
         if not starts[tail_p[b]]:
             particle_region[tail_p[b]] = region

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body import base_role
+from .body import REGION_OF, base_role
 from .errors import InputError
 
 KINDS = ("box", "sphere", "capsule", "plane")
@@ -57,20 +57,6 @@ RADIUS = {
     "shin": 0.05,
     "foot": 0.035,
     "toe": 0.03,
-}
-_REGION_OF = {
-    "pelvis": "pelvis",
-    "spine": "spine",
-    "clavicle": "spine",
-    "neck": "neck_head",
-    "head": "neck_head",
-    "upper_arm": "arms",
-    "forearm": "arms",
-    "hand": "arms",
-    "thigh": "legs",
-    "shin": "legs",
-    "foot": "legs",
-    "toe": "legs",
 }
 # A penetration deeper than this (m) is resolved; the iterations stop below it.
 TOLERANCE = 5e-4
@@ -162,7 +148,7 @@ def radius(role, size, settings) -> float:
     """The capsule radius (m) of a body role ('head', 'upper_arm.L'...) on a body of this size
     (Body.size) under these settings; 0 for roles that do not collide."""
     role = base_role(role)
-    region = _REGION_OF.get(role)
+    region = REGION_OF.get(role)
     if region is None:
         return 0.0
     return RADIUS[role] * size / REFERENCE_SIZE * getattr(settings, "collision_" + region)
@@ -434,15 +420,7 @@ class Contact:
                     # Clear by `gap` where its ends were at a0, b0 (in the shape's frame): no
                     # point of its axis has moved farther than its ends, so it is clear still.
                     gap, a0, b0 = was
-                    moved = max(
-                        abs(la[0] - a0[0]),
-                        abs(la[1] - a0[1]),
-                        abs(la[2] - a0[2]),
-                        abs(lb[0] - b0[0]),
-                        abs(lb[1] - b0[1]),
-                        abs(lb[2] - b0[2]),
-                    )
-                    if 1.7320508 * moved < gap:
+                    if 1.7320508 * _moved(a0, b0, la, lb) < gap:
                         continue
                 phi, t, nl = _distance(plan.shapes[sh], la, lb, r)
                 if phi > 0:
@@ -607,24 +585,14 @@ class Contact:
         little to skip anything: the ordinary push holds it)."""
         a, b, _r = self.plan.capsules[ci]
         a0, b0 = self.local(self.start[a], sh, self.before), self.local(self.start[b], sh, self.before)
-        moved = max(
-            abs(la[0] - a0[0]),
-            abs(la[1] - a0[1]),
-            abs(la[2] - a0[2]),
-            abs(lb[0] - b0[0]),
-            abs(lb[1] - b0[1]),
-            abs(lb[2] - b0[2]),
-        )
-        return self._sweep(self.plan.shapes[sh], a0, b0, la, lb, r) if moved > 0.5 * r else None
+        return self._sweep(self.plan.shapes[sh], a0, b0, la, lb, r) if _moved(a0, b0, la, lb) > 0.5 * r else None
 
     def _sweep(self, shape, a0, b0, la, lb, r):
         """The contact plane (shape-local normal, offset) where the capsule, moving from the
         start of the tick (a0, b0, in the shape's frame then) to now (la, lb, in its frame now),
         went into the shape before the end; None when it did not, or only at the end (the
         ordinary push handles that)."""
-        da = max(abs(la[0] - a0[0]), abs(la[1] - a0[1]), abs(la[2] - a0[2]))
-        db = max(abs(lb[0] - b0[0]), abs(lb[1] - b0[1]), abs(lb[2] - b0[2]))
-        n = min(MAX_SWEEP, int(math.ceil(1.7320508 * max(da, db) / r)))
+        n = min(MAX_SWEEP, int(math.ceil(1.7320508 * _moved(a0, b0, la, lb) / r)))
         if n <= 1:
             return None
         # A part already touching at the start (held there by the last tick, or authored
@@ -642,6 +610,14 @@ class Contact:
                 q = (pa[0] + t * (pb[0] - pa[0]), pa[1] + t * (pb[1] - pa[1]), pa[2] + t * (pb[2] - pa[2]))
                 return nl, nl[0] * q[0] + nl[1] * q[1] + nl[2] * q[2] - phi - r
         return None
+
+
+def _moved(a0, b0, a, b):
+    """How far (the largest coordinate difference) either end of a capsule moved from a0, b0 to
+    a, b."""
+    return max(
+        abs(a[0] - a0[0]), abs(a[1] - a0[1]), abs(a[2] - a0[2]), abs(b[0] - b0[0]), abs(b[1] - b0[1]), abs(b[2] - b0[2])
+    )
 
 
 def _turned(ph, tail, L, n, k):
