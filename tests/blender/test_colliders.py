@@ -353,3 +353,40 @@ def test_a_batch_manifest_names_each_shots_colliders(tmp_path, fresh):
     assert code == 0, err
     got = [json.load(open(reports / f"shot-{i}.json"))["colliders"] for i in (1, 2, 3)]
     assert [len(got[0]), got[1], got[2]] == [4, ["car_wheel: box"], []]
+
+
+def test_a_collider_on_a_car_rigs_body_bone_rides_with_it(fresh):
+    """A car rig whose motion is on its body bone, a Mixamo-named rider parented to that bone,
+    and a pad parented to it too, 2 cm in front of the rider's face: as the body bone brakes,
+    the head leans onto the pad where the bone carries it, and not into it."""
+    from mathutils import Matrix
+
+    from addon.blender import properties
+    from addon.blender.bake import Rider, bake
+    from addon.solver import preset
+
+    from .test_vehicles import _car_rig, _mixamo
+
+    rig = _car_rig()
+    arm, head = _mixamo("rider", rig, "body")
+    bpy.context.scene.frame_set(1)
+    top = np.array(arm.matrix_world) @ np.append(np.array(arm.pose.bones[head].head), 1.0)
+    from devkit import demo_scene
+
+    pad = demo_scene.box("pad", (0.0, 0.0, 0.0), (0.5, 0.04, 0.4), None)
+    pad.matrix_world = Matrix.Translation((top[0], top[1] - 0.145, top[2]))
+    at = pad.matrix_world.copy()
+    pad.parent, pad.parent_type, pad.parent_bone = rig, "BONE", "body"
+    pad.matrix_world = at
+    bpy.context.view_layer.update()
+    properties.register()
+    try:
+        reps = [
+            bake(bpy.context.scene, Rider(arm, rig, preset("car_driver"), None, "body", c))[0] for c in ((pad,), ())
+        ]
+    finally:
+        properties.unregister()
+    padded, free = reps
+    assert padded.colliders == ["pad: box"] and padded.solver["collision_ticks"] > 20
+    assert padded.solver["max_penetration"] <= 0.005 and padded.solver["max_contact_error"] <= 1e-3
+    assert free.solver["collision_ticks"] == 0
