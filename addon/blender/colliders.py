@@ -21,10 +21,10 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..solver.collide import KINDS as SHAPES
 from ..solver.collide import Collider
 from ..solver.errors import RidealongError
 
-SHAPES = ("box", "sphere", "capsule", "plane")
 PROPERTY = "ridealong_shape"
 _GEOMETRY = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES", "POINTCLOUD", "VOLUME"}
 

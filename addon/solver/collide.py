@@ -334,7 +334,7 @@ class Contact:
         self.plan = plan
         self.now, self.before, self.allow = now, before, allow
         self.planes = {}  # (capsule, shape) -> (shape-local normal, offset) or None: the sweep's answer
-        self.touching = {}  # particle -> (shape, world normal) where a part was turned out
+        self.touching = False  # whether a part was turned out of a shape this tick
         C = len(plan.shapes)
         m = np.asarray(now, float).reshape(C, 12)
         # Every particle in every shape's frame; the pairs near enough are chosen again only
@@ -449,7 +449,7 @@ class Contact:
                 return base
             d, n, sh = worst
             base = (base[0] + d * n[0], base[1] + d * n[1], base[2] + d * n[2])
-            self.touching[plan.root] = (sh, n)
+            self.touching = True
         return base
 
     def segment(self, u, ph, tail, L):
@@ -471,7 +471,7 @@ class Contact:
             tail = _turned(ph, tail, L, n, depth / max(t, 0.25))
             if self.origin is not None and i < 2:
                 tail = self._stick(ci, sh, ph, tail, L, n)  # the next turn lifts it out again
-            self.touching[self.plan.capsules[ci][1]] = (sh, n)
+            self.touching = True
         return tail
 
     def _stick(self, ci, sh, ph, tail, L, n):
@@ -576,7 +576,7 @@ class Contact:
             w = (p[0], p[1], p[2])
             nw = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
             r = orthonormal(mat_mul(arc((v[0] / nv, v[1] / nv, v[2] / nv), (w[0] / nw, w[1] / nw, w[2] / nw)), r))
-            self.touching[self.plan.capsules[ci][1]] = (sh, n)
+            self.touching = True
         return r
 
     def _swept(self, ci, sh, la, lb, r):

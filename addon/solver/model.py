@@ -103,7 +103,7 @@ def step(
     the tick (integrate.step). shapes: with colliders, (their matrices at the end and at the
     start of the tick, how deep the authored pose puts each capsule in each of them): the body
     is kept out of them inside the strain limiting, checked along its motion from the start of
-    the tick, and slowed by friction where it touches them; state.touching says whether it did.
+    the tick, with friction where it touches them; state.touching says whether it did.
     """
     before = integrate.step(state, goals, alpha, ext, h, beta, goals_before)
     integrate.bound(state, goals, model.radii)
@@ -117,6 +117,6 @@ def step(
     x_new = integrate.held_back(x_new, goals, model.body.root_particle, model.reach)
     state.velocities = (x_new - before) / h  # the corrections become motion
     if contact is not None:
-        state.touching = bool(contact.touching)
+        state.touching = contact.touching
     state.positions = x_new
     return iterations
