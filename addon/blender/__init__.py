@@ -1,8 +1,8 @@
 """The Blender layer: the only package that imports bpy."""
 
-from . import operators, panels, properties
+from . import operators, panels, preview, properties
 
-_MODULES = (properties, operators, panels)
+_MODULES = (properties, preview, operators, panels)
 
 
 def register():

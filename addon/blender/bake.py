@@ -238,10 +238,24 @@ def bake(scene, riders, frame_start=None, frame_end=None, progress=None) -> list
 
 def bake_steps(scene, riders, frame_start=None, frame_end=None):
     """`bake` as a generator of (fraction, stage) whose return value is the reports. Closing it
-    before it ends (a cancelled modal bake) leaves the scene as it was."""
+    before it ends (a cancelled modal bake) leaves the scene as it was.
+
+    A rider shown by the live preview (preview.py) is taken out of it for the bake and put back
+    after; when the preview holds a complete, valid simulation of exactly this request (same
+    settings, mapping, vehicle, colliders, frames, authored animation), its solution is written
+    without sampling or simulating again: the same keys, bit for bit."""
+    from . import preview
+
     riders = [riders] if isinstance(riders, Rider) else list(riders)
     if not riders or not all(isinstance(r, Rider) for r in riders):
         raise BakeError("bake() takes a Rider or a list of Riders")
+    with preview.suspended([r.armature for r in riders]):
+        return (yield from _bake_steps(scene, riders, frame_start, frame_end, preview.solution))
+
+
+def prepare(scene, riders, frame_start=None, frame_end=None):
+    """Check a request and build its jobs: (jobs, start, end, frames to sample (preroll
+    included), view layer). Raises BakeError naming what is wrong; touches nothing."""
     frame_range(scene, frame_start, frame_end)  # a bad range fails before anything else
     if scene != bpy.context.scene:
         raise BakeError(
@@ -252,43 +266,84 @@ def bake_steps(scene, riders, frame_start=None, frame_end=None):
     names = [r.armature.name if r.armature is not None else None for r in riders]
     if len(set(names)) != len(names):
         raise BakeError("the same rider is listed twice")
-    t0 = time.perf_counter()
     jobs = [_Rider(r, scene, view_layer) for r in riders]
     pre = max(j.settings.preroll_frames for j in jobs)
     start, end = frame_range(scene, frame_start, frame_end, pre)
-    frames = np.arange(start - pre, end + 1)
+    return jobs, start, end, np.arange(start - pre, end + 1), view_layer
+
+
+def sample_jobs(scene, jobs, frames, start, view_layer, every=10):
+    """The one frame sweep of several started jobs (see sampling.sample_steps): a generator of
+    (fraction, "sampling") whose value is each job's (solver inputs, authored pose at the
+    output frames), see inputs_of."""
+    sampled = yield from sampling.sample_steps(
+        scene,
+        [(j.armature, j.vehicle, j.vehicle_bone, j.sampled, j.collider_objects) for j in jobs],
+        frames,
+        every=every,
+        view_layer=view_layer,
+    )
+    return [inputs_of(j, raw, frames, start) for j, raw in zip(jobs, sampled)]
+
+
+def inputs_of(job, raw, frames, start):
+    """A started job's FrameInputs (its own preroll cut) and authored pose at the output
+    frames, from its part of a sweep (vehicle, armature, pose, force, colliders arrays over
+    `frames`)."""
+    veh_m, arm_m, pose_m, force, coll_m = raw
+    pre = int(start) - int(frames[0])
+    cut = slice(pre - job.settings.preroll_frames, None)  # each rider's own preroll
+    job.check_vehicle(veh_m[pre:], arm_m[pre:])
+    inputs = FrameInputs(
+        veh_m[cut],
+        arm_m[cut],
+        pose_m[cut][:, job.solver_cols],
+        None if force is None else force[cut],
+        colliders_mod.tracks(job.fitted, coll_m[cut]) if job.fitted else (),
+    )
+    return inputs, pose_m[pre:]
+
+
+def sweep_part(scene, job, frames, view_layer):
+    """One rider's raw sweep arrays over some frames (the current frame restored after)."""
+    steps = sampling.sample_steps(
+        scene,
+        [(job.armature, job.vehicle, job.vehicle_bone, job.sampled, job.collider_objects)],
+        frames,
+        every=len(frames) + 1,
+        view_layer=view_layer,
+    )
+    return run_steps(steps)[0]
+
+
+def joined(parts):
+    """Raw sweep arrays of consecutive frames joined into one."""
+    return tuple(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]) for k in range(len(parts[0])))
+
+
+def _bake_steps(scene, riders, frame_start, frame_end, solution):
+    t0 = time.perf_counter()
+    jobs, start, end, frames, view_layer = prepare(scene, riders, frame_start, frame_end)
+    fps = scene.render.fps / scene.render.fps_base
     started = []
     try:
         for j in jobs:
             j.begin()
             started.append(j)
+        for j in jobs:
+            hit = solution(j, start, end, fps)
+            if hit is not None:
+                j.take(hit)
+        todo = [j for j in jobs if j.result is None]
         yield 0.0, "sampling"
         t1 = time.perf_counter()
-        sweep = sampling.sample_steps(
-            scene,
-            [(j.armature, j.vehicle, j.vehicle_bone, j.sampled, j.collider_objects) for j in jobs],
-            frames,
-            view_layer=view_layer,
-        )
-        sampled = yield from _scaled(sweep, 0.0, 0.7)
+        if todo:
+            sampled = yield from _scaled(sample_jobs(scene, todo, frames, start, view_layer), 0.0, 0.7)
         t2 = time.perf_counter()
-        fps = scene.render.fps / scene.render.fps_base
-        for n, (j, (veh_m, arm_m, pose_m, force, coll_m)) in enumerate(zip(jobs, sampled)):
-            yield 0.7 + 0.2 * n / len(jobs), "simulating"
-            cut = slice(pre - j.settings.preroll_frames, None)  # each rider's own preroll
-            j.check_vehicle(veh_m[pre:], arm_m[pre:])
-            j.solve(
-                FrameInputs(
-                    veh_m[cut],
-                    arm_m[cut],
-                    pose_m[cut][:, j.solver_cols],
-                    None if force is None else force[cut],
-                    colliders_mod.tracks(j.fitted, coll_m[cut]) if j.fitted else (),
-                ),
-                fps,
-                start,
-            )
-            j.authored_pose = pose_m[pre:]  # the baked frames, every sampled bone
+        for n, j in enumerate(todo):
+            yield 0.7 + 0.2 * n / len(todo), "simulating"
+            inputs, j.authored_pose = sampled[n]  # the baked frames, every sampled bone
+            j.solve(inputs, fps, start)
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
         for j in jobs:
@@ -304,6 +359,19 @@ def bake_steps(scene, riders, frame_start=None, frame_end=None):
     share = 1.0 / len(jobs)
     seconds = {"sampling": (t2 - t1) * share, "keys": (t4 - t3) * share, "total": (time.perf_counter() - t0) * share}
     return [j.report(start, end, dict(seconds, solver=j.solver_seconds)) for j in jobs]
+
+
+@dataclass
+class Solution:
+    """A rider's simulation, kept by the live preview and written by a bake without running it
+    again: the solver's Result, the authored pose at the output frames, the wrong-vehicle
+    warning, and what it was made from (compared with a bake's job before it is used)."""
+
+    result: object
+    authored_pose: np.ndarray
+    vehicle_warning: str | None
+    solver_seconds: float
+    structure: tuple
 
 
 # The wrong-vehicle check: a rider that travels this far (m) over the shot while its vehicle
@@ -376,6 +444,8 @@ class _Rider:
                 "Inherit Scale on them or leave them out of the mapping"
             )
         self.new_action = None
+        self.result = None
+        self.from_cache = False
 
     def begin(self):
         """Put the authored animation on for sampling (the authored action, constraints on)."""
@@ -390,10 +460,9 @@ class _Rider:
         else:
             # First bake, or the animator assigned another action since: that one is authored now.
             self.authored, self.authored_slot = prev_action, self.prev_slot_id
-            if record.FAKE_USER in arm and stored is not self.authored:
-                if stored is not None:
-                    stored.use_fake_user = bool(arm[record.FAKE_USER])
-                del arm[record.FAKE_USER]
+        # The first bake's fake-user state goes back to the action it belonged to (at commit:
+        # until then nothing here is changed that rollback does not put back).
+        self.forget_fake_user = record.FAKE_USER in arm and stored is not self.authored
         self.muted_before = _muted(arm) if is_baked(arm) else []
         keys.assign(arm, self.authored, self.authored_slot)
         _set_mutes(arm, self.muted_before, False)
@@ -444,12 +513,34 @@ class _Rider:
         self.result = simulate(self.body, self.settings, inputs, fps, first_frame)
         self.solver_seconds = time.perf_counter() - t
 
+    def structure(self) -> tuple:
+        """What a kept Solution must share with this job to be written for it: the bones
+        simulated, followed and sampled (after begin())."""
+        return (tuple(self.body.names), tuple(self.followers), tuple(int(b) for b in self.sampled))
+
+    def solution(self) -> Solution:
+        return Solution(self.result, self.authored_pose, self.vehicle_warning, self.solver_seconds, self.structure())
+
+    def take(self, solution: Solution):
+        """Use a kept simulation instead of sampling and solving (see bake_steps)."""
+        self.result, self.authored_pose = solution.result, solution.authored_pose
+        self.vehicle_warning = solution.vehicle_warning
+        self.solver_seconds = 0.0
+        self.from_cache = True
+
+    def keyed_channels(self):
+        """(bone, location (F, 3), quaternions (F, 4), scale (F, 3)) of every bone a bake keys:
+        the simulated bones, then the followers."""
+        return bone_channels(self.body, self.result, self._follower_bases())
+
     def write(self, frames):
-        names = [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
-        self.constrained = _active_constraints(self.armature, names)
+        self.constrained = _active_constraints(self.armature, self.keyed_names())
         self.new_action, self.bones_keyed = _write_action(
-            self.armature, self.body, self.result, frames, self.authored, self.authored_slot, self._follower_bases()
+            self.armature, frames, self.authored, self.authored_slot, self.keyed_channels()
         )
+
+    def keyed_names(self):
+        return [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
 
     def _follower_bases(self):
         """(name, (F, 4, 4) local bases) of the KEYED followers: each holds its authored pose
@@ -503,6 +594,11 @@ class _Rider:
 
     def commit(self):
         arm, authored = self.armature, self.authored
+        if self.forget_fake_user:
+            stored = arm.get(record.AUTHORED)
+            if stored is not None:
+                stored.use_fake_user = bool(arm[record.FAKE_USER])
+            del arm[record.FAKE_USER]
         keys.assign(arm, self.new_action)
         _set_mutes(arm, self.constrained, True)
         if record.FAKE_USER not in arm:
@@ -525,6 +621,8 @@ class _Rider:
         warnings = list(result.warnings)
         if self.vehicle_warning:
             warnings.insert(0, self.vehicle_warning)
+        if self.from_cache:
+            warnings.append("written from the live preview's simulation (the same keys a fresh bake gives)")
         if mapping.missing:
             warnings.insert(
                 0, "roles not found: " + ", ".join(mapping.missing) + " (map them by hand if the rig has them)"
@@ -616,14 +714,9 @@ def clear(armature) -> bool:
     return True
 
 
-def _write_action(armature, body, result, frames, authored, authored_slot, followers=()):
-    """The baked action: simulated channels from the result, the followers' from their bases
-    ((name, (F, 4, 4)) pairs), the rest copied from `authored`."""
-    action, bag = keys.new_action(armature, f"{armature.name}_ridealong")
-    action[BAKED_TAG] = True
-    done_paths = set()
-    keyed = 0
-    ff = frames.astype(np.float32)
+def bone_channels(body, result, followers=()):
+    """(bone, location, quaternions, scale) per frame of the simulated bones (from the result)
+    and of the followers (from their (name, (F, 4, 4)) bases)."""
     channels = [
         (body.names[int(b)], result.location[:, int(b)], result.rotation[:, int(b)], result.scale[:, int(b)])
         for b in body.sim_bones
@@ -631,6 +724,30 @@ def _write_action(armature, body, result, frames, authored, authored_slot, follo
     for name, basis in followers:
         loc, quat, scale = posemod.decompose_keyable(basis)
         channels.append((name, loc, posemod.make_continuous(quat, axis=0), scale))
+    return channels
+
+
+def keyed_values(armature, name, loc, quat, scale):
+    """What a bake keys on one bone, as float32 per frame: [(channel, (F, n) values)]: the
+    rotation in the bone's own mode, the location where its head is free, the scale where it
+    scales."""
+    path, vals = keys.rotation_channels(armature.pose.bones[name].rotation_mode, quat)
+    out = [(path, vals)]
+    if not armature.data.bones[name].use_connect:
+        out.append(("location", loc))
+    if np.abs(scale - 1.0).max() > 1e-6:
+        out.append(("scale", scale))
+    return [(p, np.asarray(v, dtype=np.float32)) for p, v in out]
+
+
+def _write_action(armature, frames, authored, authored_slot, channels):
+    """The baked action: the keyed bones' channels ((name, loc, quat, scale), bone_channels),
+    the rest copied from `authored`."""
+    action, bag = keys.new_action(armature, f"{armature.name}_ridealong")
+    action[BAKED_TAG] = True
+    done_paths = set()
+    keyed = 0
+    ff = frames.astype(np.float32)
     for name, loc, quat, scale in channels:
         done_paths |= _write_bone(armature, bag, name, ff, loc, quat, scale)
         keyed += 1
@@ -644,22 +761,14 @@ def _write_action(armature, body, result, frames, authored, authored_slot, follo
 
 
 def _write_bone(armature, bag, name, frames, loc, quat, scale) -> set:
-    """Rotation keys in the bone's own mode, location keys where its head is free, scale keys
-    where it scales; returns the data paths written (and the other rotation modes', which the
-    baked action must not copy from the authored one)."""
+    """The keys of keyed_values; returns the data paths written (and the other rotation
+    modes', which the baked action must not copy from the authored one)."""
     base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
-    path, vals = keys.rotation_channels(armature.pose.bones[name].rotation_mode, quat)
-    for i in range(vals.shape[1]):
-        keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
     done = {base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle")}
-    if not armature.data.bones[name].use_connect:
-        for i in range(3):
-            keys.write_curve(bag, base + "location", i, name, frames, loc[:, i])
-        done.add(base + "location")
-    if np.abs(scale - 1.0).max() > 1e-6:
-        for i in range(3):
-            keys.write_curve(bag, base + "scale", i, name, frames, scale[:, i])
-        done.add(base + "scale")
+    for path, vals in keyed_values(armature, name, loc, quat, scale):
+        for i in range(vals.shape[1]):
+            keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
+        done.add(base + path)
     return done
 
 

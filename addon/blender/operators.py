@@ -9,7 +9,7 @@ from bpy.props import EnumProperty
 from ..solver.errors import RidealongError
 from ..solver.settings import PRESET_DOCS, PRESETS, preset
 from . import bake as bake_mod
-from . import properties, rig_mapping
+from . import preview, properties, rig_mapping
 
 PRESET_SUBDIR = "ridealong"
 _PRESET_ITEMS = [(n, n.replace("_", " ").title(), PRESET_DOCS[n]) for n in PRESETS]
@@ -151,6 +151,101 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
 
+class RIDEALONG_OT_preview(bpy.types.Operator):
+    """Show the simulation on the rider while scrubbing and playing, without keys (the riders
+    Bake would bake); again to turn it off and show exactly what was shown before"""
+
+    bl_idname = "ridealong.preview"
+    bl_label = "Live Preview"
+    bl_options = {"REGISTER"}
+
+    mode: EnumProperty(
+        name="Mode",
+        items=[
+            ("TOGGLE", "Toggle", "Turn the preview on, or off when it is on"),
+            ("ON", "On", "Turn the preview on"),
+            ("OFF", "Off", "Turn the preview off"),
+        ],
+        default="TOGGLE",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        arm = _poll_rider(cls, context)
+        if arm is None:
+            return False
+        if preview.is_on(arm):
+            return True
+        return RIDEALONG_OT_bake.poll(context)
+
+    def execute(self, context):
+        arm = properties.rider(context)
+        on = {"ON": True, "OFF": False}.get(self.mode, not preview.is_on(arm))
+        riders = riders_to_bake(context) if on else [a for a in riders_to_bake(context) if preview.is_on(a)]
+        if not on:
+            for a in riders:
+                preview.disable(a)
+            self.report({"INFO"}, f"Preview off: {', '.join(a.name for a in riders)} shows what it showed before")
+            return {"FINISHED"}
+        for a in riders:
+            preview.enable(a, context.scene)
+        if bpy.app.background or context.window is None:
+            preview.work()  # headless: no timer runs the refill
+            errors = [p.error for p in map(preview.get, riders) if p is not None and p.error]
+            if errors:
+                for e in errors:
+                    self.report({"ERROR"}, e)
+                return {"CANCELLED"}
+        self.report({"INFO"}, f"Preview on: {', '.join(a.name for a in riders)}")
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        result = self.execute(context)
+        if not bpy.app.background and context.window is not None and preview.pending():
+            bpy.ops.ridealong.preview_worker("INVOKE_DEFAULT")
+        return result
+
+
+class RIDEALONG_OT_preview_worker(bpy.types.Operator):
+    """Refill the live preview's cache a slice at a time (internal: it ends when nothing is
+    left to do, so autosave is not held up)"""
+
+    bl_idname = "ridealong.preview_worker"
+    bl_label = "Ridealong Preview Worker"
+    bl_options = {"INTERNAL"}
+
+    BUDGET = 0.025  # seconds of work per timer event
+
+    def invoke(self, context, event):
+        if preview._state["worker"] or context.window is None:
+            return {"CANCELLED"}
+        preview._state["worker"] = True
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.02, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            more = preview.work(self.BUDGET)
+        except Exception:
+            self._end(context)
+            raise
+        for area in context.screen.areas if context.screen else ():
+            if area.type in ("VIEW_3D", "DOPESHEET_EDITOR", "TIMELINE"):
+                area.tag_redraw()
+        if not more:
+            self._end(context)
+            return {"FINISHED"}
+        return {"PASS_THROUGH"}
+
+    def _end(self, context):
+        context.window_manager.event_timer_remove(self._timer)
+        preview._state["worker"] = False
+
+
 class _BakeStateOperator:
     """Revert / Show / Clear: an action on the rider's bake, allowed when `refusal` is None."""
 
@@ -176,7 +271,9 @@ class _BakeStateOperator:
         return True
 
     def execute(self, context):
-        self.act(properties.rider(context))
+        arm = properties.rider(context)
+        with preview.suspended([arm]):
+            self.act(arm)
         return {"FINISHED"}
 
 
@@ -242,6 +339,7 @@ class RIDEALONG_OT_detect_mapping(bpy.types.Operator):
                 item = props.roles.add()
                 item.role, item.bone = role, b
         properties.forget_mappings()
+        preview.changed(arm)
         if m.missing:
             self.report({"WARNING"}, f"{m.family}: missing " + ", ".join(m.missing))
         else:
@@ -268,6 +366,7 @@ class RIDEALONG_OT_role_add(bpy.types.Operator):
             item.role = props.roles[min(props.active_role, len(props.roles) - 2)].role
         props.active_role = len(props.roles) - 1
         properties.forget_mappings()
+        preview.changed(props.id_data)
         return {"FINISHED"}
 
 
@@ -293,6 +392,7 @@ class RIDEALONG_OT_role_remove(bpy.types.Operator):
         props.roles.remove(min(props.active_role, len(props.roles) - 1))
         props.active_role = max(0, min(props.active_role, len(props.roles) - 1))
         properties.forget_mappings()
+        preview.changed(props.id_data)
         return {"FINISHED"}
 
 
@@ -372,6 +472,8 @@ class RIDEALONG_OT_preset_add(AddPresetBase, bpy.types.Operator):
 
 CLASSES = (
     RIDEALONG_OT_bake,
+    RIDEALONG_OT_preview,
+    RIDEALONG_OT_preview_worker,
     RIDEALONG_OT_revert,
     RIDEALONG_OT_show_bake,
     RIDEALONG_OT_clear,

@@ -4,7 +4,7 @@ import bpy
 
 from ..solver import collide
 from . import bake as bake_mod
-from . import properties
+from . import preview, properties
 
 CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
 
@@ -50,7 +50,12 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.menu("RIDEALONG_MT_presets", text=props.preset_name.replace("_", " ").title())
         row.operator("ridealong.preset_add", text="", icon="ADD")
         row.operator("ridealong.preset_add", text="", icon="REMOVE").remove_active = True
-        layout.operator("ridealong.bake", icon="RENDER_ANIMATION")
+        row = layout.row(align=True)
+        row.operator("ridealong.bake", icon="RENDER_ANIMATION")
+        on = preview.is_on(arm)
+        row.operator("ridealong.preview", text="Preview", icon="PLAY", depress=on)
+        if on:
+            _draw_preview(layout, preview.get(arm))
         row = layout.row(align=True)
         row.operator("ridealong.revert", icon="LOOP_BACK")
         row.operator("ridealong.show_bake", icon="HIDE_OFF")
@@ -61,6 +66,19 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
             layout.label(text="Showing the authored animation (a bake is kept)", icon="ACTION")
         else:
             layout.label(text="Not baked yet", icon="ACTION")
+
+
+def _draw_preview(layout, p):
+    """The preview's state: its progress while it refills, what is wrong when it stopped."""
+    if p.error:
+        box = layout.box()
+        box.alert = True
+        box.label(text=p.status(), icon="ERROR")
+        return
+    if p.task is not None:
+        layout.progress(factor=p.progress, type="BAR", text=p.status())
+    else:
+        layout.label(text=p.status(), icon="CHECKMARK" if p.valid() else "TIME")
 
 
 class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):

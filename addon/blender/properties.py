@@ -27,6 +27,13 @@ _FORCE = ("user_force_x", "user_force_y", "user_force_z")
 _ROLE_ITEMS = [(r, r, "") for r in ROLES]
 
 
+def _changed(self, context):
+    """Any setting of a rider changed: its live preview looks again (see preview.py)."""
+    from . import preview
+
+    preview.changed(self.id_data)
+
+
 def _tooltip(f):
     unit = f" ({f['unit']})" if f["unit"] not in ("bool", "enum", "", "x", "count", "fraction") else ""
     return f["doc"] + unit
@@ -36,12 +43,22 @@ def _setting_property(f):
     doc = _tooltip(f)
     label = f["name"].replace("_", " ").capitalize()
     if f["type"] == "bool":
-        return BoolProperty(name=label, description=doc, default=f["default"], options=set())
+        return BoolProperty(name=label, description=doc, default=f["default"], options=set(), update=_changed)
     if f["choices"]:
         items = [(c, c.title(), "") for c in f["choices"]]
-        return EnumProperty(name=label, description=doc, items=items, default=f["default"], options=set())
+        return EnumProperty(
+            name=label, description=doc, items=items, default=f["default"], options=set(), update=_changed
+        )
     if f["type"] == "int":
-        return IntProperty(name=label, description=doc, default=f["default"], min=f["min"], max=f["max"], options=set())
+        return IntProperty(
+            name=label,
+            description=doc,
+            default=f["default"],
+            min=f["min"],
+            max=f["max"],
+            options=set(),
+            update=_changed,
+        )
     kw = {}
     if f["unit"] == "m":
         kw["subtype"], kw["unit"] = "DISTANCE", "LENGTH"
@@ -55,6 +72,7 @@ def _setting_property(f):
         max=f["max"],
         precision=4 if f["max"] is not None and f["max"] <= 1 else 3,
         options=set(),
+        update=_changed,
         **kw,
     )
 
@@ -62,8 +80,8 @@ def _setting_property(f):
 class RIDEALONG_PG_role(bpy.types.PropertyGroup):
     """One entry of the manual mapping: a body role and the bone that plays it."""
 
-    role: EnumProperty(name="Role", items=_ROLE_ITEMS, description="Body role")
-    bone: StringProperty(name="Bone", description="The bone that plays this role")
+    role: EnumProperty(name="Role", items=_ROLE_ITEMS, description="Body role", update=_changed)
+    bone: StringProperty(name="Bone", description="The bone that plays this role", update=_changed)
 
 
 def _vehicle_poll(self, obj):
@@ -80,6 +98,7 @@ def _vehicle_update(self, context):
         self.vehicle_bone = bone
     elif self.vehicle is None or self.vehicle.type != "ARMATURE" or self.vehicle_bone not in self.vehicle.data.bones:
         self.vehicle_bone = ""
+    _changed(self, context)
 
 
 def vehicle_of(arm):
@@ -113,6 +132,7 @@ def _build_settings_group():
         size=3,
         subtype="XYZ",
         default=(0.0, 0.0, 0.0),
+        update=_changed,
         description="Extra whole-body force in newtons, world axes; keyframe it for a push or a gust",
     )
     ann["vehicle"] = PointerProperty(
@@ -127,6 +147,7 @@ def _build_settings_group():
         name="Bone",
         default="",
         options=set(),
+        update=_changed,
         description="The bone of the vehicle armature that carries the motion "
         "(a car rig's body bone); empty: the armature object itself",
     )
@@ -134,19 +155,25 @@ def _build_settings_group():
         name="Colliders",
         type=bpy.types.Collection,
         options=set(),
+        update=_changed,
         description="A collection of objects the body is kept out of (steering wheel, dashboard, seat, "
         "roof): meshes as boxes fitted to their bounds, empties shown as a Cube or a Sphere; the custom "
         "property ridealong_shape (box, sphere, capsule, plane) chooses another fit",
     )
     ann["use_scene_range"] = BoolProperty(
-        name="Scene range", default=True, options=set(), description="Bake the scene's frame range"
+        name="Scene range", default=True, options=set(), update=_changed, description="Bake the scene's frame range"
     )
-    ann["frame_start"] = IntProperty(name="Start", default=1, options=set(), description="First frame to bake")
-    ann["frame_end"] = IntProperty(name="End", default=250, options=set(), description="Last frame to bake")
+    ann["frame_start"] = IntProperty(
+        name="Start", default=1, options=set(), update=_changed, description="First frame to bake"
+    )
+    ann["frame_end"] = IntProperty(
+        name="End", default=250, options=set(), update=_changed, description="Last frame to bake"
+    )
     ann["use_manual_map"] = BoolProperty(
         name="Manual mapping",
         default=False,
         options=set(),
+        update=_changed,
         description="Use the role list below instead of the automatic mapping",
     )
     ann["roles"] = CollectionProperty(type=RIDEALONG_PG_role)

@@ -24,7 +24,7 @@ CHANNELS = "ridealong_channels"
 KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS)
 BAKED_TAG = "ridealong_bake"  # on the baked action itself: made by Ridealong
 
-_CHANNELS = (
+CHANNEL_LAYOUT = (
     ("location", 3),
     ("rotation_quaternion", 4),
     ("rotation_euler", 3),
@@ -40,7 +40,7 @@ def channels_of(armature, names) -> dict:
     for name in names:
         pb = pbones.get(name)
         if pb is not None:
-            out[name] = [float(v) for attr, _n in _CHANNELS for v in getattr(pb, attr)]
+            out[name] = [float(v) for attr, _n in CHANNEL_LAYOUT for v in getattr(pb, attr)]
     return out
 
 
@@ -56,6 +56,6 @@ def restore_channels(armature):
             continue
         values = list(values)
         i = 0
-        for attr, n in _CHANNELS:
+        for attr, n in CHANNEL_LAYOUT:
             setattr(pb, attr, values[i : i + n])
             i += n

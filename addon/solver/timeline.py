@@ -124,6 +124,8 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
 
 
 _BLOCK = 256  # ticks per block of plain-list inputs in the per-tick loop
+_YIELD_TICKS = 2  # simulate_steps yields every this many ticks
+_POSE_BLOCK = 16  # frames per block of the pose out (a step of simulate_steps)
 # A held contact farther than this from its place at an output frame is reported as let go.
 CONTACT_TOLERANCE = 1e-3
 
@@ -188,8 +190,9 @@ def _length_error(body: Body, points: np.ndarray, goal: np.ndarray) -> float:
     return float(np.abs(got / want - 1.0).max())
 
 
-def _restore_frames(model: Model, positions, goals, x_axes, tolerance=1e-6, shapes_at=None, allow=None) -> int:
-    """Give interpolated frames their exact bone lengths back, in place; returns how many.
+def _restore_frames(model: Model, positions, goals, x_axes, tolerance=1e-6, shapes_at=None, allow=None):
+    """Give interpolated frames their exact bone lengths back, in place; a generator that
+    yields after each frame it solves again, and returns how many it did.
 
     Between ticks the deviation is interpolated linearly, which shortens bones that turn fast
     (a crash), and the baked rotations would carry that error down the chain into the hands.
@@ -218,6 +221,7 @@ def _restore_frames(model: Model, positions, goals, x_axes, tolerance=1e-6, shap
         contact = None if coll is None else coll.tick(shapes_at[f], None, None, positions[f], allow[f].tolist())
         solved, _it, _err = limiter.solve_row(positions[f].tolist(), rows[i], warm, hold=True, collide=contact)
         positions[f] = held_back(np.array(solved), goals[f], body.root_particle, model.reach)
+        yield
     return len(bad)
 
 
@@ -279,8 +283,9 @@ def _clocks(body, settings, vehicle, world, fps, starts, F):
 
 
 def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None):
-    """Simulate one continuous segment tick by tick; returns the particles' deviation from their
-    goals at every tick, (K, P, 3). shapes, allow: the colliders (collide.checked) and how deep
+    """Simulate one continuous segment tick by tick; a generator that yields after each tick and
+    returns the particles' deviation from their goals at every tick, (K, P, 3), and the FABRIK
+    iterations. shapes, allow: the colliders (collide.checked) and how deep
     the authored pose puts each capsule in each of them at every frame (F, N, C)."""
     body, settings, limiter = model.body, model.settings, model.limiter
     h, K, tk = settings.tick, clock.K, clock.tk
@@ -337,6 +342,7 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
         stats.max_iterations = max(stats.max_iterations, iters)
         if j == len(gk) - 1:
             stats.max_length_error = max(stats.max_length_error, _length_error(body, gk + dev[b], gk))
+        yield
     stats.ticks += K - 1
     return dev, iterations
 
@@ -354,23 +360,48 @@ def _at_frames(goals, dev, n, fps, h):
 
 def _pose_out(body, goal_world, positions, goals, armature):
     """The bones' armature-space matrices and keyable channels from the particles, a block of
-    frames at a time (flat memory on long shots): pose (F, B, 4, 4), location, sign-continuous
-    quaternions, scale."""
+    frames at a time (flat memory on long shots; a generator that yields after each block):
+    returns pose (F, B, 4, 4), location, sign-continuous quaternions, scale."""
     Fo, B = goal_world.shape[:2]
     pose_arm = np.empty((Fo, B, 4, 4))
     loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
     arm_inv = pose.affine_inverse(armature)
     keyed = np.asarray(body.unit_of_bone) >= 0
-    for c in range(0, Fo, _BLOCK):
-        sl = slice(c, c + _BLOCK)
+    for c in range(0, Fo, _POSE_BLOCK):
+        sl = slice(c, c + _POSE_BLOCK)
         world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
         pose_arm[sl] = arm_inv[sl][:, None] @ world_c
         loc[sl], quat[sl], scale[sl] = pose.keyable_channels(body, pose_arm[sl], keyed)
+        yield
     return pose_arm, loc, pose.make_continuous(quat, axis=0), scale
 
 
+def _stages(gen, fraction, stage):
+    """Run a step generator of bare yields, yielding (fraction, stage) at each; returns its value."""
+    while True:
+        try:
+            next(gen)
+        except StopIteration as done:
+            return done.value
+        yield fraction, stage
+
+
 def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0) -> Result:
-    """Simulate the rider over the given frames and return the baked motion.
+    """Simulate the rider over the given frames and return the baked motion (simulate_steps
+    run to its end)."""
+    steps = simulate_steps(body, settings, inputs, fps, first_frame)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0):
+    """`simulate` as a generator of (fraction done, stage) whose value is the Result: it yields
+    after each tick, each frame strain-limited again and each block of the pose out, so a caller
+    (the live preview) can spread a simulation over short slices of time. Running it to its end
+    gives the same Result as simulate, bit for bit.
 
     The first `settings.preroll_frames` frames are simulated but not returned. The state starts
     on the goals with their velocity, and resets the same way at every cut. first_frame: the
@@ -385,12 +416,14 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     if pre >= F:
         raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
     t_start = time.perf_counter()
+    yield 0.0, "preparing"
     vehicle = np.asarray(inputs.vehicle, float)
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
     starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps, settings.cut_acceleration)
     clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F)
 
+    yield 0.02, "balancing"
     t_bal = time.perf_counter()
     balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames)
     t_bal = time.perf_counter() - t_bal
@@ -410,21 +443,41 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     stats = Stats(balance_iterations=balanced.iterations, balanced_frames=int(balanced.balanced[pre:].sum()))
     positions = np.empty_like(goals)
     iter_total = 0
+    total_ticks = max(sum(c.K for c in clocks), 1)
+    done_ticks = 0
+    yield 0.05, "simulating"
     for clock in clocks:
         t0 = time.perf_counter()
-        dev, iterations = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow)
+        seg = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow)
+        k = 0
+        while True:
+            try:
+                next(seg)
+            except StopIteration as done:
+                dev, iterations = done.value
+                break
+            k += 1
+            if k % _YIELD_TICKS == 0:
+                stats.seconds_loop += time.perf_counter() - t0
+                yield 0.05 + 0.8 * (done_ticks + k) / total_ticks, "simulating"
+                t0 = time.perf_counter()
+        done_ticks += clock.K
         stats.seconds_loop += time.perf_counter() - t0
         iter_total += iterations
         s, e = clock.s, clock.e
         positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
         shapes_at = collide.at_frames(shapes, np.arange(s, e)) if shapes else None
-        stats.frames_restored += _restore_frames(
-            model,
-            positions[s:e],
-            goals[s:e],
-            x_axes[s:e],
-            shapes_at=shapes_at,
-            allow=None if allow is None else allow[s:e],
+        stats.frames_restored += yield from _stages(
+            _restore_frames(
+                model,
+                positions[s:e],
+                goals[s:e],
+                x_axes[s:e],
+                shapes_at=shapes_at,
+                allow=None if allow is None else allow[s:e],
+            ),
+            0.05 + 0.8 * done_ticks / total_ticks,
+            "simulating",
         )
     stats.mean_iterations = iter_total / max(stats.ticks, 1)
 
@@ -432,7 +485,10 @@ def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, fi
     goal_world, goals, positions = goal_world[out], goals[out], positions[out]
     arm_out = armature[out]
     t1 = time.perf_counter()
-    pose_arm, loc, quat, scale = _pose_out(body, goal_world, positions, goals, arm_out)
+    yield 0.85, "pose out"
+    pose_arm, loc, quat, scale = yield from _stages(
+        _pose_out(body, goal_world, positions, goals, arm_out), 0.85, "pose out"
+    )
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
     collided = _collision_report(model, shapes, positions, out, allow, first_frame, stats)

@@ -1,0 +1,743 @@
+"""The live preview: the bake's simulation shown on the rider while scrubbing and playing, with
+no keys written and the authored action untouched.
+
+What is kept, per previewed rider (in memory only, never in the file):
+
+- the sampled inputs (one frame sweep of the authored animation, the vehicle and the colliders:
+  what bake.sample_jobs gives), refilled when the animation, the vehicle, the colliders, the
+  mapping or the frame range change;
+- the solution (bake.Solution) of the current settings, simulated again from the kept inputs
+  when only a setting changes, and the channel values a bake would key, per frame.
+
+A frame-change handler writes the cached channels of the frame into the rider's pose bones
+(frame_change_post: Blender evaluates them in the same frame change, after the animation), and
+mutes the constraints a bake would mute. That is all the preview changes in the scene, and it
+is recorded on the rider (the ``ridealong_preview`` property: the muted constraints and the
+pose channels as they were), so whatever takes the preview away puts them back: turning it
+off, saving (save_pre takes it off and save_post puts it back), an undo step from before it,
+a file saved by autosave or a crash (load_post repairs it), disabling the add-on.
+
+Work is done in steps: `work(budget)` advances the pending refills until the budget (seconds)
+is spent; each step is one or two frames of the sweep or a couple of solver ticks. In the UI a
+modal timer operator calls it (operators.RIDEALONG_OT_preview_worker); headless, `work()` runs
+it to the end (the bpy module fires no timers). While the inputs are swept the rider shows the
+authored animation; while only the solution is refilled it keeps the previous one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from contextlib import contextmanager
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from ..solver.errors import RidealongError
+from ..solver.timeline import simulate_steps
+from . import keys, record
+
+MARK = "ridealong_preview"  # on a rider while it shows the preview: what to put back
+_PATHS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
+_WIDTH = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
+SWEEP_FRAMES = 2  # frames of the sweep per step: each step restores the animator's frame
+
+_PREVIEWS: dict = {}  # armature session_uid -> _Preview
+_state = {"busy": False, "rendering": False, "worker": False, "kick": None, "draw": None}
+
+
+class _Preview:
+    """One rider's preview: what it was made from, its cache and its pending work."""
+
+    def __init__(self, arm, scene):
+        self.uid = arm.session_uid
+        self.arm = arm
+        self.name = arm.name
+        self.scene_name = scene.name
+        self.spec = None  # what the sampled inputs were made from (see _spec)
+        self.digest = None  # the animation they were made from (see _digest)
+        self.closure = set()  # session_uids of the objects whose motion reaches them
+        self.job = None  # the bake job the inputs were sampled for (bake._Rider)
+        self.inputs = None  # (FrameInputs, authored pose at the output frames)
+        self.frames = None  # (start, end, fps)
+        self.settings = None  # of the solution
+        self.solution = None  # bake.Solution
+        self.display = None  # [(path, pose bone indices, (F, n, w) float32)]
+        self.task = None  # the generator of the refill under way
+        self.task_inputs = False  # it sweeps the inputs (else it only simulates)
+        self.progress = 0.0
+        self.stage = ""
+        self.error = None
+        self.dirty = True  # the inputs must be swept again
+        self.check = True  # something changed: compare what the inputs and solution came from
+
+    # -- the rider --------------------------------------------------------------------------
+
+    def rider(self):
+        """The armature, found again by its session uid after an undo; None once deleted."""
+        try:
+            if self.arm.session_uid == self.uid:
+                return self.arm
+        except ReferenceError:
+            pass
+        for obj in bpy.data.objects:
+            if obj.session_uid == self.uid:
+                self.arm = obj
+                return obj
+        return None
+
+    def valid(self) -> bool:
+        return self.solution is not None and self.task is None and not self.dirty and not self.check
+
+    def status(self) -> str:
+        """One line for the panel."""
+        if self.error:
+            return f"Preview stopped: {self.error}"
+        if self.task is not None:
+            what = "sampling the animation" if self.task_inputs else "simulating"
+            return f"Preview: {what} {100 * self.progress:.0f} %"
+        if self.solution is None:
+            return "Preview: waiting to simulate"
+        start, end, _fps = self.frames
+        return f"Preview: frames {start}-{end} simulated" + (
+            " (changed: refilling)" if self.check or self.dirty else ""
+        )
+
+
+# -- what is shown ---------------------------------------------------------------------------
+
+
+@contextmanager
+def _own(flush=True):
+    """Changes the preview makes itself: the handlers ignore them, and they are evaluated
+    before the handlers see them (else they would read as the animator's edits)."""
+    was = _state["busy"]
+    _state["busy"] = True
+    try:
+        yield
+        if flush and not was:
+            bpy.context.view_layer.update()
+    finally:
+        _state["busy"] = was
+
+
+def _shown(arm) -> bool:
+    return MARK in arm
+
+
+def _take_over(arm, job_names):
+    """Record the channels and mute the constraints of the bones a bake keys (the preview's
+    names), on the rider itself (MARK), before the first frame is written."""
+    if _shown(arm):
+        return
+    from .bake import _active_constraints, _set_mutes
+
+    muted = _active_constraints(arm, job_names)
+    arm[MARK] = {"muted": "\n".join(muted), "channels": record.channels_of(arm, job_names)}
+    _set_mutes(arm, muted, True)
+
+
+def give_back(arm) -> bool:
+    """Put back what the preview changed on a rider (its constraints and channels) and forget
+    the record; False when it shows no preview."""
+    mark = arm.get(MARK)
+    if mark is None:
+        return False
+    from .bake import _set_mutes
+
+    muted = [e for e in str(mark.get("muted", "")).split("\n") if e]
+    _set_mutes(arm, muted, False)
+    pbones = arm.pose.bones
+    for name, values in mark.get("channels", {}).items():
+        pb = pbones.get(name)
+        if pb is None:
+            continue
+        values = list(values)
+        i = 0
+        for attr, n in record.CHANNEL_LAYOUT:
+            setattr(pb, attr, values[i : i + n])
+            i += n
+    del arm[MARK]
+    arm.update_tag(refresh={"DATA"})
+    return True
+
+
+def _write(arm, display, frame):
+    """Write the cached channels of a (possibly fractional) frame into the pose bones."""
+    _path, _idx, vals = display[0]
+    F = vals.shape[0]
+    f = min(max(frame, 0.0), F - 1.0)
+    f0 = int(np.floor(f))
+    t = np.float32(f - f0)
+    f1 = min(f0 + 1, F - 1)
+    pbones = arm.pose.bones
+    n = len(pbones)
+    for path, idx, vals in display:
+        buf = np.empty(n * _WIDTH[path], dtype=np.float32)
+        pbones.foreach_get(path, buf)
+        rows = buf.reshape(n, -1)
+        rows[idx] = vals[f0] if t == 0 else vals[f0] + t * (vals[f1] - vals[f0])
+        pbones.foreach_set(path, buf)
+    arm.update_tag(refresh={"DATA"})
+
+
+def _show(p, scene):
+    arm = p.rider()
+    if arm is None or p.display is None or p.error:
+        return
+    _take_over(arm, p.job.keyed_names())
+    start = p.frames[0]
+    _write(arm, p.display, scene.frame_current + scene.frame_subframe - start)
+
+
+# -- handlers ------------------------------------------------------------------------------
+
+
+@persistent
+def _on_frame(scene, depsgraph=None):
+    if _state["busy"] or not _PREVIEWS:
+        return
+    for p in list(_PREVIEWS.values()):
+        if p.scene_name == scene.name and p.display is not None and not (p.task is not None and p.task_inputs):
+            _show(p, scene)
+
+
+@persistent
+def _on_depsgraph(scene, depsgraph):
+    if _state["busy"] or not _PREVIEWS:
+        return
+    for p in _PREVIEWS.values():
+        for u in depsgraph.updates:
+            idd = u.id
+            if isinstance(idd, bpy.types.Action):
+                p.check = True
+            elif isinstance(idd, bpy.types.Object):
+                uid = idd.original.session_uid
+                if uid == p.uid:
+                    if u.is_updated_transform:
+                        p.dirty = True
+                elif uid in p.closure and (u.is_updated_transform or u.is_updated_geometry):
+                    p.dirty = True
+            elif isinstance(idd, (bpy.types.Scene, bpy.types.Collection, bpy.types.Armature)):
+                p.check = True
+    _kick()
+
+
+@persistent
+def _on_save_pre(*_args):
+    with _own(flush=False):
+        for p in _PREVIEWS.values():
+            arm = p.rider()
+            if arm is not None:
+                give_back(arm)
+
+
+@persistent
+def _on_save_post(*_args):
+    _show_all()
+
+
+def _show_all():
+    scene = bpy.context.scene
+    with _own():
+        for p in _PREVIEWS.values():
+            if p.scene_name == scene.name and (p.task is None or not p.task_inputs):
+                _show(p, scene)
+
+
+@persistent
+def _on_load_pre(*_args):
+    for p in _PREVIEWS.values():
+        _close(p)
+    _PREVIEWS.clear()
+
+
+@persistent
+def _on_load_post(*_args):
+    repair()
+
+
+@persistent
+def _on_undo_post(*_args):
+    for uid, p in list(_PREVIEWS.items()):
+        arm = p.rider()
+        if arm is None:
+            _close(p)
+            del _PREVIEWS[uid]
+            continue
+        p.check = True
+    with _own():
+        repair()
+    _show_all()
+    _kick()
+
+
+@persistent
+def _on_render_init(*_args):
+    _state["rendering"] = True
+
+
+@persistent
+def _on_render_done(*_args):
+    _state["rendering"] = False
+
+
+_HANDLERS = (
+    ("frame_change_post", _on_frame),
+    ("depsgraph_update_post", _on_depsgraph),
+    ("save_pre", _on_save_pre),
+    ("save_post", _on_save_post),
+    ("load_pre", _on_load_pre),
+    ("load_post", _on_load_post),
+    ("undo_post", _on_undo_post),
+    ("redo_post", _on_undo_post),
+    ("render_init", _on_render_init),
+    ("render_complete", _on_render_done),
+    ("render_cancel", _on_render_done),
+)
+
+
+def repair():
+    """Give back what a preview changed on any rider that no longer has one (a file saved by
+    autosave, an undo step from while it was on)."""
+    live = {p.uid for p in _PREVIEWS.values()}
+    for obj in bpy.data.objects:
+        if obj.type == "ARMATURE" and MARK in obj and obj.session_uid not in live:
+            give_back(obj)
+
+
+# -- what the inputs come from -------------------------------------------------------------
+
+
+def _rider_spec(arm):
+    """The bake request the preview simulates: the one Bake would make for this rider."""
+    from . import properties
+    from .bake import Rider
+
+    props = arm.ridealong
+    vehicle, bone = properties.vehicle_of(arm)
+    start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
+    rider = Rider(
+        arm, vehicle, properties.to_settings(props), properties.manual_map(props), bone, properties.colliders_of(arm)
+    )
+    return rider, start, end
+
+
+def _spec(rider, scene, start, end):
+    """What the sampled inputs depend on besides the animation: the vehicle, the colliders,
+    the mapping, the frames, the rest pose."""
+    arm = rider.armature
+    bones = arm.data.bones
+    rest = np.empty(16 * len(bones), dtype=np.float32)
+    bones.foreach_get("matrix_local", rest)
+    colliders = tuple(
+        (o.session_uid, o.type, str(o.get("ridealong_shape", "")), getattr(o, "empty_display_type", ""))
+        for o in rider.colliders
+    )
+    return (
+        rider.vehicle.session_uid if rider.vehicle is not None else None,
+        rider.vehicle_bone or "",
+        colliders,
+        tuple(sorted((k, tuple(v)) for k, v in (rider.manual_map or {}).items())),
+        scene.frame_start if start is None else start,
+        scene.frame_end if end is None else end,
+        scene.render.fps / scene.render.fps_base,
+        rider.settings.preroll_frames,
+        hashlib.sha1(rest.tobytes()).hexdigest(),
+    )
+
+
+def _closure(objects):
+    """The objects whose motion can reach these: parents, constraint targets (the bones'
+    too), driver targets, found recursively."""
+    seen = {}
+    todo = [o for o in objects if o is not None]
+    while todo:
+        obj = todo.pop()
+        if obj.session_uid in seen:
+            continue
+        seen[obj.session_uid] = obj
+        more = [obj.parent]
+        cons = list(obj.constraints)
+        if obj.type == "ARMATURE" and obj.pose is not None:
+            for pb in obj.pose.bones:
+                cons.extend(pb.constraints)
+        for c in cons:
+            more.append(getattr(c, "target", None))
+            for t in getattr(c, "targets", ()) or ():
+                more.append(getattr(t, "target", None))
+        ad = obj.animation_data
+        if ad is not None:
+            for d in ad.drivers:
+                for v in d.driver.variables:
+                    for t in v.targets:
+                        more.append(t.id)
+        todo.extend(o for o in more if isinstance(o, bpy.types.Object))
+    return seen
+
+
+def _digest(objects) -> str:
+    """A hash of the animation of these objects: their actions' keys, NLA strips and drivers."""
+    h = hashlib.sha1()
+    for uid in sorted(objects):
+        obj = objects[uid]
+        h.update(obj.name.encode())
+        ad = obj.animation_data
+        if ad is None or (ad.action is None and not len(ad.nla_tracks) and not len(ad.drivers)):
+            # Not animated: where it is, is the same at every frame (animated, it changes
+            # with the frame shown, and the handlers see its edits).
+            h.update(np.array(obj.matrix_basis, dtype=np.float64).tobytes())
+            continue
+        actions = []
+        action, slot = keys.assigned(obj)
+        if action is not None:
+            actions.append((action, slot))
+        for track in ad.nla_tracks:
+            h.update(f"{track.name}{track.mute}{track.is_solo}".encode())
+            for strip in track.strips:
+                h.update(f"{strip.name}{strip.frame_start}{strip.frame_end}{strip.influence}{strip.mute}".encode())
+                if strip.action is not None:
+                    actions.append((strip.action, None))
+        for act, sl in actions:
+            h.update(act.name.encode())
+            for fc in keys.fcurves_of(act, sl):
+                n = len(fc.keyframe_points)
+                buf = np.empty(6 * n, dtype=np.float32)
+                for i, prop in enumerate(("co", "handle_left", "handle_right")):
+                    part = np.empty(2 * n, dtype=np.float32)
+                    fc.keyframe_points.foreach_get(prop, part)
+                    buf[2 * n * i : 2 * n * (i + 1)] = part
+                interp = np.empty(n, dtype=np.int32)
+                fc.keyframe_points.foreach_get("interpolation", interp)
+                h.update(f"{fc.data_path}[{fc.array_index}]{fc.mute}{len(fc.modifiers)}".encode())
+                h.update(buf.tobytes())
+                h.update(interp.tobytes())
+        for d in ad.drivers:
+            h.update(f"{d.data_path}[{d.array_index}]{d.driver.expression}{d.mute}".encode())
+    return h.hexdigest()
+
+
+# -- the refill ------------------------------------------------------------------------------
+
+
+def _refresh(p, scene):
+    """Compare what the cache was made from with what a bake would use now; start the refill
+    it needs (a sweep of the inputs, or only a simulation)."""
+    p.check = False
+    arm = p.rider()
+    if arm is None:
+        return
+    try:
+        rider, start, end = _rider_spec(arm)
+        spec = _spec(rider, scene, start, end)
+        objects = _closure([arm, rider.vehicle, *rider.colliders])
+        digest = _digest(objects)
+    except (RidealongError, ReferenceError) as e:
+        _fail(p, str(e))
+        return
+    if p.dirty or spec != p.spec or digest != p.digest or p.inputs is None:
+        _start(p, _sweep(p, scene, rider, start, end, spec, digest, objects), inputs=True)
+    elif rider.settings != p.settings or p.error:
+        _start(p, _resimulate(p, rider.settings), inputs=False)
+
+
+def _start(p, gen, inputs):
+    if p.task is not None:
+        p.task.close()
+    p.task, p.task_inputs, p.progress, p.stage, p.error = gen, inputs, 0.0, "", None
+    p.dirty = False
+
+
+def _fail(p, message):
+    if p.task is not None:
+        p.task.close()
+        p.task = None
+    p.error = message
+    arm = p.rider()
+    if arm is not None:
+        with _own():
+            give_back(arm)
+
+
+def _sweep(p, scene, rider, start, end, spec, digest, objects):
+    """Sample the inputs a few frames a step (the animator's frame restored after each), then
+    simulate. Each step puts the rider's bake state back as it was (rollback)."""
+    from . import bake
+
+    arm = rider.armature
+    give_back(arm)
+    jobs, start, end, frames, view_layer = bake.prepare(scene, [rider], start, end)
+    job = jobs[0]
+    parts = []
+    chunk = len(frames) if _unbaked_rigid_body(scene) else SWEEP_FRAMES
+    for c in range(0, len(frames), chunk):
+        part = frames[c : c + chunk]
+        job.begin()
+        try:
+            parts.append(bake.sweep_part(scene, job, part, view_layer))
+        finally:
+            job.rollback()
+        yield (c + len(part)) / len(frames) * 0.5, "sampling"
+    inputs = bake.inputs_of(job, bake.joined(parts), frames, start)
+    p.job, p.inputs, p.spec, p.digest = job, inputs, spec, digest
+    p.closure = set(objects)
+    p.frames = (start, end, scene.render.fps / scene.render.fps_base)
+    p.settings = None
+    p.solution = None
+    yield from _resimulate(p, rider.settings, 0.5)
+
+
+def _resimulate(p, settings, offset=0.0):
+    """Simulate the kept inputs with these settings, then make the channels to show."""
+    from . import bake
+
+    job = p.job
+    job.settings = settings
+    inputs, authored_pose = p.inputs
+    start, _end, fps = p.frames
+    t = time.perf_counter()
+    steps = simulate_steps(job.body, settings, inputs, fps, start)
+    while True:
+        try:
+            fraction, stage = next(steps)
+        except StopIteration as done:
+            result = done.value
+            break
+        yield offset + (1 - offset) * 0.95 * fraction, stage
+    job.result, job.authored_pose = result, authored_pose
+    job.solver_seconds = time.perf_counter() - t
+    arm = p.rider()
+    display = {}
+    index = {pb.name: i for i, pb in enumerate(arm.pose.bones)}
+    for name, loc, quat, scale in job.keyed_channels():
+        for path, vals in bake.keyed_values(arm, name, loc, quat, scale):
+            display.setdefault(path, []).append((index[name], vals))
+    p.display = [
+        (path, np.array([i for i, _v in display[path]]), np.stack([v for _i, v in display[path]], axis=1))
+        for path in _PATHS
+        if path in display
+    ]
+    p.solution = job.solution()
+    p.settings = settings
+    yield 1.0, "done"
+
+
+def _unbaked_rigid_body(scene) -> bool:
+    world = scene.rigidbody_world
+    return world is not None and world.enabled and not world.point_cache.is_baked
+
+
+# -- the public side -------------------------------------------------------------------------
+
+
+def is_on(arm) -> bool:
+    return arm is not None and arm.session_uid in _PREVIEWS
+
+
+def get(arm):
+    return _PREVIEWS.get(arm.session_uid) if arm is not None else None
+
+
+def enable(arm, scene):
+    """Start previewing a rider (its refill is pending: see work())."""
+    if arm.session_uid not in _PREVIEWS:
+        _PREVIEWS[arm.session_uid] = _Preview(arm, scene)
+    _kick()
+
+
+def disable(arm) -> bool:
+    """Stop previewing a rider: it shows exactly what it showed before."""
+    p = _PREVIEWS.pop(arm.session_uid, None)
+    if p is None:
+        return False
+    _close(p)
+    return True
+
+
+def _close(p):
+    if p.task is not None:
+        p.task.close()
+        p.task = None
+    arm = p.rider()
+    if arm is not None:
+        with _own():
+            give_back(arm)
+
+
+def changed(arm):
+    """A setting of the rider changed (the properties' update callback)."""
+    p = _PREVIEWS.get(arm.session_uid)
+    if p is not None:
+        p.check = True
+        _kick()
+
+
+def pending() -> bool:
+    return any(p.task is not None or p.check or p.dirty for p in _PREVIEWS.values() if not p.error or p.check)
+
+
+def work(budget=None) -> bool:
+    """Advance the pending refills for about `budget` seconds (all of them when None); returns
+    whether work is left. The scene's current frame is the animator's after every step."""
+    if _state["rendering"]:
+        return bool(_PREVIEWS)
+    scene = bpy.context.scene
+    deadline = None if budget is None else time.perf_counter() + budget
+    for uid, p in list(_PREVIEWS.items()):
+        if p.rider() is None:
+            _close(p)
+            del _PREVIEWS[uid]
+            continue
+        if p.scene_name != scene.name:
+            continue  # it waits for its scene to be shown again
+        if p.check or (p.dirty and p.task is None):
+            _refresh(p, scene)
+        while p.task is not None:
+            with _own():
+                try:
+                    p.progress, p.stage = next(p.task)
+                except StopIteration:
+                    p.task = None
+                except RidealongError as e:
+                    _fail(p, str(e))
+                if p.task is None and not p.error:
+                    _show(p, scene)
+            if deadline is not None and time.perf_counter() >= deadline:
+                return True
+    return any(
+        (p.task is not None or p.check or p.dirty) and p.scene_name == scene.name and not p.error
+        for p in _PREVIEWS.values()
+    )
+
+
+def solution(job, start, end, fps):
+    """The kept simulation of a bake job, when the preview holds exactly it (bake_steps)."""
+    p = _PREVIEWS.get(job.armature.session_uid)
+    if p is None or p.solution is None or p.task is not None or p.error:
+        return None
+    scene = bpy.context.scene
+    p.check = True  # look again now: an edit may not have reached a handler yet
+    rider, r_start, r_end = _rider_spec(job.armature)
+    try:
+        spec = _spec(rider, scene, r_start, r_end)
+        digest = _digest(_closure([job.armature, job.vehicle, *job.collider_objects]))
+    except RidealongError:
+        return None
+    same = (
+        not p.dirty
+        and spec == p.spec
+        and digest == p.digest
+        and p.frames == (start, end, fps)
+        and p.settings == job.settings
+        and job.vehicle == rider.vehicle
+        and (job.vehicle_bone or "") == (rider.vehicle_bone or "")
+        and [o.name for o in job.collider_objects] == [o.name for o in rider.colliders]
+        and job.mapping.roles == p.job.mapping.roles
+        and job.structure() == p.solution.structure
+    )
+    p.check = not same
+    return p.solution if same else None
+
+
+@contextmanager
+def suspended(armatures):
+    """Take the preview off these riders for a while (a bake, a revert), and show it again
+    after, at the current frame."""
+    held = []
+    with _own():
+        for arm in armatures:
+            p = _PREVIEWS.get(arm.session_uid) if arm is not None else None
+            if p is not None and give_back(arm):
+                held.append(p)
+    try:
+        yield
+    finally:
+        scene = bpy.context.scene
+        with _own():
+            for p in held:
+                p.check = True
+                if p.task is None or not p.task_inputs:
+                    _show(p, scene)
+
+
+def shutdown():
+    """Everything off (unregister): every rider shows what it showed before the preview."""
+    for p in list(_PREVIEWS.values()):
+        _close(p)
+    _PREVIEWS.clear()
+
+
+def _kick():
+    """In the UI, make sure the worker runs (it stops when it has nothing left to do, so that
+    autosave is not held up); the bpy module fires no timers, and headless work() is called."""
+    if bpy.app.background or _state["worker"] or not _PREVIEWS:
+        return
+    if _state["kick"] is None:
+
+        def start():
+            _state["kick"] = None
+            if _state["worker"] or not _PREVIEWS:
+                return None
+            wm = bpy.context.window_manager
+            for win in wm.windows:
+                with bpy.context.temp_override(window=win):
+                    bpy.ops.ridealong.preview_worker("INVOKE_DEFAULT")
+                break
+            return None
+
+        _state["kick"] = start
+        bpy.app.timers.register(start, first_interval=0.0)
+
+
+# -- the timeline: the simulated frames as a bar along its bottom ------------------------------
+
+
+def _draw_timeline():
+    if not _PREVIEWS:
+        return
+    context = bpy.context
+    region = context.region
+    scene = context.scene
+    bars = []
+    for p in _PREVIEWS.values():
+        if p.scene_name != scene.name or p.frames is None:
+            continue
+        start, end, _fps = p.frames
+        upto = end if p.task is None else start + (end - start) * p.progress
+        bars.append((start, upto, (0.3, 0.8, 0.4, 0.9) if p.valid() else (0.9, 0.6, 0.2, 0.9)))
+    if not bars:
+        return
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+    v2d = region.view2d
+    for start, upto, color in bars:
+        x0 = v2d.view_to_region(start - 0.5, 0, clip=False)[0]
+        x1 = v2d.view_to_region(upto + 0.5, 0, clip=False)[0]
+        verts = ((x0, 2), (x1, 2), (x1, 6), (x0, 6))
+        batch = batch_for_shader(shader, "TRIS", {"pos": verts}, indices=((0, 1, 2), (0, 2, 3)))
+        shader.uniform_float("color", color)
+        batch.draw(shader)
+
+
+def register():
+    for name, fn in _HANDLERS:
+        getattr(bpy.app.handlers, name).append(fn)
+    if not bpy.app.background:
+        _state["draw"] = bpy.types.SpaceDopeSheetEditor.draw_handler_add(_draw_timeline, (), "WINDOW", "POST_PIXEL")
+
+
+def unregister():
+    shutdown()
+    for name, fn in _HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if fn in handlers:
+            handlers.remove(fn)
+    if _state["draw"] is not None:
+        bpy.types.SpaceDopeSheetEditor.draw_handler_remove(_state["draw"], "WINDOW")
+        _state["draw"] = None
+    if _state["kick"] is not None and bpy.app.timers.is_registered(_state["kick"]):
+        bpy.app.timers.unregister(_state["kick"])
+    _state["kick"] = None

@@ -1,0 +1,148 @@
+"""Benchmark the live preview, every figure measured in the same run as its baseline.
+
+    .venv/bin/python scripts/bench_preview.py [--frames 250] [--repeats 3]
+
+Shots: the stop-and-go car of bench.py with one Rigify-metarig rider (--frames frames at 24 fps),
+and the generated Rigify rig of the rigify_driver sample. For each:
+
+- showing a cached frame: the frame handler's own time (writing the cached channels), and what
+  a frame change costs with the preview on against the same frame change with it off (the
+  authored animation); then the other way of showing it, a temporary action (the bake's action
+  assigned): its frame change against the authored one, and the seconds to write that action,
+  which a temporary action would pay at every refill;
+- refilling: the whole cache (sweep and simulation) and the simulation alone (a setting
+  changed), against a fresh bake of the same rider; and the longest and the median step of the
+  refill (a step is what the UI's worker runs between two timer events, about 30 ms at most).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def frame_costs(scene, frames, repeats):
+    """Median seconds of one frame_set over these frames."""
+    times = []
+    for _ in range(repeats):
+        for f in frames:
+            t = time.perf_counter()
+            scene.frame_set(int(f))
+            times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def measure(label, scene, arm, repeats, log=print):
+    import bpy
+
+    from addon.blender import bake as bake_mod
+    from addon.blender import preview
+    from addon.blender.operators import _rider_job
+
+    bpy.context.view_layer.objects.active = arm
+    frames = np.arange(scene.frame_start, scene.frame_end + 1)
+    n = len(frames)
+    authored = frame_costs(scene, frames, repeats)
+
+    t = time.perf_counter()
+    bpy.ops.ridealong.preview()
+    t_fill = time.perf_counter() - t
+    p = preview.get(arm)
+    on = frame_costs(scene, frames, repeats)
+    writes = []
+    for _ in range(repeats):
+        for f in frames:
+            t = time.perf_counter()
+            preview._write(arm, p.display, float(f - frames[0]))
+            writes.append(time.perf_counter() - t)
+    write = statistics.median(writes)
+    scene.frame_set(int(frames[0]))
+
+    # Settings only: the kept inputs simulated again, in the worker's smallest steps.
+    arm.ridealong.stiffness_spine = 0.5 if arm.ridealong.stiffness_spine != 0.5 else 0.3
+    steps = []
+    t = time.perf_counter()
+    while True:
+        s = time.perf_counter()
+        more = preview.work(0.0)
+        steps.append(time.perf_counter() - s)
+        if not more:
+            break
+    t_resolve = time.perf_counter() - t
+    # The whole cache: an edit of the authored action sweeps the inputs again.
+    preview.get(arm).dirty = True
+    sweep_steps = []
+    t = time.perf_counter()
+    while True:
+        s = time.perf_counter()
+        more = preview.work(0.0)
+        sweep_steps.append(time.perf_counter() - s)
+        if not more:
+            break
+    t_refill = time.perf_counter() - t
+    preview.disable(arm)
+
+    t = time.perf_counter()
+    rep = bake_mod.bake(scene, [_rider_job(arm)])[0]
+    t_bake = time.perf_counter() - t
+    baked = frame_costs(scene, frames, repeats)
+    bake_mod.clear(arm)
+
+    all_steps = steps + sweep_steps
+    log(f"\n{label}: {n} frames, {len(arm.pose.bones)} pose bones, {rep.bones_keyed} bones keyed")
+    log("  showing a cached frame (ms, median):")
+    log(f"    frame handler, writing the cached channels      {1e3 * write:8.3f}")
+    log(
+        f"    frame change, preview on / authored             {1e3 * on:8.3f} / {1e3 * authored:.3f}"
+        f"  (+{1e3 * (on - authored):.3f} ms, x{on / authored:.2f})"
+    )
+    log(
+        f"    frame change, temporary action / authored       {1e3 * baked:8.3f} / {1e3 * authored:.3f}"
+        f"  (+{1e3 * (baked - authored):.3f} ms, x{baked / authored:.2f})"
+    )
+    log(f"    writing that action at each refill (s)          {rep.seconds['keys']:8.3f}")
+    log("  refilling (s):")
+    log(f"    preview on (sweep + simulation)                 {t_fill:8.3f}  x{t_fill / t_bake:.2f} of a fresh bake")
+    log(f"    whole cache again (an animation edit)           {t_refill:8.3f}  x{t_refill / t_bake:.2f}")
+    log(f"    simulation only (a setting changed)             {t_resolve:8.3f}  x{t_resolve / t_bake:.2f}")
+    log(f"    a fresh bake of the same rider                  {t_bake:8.3f}")
+    log(
+        f"  steps of the refill: {len(all_steps)}, longest {1e3 * max(all_steps):.1f} ms, "
+        f"median {1e3 * statistics.median(all_steps):.2f} ms"
+    )
+    return {"write": write, "on": on, "authored": authored, "longest_step": max(all_steps)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=250)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    import bpy
+    from bench import build
+
+    import addon
+
+    addon.register()
+    try:
+        import bpy as _bpy  # noqa: F401
+
+        _car, arms = build(args.frames, 1)
+        measure("metarig rider, stop-and-go car", bpy.context.scene, arms[0], args.repeats)
+        bpy.ops.wm.open_mainfile(filepath=os.path.join(ROOT, "blend_samples", "rigify_driver.blend"))
+        arm = bpy.data.objects["rider"]
+        measure("generated Rigify rig (rigify_driver sample)", bpy.context.scene, arm, args.repeats)
+    finally:
+        addon.unregister()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

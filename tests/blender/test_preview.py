@@ -1,0 +1,345 @@
+"""The live preview (preview.py): frame_set drives its frame handler, work() its refill (what the
+UI's modal timer calls), as the bpy module fires no timers."""
+
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import addon
+from addon.blender import bake as bake_mod
+from addon.blender import keys, preview
+from addon.blender.operators import _rider_job
+
+from .conftest import ROOT, fresh_scene
+from .helpers import action_keys
+
+SAMPLES = os.path.join(ROOT, "blend_samples")
+
+
+@pytest.fixture
+def registered(fresh):
+    addon.register()
+    yield
+    addon.unregister()
+
+
+def _open(name, rider="rider"):
+    bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, name + ".blend"))
+    arm = bpy.data.objects[rider]
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(False)
+    arm.select_set(True)
+    bpy.context.view_layer.objects.active = arm
+    return bpy.context.scene, arm
+
+
+def _pose(arm, frames):
+    """(F, B, 16) evaluated armature-space bone matrices at each frame, as Blender shows them."""
+    scene = bpy.context.scene
+    out = []
+    for f in frames:
+        scene.frame_set(int(f))
+        ev = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        buf = np.empty(16 * len(ev.pose.bones), dtype=np.float32)
+        ev.pose.bones.foreach_get("matrix", buf)
+        out.append(buf.reshape(-1, 16))
+    return np.array(out)
+
+
+def _state(arm):
+    """What the preview must give back: the pose channels and the constraints' mute flags."""
+    chans = {}
+    for attr, n in (("location", 3), ("rotation_quaternion", 4), ("rotation_euler", 3), ("scale", 3)):
+        buf = np.empty(n * len(arm.pose.bones), dtype=np.float32)
+        arm.pose.bones.foreach_get(attr, buf)
+        chans[attr] = buf
+    mutes = [(pb.name, c.name, c.mute) for pb in arm.pose.bones for c in pb.constraints]
+    action = keys.assigned(arm)[0]
+    return chans, mutes, action.name if action is not None else None
+
+
+def _same_state(a, b):
+    assert a[1] == b[1] and a[2] == b[2]
+    for k in a[0]:
+        np.testing.assert_array_equal(a[0][k], b[0][k])
+
+
+def _frames(scene, step=1):
+    return list(range(scene.frame_start, scene.frame_end + 1, step))
+
+
+@pytest.mark.parametrize("sample", ["car_crash", "rigify_driver"])
+def test_preview_shows_the_bake_and_off_restores_the_authored_pose(registered, sample):
+    scene, arm = _open(sample)
+    frames = _frames(scene, 3 if sample == "rigify_driver" else 1)
+    scene.frame_set(frames[0])
+    before = _state(arm)
+    authored = _pose(arm, frames)
+
+    assert bpy.ops.ridealong.preview() == {"FINISHED"}
+    assert preview.get(arm).valid()
+    shown = _pose(arm, frames)
+    assert np.abs(shown - authored).max() > 1e-3  # it shows something else than the authored pose
+    assert not any(a.get(bake_mod.BAKED_TAG) for a in bpy.data.actions)  # and keys nothing
+
+    assert bpy.ops.ridealong.preview() == {"FINISHED"}  # off
+    assert not preview.is_on(arm) and preview.MARK not in arm
+    np.testing.assert_array_equal(_pose(arm, frames), authored)
+    scene.frame_set(frames[0])
+    _same_state(_state(arm), before)
+
+    bake_mod.bake(scene, [_rider_job(arm)])  # a fresh bake of the same settings
+    baked = _pose(arm, frames)
+    assert np.abs(shown - baked).max() <= 1e-6
+
+
+def test_bake_from_the_cache_gives_the_keys_of_a_fresh_bake_bit_for_bit(registered):
+    scene, arm = _open("car_crash")
+    arm.ridealong.stiffness_spine = 0.07
+    fresh = bake_mod.bake(scene, [_rider_job(arm)])[0]
+    assert not any("live preview" in w for w in fresh.warnings)
+    fresh_keys = action_keys(arm.animation_data.action)
+    bake_mod.clear(arm)
+
+    bpy.ops.ridealong.preview()
+    cached = bake_mod.bake(scene, [_rider_job(arm)])[0]
+    assert any("live preview" in w for w in cached.warnings), cached.warnings  # not simulated again
+    assert cached.solver == fresh.solver | {k: cached.solver[k] for k in cached.solver if k.startswith("seconds")}
+    got = action_keys(arm.animation_data.action)
+    assert got.keys() == fresh_keys.keys()
+    for k in got:
+        np.testing.assert_array_equal(got[k], fresh_keys[k])
+    assert preview.is_on(arm)  # the preview is back on after the bake
+    # A changed setting is not taken from the cache: the bake simulates it.
+    arm.ridealong.stiffness_spine = 0.2
+    again = bake_mod.bake(scene, [_rider_job(arm)])[0]
+    assert not any("live preview" in w for w in again.warnings)
+
+
+def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(registered):
+    scene, arm = _open("car_crash")
+    frames = _frames(scene, 4)
+    bpy.ops.ridealong.preview()
+    first = _pose(arm, frames)
+    p = preview.get(arm)
+
+    arm.ridealong.stiffness_spine = 0.5
+    arm.ridealong.stiffness_neck_head = 0.5
+    assert not p.valid()
+    calls, progress = 0, []
+    while preview.work(0.0):  # the smallest slices the worker can be given
+        calls += 1
+        progress.append(p.progress)
+    assert p.valid() and calls > 10, calls
+    assert progress == sorted(progress)
+    assert not p.task_inputs  # only the solver ran again: the sampled inputs were kept
+    second = _pose(arm, frames)
+    assert np.abs(second - first).max() > 1e-3
+
+    preview.disable(arm)
+    bake_mod.bake(scene, [_rider_job(arm)])
+    assert np.abs(second - _pose(arm, frames)).max() <= 1e-6
+
+
+def test_an_edit_of_the_vehicle_animation_sweeps_the_inputs_again(registered):
+    scene, arm = _open("car_crash")
+    frames = _frames(scene, 4)
+    bpy.ops.ridealong.preview()
+    first = _pose(arm, frames)
+    p = preview.get(arm)
+    car = bpy.data.objects["car"]
+    for fc in keys.fcurves_of(car.animation_data.action):
+        if fc.data_path == "location" and fc.array_index == 1:
+            for kp in fc.keyframe_points:  # the crash comes later: the stop is softer
+                kp.co.y *= 0.5
+                kp.handle_left.y *= 0.5
+                kp.handle_right.y *= 0.5
+            fc.update()
+    bpy.context.view_layer.update()
+    assert not p.valid()
+    preview.work()
+    assert p.valid()
+    second = _pose(arm, frames)
+    assert np.abs(second - first).max() > 1e-3
+    preview.disable(arm)
+    bake_mod.bake(scene, [_rider_job(arm)])
+    assert np.abs(second - _pose(arm, frames)).max() <= 1e-6
+
+
+def test_a_saved_file_has_no_preview_state(registered, tmp_path):
+    scene, arm = _open("rigify_driver")
+    scene.frame_set(40)
+    plain = str(tmp_path / "plain.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=plain, copy=True)
+    bpy.ops.ridealong.preview()
+    scene.frame_set(40)
+    shown = _pose(arm, [40])
+    with_preview = str(tmp_path / "with_preview.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=with_preview)
+    assert preview.is_on(arm) and preview.MARK in arm  # still on after the save
+    np.testing.assert_array_equal(_pose(arm, [40]), shown)
+
+    states = []
+    for path in (plain, with_preview):
+        bpy.ops.wm.open_mainfile(filepath=path)
+        rider = bpy.data.objects["rider"]
+        assert preview.MARK not in rider and not preview.is_on(rider)
+        states.append((_state(rider), _pose(rider, [40])))
+    _same_state(states[1][0], states[0][0])
+    np.testing.assert_array_equal(states[1][1], states[0][1])
+
+
+def test_a_file_saved_with_the_preview_state_in_it_is_repaired_on_load(registered, tmp_path):
+    """What autosave writes (it calls no save handlers): load_post gives the state back."""
+    scene, arm = _open("rigify_driver")
+    scene.frame_set(30)
+    before = _state(arm)
+    bpy.ops.ridealong.preview()
+    scene.frame_set(30)
+    assert any(m for _b, _c, m in _state(arm)[1] if m)  # the preview muted constraints
+    path = str(tmp_path / "autosaved.blend")
+    bpy.app.handlers.save_pre.remove(preview._on_save_pre)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    finally:
+        bpy.app.handlers.save_pre.append(preview._on_save_pre)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rider = bpy.data.objects["rider"]
+    assert preview.MARK not in rider
+    _same_state(_state(rider), before)
+
+
+def test_deleting_the_vehicle_or_the_rider_and_switching_scenes(registered):
+    scene, arm = _open("car_crash")
+    frames = _frames(scene, 8)
+    authored = _pose(arm, frames)
+    bpy.ops.ridealong.preview()
+    p = preview.get(arm)
+
+    other = bpy.data.scenes.new("other")
+    other.frame_set(5)
+    before = _state(arm)
+    preview._on_frame(other)  # the handler leaves the riders of other scenes alone
+    _same_state(_state(arm), before)
+    win = bpy.context.window
+    if win is not None:  # the bpy module may have no window to switch
+        win.scene = other
+        assert not preview.work()  # a refill waits for its scene
+        win.scene = scene
+
+    bpy.data.objects.remove(bpy.data.objects["car"])
+    bpy.context.view_layer.update()
+    preview.work()
+    assert p.error and "vehicle" in p.error, p.error
+    assert preview.MARK not in arm
+    np.testing.assert_array_equal(_pose(arm, frames), authored)  # it shows the authored pose
+
+    name = arm.name
+    bpy.data.objects.remove(arm)
+    preview._on_frame(scene)
+    preview.work()
+    assert not preview._PREVIEWS, name
+    scene.frame_set(3)
+
+
+def test_disabling_the_addon_takes_the_preview_off(fresh):
+    addon.register()
+    try:
+        scene, arm = _open("car_crash")
+        frames = _frames(scene, 8)
+        authored = _pose(arm, frames)
+        bpy.ops.ridealong.preview()
+        assert np.abs(_pose(arm, frames) - authored).max() > 1e-3
+    finally:
+        addon.unregister()
+    assert preview.MARK not in arm and not preview._PREVIEWS
+    handlers = [f for name, f in preview._HANDLERS if f in getattr(bpy.app.handlers, name)]
+    assert not handlers
+    np.testing.assert_array_equal(_pose(arm, frames), authored)
+    fresh_scene()
+
+
+def test_undo_keeps_the_preview(registered):
+    scene, arm = _open("car_crash")
+    frames = _frames(scene, 8)
+    bpy.ops.ridealong.preview()
+    shown = _pose(arm, frames)
+    bpy.ops.ed.undo_push(message="before")
+    arm.ridealong.stiffness_spine = 0.6
+    bpy.ops.ed.undo_push(message="stiffer")
+    preview.work()
+    changed = _pose(arm, frames)
+    assert np.abs(changed - shown).max() > 1e-3
+    if bpy.ops.ed.undo() != {"FINISHED"}:
+        pytest.skip("undo is not available in this bpy build")
+    arm = bpy.data.objects["rider"]
+    assert preview.is_on(arm)
+    preview.work()
+    assert abs(arm.ridealong.stiffness_spine - 0.05) < 1e-6
+    np.testing.assert_allclose(_pose(arm, frames), shown, atol=1e-6)
+
+
+def _render(scene, out_dir, tag, frames):
+    """Render an animation of these frames (Workbench, small) and return their pixels."""
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.frame_start, scene.frame_end = frames[0], frames[-1]
+    scene.render.filepath = os.path.join(out_dir, tag + "_")
+    bpy.ops.render.render(animation=True)
+    out = []
+    for f in frames:
+        img = bpy.data.images.load(os.path.join(out_dir, f"{tag}_{f:04d}.png"))
+        out.append(np.array(img.pixels[:]))
+        bpy.data.images.remove(img)
+    return np.array(out)
+
+
+def test_rendering_an_animation_with_the_preview_on_renders_the_previewed_motion(registered, tmp_path):
+    scene, arm = _open("car_crash")
+    frames = [28, 30]
+    bpy.ops.ridealong.preview()
+    scene.frame_start, scene.frame_end = 1, 73  # the preview's range, kept while rendering less
+    arm.ridealong.use_scene_range = False
+    arm.ridealong.frame_start, arm.ridealong.frame_end = 1, 73
+    preview.work()
+    previewed = _render(scene, str(tmp_path), "preview", frames)
+    preview.disable(arm)
+    authored = _render(scene, str(tmp_path), "authored", frames)
+    bake_mod.bake(scene, [_rider_job(arm)], 1, 73)
+    baked = _render(scene, str(tmp_path), "baked", frames)
+    assert np.abs(authored - baked).max() > 0.1  # the motion shows in the render
+    np.testing.assert_array_equal(previewed, baked)
+
+
+def test_the_panel_draws_the_preview_while_it_refills_and_when_it_stopped(registered):
+    from types import SimpleNamespace
+
+    from addon.blender import panels
+
+    from .test_ui import _Layout
+
+    scene, arm = _open("car_crash")
+    bpy.ops.ridealong.preview()
+    p = preview.get(arm)
+    lines = []
+
+    def draw():
+        panels.RIDEALONG_PT_main.draw(SimpleNamespace(layout=_Layout()), bpy.context)
+        lines.append(p.status())
+
+    draw()
+    arm.ridealong.stiffness_arms = 0.3
+    preview.work(0.0)
+    preview.work(0.0)
+    assert p.task is not None
+    draw()
+    preview.work()
+    bpy.data.objects.remove(bpy.data.objects["car"])
+    bpy.context.view_layer.update()
+    preview.work()
+    draw()
+    assert "simulated" in lines[0] and "%" in lines[1] and lines[2].startswith("Preview stopped"), lines
