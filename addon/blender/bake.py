@@ -217,6 +217,15 @@ def run_steps(steps, progress=None):
     return value[0]
 
 
+def drain(steps):
+    """Run a generator to its end, ignoring what it yields; returns its value."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
 def _scaled(steps, offset, share):
     """A sub-generator's (fraction, stage) steps mapped into [offset, offset + share]; returns
     its value."""
@@ -531,7 +540,16 @@ class _Rider:
     def keyed_channels(self):
         """(bone, location (F, 3), quaternions (F, 4), scale (F, 3)) of every bone a bake keys:
         the simulated bones, then the followers."""
-        return bone_channels(self.body, self.result, self._follower_bases())
+        return drain(self.keyed_channel_steps())
+
+    def keyed_channel_steps(self):
+        """keyed_channels as a generator that yields after each follower."""
+        bases = yield from self._follower_base_steps()
+        channels = bone_channels(self.body, self.result)
+        for name, basis in bases:
+            channels.extend(bone_channels(self.body, self.result, [(name, basis)])[len(self.body.sim_bones) :])
+            yield
+        return channels
 
     def write(self, frames):
         self.constrained = _active_constraints(self.armature, self.keyed_names())
@@ -542,10 +560,10 @@ class _Rider:
     def keyed_names(self):
         return [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
 
-    def _follower_bases(self):
+    def _follower_base_steps(self):
         """(name, (F, 4, 4) local bases) of the KEYED followers: each holds its authored pose
         relative to the simulated bone it follows, at every frame, against its parent's pose
-        as the bake leaves it."""
+        as the bake leaves it. A generator that yields after each follower."""
         if not self.followers:
             return []
         body, graph, bones = self.body, self.graph, self.armature.data.bones
@@ -583,6 +601,7 @@ class _Rider:
             else:
                 basis = np.linalg.inv(rest) @ moved(y)
             out.append((y, basis))
+            yield
         return out
 
     def rollback(self):

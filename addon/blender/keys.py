@@ -27,20 +27,22 @@ def assigned(obj):
 
 
 def assign(obj, action, slot_identifier=None):
-    """Assign an action (and its slot by identifier, or the first suitable one)."""
+    """Assign an action (and its slot by identifier, or the first suitable one). Nothing is
+    set when they are assigned already: an assignment rebuilds the scene's relations."""
     if action is None:
-        if obj.animation_data is not None:
+        if obj.animation_data is not None and obj.animation_data.action is not None:
             obj.animation_data.action = None
         return
     ad = obj.animation_data or obj.animation_data_create()
-    ad.action = action
+    if ad.action != action:
+        ad.action = action
     if SLOTTED:
         slot = None
         if slot_identifier:
             slot = next((s for s in action.slots if s.identifier == slot_identifier), None)
         if slot is None:
             slot = next((s for s in action.slots if s.target_id_type in ("OBJECT", "UNSPECIFIED")), None)
-        if slot is not None:
+        if slot is not None and ad.action_slot != slot:
             ad.action_slot = slot
 
 

@@ -41,7 +41,7 @@ from . import keys, record
 MARK = "ridealong_preview"  # on a rider while it shows the preview: what to put back
 _PATHS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
 _WIDTH = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
-SWEEP_FRAMES = 2  # frames of the sweep per step: each step restores the animator's frame
+STEP = 0.02  # seconds a step of the sweep aims at
 
 _PREVIEWS: dict = {}  # armature session_uid -> _Preview
 _state = {"busy": False, "rendering": False, "worker": False, "kick": None, "draw": None}
@@ -226,6 +226,7 @@ def _on_depsgraph(scene, depsgraph):
 
 @persistent
 def _on_save_pre(*_args):
+    _abort_sweeps()
     with _own(flush=False):
         for p in _PREVIEWS.values():
             arm = p.rider()
@@ -254,6 +255,11 @@ def _on_load_pre(*_args):
 
 
 @persistent
+def _on_undo_pre(*_args):
+    _abort_sweeps()
+
+
+@persistent
 def _on_load_post(*_args):
     repair()
 
@@ -275,6 +281,7 @@ def _on_undo_post(*_args):
 
 @persistent
 def _on_render_init(*_args):
+    _abort_sweeps()
     _state["rendering"] = True
 
 
@@ -290,6 +297,8 @@ _HANDLERS = (
     ("save_post", _on_save_post),
     ("load_pre", _on_load_pre),
     ("load_post", _on_load_post),
+    ("undo_pre", _on_undo_pre),
+    ("redo_pre", _on_undo_pre),
     ("undo_post", _on_undo_post),
     ("redo_post", _on_undo_post),
     ("render_init", _on_render_init),
@@ -462,7 +471,8 @@ def _fail(p, message):
 
 def _sweep(p, scene, rider, start, end, spec, digest, objects):
     """Sample the inputs a few frames a step (the animator's frame restored after each), then
-    simulate. Each step puts the rider's bake state back as it was (rollback)."""
+    simulate. The rider is in its bake's sampling state (bake._Rider.begin: the authored
+    action, its constraints on) until the sweep ends or is closed, which puts it back."""
     from . import bake
 
     arm = rider.armature
@@ -470,15 +480,27 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
     jobs, start, end, frames, view_layer = bake.prepare(scene, [rider], start, end)
     job = jobs[0]
     parts = []
-    chunk = len(frames) if _unbaked_rigid_body(scene) else SWEEP_FRAMES
-    for c in range(0, len(frames), chunk):
-        part = frames[c : c + chunk]
-        job.begin()
-        try:
+    whole = _unbaked_rigid_body(scene)  # its frames must be stepped in one sweep
+    yield 0.0, "sampling"
+    job.begin()
+    try:
+        yield 0.0, "sampling"
+        c, chunk = 0, len(frames) if whole else 1
+        while c < len(frames):
+            part = frames[c : c + chunk]
+            t = time.perf_counter()
             parts.append(bake.sweep_part(scene, job, part, view_layer))
-        finally:
-            job.rollback()
-        yield (c + len(part)) / len(frames) * 0.5, "sampling"
+            took = time.perf_counter() - t
+            c += len(part)
+            # As many frames a step as fit in about STEP seconds with the animator's frame
+            # restored after them (the values do not depend on it).
+            if took < STEP / 2:
+                chunk = min(2 * chunk, 32)
+            elif took > STEP and chunk > 1:
+                chunk //= 2
+            yield c / len(frames) * 0.5, "sampling"
+    finally:
+        _put_back(job)
     inputs = bake.inputs_of(job, bake.joined(parts), frames, start)
     p.job, p.inputs, p.spec, p.digest = job, inputs, spec, digest
     p.closure = set(objects)
@@ -486,6 +508,27 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
     p.settings = None
     p.solution = None
     yield from _resimulate(p, rider.settings, 0.5)
+
+
+def _put_back(job):
+    """Undo a sweep's begin(): the rider's action and constraints as they were, unless the
+    animator assigned another action meanwhile (then that one stays)."""
+    arm = job.armature
+    try:
+        current = keys.assigned(arm)[0]
+    except ReferenceError:
+        return
+    if current == job.authored:
+        job.rollback()
+
+
+def _abort_sweeps():
+    """Close the sweeps under way (their riders put back); they start again later."""
+    for p in _PREVIEWS.values():
+        if p.task is not None and p.task_inputs:
+            p.task.close()
+            p.task = None
+            p.dirty = True
 
 
 def _resimulate(p, settings, offset=0.0):
@@ -510,17 +553,30 @@ def _resimulate(p, settings, offset=0.0):
     arm = p.rider()
     display = {}
     index = {pb.name: i for i, pb in enumerate(arm.pose.bones)}
-    for name, loc, quat, scale in job.keyed_channels():
+    channels = yield from _stages(job.keyed_channel_steps(), 0.97, "pose out")
+    for n, (name, loc, quat, scale) in enumerate(channels):
         for path, vals in bake.keyed_values(arm, name, loc, quat, scale):
             display.setdefault(path, []).append((index[name], vals))
+        if n % 8 == 7:
+            yield 0.98, "pose out"
     p.display = [
         (path, np.array([i for i, _v in display[path]]), np.stack([v for _i, v in display[path]], axis=1))
         for path in _PATHS
         if path in display
     ]
+    yield 0.99, "pose out"
     p.solution = job.solution()
     p.settings = settings
     yield 1.0, "done"
+
+
+def _stages(gen, fraction, stage):
+    while True:
+        try:
+            next(gen)
+        except StopIteration as done:
+            return done.value
+        yield fraction, stage
 
 
 def _unbaked_rigid_body(scene) -> bool:
@@ -645,6 +701,7 @@ def suspended(armatures):
     """Take the preview off these riders for a while (a bake, a revert), and show it again
     after, at the current frame."""
     held = []
+    _abort_sweeps()
     with _own():
         for arm in armatures:
             p = _PREVIEWS.get(arm.session_uid) if arm is not None else None

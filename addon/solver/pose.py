@@ -319,7 +319,18 @@ def decompose_keyable(basis: np.ndarray):
 
 
 def keyable_channels(body, pose: np.ndarray, keyed=None):
-    """location (F, B, 3), quaternion (F, B, 4), scale (F, B, 3) of the local bases that make
+    """keyable_channel_steps run to its end: see there."""
+    steps = keyable_channel_steps(body, pose, keyed)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def keyable_channel_steps(body, pose: np.ndarray, keyed=None):
+    """A generator (it yields after each bone it bases again) whose value is the
+    location (F, B, 3), quaternion (F, B, 4), scale (F, B, 3) of the local bases that make
     Blender's evaluation put every keyed bone's head and Y axis (so its tail) exactly where
     `pose` (F, B, 4, 4, armature space) has them.
 
@@ -365,6 +376,7 @@ def keyable_channels(body, pose: np.ndarray, keyed=None):
             above = evaluated[:, p] @ (rest_inv[p] @ rest[b])[None] if p >= 0 else rest[b][None]
             evaluated[:, b] = above @ kept
             changed[b] = True
+            yield
     return loc, quat, scale
 
 

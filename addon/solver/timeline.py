@@ -125,7 +125,7 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
 
 _BLOCK = 256  # ticks per block of plain-list inputs in the per-tick loop
 _YIELD_TICKS = 2  # simulate_steps yields every this many ticks
-_POSE_BLOCK = 16  # frames per block of the pose out (a step of simulate_steps)
+_POSE_BLOCK = 8  # frames per block of the pose out (a step of simulate_steps)
 # A held contact farther than this from its place at an output frame is reported as let go.
 CONTACT_TOLERANCE = 1e-3
 
@@ -360,8 +360,9 @@ def _at_frames(goals, dev, n, fps, h):
 
 def _pose_out(body, goal_world, positions, goals, armature):
     """The bones' armature-space matrices and keyable channels from the particles, a block of
-    frames at a time (flat memory on long shots; a generator that yields after each block):
-    returns pose (F, B, 4, 4), location, sign-continuous quaternions, scale."""
+    frames at a time (flat memory on long shots; a generator that yields after each block of
+    matrices and each bone based again): returns pose (F, B, 4, 4), location, sign-continuous
+    quaternions, scale."""
     Fo, B = goal_world.shape[:2]
     pose_arm = np.empty((Fo, B, 4, 4))
     loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
@@ -371,7 +372,10 @@ def _pose_out(body, goal_world, positions, goals, armature):
         sl = slice(c, c + _POSE_BLOCK)
         world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
         pose_arm[sl] = arm_inv[sl][:, None] @ world_c
-        loc[sl], quat[sl], scale[sl] = pose.keyable_channels(body, pose_arm[sl], keyed)
+        yield
+    for c in range(0, Fo, _BLOCK):
+        sl = slice(c, c + _BLOCK)
+        loc[sl], quat[sl], scale[sl] = yield from pose.keyable_channel_steps(body, pose_arm[sl], keyed)
         yield
     return pose_arm, loc, pose.make_continuous(quat, axis=0), scale
 
@@ -427,6 +431,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
     t_bal = time.perf_counter()
     balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames)
     t_bal = time.perf_counter() - t_bal
+    yield 0.04, "balancing"
     goal_world = balanced.world
     goals = pose.joint_points(body, goal_world)
     shapes = collide.checked(inputs.colliders, F)
