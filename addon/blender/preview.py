@@ -44,7 +44,7 @@ _WIDTH = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotatio
 STEP = 0.02  # seconds a step of the sweep aims at
 
 _PREVIEWS: dict = {}  # armature session_uid -> _Preview
-_state = {"busy": False, "rendering": False, "worker": False, "kick": None, "draw": None}
+_state = {"busy": False, "rendering": False, "suspended": 0, "worker": False, "kick": None, "draw": None}
 
 
 class _Preview:
@@ -71,6 +71,7 @@ class _Preview:
         self.error = None
         self.dirty = True  # the inputs must be swept again
         self.check = True  # something changed: compare what the inputs and solution came from
+        self.held = 0  # taken off for a bake or a revert (see suspended)
 
     # -- the rider --------------------------------------------------------------------------
 
@@ -184,7 +185,7 @@ def _write(arm, display, frame):
 
 def _show(p, scene):
     arm = p.rider()
-    if arm is None or p.display is None or p.error:
+    if arm is None or p.display is None or p.error or p.held:
         return
     _take_over(arm, p.job.keyed_names())
     start = p.frames[0]
@@ -636,8 +637,8 @@ def pending() -> bool:
 def work(budget=None) -> bool:
     """Advance the pending refills for about `budget` seconds (all of them when None); returns
     whether work is left. The scene's current frame is the animator's after every step."""
-    if _state["rendering"]:
-        return bool(_PREVIEWS)
+    if _state["rendering"] or _state["suspended"]:
+        return bool(_PREVIEWS)  # later: a render or a bake is under way
     scene = bpy.context.scene
     deadline = None if budget is None else time.perf_counter() + budget
     for uid, p in list(_PREVIEWS.items()):
@@ -698,23 +699,28 @@ def solution(job, start, end, fps):
 
 @contextmanager
 def suspended(armatures):
-    """Take the preview off these riders for a while (a bake, a revert), and show it again
-    after, at the current frame."""
-    held = []
+    """Take the preview off these riders for a while (a bake, a revert: nothing is shown on
+    them and no refill runs meanwhile), and show it again after, at the current frame."""
     _abort_sweeps()
+    held = [_PREVIEWS[a.session_uid] for a in armatures if a is not None and a.session_uid in _PREVIEWS]
     with _own():
-        for arm in armatures:
-            p = _PREVIEWS.get(arm.session_uid) if arm is not None else None
-            if p is not None and give_back(arm):
-                held.append(p)
+        for p in held:
+            p.held += 1
+            arm = p.rider()
+            if arm is not None:
+                give_back(arm)
+    _state["suspended"] += 1
     try:
         yield
     finally:
+        _state["suspended"] -= 1
+        for p in held:
+            p.held -= 1
+            p.check = True
         scene = bpy.context.scene
         with _own():
             for p in held:
-                p.check = True
-                if p.task is None or not p.task_inputs:
+                if not p.held and (p.task is None or not p.task_inputs):
                     _show(p, scene)
 
 

@@ -112,10 +112,19 @@ def test_bake_from_the_cache_gives_the_keys_of_a_fresh_bake_bit_for_bit(register
     for k in got:
         np.testing.assert_array_equal(got[k], fresh_keys[k])
     assert preview.is_on(arm)  # the preview is back on after the bake
-    # A changed setting is not taken from the cache: the bake simulates it.
+    # A changed setting is not taken from the cache: the bake samples the authored animation
+    # (the preview is not shown meanwhile) and simulates it.
     arm.ridealong.stiffness_spine = 0.2
     again = bake_mod.bake(scene, [_rider_job(arm)])[0]
     assert not any("live preview" in w for w in again.warnings)
+    again_keys = action_keys(arm.animation_data.action)
+    preview.disable(arm)
+    bake_mod.clear(arm)
+    bake_mod.bake(scene, [_rider_job(arm)])
+    plain = action_keys(arm.animation_data.action)
+    assert plain.keys() == again_keys.keys()
+    for k in plain:
+        np.testing.assert_array_equal(again_keys[k], plain[k])
 
 
 def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(registered):
