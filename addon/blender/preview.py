@@ -72,6 +72,7 @@ class _Preview:
         self.dirty = True  # the inputs must be swept again
         self.check = True  # something changed: compare what the inputs and solution came from
         self.held = 0  # taken off for a bake or a revert (see suspended)
+        self.bone_count = 0  # of the rider when its channels were cached
 
     # -- the rider --------------------------------------------------------------------------
 
@@ -134,6 +135,7 @@ def _take_over(arm, job_names):
         return
     from .bake import _active_constraints, _set_mutes
 
+    job_names = [n for n in job_names if n in arm.pose.bones]
     muted = _active_constraints(arm, job_names)
     arm[MARK] = {"muted": "\n".join(muted), "channels": record.channels_of(arm, job_names)}
     _set_mutes(arm, muted, True)
@@ -186,6 +188,9 @@ def _write(arm, display, frame):
 def _show(p, scene):
     arm = p.rider()
     if arm is None or p.display is None or p.error or p.held:
+        return
+    if len(arm.pose.bones) != p.bone_count:  # bones added or deleted: wait for the refill
+        p.check = True
         return
     _take_over(arm, p.job.keyed_names())
     start = p.frames[0]
@@ -401,6 +406,12 @@ def _digest(objects) -> str:
             continue
         actions = []
         action, slot = keys.assigned(obj)
+        if action is not None and action == obj.get(record.BAKED) and record.AUTHORED in obj:
+            # A shown bake: what it was made from is the authored action (a bake with the
+            # preview on does not make the preview sweep again).
+            action = obj[record.AUTHORED]
+            ident = obj.get(record.AUTHORED_SLOT, "")
+            slot = next((s for s in action.slots if s.identifier == ident), None) if keys.SLOTTED else None
         if action is not None:
             actions.append((action, slot))
         for track in ad.nla_tracks:
@@ -538,6 +549,7 @@ def _resimulate(p, settings, offset=0.0):
 
     job = p.job
     job.settings = settings
+    job.armature = p.rider()  # the object again after an undo
     inputs, authored_pose = p.inputs
     start, _end, fps = p.frames
     t = time.perf_counter()
@@ -568,6 +580,7 @@ def _resimulate(p, settings, offset=0.0):
     yield 0.99, "pose out"
     p.solution = job.solution()
     p.settings = settings
+    p.bone_count = len(arm.pose.bones)
     yield 1.0, "done"
 
 
@@ -658,6 +671,11 @@ def work(budget=None) -> bool:
                     p.task = None
                 except RidealongError as e:
                     _fail(p, str(e))
+                except ReferenceError:
+                    _fail(p, "an object it uses was deleted; pick the vehicle again or turn the preview off")
+                except Exception as e:
+                    _fail(p, f"internal error ({type(e).__name__}: {e}); please report it")
+                    raise
                 if p.task is None and not p.error:
                     _show(p, scene)
             if deadline is not None and time.perf_counter() >= deadline:

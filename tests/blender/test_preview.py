@@ -112,6 +112,10 @@ def test_bake_from_the_cache_gives_the_keys_of_a_fresh_bake_bit_for_bit(register
     for k in got:
         np.testing.assert_array_equal(got[k], fresh_keys[k])
     assert preview.is_on(arm)  # the preview is back on after the bake
+    p = preview.get(arm)
+    kept = p.inputs
+    preview.work()
+    assert p.valid() and p.inputs is kept  # and did not sweep again: nothing it uses changed
     # A changed setting is not taken from the cache: the bake samples the authored animation
     # (the preview is not shown meanwhile) and simulates it.
     arm.ridealong.stiffness_spine = 0.2
