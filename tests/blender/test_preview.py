@@ -356,3 +356,32 @@ def test_the_panel_draws_the_preview_while_it_refills_and_when_it_stopped(regist
     preview.work()
     draw()
     assert "simulated" in lines[0] and "%" in lines[1] and lines[2].startswith("Preview stopped"), lines
+
+
+def test_the_worker_runs_the_refill_on_timer_events_and_ends_when_it_is_done(registered):
+    """The UI's modal worker, driven here by stand-in events (no window runs it headless)."""
+    from types import SimpleNamespace
+
+    from addon.blender.operators import RIDEALONG_OT_preview_worker as Worker
+
+    scene, arm = _open("car_crash")
+    bpy.ops.ridealong.preview()
+    arm.ridealong.stiffness_legs = 0.5
+    p = preview.get(arm)
+    redrawn = []
+    area = SimpleNamespace(type="VIEW_3D", tag_redraw=lambda: redrawn.append(1))
+    removed = []
+    context = SimpleNamespace(
+        screen=SimpleNamespace(areas=[area]),
+        window_manager=SimpleNamespace(event_timer_remove=removed.append),
+    )
+    worker = SimpleNamespace(BUDGET=Worker.BUDGET, _timer="timer", _end=lambda c: Worker._end(worker, c))
+    preview._state["worker"] = True
+    assert Worker.modal(worker, context, SimpleNamespace(type="MOUSEMOVE")) == {"PASS_THROUGH"}
+    assert not p.valid()
+    results = []
+    while not results or results[-1] != {"FINISHED"}:
+        results.append(Worker.modal(worker, context, SimpleNamespace(type="TIMER")))
+        assert len(results) < 10000
+    assert p.valid() and len(results) > 1 and redrawn
+    assert removed == ["timer"] and not preview._state["worker"]
