@@ -385,3 +385,49 @@ def test_the_worker_runs_the_refill_on_timer_events_and_ends_when_it_is_done(reg
         assert len(results) < 10000
     assert p.valid() and len(results) > 1 and redrawn
     assert removed == ["timer"] and not preview._state["worker"]
+
+
+def test_two_riders_are_previewed_and_baked_from_the_cache_together(registered):
+    from devkit import demo_scene
+
+    car, first = demo_scene.build_braking_scene(duration=2.0, rider_name="driver")
+    second = demo_scene.add_metarig("passenger")
+    second.parent = car
+    second.location = first.location.copy()
+    second.location.x += 0.7
+    second.ridealong.stiffness_spine = 0.12
+    for arm in (first, second):
+        arm.select_set(True)
+    bpy.context.view_layer.objects.active = first
+    scene = bpy.context.scene
+    frames = _frames(scene, 6)
+
+    jobs = [_rider_job(first), _rider_job(second)]
+    bake_mod.bake(scene, jobs)
+    fresh = [action_keys(a.animation_data.action) for a in (first, second)]
+    poses = [_pose(a, frames) for a in (first, second)]
+    for a in (first, second):
+        bake_mod.clear(a)
+
+    bpy.ops.ridealong.preview()
+    assert preview.is_on(first) and preview.is_on(second)
+    for a, want in zip((first, second), poses):
+        assert np.abs(_pose(a, frames) - want).max() <= 1e-6
+    reports = bake_mod.bake(scene, [_rider_job(first), _rider_job(second)])
+    assert all(any("live preview" in w for w in r.warnings) for r in reports)
+    for a, want in zip((first, second), fresh):
+        got = action_keys(a.animation_data.action)
+        assert got.keys() == want.keys()
+        for k in got:
+            np.testing.assert_array_equal(got[k], want[k])
+
+
+def test_a_new_frame_range_sweeps_again(registered):
+    scene, arm = _open("car_crash")
+    bpy.ops.ridealong.preview()
+    p = preview.get(arm)
+    scene.frame_end = 60
+    bpy.context.view_layer.update()
+    assert not p.valid()
+    preview.work()
+    assert p.valid() and p.frames[:2] == (1, 60) and p.display[0][2].shape[0] == 60
