@@ -5,11 +5,11 @@
 Shots: the stop-and-go car of bench.py with one Rigify-metarig rider (--frames frames at 24 fps),
 and the generated Rigify rig of the rigify_driver sample. For each:
 
-- showing a cached frame: the frame handler's own time (writing the cached channels), and what
-  a frame change costs with the preview on against the same frame change with it off (the
-  authored animation); then the other way of showing it, a temporary action (the bake's action
-  assigned): its frame change against the authored one, and the seconds to write that action,
-  which a temporary action would pay at every refill;
+- showing a cached frame: what a frame change costs with the preview on against the same frame
+  change with it off (the authored animation). The preview shows a temporary action on an NLA
+  strip; the other way the issue named, a frame-change handler writing the cached channels into
+  the pose bones, is measured too (its own time, and the frame change with it), and the seconds
+  a refill spends writing the temporary action;
 - refilling: the whole cache (sweep and simulation) and the simulation alone (a setting
   changed), against a fresh bake of the same rider; and the longest and the median step of the
   refill (a step is what the UI's worker runs between two timer events, about 30 ms at most).
@@ -39,6 +39,50 @@ def frame_costs(scene, frames, repeats):
     return statistics.median(times)
 
 
+def handler_costs(scene, arm, p, frames, repeats):
+    """The way not taken: the preview's action off, the bake's constraints muted, and a
+    frame_change_post handler writing the cached channels into the pose bones (Blender then
+    evaluates the rider a second time). Returns (median frame change, median handler time)."""
+    import bpy
+
+    from addon.blender import bake as bake_mod
+    from addon.blender import preview
+
+    widths = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
+    index = {pb.name: i for i, pb in enumerate(arm.pose.bones)}
+    table = {}
+    for name, loc, quat, scale in p.channels:
+        for path, vals in bake_mod.keyed_values(arm, name, loc, quat, scale):
+            table.setdefault(path, []).append((index[name], vals))
+    table = [(path, np.array([i for i, _ in v]), np.stack([x for _, x in v], 1)) for path, v in table.items()]
+    start = int(frames[0])
+    own = []
+
+    def write(scene_, depsgraph=None):
+        t = time.perf_counter()
+        f = min(max(scene_.frame_current - start, 0), len(frames) - 1)
+        pbones = arm.pose.bones
+        n = len(pbones)
+        for path, idx, vals in table:
+            buf = np.empty(n * widths[path], dtype=np.float32)
+            pbones.foreach_get(path, buf)
+            buf.reshape(n, -1)[idx] = vals[f]
+            pbones.foreach_set(path, buf)
+        arm.update_tag(refresh={"DATA"})
+        own.append(time.perf_counter() - t)
+
+    with preview.suspended([arm]):
+        muted = bake_mod._active_constraints(arm, p.job.keyed_names())
+        bake_mod._set_mutes(arm, muted, True)
+        bpy.app.handlers.frame_change_post.append(write)
+        try:
+            cost = frame_costs(scene, frames, repeats)
+        finally:
+            bpy.app.handlers.frame_change_post.remove(write)
+            bake_mod._set_mutes(arm, muted, False)
+    return cost, statistics.median(own)
+
+
 def measure(label, scene, arm, repeats, log=print):
     import bpy
 
@@ -56,13 +100,10 @@ def measure(label, scene, arm, repeats, log=print):
     t_fill = time.perf_counter() - t
     p = preview.get(arm)
     on = frame_costs(scene, frames, repeats)
-    writes = []
-    for _ in range(repeats):
-        for f in frames:
-            t = time.perf_counter()
-            preview._write(arm, p.display, float(f - frames[0]))
-            writes.append(time.perf_counter() - t)
-    write = statistics.median(writes)
+    t = time.perf_counter()
+    preview.drain(preview._action_steps(arm, p.channels, p.frames))
+    t_action = time.perf_counter() - t
+    handler, handler_own = handler_costs(scene, arm, p, frames, repeats)
     scene.frame_set(int(frames[0]))
 
     # Settings only: the kept inputs simulated again, in the worker's smallest steps.
@@ -97,17 +138,20 @@ def measure(label, scene, arm, repeats, log=print):
 
     all_steps = steps + sweep_steps
     log(f"\n{label}: {n} frames, {len(arm.pose.bones)} pose bones, {rep.bones_keyed} bones keyed")
-    log("  showing a cached frame (ms, median):")
-    log(f"    frame handler, writing the cached channels      {1e3 * write:8.3f}")
+    log("  showing a cached frame (ms per frame change, median):")
     log(
-        f"    frame change, preview on / authored             {1e3 * on:8.3f} / {1e3 * authored:.3f}"
+        f"    preview on (its action on an NLA strip) / off   {1e3 * on:8.3f} / {1e3 * authored:.3f}"
         f"  (+{1e3 * (on - authored):.3f} ms, x{on / authored:.2f})"
     )
     log(
-        f"    frame change, temporary action / authored       {1e3 * baked:8.3f} / {1e3 * authored:.3f}"
-        f"  (+{1e3 * (baked - authored):.3f} ms, x{baked / authored:.2f})"
+        f"    the bake's action, for comparison / off         {1e3 * baked:8.3f} / {1e3 * authored:.3f}"
+        f"  (+{1e3 * (baked - authored):.3f} ms)"
     )
-    log(f"    writing that action at each refill (s)          {rep.seconds['keys']:8.3f}")
+    log(
+        f"    a frame handler writing the channels / off      {1e3 * handler:8.3f} / {1e3 * authored:.3f}"
+        f"  (+{1e3 * (handler - authored):.3f} ms; the handler itself {1e3 * handler_own:.3f} ms)"
+    )
+    log(f"    writing the preview's action at each refill (s) {t_action:8.3f}")
     log("  refilling (s):")
     log(f"    preview on (sweep + simulation)                 {t_fill:8.3f}  x{t_fill / t_bake:.2f} of a fresh bake")
     log(f"    whole cache again (an animation edit)           {t_refill:8.3f}  x{t_refill / t_bake:.2f}")
@@ -117,7 +161,7 @@ def measure(label, scene, arm, repeats, log=print):
         f"  steps of the refill: {len(all_steps)}, longest {1e3 * max(all_steps):.1f} ms, "
         f"median {1e3 * statistics.median(all_steps):.2f} ms"
     )
-    return {"write": write, "on": on, "authored": authored, "longest_step": max(all_steps)}
+    return {"on": on, "authored": authored, "handler": handler, "longest_step": max(all_steps)}
 
 
 def main(argv=None) -> int:

@@ -464,11 +464,7 @@ class _Rider:
         self.prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
         self.baked_before = arm.get(record.BAKED)
         stored = arm.get(record.AUTHORED)
-        if self.baked_before is not None and prev_action in (self.baked_before, stored):
-            self.authored, self.authored_slot = stored, arm.get(record.AUTHORED_SLOT, "")
-        else:
-            # First bake, or the animator assigned another action since: that one is authored now.
-            self.authored, self.authored_slot = prev_action, self.prev_slot_id
+        self.authored, self.authored_slot = authored_of(arm)
         # The first bake's fake-user state goes back to the action it belonged to (at commit:
         # until then nothing here is changed that rollback does not put back).
         self.forget_fake_user = record.FAKE_USER in arm and stored is not self.authored
@@ -687,6 +683,18 @@ class _Rider:
         )
 
 
+def authored_of(armature):
+    """(action, slot identifier) of the rider's authored animation: the one its bake was made
+    from while the bake (or the authored one) is assigned, else the action assigned (the first
+    bake, or the animator assigned another action since: that one is authored now)."""
+    action, slot = keys.assigned(armature)
+    slot_id = slot.identifier if slot is not None else ""
+    baked, stored = armature.get(record.BAKED), armature.get(record.AUTHORED)
+    if baked is not None and action in (baked, stored):
+        return stored, armature.get(record.AUTHORED_SLOT, "")
+    return action, slot_id
+
+
 def has_bake(armature) -> bool:
     return armature.get(record.BAKED) is not None
 
@@ -761,22 +769,30 @@ def keyed_values(armature, name, loc, quat, scale):
 
 def _write_action(armature, frames, authored, authored_slot, channels):
     """The baked action: the keyed bones' channels ((name, loc, quat, scale), bone_channels),
-    the rest copied from `authored`."""
-    action, bag = keys.new_action(armature, f"{armature.name}_ridealong")
-    action[BAKED_TAG] = True
+    the rest copied from `authored`; returns (action, bones keyed)."""
+    action = drain(write_action_steps(armature, frames, authored, authored_slot, channels))
+    return action, len(channels)
+
+
+def write_action_steps(armature, frames, authored, authored_slot, channels, name=None, tag=BAKED_TAG):
+    """_write_action as a generator that yields after each bone and every 20 copied curves;
+    its value is the action (named `name`, tagged `tag`)."""
+    action, bag = keys.new_action(armature, name or f"{armature.name}_ridealong")
+    action[tag] = True
     done_paths = set()
-    keyed = 0
     ff = frames.astype(np.float32)
-    for name, loc, quat, scale in channels:
-        done_paths |= _write_bone(armature, bag, name, ff, loc, quat, scale)
-        keyed += 1
+    for bone, loc, quat, scale in channels:
+        done_paths |= _write_bone(armature, bag, bone, ff, loc, quat, scale)
+        yield
     slot = None
     if authored is not None and keys.SLOTTED:
         slot = next((s for s in authored.slots if s.identifier == authored_slot), None)
-    for fc in keys.fcurves_of(authored, slot):
+    for n, fc in enumerate(keys.fcurves_of(authored, slot)):
         if fc.data_path not in done_paths:
             keys.copy_curve(fc, bag)
-    return action, keyed
+        if n % 20 == 19:
+            yield
+    return action
 
 
 def _write_bone(armature, bag, name, frames, loc, quat, scale) -> set:

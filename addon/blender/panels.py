@@ -56,10 +56,6 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.operator("ridealong.preview", text="Preview", icon="PLAY", depress=on)
         if on:
             _draw_preview(layout, preview.get(arm))
-            if not context.scene.render.use_lock_interface:
-                # Renders show the preview, written into the pose at every frame: Blender's
-                # advice for scripts that change the scene per frame is a locked interface.
-                layout.label(text="To render it, turn on Render > Lock Interface", icon="INFO")
         row = layout.row(align=True)
         row.operator("ridealong.revert", icon="LOOP_BACK")
         row.operator("ridealong.show_bake", icon="HIDE_OFF")

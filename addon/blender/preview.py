@@ -9,13 +9,17 @@ What is kept, per previewed rider (in memory only, never in the file):
 - the solution (bake.Solution) of the current settings, simulated again from the kept inputs
   when only a setting changes, and the channel values a bake would key, per frame.
 
-A frame-change handler writes the cached channels of the frame into the rider's pose bones
-(frame_change_post: Blender evaluates them in the same frame change, after the animation), and
-mutes the constraints a bake would mute. That is all the preview changes in the scene, and it
-is recorded on the rider (the ``ridealong_preview`` property: the muted constraints and the
-pose channels as they were), so whatever takes the preview away puts them back: turning it
-off, saving (save_pre takes it off and save_post puts it back), an undo step from before it,
-a file saved by autosave or a crash (load_post repairs it), disabling the add-on.
+What is shown: the channels a bake would key, as a temporary action (tagged
+``ridealong_preview_action``) on an NLA strip of its own at the top of the rider's stack, with
+the rider's active action (the authored one, still assigned and editable: the animator's keys
+go into it) at influence 0, and the constraints a bake would mute muted. Blender evaluates it
+as it evaluates a bake, so a frame costs what a bake's frame costs, and renders show it. That
+is all the preview changes in the scene, and it is recorded on the rider (the
+``ridealong_preview`` property: the track, the influence, the muted constraints and the pose
+channels as they were), so whatever takes the preview away puts them back: turning it off,
+saving (save_pre takes it off, and the action, left with no user, is not written; save_post
+puts it back), an undo step (undo_post shows it again), a file saved by autosave or a crash
+(load_post repairs it), disabling the add-on.
 
 Work is done in steps: `work(budget)` advances the pending refills until the budget (seconds)
 is spent; each step is one or two frames of the sweep or a couple of solver ticks. In the UI a
@@ -39,8 +43,6 @@ from ..solver.timeline import simulate_steps
 from . import keys, record
 
 MARK = "ridealong_preview"  # on a rider while it shows the preview: what to put back
-_PATHS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
-_WIDTH = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
 STEP = 0.02  # seconds a step of the sweep aims at
 
 _PREVIEWS: dict = {}  # armature session_uid -> _Preview
@@ -63,7 +65,8 @@ class _Preview:
         self.frames = None  # (start, end, fps)
         self.settings = None  # of the solution
         self.solution = None  # bake.Solution
-        self.display = None  # [(path, pose bone indices, (F, n, w) float32)]
+        self.channels = None  # what a bake keys: [(bone, location, quaternions, scale)] per frame
+        self.action = None  # the temporary action that shows them
         self.task = None  # the generator of the refill under way
         self.task_inputs = False  # it sweeps the inputs (else it only simulates)
         self.progress = 0.0
@@ -124,31 +127,68 @@ def _own(flush=True):
         _state["busy"] = was
 
 
+TRACK = "Ridealong preview"  # the NLA track (and strip) that shows the preview
+ACTION_TAG = "ridealong_preview_action"  # on the temporary action: the rider's name
+
+
 def _shown(arm) -> bool:
     return MARK in arm
 
 
-def _take_over(arm, job_names):
-    """Record the channels and mute the constraints of the bones a bake keys (the preview's
-    names), on the rider itself (MARK), before the first frame is written."""
-    if _shown(arm):
-        return
+def _install(p, arm):
+    """Show the preview's action on the rider: record what is changed (MARK), mute the
+    constraints a bake mutes, and put the action on a track of its own at the top of the NLA
+    stack with the active action at influence 0. Nothing is done when it is shown already."""
     from .bake import _active_constraints, _set_mutes
 
-    job_names = [n for n in job_names if n in arm.pose.bones]
-    muted = _active_constraints(arm, job_names)
-    arm[MARK] = {"muted": "\n".join(muted), "channels": record.channels_of(arm, job_names)}
-    _set_mutes(arm, muted, True)
+    ad = arm.animation_data
+    track = ad.nla_tracks.get(TRACK) if ad is not None and _shown(arm) else None
+    if track is not None and len(track.strips) and track.strips[0].action == p.action:
+        return
+    if not _shown(arm):
+        names = [n for n in p.job.keyed_names() if n in arm.pose.bones]
+        muted = _active_constraints(arm, names)
+        arm[MARK] = {
+            "muted": "\n".join(muted),
+            "channels": record.channels_of(arm, names),
+            "influence": float(ad.action_influence) if ad is not None else 1.0,
+            "made_animation_data": ad is None,
+        }
+        _set_mutes(arm, muted, True)
+        ad = ad or arm.animation_data_create()
+    _remove_track(arm)
+    track = ad.nla_tracks.new()
+    track.name = TRACK
+    strip = track.strips.new(TRACK, int(p.frames[0]), p.action)
+    strip.blend_type = "REPLACE"
+    strip.extrapolation = "HOLD"
+    if keys.SLOTTED and len(p.action.slots):
+        strip.action_slot = p.action.slots[0]
+    ad.action_influence = 0.0
+
+
+def _remove_track(arm):
+    ad = arm.animation_data
+    track = ad.nla_tracks.get(TRACK) if ad is not None else None
+    if track is not None:
+        ad.nla_tracks.remove(track)
 
 
 def give_back(arm) -> bool:
-    """Put back what the preview changed on a rider (its constraints and channels) and forget
-    the record; False when it shows no preview."""
+    """Put back what the preview changed on a rider (its NLA stack, its action's influence, its
+    constraints and channels) and forget the record; False when it shows no preview. The
+    preview's action is left with no user (it is not saved)."""
     mark = arm.get(MARK)
     if mark is None:
         return False
     from .bake import _set_mutes
 
+    _remove_track(arm)
+    ad = arm.animation_data
+    if ad is not None:
+        ad.action_influence = float(mark.get("influence", 1.0))
+        if mark.get("made_animation_data") and ad.action is None and not len(ad.nla_tracks) and not len(ad.drivers):
+            arm.animation_data_clear()
     muted = [e for e in str(mark.get("muted", "")).split("\n") if e]
     _set_mutes(arm, muted, False)
     pbones = arm.pose.bones
@@ -166,47 +206,71 @@ def give_back(arm) -> bool:
     return True
 
 
-def _write(arm, display, frame):
-    """Write the cached channels of a (possibly fractional) frame into the pose bones."""
-    _path, _idx, vals = display[0]
-    F = vals.shape[0]
-    f = min(max(frame, 0.0), F - 1.0)
-    f0 = int(np.floor(f))
-    t = np.float32(f - f0)
-    f1 = min(f0 + 1, F - 1)
-    pbones = arm.pose.bones
-    n = len(pbones)
-    for path, idx, vals in display:
-        buf = np.empty(n * _WIDTH[path], dtype=np.float32)
-        pbones.foreach_get(path, buf)
-        rows = buf.reshape(n, -1)
-        rows[idx] = vals[f0] if t == 0 else vals[f0] + t * (vals[f1] - vals[f0])
-        pbones.foreach_set(path, buf)
-    arm.update_tag(refresh={"DATA"})
+def _action_ok(p) -> bool:
+    try:
+        return p.action is not None and p.action.get(ACTION_TAG) is not None
+    except ReferenceError:
+        return False
 
 
-def _show(p, scene):
+def _drop_action(p):
+    if _action_ok(p):
+        bpy.data.actions.remove(p.action)
+    p.action = None
+
+
+def _show(p, scene=None):
     arm = p.rider()
-    if arm is None or p.display is None or p.error or p.held:
+    if arm is None or p.channels is None or p.error or p.held:
         return
     if len(arm.pose.bones) != p.bone_count:  # bones added or deleted: wait for the refill
         p.check = True
         return
-    _take_over(arm, p.job.keyed_names())
-    start = p.frames[0]
-    _write(arm, p.display, scene.frame_current + scene.frame_subframe - start)
+    ad = arm.animation_data
+    if ad is not None and (ad.use_tweak_mode or any(t.is_solo for t in ad.nla_tracks if t.name != TRACK)):
+        _fail(p, "the rider's NLA stack is in tweak mode or has a soloed track; leave it to preview")
+        return
+    if not _action_ok(p):  # an undo took it: made again at once
+        from .bake import drain
+
+        p.action = drain(_action_steps(arm, p.channels, p.frames))
+    _install(p, arm)
+    _orphans()
+
+
+def drain(steps):
+    from .bake import drain as _drain
+
+    return _drain(steps)
+
+
+def _action_steps(arm, channels, frames):
+    """The temporary action of these channels, made a few curves a step."""
+    from . import bake
+
+    authored, slot = bake.authored_of(arm)
+    start, end, _fps = frames
+    action = yield from bake.write_action_steps(
+        arm, np.arange(start, end + 1), authored, slot, channels, f"{arm.name}_ridealong_preview", ACTION_TAG
+    )
+    action[ACTION_TAG] = arm.name
+    action.use_fake_user = False
+    return action
+
+
+def _orphans():
+    """Remove the preview actions no preview shows or keeps (the one replaced by a refill, one
+    left half made by a refill that was stopped, those of an undo step or an autosaved file)."""
+    live = set()
+    for p in _PREVIEWS.values():
+        if _action_ok(p):
+            live.add(p.action.name)
+    for action in list(bpy.data.actions):
+        if action.get(ACTION_TAG) is not None and action.name not in live and action.users == 0:
+            bpy.data.actions.remove(action)
 
 
 # -- handlers ------------------------------------------------------------------------------
-
-
-@persistent
-def _on_frame(scene, depsgraph=None):
-    if _state["busy"] or not _PREVIEWS:
-        return
-    for p in list(_PREVIEWS.values()):
-        if p.scene_name == scene.name and p.display is not None and not (p.task is not None and p.task_inputs):
-            _show(p, scene)
 
 
 @persistent
@@ -272,14 +336,18 @@ def _on_load_post(*_args):
 
 @persistent
 def _on_undo_post(*_args):
-    for uid, p in list(_PREVIEWS.items()):
-        arm = p.rider()
-        if arm is None:
-            _close(p)
-            del _PREVIEWS[uid]
-            continue
-        p.check = True
+    """The undo step may hold the preview of another moment (or none): it is taken off, and
+    shown again from the cache with its action made anew."""
     with _own():
+        for uid, p in list(_PREVIEWS.items()):
+            arm = p.rider()
+            if arm is None:
+                _close(p)
+                del _PREVIEWS[uid]
+                continue
+            give_back(arm)
+            p.action = None
+            p.check = True
         repair()
     _show_all()
     _kick()
@@ -297,7 +365,6 @@ def _on_render_done(*_args):
 
 
 _HANDLERS = (
-    ("frame_change_post", _on_frame),
     ("depsgraph_update_post", _on_depsgraph),
     ("save_pre", _on_save_pre),
     ("save_post", _on_save_post),
@@ -320,6 +387,7 @@ def repair():
     for obj in bpy.data.objects:
         if obj.type == "ARMATURE" and MARK in obj and obj.session_uid not in live:
             give_back(obj)
+    _orphans()
 
 
 # -- what the inputs come from -------------------------------------------------------------
@@ -415,6 +483,8 @@ def _digest(objects) -> str:
         if action is not None:
             actions.append((action, slot))
         for track in ad.nla_tracks:
+            if track.name == TRACK:
+                continue  # the preview's own
             h.update(f"{track.name}{track.mute}{track.is_solo}".encode())
             for strip in track.strips:
                 h.update(f"{strip.name}{strip.frame_start}{strip.frame_end}{strip.influence}{strip.mute}".encode())
@@ -466,6 +536,7 @@ def _refresh(p, scene):
 def _start(p, gen, inputs):
     if p.task is not None:
         p.task.close()
+        _orphans()
     p.task, p.task_inputs, p.progress, p.stage, p.error = gen, inputs, 0.0, "", None
     p.dirty = False
 
@@ -474,6 +545,7 @@ def _fail(p, message):
     if p.task is not None:
         p.task.close()
         p.task = None
+        _orphans()
     p.error = message
     arm = p.rider()
     if arm is not None:
@@ -541,12 +613,11 @@ def _abort_sweeps():
             p.task.close()
             p.task = None
             p.dirty = True
+    _orphans()
 
 
 def _resimulate(p, settings, offset=0.0):
     """Simulate the kept inputs with these settings, then make the channels to show."""
-    from . import bake
-
     job = p.job
     job.settings = settings
     job.armature = p.rider()  # the object again after an undo
@@ -564,24 +635,29 @@ def _resimulate(p, settings, offset=0.0):
     job.result, job.authored_pose = result, authored_pose
     job.solver_seconds = time.perf_counter() - t
     arm = p.rider()
-    display = {}
-    index = {pb.name: i for i, pb in enumerate(arm.pose.bones)}
-    channels = yield from _stages(job.keyed_channel_steps(), 0.97, "pose out")
-    for n, (name, loc, quat, scale) in enumerate(channels):
-        for path, vals in bake.keyed_values(arm, name, loc, quat, scale):
-            display.setdefault(path, []).append((index[name], vals))
-        if n % 8 == 7:
-            yield 0.98, "pose out"
-    p.display = [
-        (path, np.array([i for i, _v in display[path]]), np.stack([v for _i, v in display[path]], axis=1))
-        for path in _PATHS
-        if path in display
-    ]
-    yield 0.99, "pose out"
+    channels = yield from _stages(job.keyed_channel_steps(), 0.96, "pose out")
+    # The new action is made while the old one is shown; work() shows it when this ends.
+    # Every step that adds curves makes Blender rebuild the scene's relations once: a few long
+    # steps rather than one per bone.
+    action = yield from _stages(_timed(_action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
+    p.channels, p.action = channels, action
     p.solution = job.solution()
     p.settings = settings
     p.bone_count = len(arm.pose.bones)
     yield 1.0, "done"
+
+
+def _timed(gen, budget):
+    """A generator of bare yields, yielding only once `budget` seconds have passed."""
+    t = time.perf_counter()
+    while True:
+        try:
+            next(gen)
+        except StopIteration as done:
+            return done.value
+        if time.perf_counter() - t >= budget:
+            yield
+            t = time.perf_counter()
 
 
 def _stages(gen, fraction, stage):
@@ -630,9 +706,11 @@ def _close(p):
         p.task.close()
         p.task = None
     arm = p.rider()
-    if arm is not None:
-        with _own():
+    with _own():
+        if arm is not None:
             give_back(arm)
+        _drop_action(p)
+        _orphans()
 
 
 def changed(arm):
@@ -664,7 +742,9 @@ def work(budget=None) -> bool:
         if p.check or (p.dirty and p.task is None):
             _refresh(p, scene)
         while p.task is not None:
-            with _own():
+            # A sweep's steps change the scene (evaluated before the handlers see it); a
+            # simulation's do not, and the action it makes is the preview's own.
+            with _own(flush=p.task_inputs):
                 try:
                     p.progress, p.stage = next(p.task)
                 except StopIteration:
@@ -677,7 +757,8 @@ def work(budget=None) -> bool:
                     _fail(p, f"internal error ({type(e).__name__}: {e}); please report it")
                     raise
                 if p.task is None and not p.error:
-                    _show(p, scene)
+                    with _own():
+                        _show(p, scene)
             if deadline is not None and time.perf_counter() >= deadline:
                 return True
     return any(

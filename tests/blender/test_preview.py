@@ -57,7 +57,14 @@ def _state(arm):
         chans[attr] = buf
     mutes = [(pb.name, c.name, c.mute) for pb in arm.pose.bones for c in pb.constraints]
     action = keys.assigned(arm)[0]
-    return chans, mutes, action.name if action is not None else None
+    ad = arm.animation_data
+    nla = (
+        None
+        if ad is None
+        else (ad.action_influence, [(t.name, [s.action.name for s in t.strips]) for t in ad.nla_tracks])
+    )
+    leftovers = [a.name for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None and a.users == 0]
+    return chans, (mutes, nla, leftovers), action.name if action is not None else None
 
 
 def _same_state(a, b):
@@ -199,6 +206,7 @@ def test_a_saved_file_has_no_preview_state(registered, tmp_path):
         bpy.ops.wm.open_mainfile(filepath=path)
         rider = bpy.data.objects["rider"]
         assert preview.MARK not in rider and not preview.is_on(rider)
+        assert not [a.name for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None]
         states.append((_state(rider), _pose(rider, [40])))
     _same_state(states[1][0], states[0][0])
     np.testing.assert_array_equal(states[1][1], states[0][1])
@@ -211,7 +219,7 @@ def test_a_file_saved_with_the_preview_state_in_it_is_repaired_on_load(registere
     before = _state(arm)
     bpy.ops.ridealong.preview()
     scene.frame_set(30)
-    assert any(m for _b, _c, m in _state(arm)[1] if m)  # the preview muted constraints
+    assert any(m for _b, _c, m in _state(arm)[1][0] if m)  # the preview muted constraints
     path = str(tmp_path / "autosaved.blend")
     bpy.app.handlers.save_pre.remove(preview._on_save_pre)
     try:
@@ -221,6 +229,7 @@ def test_a_file_saved_with_the_preview_state_in_it_is_repaired_on_load(registere
     bpy.ops.wm.open_mainfile(filepath=path)
     rider = bpy.data.objects["rider"]
     assert preview.MARK not in rider
+    assert not [a.name for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None]
     _same_state(_state(rider), before)
 
 
@@ -233,9 +242,6 @@ def test_deleting_the_vehicle_or_the_rider_and_switching_scenes(registered):
 
     other = bpy.data.scenes.new("other")
     other.frame_set(5)
-    before = _state(arm)
-    preview._on_frame(other)  # the handler leaves the riders of other scenes alone
-    _same_state(_state(arm), before)
     win = bpy.context.window
     if win is not None:  # the bpy module may have no window to switch
         win.scene = other
@@ -251,7 +257,7 @@ def test_deleting_the_vehicle_or_the_rider_and_switching_scenes(registered):
 
     name = arm.name
     bpy.data.objects.remove(arm)
-    preview._on_frame(scene)
+    bpy.context.view_layer.update()
     preview.work()
     assert not preview._PREVIEWS, name
     scene.frame_set(3)
@@ -430,4 +436,4 @@ def test_a_new_frame_range_sweeps_again(registered):
     bpy.context.view_layer.update()
     assert not p.valid()
     preview.work()
-    assert p.valid() and p.frames[:2] == (1, 60) and p.display[0][2].shape[0] == 60
+    assert p.valid() and p.frames[:2] == (1, 60) and p.channels[0][1].shape[0] == 60
