@@ -22,7 +22,8 @@ puts it back), an undo step (undo_post shows it again), a file saved by autosave
 (load_post repairs it), disabling the add-on.
 
 Work is done in steps: `work(budget)` advances the pending refills until the budget (seconds)
-is spent; each step is one or two frames of the sweep or a couple of solver ticks. In the UI a
+is spent; a step is a few frames of the sweep (about 20 ms with the animator's frame restored
+after them), a couple of solver ticks, or about 20 ms of writing the action. In the UI a
 modal timer operator calls it (operators.RIDEALONG_OT_preview_worker); headless, `work()` runs
 it to the end (the bpy module fires no timers). While the inputs are swept the rider shows the
 authored animation; while only the solution is refilled it keeps the previous one.
@@ -69,6 +70,7 @@ class _Preview:
         self.action = None  # the temporary action that shows them
         self.task = None  # the generator of the refill under way
         self.task_inputs = False  # it sweeps the inputs (else it only simulates)
+        self.sampling = False  # the sweep is reading the scene
         self.progress = 0.0
         self.stage = ""
         self.error = None
@@ -566,6 +568,7 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
     parts = []
     whole = _unbaked_rigid_body(scene)  # its frames must be stepped in one sweep
     yield 0.0, "sampling"
+    p.sampling = True
     job.begin()
     try:
         yield 0.0, "sampling"
@@ -585,6 +588,7 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
             yield c / len(frames) * 0.5, "sampling"
     finally:
         _put_back(job)
+        p.sampling = False
     inputs = bake.inputs_of(job, bake.joined(parts), frames, start)
     p.job, p.inputs, p.spec, p.digest = job, inputs, spec, digest
     p.closure = set(objects)
@@ -742,9 +746,9 @@ def work(budget=None) -> bool:
         if p.check or (p.dirty and p.task is None):
             _refresh(p, scene)
         while p.task is not None:
-            # A sweep's steps change the scene (evaluated before the handlers see it); a
-            # simulation's do not, and the action it makes is the preview's own.
-            with _own(flush=p.task_inputs):
+            # The steps that sample change the scene (evaluated before the handlers see it);
+            # the others do not, and the action they make is the preview's own.
+            with _own(flush=p.sampling):
                 try:
                     p.progress, p.stage = next(p.task)
                 except StopIteration:
