@@ -123,7 +123,7 @@ def _own(flush=True):
     _state["busy"] = True
     try:
         yield
-        if flush and not was:
+        if flush:
             bpy.context.view_layer.update()
     finally:
         _state["busy"] = was
@@ -760,9 +760,9 @@ def work(budget=None) -> bool:
                 except Exception as e:
                     _fail(p, f"internal error ({type(e).__name__}: {e}); please report it")
                     raise
-                if p.task is None and not p.error:
-                    with _own():
-                        _show(p, scene)
+            if p.task is None and not p.error:
+                with _own():
+                    _show(p, scene)
             if deadline is not None and time.perf_counter() >= deadline:
                 return True
     return any(
