@@ -39,6 +39,20 @@ def frame_costs(scene, frames, repeats):
     return statistics.median(times)
 
 
+def refill():
+    """Run the pending refill in the worker's smallest steps: (seconds, [seconds per step])."""
+    from addon.blender import preview
+
+    steps = []
+    t = time.perf_counter()
+    while True:
+        s = time.perf_counter()
+        more = preview.work(0.0)
+        steps.append(time.perf_counter() - s)
+        if not more:
+            return time.perf_counter() - t, steps
+
+
 def handler_costs(scene, arm, p, frames, repeats):
     """The way not taken: the preview's action off, the bake's constraints muted, and a
     frame_change_post handler writing the cached channels into the pose bones (Blender then
@@ -89,6 +103,7 @@ def measure(label, scene, arm, repeats, log=print):
     from addon.blender import bake as bake_mod
     from addon.blender import preview
     from addon.blender.operators import _rider_job
+    from addon.solver.steps import drain
 
     bpy.context.view_layer.objects.active = arm
     frames = np.arange(scene.frame_start, scene.frame_end + 1)
@@ -101,33 +116,17 @@ def measure(label, scene, arm, repeats, log=print):
     p = preview.get(arm)
     on = frame_costs(scene, frames, repeats)
     t = time.perf_counter()
-    preview.drain(preview._action_steps(arm, p.channels, p.frames))
+    drain(preview._action_steps(arm, p.channels, p.frames))
     t_action = time.perf_counter() - t
     handler, handler_own = handler_costs(scene, arm, p, frames, repeats)
     scene.frame_set(int(frames[0]))
 
     # Settings only: the kept inputs simulated again, in the worker's smallest steps.
     arm.ridealong.stiffness_spine = 0.5 if arm.ridealong.stiffness_spine != 0.5 else 0.3
-    steps = []
-    t = time.perf_counter()
-    while True:
-        s = time.perf_counter()
-        more = preview.work(0.0)
-        steps.append(time.perf_counter() - s)
-        if not more:
-            break
-    t_resolve = time.perf_counter() - t
+    t_resolve, steps = refill()
     # The whole cache: an edit of the authored action sweeps the inputs again.
     preview.get(arm).dirty = True
-    sweep_steps = []
-    t = time.perf_counter()
-    while True:
-        s = time.perf_counter()
-        more = preview.work(0.0)
-        sweep_steps.append(time.perf_counter() - s)
-        if not more:
-            break
-    t_refill = time.perf_counter() - t
+    t_refill, sweep_steps = refill()
     preview.disable(arm)
 
     t = time.perf_counter()

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..solver import RidealongError, Settings, simulate
 from ..solver import pose as posemod
+from ..solver.steps import drain
 from ..solver.timeline import FrameInputs
 from . import colliders as colliders_mod
 from . import keys, record, rig_graph, rig_mapping, sampling
@@ -215,15 +216,6 @@ def run_steps(steps, progress=None):
         if progress is not None:
             progress(fraction, stage)
     return value[0]
-
-
-def drain(steps):
-    """Run a generator to its end, ignoring what it yields; returns its value."""
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
 
 
 def _scaled(steps, offset, share):

@@ -40,6 +40,7 @@ import numpy as np
 from bpy.app.handlers import persistent
 
 from ..solver.errors import RidealongError
+from ..solver.steps import drain, stages
 from ..solver.timeline import simulate_steps
 from . import keys, record
 
@@ -233,17 +234,9 @@ def _show(p, scene=None):
         _fail(p, "the rider's NLA stack is in tweak mode or has a soloed track; leave it to preview")
         return
     if not _action_ok(p):  # an undo took it: made again at once
-        from .bake import drain
-
         p.action = drain(_action_steps(arm, p.channels, p.frames))
     _install(p, arm)
     _orphans()
-
-
-def drain(steps):
-    from .bake import drain as _drain
-
-    return _drain(steps)
 
 
 def _action_steps(arm, channels, frames):
@@ -639,11 +632,11 @@ def _resimulate(p, settings, offset=0.0):
     job.result, job.authored_pose = result, authored_pose
     job.solver_seconds = time.perf_counter() - t
     arm = p.rider()
-    channels = yield from _stages(job.keyed_channel_steps(), 0.96, "pose out")
+    channels = yield from stages(job.keyed_channel_steps(), 0.96, "pose out")
     # The new action is made while the old one is shown; work() shows it when this ends.
     # Every step that adds curves makes Blender rebuild the scene's relations once: a few long
     # steps rather than one per bone.
-    action = yield from _stages(_timed(_action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
+    action = yield from stages(_timed(_action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
     p.channels, p.action = channels, action
     p.solution = job.solution()
     p.settings = settings
@@ -662,15 +655,6 @@ def _timed(gen, budget):
         if time.perf_counter() - t >= budget:
             yield
             t = time.perf_counter()
-
-
-def _stages(gen, fraction, stage):
-    while True:
-        try:
-            next(gen)
-        except StopIteration as done:
-            return done.value
-        yield fraction, stage
 
 
 def _unbaked_rigid_body(scene) -> bool:

@@ -42,37 +42,23 @@ def _tooltip(f):
 def _setting_property(f):
     doc = _tooltip(f)
     label = f["name"].replace("_", " ").capitalize()
+    common = {"name": label, "description": doc, "default": f["default"], "options": set(), "update": _changed}
     if f["type"] == "bool":
-        return BoolProperty(name=label, description=doc, default=f["default"], options=set(), update=_changed)
+        return BoolProperty(**common)
     if f["choices"]:
-        items = [(c, c.title(), "") for c in f["choices"]]
-        return EnumProperty(
-            name=label, description=doc, items=items, default=f["default"], options=set(), update=_changed
-        )
+        return EnumProperty(items=[(c, c.title(), "") for c in f["choices"]], **common)
     if f["type"] == "int":
-        return IntProperty(
-            name=label,
-            description=doc,
-            default=f["default"],
-            min=f["min"],
-            max=f["max"],
-            options=set(),
-            update=_changed,
-        )
+        return IntProperty(min=f["min"], max=f["max"], **common)
     kw = {}
     if f["unit"] == "m":
         kw["subtype"], kw["unit"] = "DISTANCE", "LENGTH"
     elif f["unit"] == "deg":
-        label = label.replace(" deg", "")
+        common["name"] = label.replace(" deg", "")
     return FloatProperty(
-        name=label,
-        description=doc,
-        default=f["default"],
         min=f["min"],
         max=f["max"],
         precision=4 if f["max"] is not None and f["max"] <= 1 else 3,
-        options=set(),
-        update=_changed,
+        **common,
         **kw,
     )
 

@@ -320,12 +320,9 @@ def decompose_keyable(basis: np.ndarray):
 
 def keyable_channels(body, pose: np.ndarray, keyed=None):
     """keyable_channel_steps run to its end: see there."""
-    steps = keyable_channel_steps(body, pose, keyed)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
+    from .steps import drain
+
+    return drain(keyable_channel_steps(body, pose, keyed))
 
 
 def keyable_channel_steps(body, pose: np.ndarray, keyed=None):

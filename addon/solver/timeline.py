@@ -22,6 +22,7 @@ from .errors import InputError
 from .integrate import damping, effective_stiffness, held_back
 from .model import Model, State, step
 from .settings import Settings
+from .steps import drain, stages
 
 
 @dataclass(frozen=True)
@@ -380,25 +381,10 @@ def _pose_out(body, goal_world, positions, goals, armature):
     return pose_arm, loc, pose.make_continuous(quat, axis=0), scale
 
 
-def _stages(gen, fraction, stage):
-    """Run a step generator of bare yields, yielding (fraction, stage) at each; returns its value."""
-    while True:
-        try:
-            next(gen)
-        except StopIteration as done:
-            return done.value
-        yield fraction, stage
-
-
 def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0) -> Result:
     """Simulate the rider over the given frames and return the baked motion (simulate_steps
     run to its end)."""
-    steps = simulate_steps(body, settings, inputs, fps, first_frame)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
+    return drain(simulate_steps(body, settings, inputs, fps, first_frame))
 
 
 def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0):
@@ -472,7 +458,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
         s, e = clock.s, clock.e
         positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
         shapes_at = collide.at_frames(shapes, np.arange(s, e)) if shapes else None
-        stats.frames_restored += yield from _stages(
+        stats.frames_restored += yield from stages(
             _restore_frames(
                 model,
                 positions[s:e],
@@ -491,7 +477,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
     arm_out = armature[out]
     t1 = time.perf_counter()
     yield 0.85, "pose out"
-    pose_arm, loc, quat, scale = yield from _stages(
+    pose_arm, loc, quat, scale = yield from stages(
         _pose_out(body, goal_world, positions, goals, arm_out), 0.85, "pose out"
     )
     t2 = time.perf_counter()

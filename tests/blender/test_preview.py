@@ -73,6 +73,12 @@ def _same_state(a, b):
         np.testing.assert_array_equal(a[0][k], b[0][k])
 
 
+def _same_keys(got, want):
+    assert got.keys() == want.keys()
+    for k in got:
+        np.testing.assert_array_equal(got[k], want[k])
+
+
 def _frames(scene, step=1):
     return list(range(scene.frame_start, scene.frame_end + 1, step))
 
@@ -114,10 +120,7 @@ def test_bake_from_the_cache_gives_the_keys_of_a_fresh_bake_bit_for_bit(register
     cached = bake_mod.bake(scene, [_rider_job(arm)])[0]
     assert any("live preview" in w for w in cached.warnings), cached.warnings  # not simulated again
     assert cached.solver == fresh.solver | {k: cached.solver[k] for k in cached.solver if k.startswith("seconds")}
-    got = action_keys(arm.animation_data.action)
-    assert got.keys() == fresh_keys.keys()
-    for k in got:
-        np.testing.assert_array_equal(got[k], fresh_keys[k])
+    _same_keys(action_keys(arm.animation_data.action), fresh_keys)
     assert preview.is_on(arm)  # the preview is back on after the bake
     p = preview.get(arm)
     kept = p.inputs
@@ -132,18 +135,26 @@ def test_bake_from_the_cache_gives_the_keys_of_a_fresh_bake_bit_for_bit(register
     preview.disable(arm)
     bake_mod.clear(arm)
     bake_mod.bake(scene, [_rider_job(arm)])
-    plain = action_keys(arm.animation_data.action)
-    assert plain.keys() == again_keys.keys()
-    for k in plain:
-        np.testing.assert_array_equal(again_keys[k], plain[k])
+    _same_keys(again_keys, action_keys(arm.animation_data.action))
 
 
-def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(registered):
+def _previewed():
+    """The crash sample with its preview on: (scene, rider, frames, the pose shown, preview)."""
     scene, arm = _open("car_crash")
     frames = _frames(scene, 4)
     bpy.ops.ridealong.preview()
-    first = _pose(arm, frames)
-    p = preview.get(arm)
+    return scene, arm, frames, _pose(arm, frames), preview.get(arm)
+
+
+def _is_the_bake(scene, arm, frames, shown):
+    """The pose shown equals a fresh bake's of the same settings, with the preview off."""
+    preview.disable(arm)
+    bake_mod.bake(scene, [_rider_job(arm)])
+    assert np.abs(shown - _pose(arm, frames)).max() <= 1e-6
+
+
+def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(registered):
+    scene, arm, frames, first, p = _previewed()
 
     arm.ridealong.stiffness_spine = 0.5
     arm.ridealong.stiffness_neck_head = 0.5
@@ -157,18 +168,11 @@ def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(regi
     assert not p.task_inputs  # only the solver ran again: the sampled inputs were kept
     second = _pose(arm, frames)
     assert np.abs(second - first).max() > 1e-3
-
-    preview.disable(arm)
-    bake_mod.bake(scene, [_rider_job(arm)])
-    assert np.abs(second - _pose(arm, frames)).max() <= 1e-6
+    _is_the_bake(scene, arm, frames, second)
 
 
 def test_an_edit_of_the_vehicle_animation_sweeps_the_inputs_again(registered):
-    scene, arm = _open("car_crash")
-    frames = _frames(scene, 4)
-    bpy.ops.ridealong.preview()
-    first = _pose(arm, frames)
-    p = preview.get(arm)
+    scene, arm, frames, first, p = _previewed()
     car = bpy.data.objects["car"]
     for fc in keys.fcurves_of(car.animation_data.action):
         if fc.data_path == "location" and fc.array_index == 1:
@@ -183,9 +187,7 @@ def test_an_edit_of_the_vehicle_animation_sweeps_the_inputs_again(registered):
     assert p.valid()
     second = _pose(arm, frames)
     assert np.abs(second - first).max() > 1e-3
-    preview.disable(arm)
-    bake_mod.bake(scene, [_rider_job(arm)])
-    assert np.abs(second - _pose(arm, frames)).max() <= 1e-6
+    _is_the_bake(scene, arm, frames, second)
 
 
 def test_a_saved_file_has_no_preview_state(registered, tmp_path):
@@ -422,10 +424,7 @@ def test_two_riders_are_previewed_and_baked_from_the_cache_together(registered):
     reports = bake_mod.bake(scene, [_rider_job(first), _rider_job(second)])
     assert all(any("live preview" in w for w in r.warnings) for r in reports)
     for a, want in zip((first, second), fresh):
-        got = action_keys(a.animation_data.action)
-        assert got.keys() == want.keys()
-        for k in got:
-            np.testing.assert_array_equal(got[k], want[k])
+        _same_keys(action_keys(a.animation_data.action), want)
 
 
 def test_a_new_frame_range_sweeps_again(registered):
