@@ -38,11 +38,7 @@ def riders_to_bake(context):
 
 
 def _rider_job(arm):
-    props = arm.ridealong
-    vehicle, bone = properties.vehicle_of(arm)
-    return bake_mod.Rider(
-        arm, vehicle, properties.to_settings(props), properties.manual_map(props), bone, properties.colliders_of(arm)
-    )
+    return properties.bake_request(arm)[0]
 
 
 class RIDEALONG_OT_bake(bpy.types.Operator):
@@ -75,8 +71,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         return True
 
     def _start(self, context):
-        props = properties.rider(context).ridealong
-        start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
+        _rider, start, end = properties.bake_request(properties.rider(context))
         return bake_mod.bake_steps(context.scene, [_rider_job(a) for a in riders_to_bake(context)], start, end)
 
     def _finish(self, reports):

@@ -57,7 +57,6 @@ class _Preview:
     def __init__(self, arm, scene):
         self.uid = arm.session_uid
         self.arm = arm
-        self.name = arm.name
         self.scene_name = scene.name
         self.spec = None  # what the sampled inputs were made from (see _spec)
         self.digest = None  # the animation they were made from (see _digest)
@@ -391,15 +390,8 @@ def repair():
 def _rider_spec(arm):
     """The bake request the preview simulates: the one Bake would make for this rider."""
     from . import properties
-    from .bake import Rider
 
-    props = arm.ridealong
-    vehicle, bone = properties.vehicle_of(arm)
-    start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
-    rider = Rider(
-        arm, vehicle, properties.to_settings(props), properties.manual_map(props), bone, properties.colliders_of(arm)
-    )
-    return rider, start, end
+    return properties.bake_request(arm)
 
 
 def _spec(rider, scene, start, end):

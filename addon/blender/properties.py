@@ -108,6 +108,17 @@ def colliders_of(arm) -> tuple:
     return tuple(collection_objects(coll))
 
 
+def bake_request(arm):
+    """(bake.Rider, frame start, frame end) that Bake makes of a rider's properties: its vehicle
+    (and bone), settings, manual map and colliders; the frames None for the scene's range."""
+    from .bake import Rider
+
+    props = arm.ridealong
+    vehicle, bone = vehicle_of(arm)
+    start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
+    return Rider(arm, vehicle, to_settings(props), manual_map(props), bone, colliders_of(arm)), start, end
+
+
 def _build_settings_group():
     ann = {}
     for f in describe_fields():
