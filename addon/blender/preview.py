@@ -701,8 +701,14 @@ def changed(arm):
         _kick()
 
 
+def _waiting(p) -> bool:
+    """Work is left for this preview: a refill under way or a change to look at (a stopped one
+    only when something changed since)."""
+    return (p.task is not None or p.check or p.dirty) and (not p.error or p.check)
+
+
 def pending() -> bool:
-    return any(p.task is not None or p.check or p.dirty for p in _PREVIEWS.values() if not p.error or p.check)
+    return any(_waiting(p) for p in _PREVIEWS.values())
 
 
 def work(budget=None) -> bool:
@@ -741,10 +747,7 @@ def work(budget=None) -> bool:
                     _show(p, scene)
             if deadline is not None and time.perf_counter() >= deadline:
                 return True
-    return any(
-        (p.task is not None or p.check or p.dirty) and p.scene_name == scene.name and not p.error
-        for p in _PREVIEWS.values()
-    )
+    return any(_waiting(p) and p.scene_name == scene.name for p in _PREVIEWS.values())
 
 
 def solution(job, start, end, fps):
