@@ -1,15 +1,19 @@
 """Benchmark the live preview, every figure measured in the same run as its baseline.
 
-    .venv/bin/python scripts/bench_preview.py [--frames 250] [--repeats 3]
+    .venv/bin/python scripts/bench_preview.py [--frames 250] [--repeats 2] [--rounds 5]
 
 Shots: the stop-and-go car of bench.py with one Rigify-metarig rider (--frames frames at 24 fps),
 and the generated Rigify rig of the rigify_driver sample. For each:
 
 - showing a cached frame: what a frame change costs with the preview on against the same frame
-  change with it off (the authored animation). The preview shows a temporary action on an NLA
-  strip; the other way the issue named, a frame-change handler writing the cached channels into
-  the pose bones, is measured too (its own time, and the frame change with it), and the seconds
-  a refill spends writing the temporary action;
+  change with it off (the authored animation), in --rounds rounds that take turns (off, on, off,
+  on, ...) after one untimed pass of each, so that the machine's drift falls on both alike; the
+  median and the least of the rounds' differences. The preview shows a temporary action: on an
+  NLA strip while playback is stopped, as the active action while it plays (the playback
+  handlers are called as Blender calls them); the other way the issue named, a frame-change
+  handler writing the cached channels into the pose bones, is measured too (against the
+  authored frame change of the same round), and the seconds a refill spends writing the
+  temporary action;
 - refilling: the whole cache (sweep and simulation) and the simulation alone (a setting
   changed), against a fresh bake of the same rider; and the longest and the median step of the
   refill (a step is what the UI's worker runs between two timer events, about 30 ms at most).
@@ -22,6 +26,7 @@ import os
 import statistics
 import sys
 import time
+from contextlib import contextmanager, nullcontext
 
 import numpy as np
 
@@ -53,10 +58,11 @@ def refill():
             return time.perf_counter() - t, steps
 
 
-def handler_costs(scene, arm, p, frames, repeats):
+@contextmanager
+def handler_way(arm, p, frames, own):
     """The way not taken: the preview's action off, the bake's constraints muted, and a
     frame_change_post handler writing the cached channels into the pose bones (Blender then
-    evaluates the rider a second time). Returns (median frame change, median handler time)."""
+    evaluates the rider a second time). The handler's own seconds are appended to `own`."""
     import bpy
 
     from addon.blender import bake as bake_mod
@@ -70,7 +76,6 @@ def handler_costs(scene, arm, p, frames, repeats):
             table.setdefault(path, []).append((index[name], vals))
     table = [(path, np.array([i for i, _ in v]), np.stack([x for _, x in v], 1)) for path, v in table.items()]
     start = int(frames[0])
-    own = []
 
     def write(scene_, depsgraph=None):
         t = time.perf_counter()
@@ -90,14 +95,50 @@ def handler_costs(scene, arm, p, frames, repeats):
         bake_mod._set_mutes(arm, muted, True)
         bpy.app.handlers.frame_change_post.append(write)
         try:
-            cost = frame_costs(scene, frames, repeats)
+            yield
         finally:
             bpy.app.handlers.frame_change_post.remove(write)
             bake_mod._set_mutes(arm, muted, False)
-    return cost, statistics.median(own)
 
 
-def measure(label, scene, arm, repeats, log=print):
+@contextmanager
+def playing():
+    """The preview during playback (the handlers Blender calls when it starts and stops): its
+    action is then the rider's active action, as a bake's is."""
+    from addon.blender import preview
+
+    preview._on_playback_pre()
+    try:
+        yield
+    finally:
+        preview._on_playback_post()
+
+
+def rounds(scene, arm, frames, repeats, count, way):
+    """[(off, on)] seconds of one frame change, `count` rounds taking turns: the preview given
+    back (the authored animation) and then `way` (a context manager). One untimed pass of each
+    first."""
+    from addon.blender import preview
+
+    out = []
+    for r in range(count + 1):
+        with preview.suspended([arm]):
+            off = frame_costs(scene, frames, repeats if r else 1)
+        with way():
+            on = frame_costs(scene, frames, repeats if r else 1)
+        if r:
+            out.append((off, on))
+    return out
+
+
+def extra(pairs):
+    """'+median ms (least +x, median xN)' of what `on` costs over `off` in these rounds."""
+    d = [on - off for off, on in pairs]
+    x = [on / off for off, on in pairs]
+    return f"+{1e3 * statistics.median(d):.3f} ms (least +{1e3 * min(d):.3f}; x{statistics.median(x):.2f})"
+
+
+def measure(label, scene, arm, repeats, count, log=print):
     import bpy
 
     from addon.blender import bake as bake_mod
@@ -108,17 +149,18 @@ def measure(label, scene, arm, repeats, log=print):
     bpy.context.view_layer.objects.active = arm
     frames = np.arange(scene.frame_start, scene.frame_end + 1)
     n = len(frames)
-    authored = frame_costs(scene, frames, repeats)
 
     t = time.perf_counter()
     bpy.ops.ridealong.preview()
     t_fill = time.perf_counter() - t
     p = preview.get(arm)
-    on = frame_costs(scene, frames, repeats)
+    strip = rounds(scene, arm, frames, repeats, count, nullcontext)
+    active = rounds(scene, arm, frames, repeats, count, playing)
+    own = []
+    handler = rounds(scene, arm, frames, repeats, count, lambda: handler_way(arm, p, frames, own))
     t = time.perf_counter()
     drain(preview._action_steps(arm, p.channels, p.frames))
     t_action = time.perf_counter() - t
-    handler, handler_own = handler_costs(scene, arm, p, frames, repeats)
     scene.frame_set(int(frames[0]))
 
     # Settings only: the kept inputs simulated again, in the worker's smallest steps.
@@ -132,23 +174,18 @@ def measure(label, scene, arm, repeats, log=print):
     t = time.perf_counter()
     rep = bake_mod.bake(scene, [_rider_job(arm)])[0]
     t_bake = time.perf_counter() - t
-    baked = frame_costs(scene, frames, repeats)
     bake_mod.clear(arm)
 
     all_steps = steps + sweep_steps
+    authored = statistics.median(off for pairs in (strip, active, handler) for off, _on in pairs)
     log(f"\n{label}: {n} frames, {len(arm.pose.bones)} pose bones, {rep.bones_keyed} bones keyed")
-    log("  showing a cached frame (ms per frame change, median):")
+    log(f"  showing a cached frame: ms more per frame change than the authored one ({1e3 * authored:.3f} ms),")
+    log(f"  median of {count} rounds taking turns with it:")
+    log(f"    preview on, stopped (its action on an NLA strip) {extra(strip)}")
+    log(f"    preview on, playing (its action the active one)  {extra(active)}")
     log(
-        f"    preview on (its action on an NLA strip) / off   {1e3 * on:8.3f} / {1e3 * authored:.3f}"
-        f"  (+{1e3 * (on - authored):.3f} ms, x{on / authored:.2f})"
-    )
-    log(
-        f"    the bake's action, for comparison / off         {1e3 * baked:8.3f} / {1e3 * authored:.3f}"
-        f"  (+{1e3 * (baked - authored):.3f} ms)"
-    )
-    log(
-        f"    a frame handler writing the channels / off      {1e3 * handler:8.3f} / {1e3 * authored:.3f}"
-        f"  (+{1e3 * (handler - authored):.3f} ms; the handler itself {1e3 * handler_own:.3f} ms)"
+        f"    a frame handler writing the channels            {extra(handler)}"
+        f"; the handler itself {1e3 * statistics.median(own):.3f} ms"
     )
     log(f"    writing the preview's action at each refill (s) {t_action:8.3f}")
     log("  refilling (s):")
@@ -160,13 +197,20 @@ def measure(label, scene, arm, repeats, log=print):
         f"  steps of the refill: {len(all_steps)}, longest {1e3 * max(all_steps):.1f} ms, "
         f"median {1e3 * statistics.median(all_steps):.2f} ms"
     )
-    return {"on": on, "authored": authored, "handler": handler, "longest_step": max(all_steps)}
+    return {
+        "strip": [on - off for off, on in strip],
+        "playing": [on - off for off, on in active],
+        "authored": authored,
+        "handler": [on - off for off, on in handler],
+        "longest_step": max(all_steps),
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=250)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=2, help="passes over the frames in a timing")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds taking turns with the authored frame change")
     args = ap.parse_args(argv)
     import bpy
     from bench import build
@@ -178,10 +222,10 @@ def main(argv=None) -> int:
         import bpy as _bpy  # noqa: F401
 
         _car, arms = build(args.frames, 1)
-        measure("metarig rider, stop-and-go car", bpy.context.scene, arms[0], args.repeats)
+        measure("metarig rider, stop-and-go car", bpy.context.scene, arms[0], args.repeats, args.rounds)
         bpy.ops.wm.open_mainfile(filepath=os.path.join(ROOT, "blend_samples", "rigify_driver.blend"))
         arm = bpy.data.objects["rider"]
-        measure("generated Rigify rig (rigify_driver sample)", bpy.context.scene, arm, args.repeats)
+        measure("generated Rigify rig (rigify_driver sample)", bpy.context.scene, arm, args.repeats, args.rounds)
     finally:
         addon.unregister()
     return 0

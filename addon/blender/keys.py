@@ -12,6 +12,7 @@ import bpy
 import numpy as np
 
 from ..solver import pose as posemod
+from . import record
 
 VERSION = tuple(bpy.app.version)
 SLOTTED = VERSION >= (4, 4, 0)
@@ -19,11 +20,21 @@ LEGACY_FCURVES = VERSION < (5, 0, 0)
 
 
 def assigned(obj):
-    """(action, slot) assigned to an object, either may be None."""
+    """(action, slot) assigned to an object, either may be None. While the live preview shows
+    its action in the active slot (during playback), the action it took the place of."""
     ad = obj.animation_data
     if ad is None:
         return None, None
-    return ad.action, (ad.action_slot if SLOTTED else None)
+    action, slot = ad.action, (ad.action_slot if SLOTTED else None)
+    if action is not None and action.get(record.PREVIEW_TAG) is not None:
+        mark = obj.get(record.PREVIEW)
+        if mark is not None and mark.get("way") == "active":
+            action = obj.get(record.PREVIEW_AUTHORED)
+            ident = mark.get("slot", "")
+            slot = None
+            if action is not None and SLOTTED:
+                slot = next((s for s in action.slots if s.identifier == ident), None)
+    return action, slot
 
 
 def assign(obj, action, slot_identifier=None):

@@ -4,7 +4,7 @@ import bpy
 
 from ..solver import collide
 from . import bake as bake_mod
-from . import preview, properties
+from . import keys, preview, properties
 
 CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
 
@@ -61,7 +61,7 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.operator("ridealong.show_bake", icon="HIDE_OFF")
         row.operator("ridealong.clear", icon="TRASH")
         if bake_mod.is_baked(arm):
-            layout.label(text=f"Showing the bake: {arm.animation_data.action.name}", icon="CHECKMARK")
+            layout.label(text=f"Showing the bake: {keys.assigned(arm)[0].name}", icon="CHECKMARK")
         elif bake_mod.has_bake(arm):
             layout.label(text="Showing the authored animation (a bake is kept)", icon="ACTION")
         else:

@@ -10,16 +10,24 @@ What is kept, per previewed rider (in memory only, never in the file):
   when only a setting changes, and the channel values a bake would key, per frame.
 
 What is shown: the channels a bake would key, as a temporary action (tagged
-``ridealong_preview_action``) on an NLA strip of its own at the top of the rider's stack, with
-the rider's active action (the authored one, still assigned and editable: the animator's keys
-go into it) at influence 0, and the constraints a bake would mute muted. Blender evaluates it
-as it evaluates a bake, so a frame costs what a bake's frame costs, and renders show it. That
-is all the preview changes in the scene, and it is recorded on the rider (the
-``ridealong_preview`` property: the track, the influence, the muted constraints and the pose
-channels as they were), so whatever takes the preview away puts them back: turning it off,
-saving (save_pre takes it off, and the action, left with no user, is not written; save_post
-puts it back), an undo step (undo_post shows it again), a file saved by autosave or a crash
-(load_post repairs it), disabling the add-on.
+``ridealong_preview_action``), with the constraints a bake would mute muted, in one of two ways:
+
+- stopped (the "strip" way): the action on an NLA strip of its own at the top of the rider's
+  stack, with the rider's active action (the authored one, still assigned and editable: the
+  editors show it and the animator's keys go into it) at influence 0. Blender evaluates the
+  strip through the NLA, which costs about a microsecond per curve more than an active action;
+- playing (the "active" way, between the animation_playback_pre and _post handlers): the action
+  is the rider's active action, as a bake's is, so a frame costs what a bake's frame costs; the
+  action it replaced is kept in the ``ridealong_preview_authored`` property (a user, so an
+  autosave keeps it), and keys.assigned() answers with it, so the add-on sees the authored
+  action either way.
+
+Renders show it either way. That is all the preview changes in the scene, and it is recorded
+on the rider (the ``ridealong_preview`` property: the way, the track, the influence, blend and
+extrapolation, the muted constraints and the pose channels as they were), so whatever takes the
+preview away puts them back: turning it off, saving (save_pre takes it off, and the action, left
+with no user, is not written; save_post puts it back), an undo step (undo_post shows it again),
+a file saved by autosave or a crash (load_post repairs it), disabling the add-on.
 
 Work is done in steps: `work(budget)` advances the pending refills until the budget (seconds)
 is spent; a step is a few frames of the sweep (about 20 ms with the animator's frame restored
@@ -44,11 +52,19 @@ from ..solver.steps import drain, stages
 from ..solver.timeline import simulate_steps
 from . import keys, record
 
-MARK = "ridealong_preview"  # on a rider while it shows the preview: what to put back
+MARK = record.PREVIEW  # on a rider while it shows the preview: what to put back
 STEP = 0.02  # seconds a step of the sweep aims at
 
 _PREVIEWS: dict = {}  # armature session_uid -> _Preview
-_state = {"busy": False, "rendering": False, "suspended": 0, "worker": False, "kick": None, "draw": None}
+_state = {
+    "busy": False,
+    "rendering": False,
+    "playing": False,
+    "suspended": 0,
+    "worker": False,
+    "kick": None,
+    "draw": None,
+}
 
 
 class _Preview:
@@ -130,7 +146,7 @@ def _own(flush=True):
 
 
 TRACK = "Ridealong preview"  # the NLA track (and strip) that shows the preview
-ACTION_TAG = "ridealong_preview_action"  # on the temporary action: the rider's name
+ACTION_TAG = record.PREVIEW_TAG  # on the temporary action: the rider's name
 
 
 def _shown(arm) -> bool:
@@ -139,25 +155,45 @@ def _shown(arm) -> bool:
 
 def _install(p, arm):
     """Show the preview's action on the rider: record what is changed (MARK), mute the
-    constraints a bake mutes, and put the action on a track of its own at the top of the NLA
-    stack with the active action at influence 0. Nothing is done when it is shown already."""
+    constraints a bake mutes, and either put the action on a track of its own at the top of the
+    NLA stack with the active action at influence 0 (the "strip" way, so the editors show the
+    authored action and keys go into it), or, during playback, make it the active action
+    (the "active" way: Blender then evaluates it as it evaluates a bake, with no NLA cost; the
+    action it replaces is kept in PREVIEW_AUTHORED). Nothing is done when it is shown already."""
     from .bake import _active_constraints, _set_mutes
 
+    way = "active" if _state["playing"] else "strip"
+    if _shown(arm) and arm[MARK].get("way", "strip") != way:
+        give_back(arm)
     ad = arm.animation_data
-    track = ad.nla_tracks.get(TRACK) if ad is not None and _shown(arm) else None
-    if track is not None and len(track.strips) and track.strips[0].action == p.action:
-        return
+    if _shown(arm) and ad is not None:
+        if way == "active" and ad.action == p.action:
+            return
+        track = ad.nla_tracks.get(TRACK) if way == "strip" else None
+        if track is not None and len(track.strips) and track.strips[0].action == p.action:
+            return
     if not _shown(arm):
         names = [n for n in p.job.keyed_names() if n in arm.pose.bones]
         muted = _active_constraints(arm, names)
+        action, slot = keys.assigned(arm)
         arm[MARK] = {
+            "way": way,
             "muted": "\n".join(muted),
             "channels": record.channels_of(arm, names),
             "influence": float(ad.action_influence) if ad is not None else 1.0,
+            "blend": ad.action_blend_type if ad is not None else "REPLACE",
+            "extrapolation": ad.action_extrapolation if ad is not None else "HOLD",
+            "slot": slot.identifier if slot is not None else "",
             "made_animation_data": ad is None,
         }
+        if way == "active" and action is not None:
+            arm[record.PREVIEW_AUTHORED] = action  # a user: an autosave keeps it
         _set_mutes(arm, muted, True)
         ad = ad or arm.animation_data_create()
+    if way == "active":
+        keys.assign(arm, p.action, p.action.slots[0].identifier if keys.SLOTTED and len(p.action.slots) else None)
+        ad.action_blend_type, ad.action_extrapolation, ad.action_influence = "REPLACE", "HOLD", 1.0
+        return
     _remove_track(arm)
     track = ad.nla_tracks.new()
     track.name = TRACK
@@ -187,6 +223,12 @@ def give_back(arm) -> bool:
 
     _remove_track(arm)
     ad = arm.animation_data
+    if ad is not None and mark.get("way") == "active":
+        keys.assign(arm, arm.get(record.PREVIEW_AUTHORED), str(mark.get("slot", "")))
+        ad.action_blend_type = str(mark.get("blend", "REPLACE"))
+        ad.action_extrapolation = str(mark.get("extrapolation", "HOLD"))
+    if record.PREVIEW_AUTHORED in arm:
+        del arm[record.PREVIEW_AUTHORED]
     if ad is not None:
         ad.action_influence = float(mark.get("influence", 1.0))
         if mark.get("made_animation_data") and ad.action is None and not len(ad.nla_tracks) and not len(ad.drivers):
@@ -313,6 +355,7 @@ def _show_all():
 
 @persistent
 def _on_load_pre(*_args):
+    _state["playing"] = False
     for p in _PREVIEWS.values():
         _close(p)
     _PREVIEWS.clear()
@@ -348,6 +391,21 @@ def _on_undo_post(*_args):
 
 
 @persistent
+def _on_playback_pre(*_args):
+    """Playback: the previews are shown the active way (a frame costs what a bake's does)."""
+    _state["playing"] = True
+    _show_all()
+
+
+@persistent
+def _on_playback_post(*_args):
+    """Playback stopped: the previews are shown the strip way again (the editors show the
+    authored action, and keys go into it)."""
+    _state["playing"] = False
+    _show_all()
+
+
+@persistent
 def _on_render_init(*_args):
     _abort_sweeps()
     _state["rendering"] = True
@@ -368,6 +426,8 @@ _HANDLERS = (
     ("redo_pre", _on_undo_pre),
     ("undo_post", _on_undo_post),
     ("redo_post", _on_undo_post),
+    ("animation_playback_pre", _on_playback_pre),
+    ("animation_playback_post", _on_playback_post),
     ("render_init", _on_render_init),
     ("render_complete", _on_render_done),
     ("render_cancel", _on_render_done),

@@ -24,6 +24,13 @@ CHANNELS = "ridealong_channels"
 KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS)
 BAKED_TAG = "ridealong_bake"  # on the baked action itself: made by Ridealong
 
+# The live preview's (preview.py): on a rider while it shows the preview, what to put back; while
+# it shows the preview's action as the active action (during playback), the action it replaced;
+# and on the preview's temporary action, the rider's name.
+PREVIEW = "ridealong_preview"
+PREVIEW_AUTHORED = "ridealong_preview_authored"
+PREVIEW_TAG = "ridealong_preview_action"
+
 CHANNEL_LAYOUT = (
     ("location", 3),
     ("rotation_quaternion", 4),

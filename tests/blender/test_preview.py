@@ -171,6 +171,93 @@ def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(regi
     _is_the_bake(scene, arm, frames, second)
 
 
+def _shown_way(arm, p):
+    """How the rider shows the preview: 'active' (its action is the active action), 'strip'
+    (on its NLA track, the authored action active at influence 0), or None."""
+    ad = arm.animation_data
+    track = ad.nla_tracks.get(preview.TRACK)
+    if ad.action == p.action and track is None and ad.action_influence == 1.0:
+        return "active"
+    if track is not None and track.strips[0].action == p.action and ad.action_influence == 0.0:
+        return "strip"
+    return None
+
+
+def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip_back(registered, tmp_path):
+    scene, arm = _open("car_crash")
+    frames = _frames(scene, 4)
+    scene.frame_set(frames[0])
+    before = _state(arm)
+    authored = arm.animation_data.action
+    bpy.ops.ridealong.preview()
+    p = preview.get(arm)
+    stopped = _pose(arm, frames)
+    assert _shown_way(arm, p) == "strip"
+
+    preview._on_playback_pre(scene, None)  # what Blender calls when playback starts
+    assert _shown_way(arm, p) == "active"
+    assert keys.assigned(arm)[0] == authored  # what the add-on (and its panel) sees
+    assert bake_mod.authored_of(arm)[0] == authored
+    playing = _pose(arm, frames)
+    assert np.abs(playing - stopped).max() <= 1e-6
+
+    # A setting changed while it plays: the refill shows its new action the same way.
+    old = p.action.name
+    arm.ridealong.stiffness_spine = 0.5
+    preview.work()
+    assert p.valid() and not p.task_inputs  # only simulated again: the authored action was seen
+    assert _shown_way(arm, p) == "active" and old not in bpy.data.actions
+    changed = _pose(arm, frames)
+    assert np.abs(changed - playing).max() > 1e-3
+
+    # Saved while it plays: the file has the authored action and no preview state.
+    path = str(tmp_path / "playing.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    assert _shown_way(arm, p) == "active"
+
+    preview._on_playback_post(scene, None)
+    assert _shown_way(arm, p) == "strip" and arm.animation_data.action == authored
+    np.testing.assert_allclose(_pose(arm, frames), changed, rtol=0, atol=1e-6)
+    preview._on_playback_pre(scene, None)
+    assert bpy.ops.ridealong.preview() == {"FINISHED"}  # off while it plays
+    scene.frame_set(frames[0])
+    _same_state(_state(arm), before)
+    assert arm.animation_data.action == authored and preview.record.PREVIEW_AUTHORED not in arm
+    preview._on_playback_post(scene, None)
+
+    name = authored.name
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rider = bpy.data.objects["rider"]
+    assert preview.MARK not in rider and rider.animation_data.action.name == name
+    assert not [a.name for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None]
+
+
+def test_a_file_autosaved_while_playing_opens_with_the_authored_action(registered, tmp_path):
+    """Autosave calls no save handlers: the file holds the preview's action as the active one,
+    and the authored action only through the record (which keeps it in the file)."""
+    scene, arm = _open("rigify_driver")
+    scene.frame_set(30)
+    before = _state(arm)
+    authored = arm.animation_data.action.name
+    bpy.ops.ridealong.preview()
+    preview._on_playback_pre(scene, None)
+    assert arm.animation_data.action.get(preview.ACTION_TAG) is not None
+    assert bpy.data.actions[authored].users == 1  # the record is its user now
+    path = str(tmp_path / "autosaved.blend")
+    bpy.app.handlers.save_pre.remove(preview._on_save_pre)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    finally:
+        bpy.app.handlers.save_pre.append(preview._on_save_pre)
+    preview._on_playback_post(scene, None)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rider = bpy.data.objects["rider"]
+    assert preview.MARK not in rider and preview.record.PREVIEW_AUTHORED not in rider
+    assert not [a.name for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None]
+    _same_state(_state(rider), before)
+    assert rider.animation_data.action.name == authored
+
+
 def test_an_edit_of_the_vehicle_animation_sweeps_the_inputs_again(registered):
     scene, arm, frames, first, p = _previewed()
     car = bpy.data.objects["car"]
