@@ -163,9 +163,15 @@ def measure(label, scene, arm, repeats, count, log=print):
     t_action = time.perf_counter() - t
     scene.frame_set(int(frames[0]))
 
-    # Settings only: the kept inputs simulated again, in the worker's smallest steps.
-    arm.ridealong.stiffness_spine = 0.5 if arm.ridealong.stiffness_spine != 0.5 else 0.3
+    # Settings only: the kept inputs simulated again, in the worker's smallest steps; the
+    # second time the same curves are keyed (the first may key a bone's scale or stop), so
+    # the action shown is rewritten in place.
+    arm.ridealong.stiffness_spine = 0.5
     t_resolve, steps = refill()
+    action = p.action
+    arm.ridealong.stiffness_spine = 0.3
+    t_again, again_steps = refill()
+    in_place = p.action == action
     # The whole cache: an edit of the authored action sweeps the inputs again.
     preview.get(arm).dirty = True
     t_refill, sweep_steps = refill()
@@ -176,7 +182,7 @@ def measure(label, scene, arm, repeats, count, log=print):
     t_bake = time.perf_counter() - t
     bake_mod.clear(arm)
 
-    all_steps = steps + sweep_steps
+    all_steps = steps + again_steps + sweep_steps
     authored = statistics.median(off for pairs in (strip, active, handler) for off, _on in pairs)
     log(f"\n{label}: {n} frames, {len(arm.pose.bones)} pose bones, {rep.bones_keyed} bones keyed")
     log(f"  showing a cached frame: ms more per frame change than the authored one ({1e3 * authored:.3f} ms),")
@@ -192,10 +198,15 @@ def measure(label, scene, arm, repeats, count, log=print):
     log(f"    preview on (sweep + simulation)                 {t_fill:8.3f}  x{t_fill / t_bake:.2f} of a fresh bake")
     log(f"    whole cache again (an animation edit)           {t_refill:8.3f}  x{t_refill / t_bake:.2f}")
     log(f"    simulation only (a setting changed)             {t_resolve:8.3f}  x{t_resolve / t_bake:.2f}")
+    log(
+        f"    and another setting changed                     {t_again:8.3f}  x{t_again / t_bake:.2f}"
+        f" ({'the action rewritten in place' if in_place else 'a new action'})"
+    )
     log(f"    a fresh bake of the same rider                  {t_bake:8.3f}")
     log(
-        f"  steps of the refill: {len(all_steps)}, longest {1e3 * max(all_steps):.1f} ms, "
-        f"median {1e3 * statistics.median(all_steps):.2f} ms"
+        f"  steps of the refills: {len(all_steps)}, longest {1e3 * max(all_steps):.1f} ms, "
+        f"median {1e3 * statistics.median(all_steps):.2f} ms; of the one in place: longest "
+        f"{1e3 * max(again_steps):.1f} ms"
     )
     return {
         "strip": [on - off for off, on in strip],

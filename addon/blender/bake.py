@@ -746,17 +746,30 @@ def bone_channels(body, result, followers=()):
     return channels
 
 
-def keyed_values(armature, name, loc, quat, scale):
-    """What a bake keys on one bone, as float32 per frame: [(channel, (F, n) values)]: the
-    rotation in the bone's own mode, the location where its head is free, the scale where it
-    scales."""
-    path, vals = keys.rotation_channels(armature.pose.bones[name].rotation_mode, quat)
-    out = [(path, vals)]
+def keyed_channels(armature, name, scale) -> list:
+    """The channels a bake keys on one bone: the rotation in the bone's own mode, the location
+    where its head is free, the scale where it scales (scale: (F, 3) per frame)."""
+    out = [keys.rotation_path(armature.pose.bones[name].rotation_mode)]
     if not armature.data.bones[name].use_connect:
-        out.append(("location", loc))
+        out.append("location")
     if np.abs(scale - 1.0).max() > 1e-6:
-        out.append(("scale", scale))
-    return [(p, np.asarray(v, dtype=np.float32)) for p, v in out]
+        out.append("scale")
+    return out
+
+
+def keyed_values(armature, name, loc, quat, scale):
+    """What a bake keys on one bone (keyed_channels), as float32 per frame: [(channel, (F, n)
+    values)]."""
+    out = []
+    for path in keyed_channels(armature, name, scale):
+        if path == "location":
+            vals = loc
+        elif path == "scale":
+            vals = scale
+        else:
+            vals = keys.rotation_channels(armature.pose.bones[name].rotation_mode, quat)[1]
+        out.append((path, np.asarray(vals, dtype=np.float32)))
+    return out
 
 
 def _write_action(armature, frames, authored, authored_slot, channels):

@@ -150,6 +150,13 @@ def curve_keys(fc) -> np.ndarray:
     return buf.reshape(n, 2)
 
 
+def rotation_path(mode: str) -> str:
+    """The data path suffix of a rotation mode's channel."""
+    if mode in ("QUATERNION", "AXIS_ANGLE"):
+        return "rotation_quaternion" if mode == "QUATERNION" else "rotation_axis_angle"
+    return "rotation_euler"
+
+
 def rotation_channels(mode: str, quat: np.ndarray):
     """(data_path suffix, (F, n) values) for a bone's rotation mode from quaternions (F, 4)."""
     if mode == "QUATERNION":

@@ -31,7 +31,10 @@ a file saved by autosave or a crash (load_post repairs it), disabling the add-on
 
 Work is done in steps: `work(budget)` advances the pending refills until the budget (seconds)
 is spent; a step is a few frames of the sweep (about 20 ms with the animator's frame restored
-after them), a couple of solver ticks, or about 20 ms of writing the action. In the UI a
+after them), a couple of solver ticks, or about 20 ms of writing a new action. When only a
+setting changed and the same curves are keyed (a bone's scale is keyed when it scales), the
+action shown has its keys rewritten in place in one step instead: no curve is added, so Blender
+rebuilds no relations (see _same_curves). In the UI a
 modal timer operator calls it (operators.RIDEALONG_OT_preview_worker); headless, `work()` runs
 it to the end (the bpy module fires no timers). While the inputs are swept the rider shows the
 authored animation; while only the solution is refilled it keeps the previous one.
@@ -577,7 +580,7 @@ def _refresh(p, scene):
     if p.dirty or spec != p.spec or digest != p.digest or p.inputs is None:
         _start(p, _sweep(p, scene, rider, start, end, spec, digest, objects), inputs=True)
     elif rider.settings != p.settings or p.error:
-        _start(p, _resimulate(p, rider.settings), inputs=False)
+        _start(p, _resimulate(p, rider.settings, in_place=True), inputs=False)
 
 
 def _start(p, gen, inputs):
@@ -665,8 +668,65 @@ def _abort_sweeps():
     _orphans()
 
 
-def _resimulate(p, settings, offset=0.0):
-    """Simulate the kept inputs with these settings, then make the channels to show."""
+def _plan_steps(arm, channels):
+    """[((data path, index), float32 values per frame)] of the curves a bake keys for these
+    channels, a bone a step."""
+    from . import bake
+
+    plan = []
+    for bone, loc, quat, scale in channels:
+        base = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].'
+        for path, vals in bake.keyed_values(arm, bone, loc, quat, scale):
+            plan.extend(((base + path, i), vals[:, i]) for i in range(vals.shape[1]))
+        yield
+    return plan
+
+
+def _curve_keys(arm, channels) -> set:
+    """The (data path, index) of the curves a bake keys for these channels."""
+    from . import bake
+
+    width = dict(record.CHANNEL_LAYOUT)
+    out = set()
+    for bone, _loc, _quat, scale in channels:
+        base = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].'
+        for path in bake.keyed_channels(arm, bone, scale):
+            out.update((base + path, i) for i in range(width[path]))
+    return out
+
+
+def _same_curves(p, arm, channels):
+    """{(data path, index): F-curve} of the preview's action, when the curves a bake keys for
+    these channels are exactly those it was made with (the same paths, a key per frame); else
+    None (a bone's scale came to be keyed or stopped, an undo took the action)."""
+    if not _action_ok(p) or p.channels is None:
+        return None
+    want = _curve_keys(arm, channels)
+    if want != _curve_keys(arm, p.channels):
+        return None
+    start, end, _fps = p.frames
+    slot = p.action.slots[0] if keys.SLOTTED and len(p.action.slots) else None
+    have = {(fc.data_path, fc.array_index): fc for fc in keys.fcurves_of(p.action, slot)}
+    if not want <= have.keys() or any(len(have[k].keyframe_points) != end - start + 1 for k in want):
+        return None
+    return have
+
+
+def _rewrite(action, curves, plan, frames):
+    """New values for the keys of these curves (one per frame, as keys.write_curve writes;
+    linear, so their handles do not count), and the action tagged for its users' animation."""
+    start, end, _fps = frames
+    co = np.empty(2 * (end - start + 1), dtype=np.float32)
+    co[0::2] = np.arange(start, end + 1)
+    for k, vals in plan:
+        co[1::2] = vals
+        curves[k].keyframe_points.foreach_set("co", co)
+    action.update_tag(refresh={"TIME"})
+
+
+def _resimulate(p, settings, offset=0.0, in_place=False):
+    """Simulate the kept inputs with these settings, then make the channels to show (in the
+    action shown, when `in_place` and it has their curves: see _same_curves)."""
     job = p.job
     job.settings = settings
     job.armature = p.rider()  # the object again after an undo
@@ -685,10 +745,21 @@ def _resimulate(p, settings, offset=0.0):
     job.solver_seconds = time.perf_counter() - t
     arm = p.rider()
     channels = yield from stages(job.keyed_channel_steps(), 0.96, "pose out")
-    # The new action is made while the old one is shown; work() shows it when this ends.
-    # Every step that adds curves makes Blender rebuild the scene's relations once: a few long
-    # steps rather than one per bone.
-    action = yield from stages(_timed(_action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
+    curves = None
+    if in_place:
+        # Only a setting changed: when the same curves are keyed, their keys are rewritten in
+        # place, in one step (no curve is added, so Blender rebuilds no relations, and the
+        # pose shown is the old one until this step, the new one after it).
+        plan = yield from stages(_timed(_plan_steps(arm, channels), STEP), 0.97, "keys")
+        curves = _same_curves(p, arm, channels)
+        if curves is not None:
+            _rewrite(p.action, curves, plan, p.frames)
+            action = p.action
+    if curves is None:
+        # The new action is made while the old one is shown; work() shows it when this ends.
+        # Every step that adds curves makes Blender rebuild the scene's relations once: a few
+        # long steps rather than one per bone.
+        action = yield from stages(_timed(_action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
     p.channels, p.action = channels, action
     p.solution = job.solution()
     p.settings = settings

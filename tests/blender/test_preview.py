@@ -156,6 +156,8 @@ def _is_the_bake(scene, arm, frames, shown):
 def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(registered):
     scene, arm, frames, first, p = _previewed()
 
+    here = frames[len(frames) // 2]
+    scene.frame_set(here)
     arm.ridealong.stiffness_spine = 0.5
     arm.ridealong.stiffness_neck_head = 0.5
     assert not p.valid()
@@ -166,9 +168,32 @@ def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(regi
     assert p.valid() and calls > 10, calls
     assert progress == sorted(progress)
     assert not p.task_inputs  # only the solver ran again: the sampled inputs were kept
+    # The frame on screen shows the new simulation at once, without a frame change.
+    now = _evaluated(arm)
     second = _pose(arm, frames)
+    np.testing.assert_array_equal(now, second[frames.index(here)])
     assert np.abs(second - first).max() > 1e-3
-    _is_the_bake(scene, arm, frames, second)
+
+    # Again: the same curves are keyed, so the action shown is rewritten in place (no curve
+    # added, no relations rebuilt), and the frame on screen shows it.
+    kept = p.action
+    scene.frame_set(here)
+    arm.ridealong.stiffness_spine = 0.8
+    preview.work()
+    assert p.valid() and p.action == kept
+    now = _evaluated(arm)
+    third = _pose(arm, frames)
+    np.testing.assert_array_equal(now, third[frames.index(here)])
+    assert np.abs(third - second).max() > 1e-3
+    _is_the_bake(scene, arm, frames, third)
+
+
+def _evaluated(arm):
+    """(B, 16) evaluated bone matrices now, with no frame change."""
+    ev = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    now = np.empty(16 * len(ev.pose.bones), dtype=np.float32)
+    ev.pose.bones.foreach_get("matrix", now)
+    return now.reshape(-1, 16)
 
 
 def _shown_way(arm, p):
@@ -202,11 +227,11 @@ def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip
     assert np.abs(playing - stopped).max() <= 1e-6
 
     # A setting changed while it plays: the refill shows its new action the same way.
-    old = p.action.name
     arm.ridealong.stiffness_spine = 0.5
     preview.work()
     assert p.valid() and not p.task_inputs  # only simulated again: the authored action was seen
-    assert _shown_way(arm, p) == "active" and old not in bpy.data.actions
+    assert _shown_way(arm, p) == "active"
+    assert [a for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None] == [p.action]
     changed = _pose(arm, frames)
     assert np.abs(changed - playing).max() > 1e-3
 
