@@ -1,5 +1,7 @@
 """Draw code only: the Ridealong tab of the 3D View sidebar and the Pose menu entries."""
 
+import textwrap
+
 import bpy
 
 from ..solver import collide
@@ -69,16 +71,21 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
 
 
 def _draw_preview(layout, p):
-    """The preview's state: its progress while it refills, what is wrong when it stopped."""
+    """The preview's state: its progress while it refills, what is wrong when it stopped, and a
+    warning that does not stop it."""
     if p.error:
         box = layout.box()
         box.alert = True
         box.label(text=p.status(), icon="ERROR")
-        return
-    if p.task is not None:
+    elif p.task is not None:
         layout.progress(factor=p.progress, type="BAR", text=p.status())
     else:
         layout.label(text=p.status(), icon="CHECKMARK" if p.valid() else "TIME")
+    if p.note:
+        box = layout.box()
+        box.alert = True
+        for i, line in enumerate(textwrap.wrap(p.note, 48)):
+            box.label(text=line, icon="ERROR" if i == 0 else "BLANK1")
 
 
 class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):

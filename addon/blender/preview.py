@@ -97,6 +97,7 @@ class _Preview:
         self.check = True  # something changed: compare what the inputs and solution came from
         self.held = 0  # taken off for a bake or a revert (see suspended)
         self.bone_count = 0  # of the rider when its channels were cached
+        self.note = None  # a warning for the panel that does not stop the preview
 
     # -- the rider --------------------------------------------------------------------------
 
@@ -149,6 +150,10 @@ def _own(flush=True):
 
 
 TRACK = "Ridealong preview"  # the NLA track (and strip) that shows the preview
+LOST_KEYS = (
+    "Keys set on the rider while it played went into the preview's temporary action and are "
+    "dropped: set keys with playback stopped"
+)
 ACTION_TAG = record.PREVIEW_TAG  # on the temporary action: the rider's name
 
 
@@ -320,7 +325,12 @@ def _on_depsgraph(scene, depsgraph):
         for u in depsgraph.updates:
             idd = u.id
             if isinstance(idd, bpy.types.Action):
-                p.check = True
+                if _action_ok(p) and idd.original == p.action:
+                    # Not its own change (those are under _own): keys set while it plays
+                    # (auto-keying) go into the preview's action, the active one then.
+                    p.note = LOST_KEYS
+                else:
+                    p.check = True
             elif isinstance(idd, bpy.types.Object):
                 uid = idd.original.session_uid
                 if uid == p.uid:
@@ -397,6 +407,8 @@ def _on_undo_post(*_args):
 def _on_playback_pre(*_args):
     """Playback: the previews are shown the active way (a frame costs what a bake's does)."""
     _state["playing"] = True
+    for p in _PREVIEWS.values():
+        p.note = None
     _show_all()
 
 

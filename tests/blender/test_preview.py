@@ -235,6 +235,15 @@ def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip
     changed = _pose(arm, frames)
     assert np.abs(changed - playing).max() > 1e-3
 
+    # A key set while it plays goes into the preview's action, not the authored one, and the
+    # panel says so (the preview's own rewrites above said nothing).
+    assert p.note is None
+    authored_keys = action_keys(authored)
+    arm.pose.bones["spine"].keyframe_insert("rotation_quaternion", frame=frames[1])
+    bpy.context.view_layer.update()
+    assert p.note == preview.LOST_KEYS
+    _same_keys(action_keys(authored), authored_keys)
+
     # Saved while it plays: the file has the authored action and no preview state.
     path = str(tmp_path / "playing.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
@@ -476,6 +485,11 @@ def test_the_panel_draws_the_preview_while_it_refills_and_when_it_stopped(regist
     preview.work()
     draw()
     assert "simulated" in lines[0] and "%" in lines[1] and lines[2].startswith("Preview stopped"), lines
+
+    _Layout.labels.clear()  # a warning that does not stop it is drawn whole
+    p.note = preview.LOST_KEYS
+    draw()
+    assert preview.LOST_KEYS in " ".join(_Layout.labels), _Layout.labels
 
 
 def test_the_worker_runs_the_refill_on_timer_events_and_ends_when_it_is_done(registered):

@@ -175,6 +175,7 @@ class _Layout:
     draw is checked to exist on its data."""
 
     drawn: list = []
+    labels: list = []  # the texts of the labels drawn
 
     def __getattr__(self, name):
         def call(*args, **kw):
@@ -182,6 +183,8 @@ class _Layout:
                 data, prop = args[0], args[1]
                 assert prop in data.bl_rna.properties, f"{type(data).__name__} has no property {prop!r}"
                 _Layout.drawn.append(prop)
+            if name == "label":
+                _Layout.labels.append(kw.get("text", ""))
             return _Layout()
 
         return call
