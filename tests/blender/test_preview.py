@@ -277,12 +277,7 @@ def test_a_file_autosaved_while_playing_opens_with_the_authored_action(registere
     preview._on_playback_pre(scene, None)
     assert arm.animation_data.action.get(preview.ACTION_TAG) is not None
     assert bpy.data.actions[authored].users == 1  # the record is its user now
-    path = str(tmp_path / "autosaved.blend")
-    bpy.app.handlers.save_pre.remove(preview._on_save_pre)
-    try:
-        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
-    finally:
-        bpy.app.handlers.save_pre.append(preview._on_save_pre)
+    path = _autosave(tmp_path)
     preview._on_playback_post(scene, None)
     bpy.ops.wm.open_mainfile(filepath=path)
     rider = bpy.data.objects["rider"]
@@ -335,6 +330,17 @@ def test_a_saved_file_has_no_preview_state(registered, tmp_path):
     np.testing.assert_array_equal(states[1][1], states[0][1])
 
 
+def _autosave(tmp_path):
+    """Save a copy as autosave does, calling no save handlers; returns its path."""
+    path = str(tmp_path / "autosaved.blend")
+    bpy.app.handlers.save_pre.remove(preview._on_save_pre)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    finally:
+        bpy.app.handlers.save_pre.append(preview._on_save_pre)
+    return path
+
+
 def test_a_file_saved_with_the_preview_state_in_it_is_repaired_on_load(registered, tmp_path):
     """What autosave writes (it calls no save handlers): load_post gives the state back."""
     scene, arm = _open("rigify_driver")
@@ -343,12 +349,7 @@ def test_a_file_saved_with_the_preview_state_in_it_is_repaired_on_load(registere
     bpy.ops.ridealong.preview()
     scene.frame_set(30)
     assert any(m for _b, _c, m in _state(arm)[1][0] if m)  # the preview muted constraints
-    path = str(tmp_path / "autosaved.blend")
-    bpy.app.handlers.save_pre.remove(preview._on_save_pre)
-    try:
-        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
-    finally:
-        bpy.app.handlers.save_pre.append(preview._on_save_pre)
+    path = _autosave(tmp_path)
     bpy.ops.wm.open_mainfile(filepath=path)
     rider = bpy.data.objects["rider"]
     assert preview.MARK not in rider
