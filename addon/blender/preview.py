@@ -98,6 +98,11 @@ class _Preview:
         self.held = 0  # taken off for a bake or a revert (see suspended)
         self.bone_count = 0  # of the rider when its channels were cached
         self.note = None  # a warning for the panel that does not stop the preview
+        self.target = None  # (spec, digest) the sweep under way samples
+        self.target_settings = None  # the settings the refill under way simulates
+        self.swept = False  # the sweep under way has sampled (it simulates now)
+        self.action_inputs = None  # the inputs the action shown was made with
+        self.setting_changed = False  # since the last evaluation (see _on_depsgraph)
 
     # -- the rider --------------------------------------------------------------------------
 
@@ -283,7 +288,7 @@ def _show(p, scene=None):
         _fail(p, "the rider's NLA stack is in tweak mode or has a soloed track; leave it to preview")
         return
     if not _action_ok(p):  # an undo took it: made again at once
-        p.action = drain(_action_steps(arm, p.channels, p.frames))
+        p.action, p.action_inputs = drain(_action_steps(arm, p.channels, p.frames)), p.inputs
     _install(p, arm)
     _orphans()
 
@@ -319,6 +324,13 @@ def _orphans():
 
 @persistent
 def _on_depsgraph(scene, depsgraph):
+    # A setting of the rider changed since the last evaluation: the update Blender reports
+    # for the rider then is that change (its add-on properties are the object's), not an edit.
+    settings_only = set()
+    for p in _PREVIEWS.values():
+        if p.setting_changed:
+            settings_only.add(p.uid)
+            p.setting_changed = False
     if _state["busy"] or not _PREVIEWS:
         return
     for p in _PREVIEWS.values():
@@ -334,7 +346,7 @@ def _on_depsgraph(scene, depsgraph):
             elif isinstance(idd, bpy.types.Object):
                 uid = idd.original.session_uid
                 if uid == p.uid:
-                    if u.is_updated_transform:
+                    if u.is_updated_transform and uid not in settings_only:
                         p.dirty = True
                 elif uid in p.closure and (u.is_updated_transform or u.is_updated_geometry):
                     p.dirty = True
@@ -589,10 +601,20 @@ def _refresh(p, scene):
     except (RidealongError, ReferenceError) as e:
         _fail(p, str(e))
         return
-    if p.dirty or spec != p.spec or digest != p.digest or p.inputs is None:
+    # A refill under way is compared by what it will give (a change it already takes in does
+    # not start it again); the cache, by what it was made from.
+    sweeping = p.task is not None and p.task_inputs
+    spec0, digest0 = p.target if sweeping else (p.spec, p.digest)
+    settings0 = p.target_settings if p.task is not None else p.settings
+    if p.dirty or spec != spec0 or digest != digest0 or (p.inputs is None and not sweeping):
         _start(p, _sweep(p, scene, rider, start, end, spec, digest, objects), inputs=True)
-    elif rider.settings != p.settings or p.error:
-        _start(p, _resimulate(p, rider.settings, in_place=True), inputs=False)
+        p.target, p.target_settings = (spec, digest), rider.settings
+    elif rider.settings != settings0 or p.error:
+        if sweeping and not p.swept:
+            p.target_settings = rider.settings  # the sweep simulates these when it has sampled
+        else:
+            _start(p, _resimulate(p, rider.settings, in_place=True), inputs=False)
+            p.target_settings = rider.settings
 
 
 def _start(p, gen, inputs):
@@ -622,15 +644,17 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
     from . import bake
 
     arm = rider.armature
-    give_back(arm)
-    jobs, start, end, frames, view_layer = bake.prepare(scene, [rider], start, end)
-    job = jobs[0]
-    parts = []
-    whole = _unbaked_rigid_body(scene)  # its frames must be stepped in one sweep
-    yield 0.0, "sampling"
-    p.sampling = True
-    job.begin()
+    p.swept = False
+    p.sampling = True  # from the first step on, the sweep changes the scene (see work())
+    job = None
     try:
+        give_back(arm)
+        jobs, start, end, frames, view_layer = bake.prepare(scene, [rider], start, end)
+        parts = []
+        whole = _unbaked_rigid_body(scene)  # its frames must be stepped in one sweep
+        yield 0.0, "sampling"
+        jobs[0].begin()
+        job = jobs[0]
         yield 0.0, "sampling"
         c, chunk = 0, len(frames) if whole else 1
         while c < len(frames):
@@ -647,7 +671,8 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
                 chunk //= 2
             yield c / len(frames) * 0.5, "sampling"
     finally:
-        _put_back(job)
+        if job is not None:
+            _put_back(job)
         p.sampling = False
     inputs = bake.inputs_of(job, bake.joined(parts), frames, start)
     p.job, p.inputs, p.spec, p.digest = job, inputs, spec, digest
@@ -655,7 +680,8 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
     p.frames = (start, end, scene.render.fps / scene.render.fps_base)
     p.settings = None
     p.solution = None
-    yield from _resimulate(p, rider.settings, 0.5)
+    p.swept = True
+    yield from _resimulate(p, p.target_settings, 0.5)
 
 
 def _put_back(job):
@@ -711,8 +737,8 @@ def _same_curves(p, arm, channels):
     """{(data path, index): F-curve} of the preview's action, when the curves a bake keys for
     these channels are exactly those it was made with (the same paths, a key per frame); else
     None (a bone's scale came to be keyed or stopped, an undo took the action)."""
-    if not _action_ok(p) or p.channels is None:
-        return None
+    if not _action_ok(p) or p.channels is None or p.action_inputs is not p.inputs:
+        return None  # (made before a sweep: its copies of the authored curves may be old)
     want = _curve_keys(arm, channels)
     if want != _curve_keys(arm, p.channels):
         return None
@@ -757,26 +783,29 @@ def _resimulate(p, settings, offset=0.0, in_place=False):
     job.solver_seconds = time.perf_counter() - t
     arm = p.rider()
     channels = yield from stages(job.keyed_channel_steps(), 0.96, "pose out")
-    curves = None
+    plan = None
     if in_place:
-        # Only a setting changed: when the same curves are keyed, their keys are rewritten in
-        # place, in one step (no curve is added, so Blender rebuilds no relations, and the
-        # pose shown is the old one until this step, the new one after it).
         plan = yield from stages(_timed(_plan_steps(arm, channels), STEP), 0.97, "keys")
-        curves = _same_curves(p, arm, channels)
-        if curves is not None:
-            _rewrite(p.action, curves, plan, p.frames)
-            action = p.action
-    if curves is None:
+        yield 0.98, "keys"
+    curves = _same_curves(p, arm, channels) if plan is not None else None
+    if curves is not None:
+        # Only a setting changed and the same curves are keyed: their keys are rewritten in
+        # place in the last step, which work() ends by evaluating the scene under _own (no
+        # curve is added, so Blender rebuilds no relations; the pose shown is the old one until
+        # this step, the new one after it).
+        _rewrite(p.action, curves, plan, p.frames)
+        action = p.action
+    else:
         # The new action is made while the old one is shown; work() shows it when this ends.
         # Every step that adds curves makes Blender rebuild the scene's relations once: a few
         # long steps rather than one per bone.
         action = yield from stages(_timed(_action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
-    p.channels, p.action = channels, action
+    p.channels, p.action, p.action_inputs = channels, action, p.inputs
     p.solution = job.solution()
     p.settings = settings
     p.bone_count = len(arm.pose.bones)
-    yield 1.0, "done"
+    if curves is None:
+        yield 1.0, "done"  # showing the new action is a step of its own
 
 
 def _timed(gen, budget):
@@ -841,6 +870,7 @@ def changed(arm):
     p = _PREVIEWS.get(arm.session_uid)
     if p is not None:
         p.check = True
+        p.setting_changed = True
         _kick()
 
 
@@ -871,9 +901,11 @@ def work(budget=None) -> bool:
         if p.check or (p.dirty and p.task is None):
             _refresh(p, scene)
         while p.task is not None:
-            # The steps that sample change the scene (evaluated before the handlers see it);
-            # the others do not, and the action they make is the preview's own.
-            with _own(flush=p.sampling):
+            # The steps of a sweep change the scene, from the one that starts it to the one
+            # that ends its sampling: they are evaluated before the handlers see them. The
+            # others do not, and the action they make is the preview's own.
+            sampling = p.sampling
+            with _own(flush=False):
                 try:
                     p.progress, p.stage = next(p.task)
                 except StopIteration:
@@ -885,6 +917,8 @@ def work(budget=None) -> bool:
                 except Exception as e:
                     _fail(p, f"internal error ({type(e).__name__}: {e}); please report it")
                     raise
+                if sampling or p.sampling:
+                    bpy.context.view_layer.update()
             if p.task is None and not p.error:
                 with _own():
                     _show(p, scene)

@@ -179,13 +179,52 @@ def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(regi
     kept = p.action
     scene.frame_set(here)
     arm.ridealong.stiffness_spine = 0.8
-    preview.work()
+    while preview.work(0.0):
+        bpy.context.view_layer.update()  # the UI evaluates the scene between timer events
     assert p.valid() and p.action == kept
+    assert p.note is None  # its own rewrite is not taken for the animator's keys
     now = _evaluated(arm)
     third = _pose(arm, frames)
     np.testing.assert_array_equal(now, third[frames.index(here)])
     assert np.abs(third - second).max() > 1e-3
     _is_the_bake(scene, arm, frames, third)
+
+
+def test_the_scene_evaluated_between_the_worker_steps_is_not_taken_for_an_edit(registered, monkeypatch):
+    """In the UI Blender evaluates the scene after a setting changes and between timer events:
+    a refill must not start again for that, nor sweep the inputs for a setting alone, while a
+    real edit of the rider still sweeps them."""
+    scene, arm = _open("car_crash")
+    frames = _frames(scene, 6)
+    bpy.ops.ridealong.preview()
+    p = preview.get(arm)
+    starts = []
+    start = preview._start
+    monkeypatch.setattr(preview, "_start", lambda p_, gen, inputs: (starts.append(inputs), start(p_, gen, inputs)))
+
+    def ui_work():
+        for _ in range(5000):
+            if not preview.work(0.0):
+                return
+            bpy.context.view_layer.update()
+        raise AssertionError("the refill does not end")
+
+    p.dirty = True  # as an edit of the animation would
+    ui_work()
+    assert starts == [True] and p.valid()
+    kept, starts[:] = p.inputs, []
+    for value in (0.5, 0.8):
+        arm.ridealong.stiffness_spine = value
+        bpy.context.view_layer.update()  # the UI evaluates the change at once
+        ui_work()
+    assert starts == [False, False] and p.inputs is kept and p.valid() and p.note is None
+
+    starts[:] = []
+    arm.location.z += 0.002  # the rider moved on its seat: what it rides from changed
+    bpy.context.view_layer.update()
+    ui_work()
+    assert starts == [True] and p.inputs is not kept
+    _is_the_bake(scene, arm, frames, _pose(arm, frames))
 
 
 def _evaluated(arm):
