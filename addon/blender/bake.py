@@ -803,7 +803,7 @@ def write_action_steps(armature, frames, authored, authored_slot, channels, name
 def _write_bone(armature, bag, name, frames, loc, quat, scale) -> set:
     """The keys of keyed_values; returns the data paths written (and the other rotation
     modes', which the baked action must not copy from the authored one)."""
-    base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
+    base = keys.bone_path(name)
     done = {base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle")}
     for path, vals in keyed_values(armature, name, loc, quat, scale):
         for i in range(vals.shape[1]):

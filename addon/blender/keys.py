@@ -150,6 +150,11 @@ def curve_keys(fc) -> np.ndarray:
     return buf.reshape(n, 2)
 
 
+def bone_path(name: str) -> str:
+    """The data path prefix of a pose bone's channels: 'pose.bones["name"].'."""
+    return f'pose.bones["{bpy.utils.escape_identifier(name)}"].'
+
+
 def rotation_path(mode: str) -> str:
     """The data path suffix of a rotation mode's channel."""
     if mode in ("QUATERNION", "AXIS_ANGLE"):

@@ -713,7 +713,7 @@ def _plan_steps(arm, channels):
 
     plan = []
     for bone, loc, quat, scale in channels:
-        base = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].'
+        base = keys.bone_path(bone)
         for path, vals in bake.keyed_values(arm, bone, loc, quat, scale):
             plan.extend(((base + path, i), vals[:, i]) for i in range(vals.shape[1]))
         yield
@@ -727,7 +727,7 @@ def _curve_keys(arm, channels) -> set:
     width = dict(record.CHANNEL_LAYOUT)
     out = set()
     for bone, _loc, _quat, scale in channels:
-        base = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].'
+        base = keys.bone_path(bone)
         for path in bake.keyed_channels(arm, bone, scale):
             out.update((base + path, i) for i in range(width[path]))
     return out
