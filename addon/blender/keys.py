@@ -156,21 +156,20 @@ def bone_path(name: str) -> str:
 
 
 def rotation_path(mode: str) -> str:
-    """The data path suffix of a rotation mode's channel."""
-    if mode in ("QUATERNION", "AXIS_ANGLE"):
-        return "rotation_quaternion" if mode == "QUATERNION" else "rotation_axis_angle"
-    return "rotation_euler"
+    """The data path suffix of a rotation mode's channel (every Euler order: rotation_euler)."""
+    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
 
 
 def rotation_channels(mode: str, quat: np.ndarray):
     """(data_path suffix, (F, n) values) for a bone's rotation mode from quaternions (F, 4)."""
+    path = rotation_path(mode)
     if mode == "QUATERNION":
-        return "rotation_quaternion", quat
+        return path, quat
     if mode == "AXIS_ANGLE":
         q = quat * np.where(quat[:, :1] < 0, -1.0, 1.0)
         angle = 2.0 * np.arccos(np.clip(q[:, 0], -1.0, 1.0))
         s = np.sqrt(np.maximum(1.0 - q[:, 0] ** 2, 0.0))
         axis = np.where(s[:, None] > 1e-9, q[:, 1:] / np.maximum(s, 1e-12)[:, None], [0.0, 1.0, 0.0])
-        return "rotation_axis_angle", np.concatenate([angle[:, None], axis], axis=1)
+        return path, np.concatenate([angle[:, None], axis], axis=1)
     e = posemod.euler_from_matrix(posemod.matrix_from_quat(quat), mode)
-    return "rotation_euler", posemod.compatible_eulers(e, mode)
+    return path, posemod.compatible_eulers(e, mode)

@@ -608,13 +608,11 @@ def _refresh(p, scene):
     settings0 = p.target_settings if p.task is not None else p.settings
     if p.dirty or spec != spec0 or digest != digest0 or (p.inputs is None and not sweeping):
         _start(p, _sweep(p, scene, rider, start, end, spec, digest, objects), inputs=True)
-        p.target, p.target_settings = (spec, digest), rider.settings
+        p.target, p.target_settings, p.swept = (spec, digest), rider.settings, False
     elif rider.settings != settings0 or p.error:
-        if sweeping and not p.swept:
-            p.target_settings = rider.settings  # the sweep simulates these when it has sampled
-        else:
+        if not sweeping or p.swept:  # (else the sweep simulates them when it has sampled)
             _start(p, _resimulate(p, rider.settings, in_place=True), inputs=False)
-            p.target_settings = rider.settings
+        p.target_settings = rider.settings
 
 
 def _start(p, gen, inputs):
@@ -644,7 +642,6 @@ def _sweep(p, scene, rider, start, end, spec, digest, objects):
     from . import bake
 
     arm = rider.armature
-    p.swept = False
     p.sampling = True  # from the first step on, the sweep changes the scene (see work())
     job = None
     try:
