@@ -34,11 +34,13 @@ import signal
 import socket
 import sys
 import tempfile
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 1
+HOLD = "RIDEALONG_TEST_HOLD"
 
 
 class CliError(Exception):
@@ -52,10 +54,42 @@ class Interrupted(BaseException):
     def __init__(self, signum):
         super().__init__(signum)
         self.signum = signum
+        self.written = []  # the files already in place when it came (a cancel during the commit)
 
 
 def _on_signal(signum, _frame):
     raise Interrupted(signum)
+
+
+def checkpoint(stage):
+    """A named point of the run: the bake's stages (sampling, simulating, writing keys), saved
+    (the baked file is written under its temporary name) and committed (the baked file and its
+    report are in place). With RIDEALONG_TEST_HOLD=STAGE:FILE in the environment the run creates
+    FILE when it first reaches STAGE and waits there (two minutes at most) for a signal, so a test
+    can cancel it at a known point instead of racing the bake against a clock."""
+    want, _, marker = os.environ.get(HOLD, "").partition(":")
+    if want != stage or not marker:
+        return
+    del os.environ[HOLD]  # once per run
+    open(marker, "w").close()
+    end = time.monotonic() + 120.0
+    while time.monotonic() < end:
+        time.sleep(0.05)
+
+
+@contextlib.contextmanager
+def signals_held():
+    """SIGINT and SIGTERM wait until the block is done (where the platform can hold signals), so
+    the baked file and its report are renamed into place both or neither; a signal that arrived
+    meanwhile is handled as the block ends."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def catch_signals():
@@ -365,6 +399,11 @@ def run(args) -> dict:
         if report is not None:
             _write_failure(report, path, args, found, e)
         raise
+    except Interrupted as e:
+        if report is not None and not e.written:
+            name = signal.Signals(e.signum).name
+            _write_failure(report, path, args, found, f"interrupted by {name} before the baked file was written", "cancelled")
+        raise
     finally:
         out.discard()
         if report is not None:
@@ -434,11 +473,11 @@ def choose_scene(bpy, arm, veh, name):
     )
 
 
-def _write_failure(report, path, args, found, error):
-    """The report of a failed bake: the error, and the mapping when the rider was found, so a
-    farm log shows what the bake saw."""
+def _write_failure(report, path, args, found, error, status="failed"):
+    """The report of a failed (or cancelled) bake: the error, and the mapping when the rider was
+    found, so a farm log shows what the bake saw."""
     data = {
-        "status": "failed",
+        "status": status,
         "error": str(error),
         "input": path,
         "armature": ", ".join(args.armature or []),
@@ -510,7 +549,7 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
     try:
-        results = bake(scene, riders, start, end)
+        results = bake(scene, riders, start, end, progress=lambda _fraction, stage: checkpoint(stage))
     except RidealongError as e:
         raise CliError(str(e)) from None
     try:
@@ -524,9 +563,17 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
     if report is not None:
         with open(report.tmp, "w") as fh:
             json.dump(data, fh, indent=2)
-    out.commit()
-    if report is not None:
-        report.commit()
+    checkpoint("saved")
+    try:
+        with signals_held():
+            out.commit()
+            if report is not None:
+                report.commit()
+        checkpoint("committed")
+    except Interrupted as e:
+        # Too late to cancel: the bake is complete and in place, and the report says ok.
+        e.written = [out.path] + ([report.path] if report is not None else [])
+        raise
     return data
 
 
@@ -782,9 +829,12 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     except Interrupted as e:
         name = signal.Signals(e.signum).name
-        done = (
-            "shots already baked are kept, the others were not written" if "--batch" in argv else "nothing was written"
-        )
+        if e.written:
+            done = "it came after the bake was written: " + " and ".join(e.written) + " are complete"
+        elif "--batch" in argv:
+            done = "shots already baked are kept, the others were not written"
+        else:
+            done = "nothing was written"
         print(f"bake.py: interrupted by {name}; {done}", file=sys.stderr)
         return 128 + e.signum
     except Exception as e:  # noqa: BLE001 - the CLI's last line of defence: one line, no traceback

@@ -61,3 +61,22 @@ def build_armature(name, bones):
         made[bname] = eb
     bpy.ops.object.mode_set(mode="OBJECT")
     return obj
+
+
+def start_held(args, stage, tmp_path, **kw):
+    """Start `args` (a bake.py run, or a farm runner that starts one) in its own process, told
+    to stop and wait at `stage` (scripts/bake.py's checkpoint), and return the process once the
+    run has reached it: a signal sent then lands at that point, however fast the machine."""
+    import os
+    import subprocess
+    import time
+
+    marker = tmp_path / f"held-at-{stage.replace(' ', '-')}"
+    env = dict(os.environ, RIDEALONG_TEST_HOLD=f"{stage}:{marker}")
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **kw)
+    while not marker.exists():  # the event: the run made the marker at its checkpoint
+        if p.poll() is not None:
+            out, err = p.communicate()
+            raise AssertionError(f"the run ended (exit {p.returncode}) before it reached {stage!r}: {out[-1500:]}{err}")
+        time.sleep(0.02)
+    return p

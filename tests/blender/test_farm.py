@@ -15,8 +15,7 @@ import pytest
 from addon.blender import keys
 
 from .conftest import ROOT, run_cli
-from .helpers import action_keys
-from .test_hardening import _wait_for_temp
+from .helpers import action_keys, start_held
 
 OPENJD = shutil.which("openjd", path=os.path.dirname(sys.executable)) or shutil.which("openjd")
 pytestmark = pytest.mark.skipif(OPENJD is None, reason="openjd-cli is not installed (pip install openjd-cli)")
@@ -128,39 +127,39 @@ def test_a_broken_shot_fails_only_its_own_task_and_the_gather_says_so(demo_file,
     assert "'nobody'" in summary["shots"][1]["error"]
 
 
-def test_a_task_cancelled_half_way_leaves_nothing_and_its_retry_succeeds(demo_file, tmp_path):
+@pytest.mark.parametrize(
+    "stage, kept",
+    [("simulating", False), ("saved", False), ("committed", True)],
+    ids=["while-baking", "saved-not-renamed", "after-the-commit"],
+)
+def test_a_cancelled_task_leaves_nothing_half_written_and_its_retry_is_idempotent(demo_file, tmp_path, stage, kept):
+    """The worker cancels the task (openjd passes SIGTERM on to bake.py) while the run is held
+    at a named point: while baking, once the baked file is saved under its temporary name, or
+    once it and its report are in place. Before the commit nothing is left but a report saying
+    'cancelled'; after it the bake is complete and its report says 'ok'. Either way the retry
+    succeeds and writes the same keys."""
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     output = str(out_dir / "baked.blend")
-    manifest = _manifest(
-        tmp_path / "shots.json",
-        [
-            {
-                "input": demo_file,
-                "armature": "rider",
-                "vehicle": "car",
-                "output": output,
-                "frames": "1:120",
-                "settings": {"solver_rate": 600},
-            }
-        ],
-    )
-    args = [
-        OPENJD,
-        "run",
-        TEMPLATE,
-        *_params(manifest, 1, str(tmp_path / "reports")),
-        "--step",
-        "Bake",
-        "--task-param",
-        "Shot=1",
-    ]
-    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    _wait_for_temp(str(out_dir))
-    p.send_signal(signal.SIGTERM)  # the worker cancels the task: openjd passes SIGTERM on to bake.py
+    reports = tmp_path / "reports"
+    shot = {"input": demo_file, "armature": "rider", "vehicle": "car", "output": output, "frames": "1:40"}
+    manifest = _manifest(tmp_path / "shots.json", [shot])
+    args = [OPENJD, "run", TEMPLATE, *_params(manifest, 1, str(reports)), "--step", "Bake", "--task-param", "Shot=1"]
+    p = start_held(args, stage, tmp_path, cwd=ROOT)
+    p.send_signal(signal.SIGTERM)
     p.communicate(timeout=120)
     assert p.returncode != 0
-    assert os.listdir(out_dir) == [], f"a cancelled task left {os.listdir(out_dir)}"
+    report = json.load(open(reports / "shot-1.json"))
+    if kept:
+        assert os.listdir(out_dir) == ["baked.blend"] and report["status"] == "ok", (os.listdir(out_dir), report)
+        first = _keys(output, "rider")
+    else:
+        assert os.listdir(out_dir) == [], f"a cancelled task left {os.listdir(out_dir)}"
+        assert report["status"] == "cancelled" and "SIGTERM" in report["error"], report
     retry = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert retry.returncode == 0, retry.stdout[-2000:]
     assert os.listdir(out_dir) == ["baked.blend"]
+    assert json.load(open(reports / "shot-1.json"))["status"] == "ok"
+    if kept:
+        again = _keys(output, "rider")
+        assert first.keys() == again.keys() and all(np.array_equal(first[k], again[k]) for k in first)

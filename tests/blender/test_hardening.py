@@ -2,12 +2,12 @@
 signals (issue 19). Each case checks the exit code, the message, the files present afterwards
 and that the input's bytes are unchanged."""
 
+import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import bpy
 import numpy as np
@@ -16,7 +16,7 @@ import pytest
 from addon.blender import keys
 
 from .conftest import BAKE, ROOT, fresh_scene, md5, run_cli
-from .helpers import relative_to, world_joints
+from .helpers import action_keys, relative_to, start_held, world_joints
 
 SAMPLES = os.path.join(ROOT, "blend_samples")
 
@@ -237,47 +237,72 @@ def test_frames_blender_cannot_hold_are_refused_and_negative_frames_parse(shot):
     assert "frames -71-0" in stdout
 
 
-def _start(args):
-    return subprocess.Popen(
-        [sys.executable, BAKE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
-    )
-
-
-def _wait_for_temp(folder, timeout=60.0):
-    """Wait until the run has made its temporary output file (it is past its checks), plus a
-    moment so it is opening the file or baking."""
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < timeout:
-        if any(f.startswith(".") for f in os.listdir(folder)):
-            time.sleep(1.5)
-            return
-        time.sleep(0.05)
-    raise AssertionError("the bake never started")
+def _held(args, stage, tmp_path):
+    return start_held([sys.executable, BAKE, *args], stage, tmp_path, cwd=ROOT)
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_ends_the_bake_with_one_line_and_no_files(shot, sig, code):
+def test_a_signal_ends_the_bake_with_one_line_and_no_files(shot, tmp_path, sig, code):
     src, before, out_dir = shot
-    p = _start(_args(src, str(out_dir / "baked.blend"), "--frames", "1:6000"))
-    _wait_for_temp(out_dir)
+    p = _held(_args(src, str(out_dir / "baked.blend")), "simulating", tmp_path)
     p.send_signal(sig)
     _out, err = p.communicate(timeout=120)
     assert p.returncode == code, (p.returncode, err)
     line = _one_error_line(err)
-    assert f"interrupted by {signal.Signals(sig).name}" in line
+    assert f"interrupted by {signal.Signals(sig).name}" in line and "nothing was written" in line, line
     assert os.listdir(out_dir) == [], os.listdir(out_dir)
     assert md5(src) == before
 
 
-def test_a_killed_bake_leaves_no_output_and_the_retry_cleans_up(shot):
+def test_a_signal_after_the_save_leaves_nothing_and_a_report_that_says_cancelled(shot, tmp_path):
+    """Held once the baked file is complete under its temporary name, before the rename: the
+    cancel still wins, the temporary file goes, and the report says what happened."""
+    src, before, out_dir = shot
+    report = str(out_dir / "report.json")
+    p = _held(_args(src, str(out_dir / "baked.blend"), "--report", report), "saved", tmp_path)
+    assert any(f.startswith(".baked.blend.ridealong-") for f in os.listdir(out_dir)), os.listdir(out_dir)
+    p.send_signal(signal.SIGTERM)
+    _out, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and "nothing was written" in _one_error_line(err), err
+    assert os.listdir(out_dir) == ["report.json"], os.listdir(out_dir)
+    data = json.load(open(report))
+    assert data["status"] == "cancelled" and "interrupted by SIGTERM" in data["error"], data
+    assert md5(src) == before
+
+
+def test_a_signal_after_the_commit_keeps_the_complete_bake_and_says_so(shot, tmp_path):
+    """A cancel that comes once the baked file and its report are in place is too late to
+    undo them: both stay, complete, the report says ok, and the message says so."""
+    src, before, out_dir = shot
+    out, report = str(out_dir / "baked.blend"), str(out_dir / "report.json")
+    p = _held(_args(src, out, "--report", report), "committed", tmp_path)
+    p.send_signal(signal.SIGTERM)
+    _out, err = p.communicate(timeout=120)
+    line = _one_error_line(err)
+    assert p.returncode == 143 and "after the bake was written" in line and out in line, line
+    assert sorted(os.listdir(out_dir)) == ["baked.blend", "report.json"], os.listdir(out_dir)
+    assert json.load(open(report))["status"] == "ok"
+    held = _action_keys_of(out)
+    code, _o, err = run_cli(*_args(src, out, "--report", report))
+    assert code == 0, err
+    again = _action_keys_of(out)
+    assert held.keys() == again.keys() and all(np.array_equal(held[k], again[k]) for k in held), "retry differs"
+    assert md5(src) == before
+
+
+def _action_keys_of(path):
+    bpy.ops.wm.open_mainfile(filepath=path)
+    return action_keys(keys.assigned(bpy.data.objects["rider"])[0])
+
+
+def test_a_killed_bake_leaves_no_output_and_the_retry_cleans_up(shot, tmp_path):
     src, before, out_dir = shot
     out = str(out_dir / "baked.blend")
-    p = _start(_args(src, out, "--frames", "1:6000"))
-    _wait_for_temp(out_dir)
+    p = _held(_args(src, out), "simulating", tmp_path)
     p.kill()
     p.communicate(timeout=60)
     left = os.listdir(out_dir)
-    assert "baked.blend" not in left and all(f.startswith(".baked.blend.ridealong-") for f in left), left
+    assert left and all(f.startswith(".baked.blend.ridealong-") for f in left), left
     code, _o, err = run_cli(*_args(src, out, "--frames", "1:30"))
     assert code == 0, err
     assert os.listdir(out_dir) == ["baked.blend"], "the retry removes what the killed run left"
@@ -290,8 +315,6 @@ def test_a_batch_may_not_write_over_its_own_files(tmp_path):
         {"input": src, "armature": "rider", "vehicle": "car", "output": "a.blend"},
         {"input": src, "armature": "rider", "vehicle": "car", "output": "a.blend"},
     ]
-    import json
-
     m = tmp_path / "m.json"
     m.write_text(json.dumps(shots))
     code, _o, err = run_cli("--batch", str(m))
