@@ -402,7 +402,9 @@ def run(args) -> dict:
     except Interrupted as e:
         if report is not None and not e.written:
             name = signal.Signals(e.signum).name
-            _write_failure(report, path, args, found, f"interrupted by {name} before the baked file was written", "cancelled")
+            _write_failure(
+                report, path, args, found, f"interrupted by {name} before the baked file was written", "cancelled"
+            )
         raise
     finally:
         out.discard()
