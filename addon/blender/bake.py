@@ -31,7 +31,7 @@ import numpy as np
 from ..solver import RidealongError, Settings, simulate
 from ..solver import pose as posemod
 from ..solver.steps import drain
-from ..solver.timeline import FrameInputs
+from ..solver.timeline import FrameInputs, armature_scale
 from . import colliders as colliders_mod
 from . import keys, record, rig_graph, rig_mapping, sampling
 
@@ -405,6 +405,10 @@ class _Rider:
                 )
         self.armature, self.vehicle, self.settings = armature, vehicle, settings
         depsgraph = view_layer.depsgraph
+        # Refused here by name; the solver takes an even scale as metres of the world.
+        armature_scale(
+            np.array(armature.evaluated_get(depsgraph).matrix_world)[None], f"the armature {armature.name!r}"
+        )
         self.collider_objects = list(dict.fromkeys(rider.colliders or ()))
         for obj in self.collider_objects:
             if not isinstance(obj, bpy.types.Object):

@@ -7,6 +7,7 @@ animatable vector here (``user_force``): its value at each frame is sampled by t
 """
 
 import bpy
+import numpy as np
 from bpy.props import (
     BoolProperty,
     CollectionProperty,
@@ -300,4 +301,6 @@ def body_size(arm):
             _SIZE_CACHE[key] = None
         if len(_SIZE_CACHE) > 64:
             _SIZE_CACHE.clear()
-    return _SIZE_CACHE[key]
+    size = _SIZE_CACHE[key]
+    # In metres of the world: the rest is in the armature's units (0.01 m for an FBX in cm).
+    return None if size is None else size * float(np.linalg.norm(np.array(arm.matrix_world)[:3, :3], axis=0).mean())

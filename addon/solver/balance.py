@@ -145,9 +145,8 @@ class BalanceModel:
 
     def bone_ends(self, world):
         """(F, U, 3) heads and tails of the simulated bones."""
-        m = world[:, self.body.sim_bones]
-        heads = m[..., :3, 3]
-        return heads, heads + m[..., :3, 1] * self.body.lengths[self.body.sim_bones][None, :, None]
+        heads = world[:, self.body.sim_bones][..., :3, 3]
+        return heads, posemod.bone_tails(self.body, world, heads)
 
     def com(self, world) -> np.ndarray:
         """(F, 3) centre of mass, world, metres."""

@@ -7,7 +7,7 @@ simulated: they keep their authored local transforms and ride on their parent.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -121,6 +121,11 @@ class Body:
     particle_region: (P,) index into REGIONS. particle_mass: (P,) fraction of the body mass.
     bone_mass: (B,) fraction of the body mass per simulated bone (0 for others).
     contacts: role group ('hand.L', 'foot.R', 'pelvis') -> particle indices.
+    tail_offset: (B, 3) where each simulated bone's tail particle is in the bone's rest frame,
+    metres: (0, length, 0), except where `carries` (B,) says the tail says nothing of the bone
+    (importers guess glTF and BVH tails): a bone whose simulated children all start at one point
+    that its tail stops well short of or goes well past ends at that point instead, and a leaf
+    far shorter than its parent ends farther along its own axis (see _carried_tails).
     """
 
     names: tuple
@@ -143,6 +148,8 @@ class Body:
     particle_mass: np.ndarray
     bone_mass: np.ndarray
     contacts: dict
+    tail_offset: np.ndarray
+    carries: np.ndarray
 
     @property
     def n_bones(self) -> int:
@@ -177,6 +184,20 @@ class Body:
 
         return farthest(farthest(self.root_particle)[0])[1]
 
+    def scaled(self, s: float) -> Body:
+        """The same body with every length multiplied by s (rest positions, lengths, the rest
+        matrices' translations): an armature's rest in its own units made metres of the world
+        when its object is scaled by s."""
+        rest = self.rest.copy()
+        rest[:, :3, 3] *= s
+        return replace(
+            self,
+            rest=rest,
+            lengths=self.lengths * s,
+            rest_points=self.rest_points * s,
+            tail_offset=self.tail_offset * s,
+        )
+
     def bone_index(self, name: str) -> int:
         try:
             return self.names.index(name)
@@ -197,16 +218,18 @@ class Body:
         names, parents, heads, tails, roles, lengths = _checked(names, parents, heads, tails, roles)
         B = len(names)
         order = _topological_order(names, parents)
+        roles = _without_pivots(names, parents, heads, tails, roles, lengths, order)
         rest = _rest_matrices(heads, tails, rest_matrices)
         sim, sim_parent, role_parented, sim_bones, motion_parent = _solver_tree(
             names, parents, heads, tails, roles, order
         )
         root = sim_bones[0]
+        ends, carries = _carried_tails(sim_bones, sim_parent, heads, tails, lengths)
         head_p, tail_p, joined, rest_points = _particles(
-            sim_bones, sim_parent, parents, heads, tails, lengths, connected
+            sim_bones, sim_parent, parents, heads, ends, np.linalg.norm(ends - heads, axis=1), connected
         )
         units, unit_of_bone = _units(sim_bones, sim_parent, roles, head_p, tail_p, joined, B)
-        bone_mass = _bone_masses(names, roles, lengths, sim, bone_masses)
+        bone_mass = _bone_masses(names, roles, _mass_lengths(units, rest_points, lengths, carries), sim, bone_masses)
         particle_region, particle_mass = _regions_and_masses(
             sim_bones, roles, head_p, tail_p, bone_mass, len(rest_points)
         )
@@ -233,6 +256,8 @@ class Body:
             particle_mass=particle_mass,
             bone_mass=bone_mass,
             contacts=contacts,
+            tail_offset=np.einsum("bji,bj->bi", rest[:, :3, :3], ends - heads),
+            carries=carries,
         )
 
 
@@ -266,6 +291,35 @@ def _checked(names, parents, heads, tails, roles):
             raise BodyError(f"bone {names[i]!r} has unknown role {r!r}; roles are: {', '.join(ROLES)}")
 
     return names, parents, heads, tails, roles, lengths
+
+
+# A bone shorter than this share of the skeleton's extent has no length of its own.
+_NO_LENGTH = 1e-3
+
+
+def _without_pivots(names, parents, heads, tails, roles, lengths, order):
+    """The roles with those of pivots taken off: a simulated bone of (almost) no length that
+    other simulated bones hang from (a BVH joint whose children all start at its head) turns
+    with nothing of its own, so it rides on its parent with its authored pose and its children
+    join the bone above it. The pelvis keeps its role (the body's root)."""
+    extent = float(np.linalg.norm(np.vstack([heads, tails]).max(axis=0) - np.vstack([heads, tails]).min(axis=0)))
+    near = _NO_LENGTH * extent
+    short = [b for b in range(len(names)) if roles[b] and lengths[b] < near and base_role(roles[b]) != "pelvis"]
+    if not short:
+        return roles
+    kids: dict[int, list] = {}  # simulated bones by their nearest simulated ancestor
+    for c in order:
+        p = parents[c]
+        while p >= 0 and not roles[p]:
+            p = parents[p]
+        if roles[c] and p >= 0:
+            kids.setdefault(int(p), []).append(int(c))
+    out = list(roles)
+    for b in short:
+        cs = kids.get(b, [])
+        if cs and all(np.linalg.norm(heads[c] - heads[b]) < near for c in cs):
+            out[b] = ""
+    return tuple(out)
 
 
 def _rest_matrices(heads, tails, rest_matrices):
@@ -356,6 +410,68 @@ def _solver_tree(names, parents, heads, tails, roles, order):
     _topological_order(names, motion_parent)  # no cycle through the role joins
 
     return sim, sim_parent, role_parented, sim_bones, motion_parent
+
+
+# A tail shorter than this share of the distance to where its bone's children start, or longer
+# than its inverse, says nothing of the bone (an importer's guess): the children's start is used.
+_GUESSED_TAIL = 0.5
+# ... or one pointing farther than this (the cosine) from it: a bone laid along another axis.
+_GUESSED_ANGLE = np.cos(np.radians(30.0))
+# A leaf bone shorter than this share of its parent's reach is given _LEAF_LENGTH of it.
+_SHORT_LEAF = 0.1
+_LEAF_LENGTH = 0.5
+
+
+def _carried_tails(sim_bones, sim_parent, heads, tails, lengths):
+    """(B, 3) the end of every bone's segment, and (B,) which bones carry their children there
+    instead of at their tails: those whose simulated children all start at one point away from
+    the head, with a tail well short of it, well past it or more than 30 degrees off it (a bone
+    1 mm long, a BVH tail guessed from nothing, a bone laid along another axis). Such a bone
+    turns with what it carries, and its guessed tail leaves no trace in the motion. Every other
+    bone ends at its tail, but a leaf far shorter than its parent (below)."""
+    ends = tails.copy()
+    carries = np.zeros(len(heads), dtype=bool)
+    kids: dict[int, list] = {}
+    for c in sim_bones:
+        if sim_parent[c] >= 0:
+            kids.setdefault(int(sim_parent[c]), []).append(int(c))
+    for b, cs in kids.items():
+        start = heads[cs[0]]
+        reach = float(np.linalg.norm(start - heads[b]))
+        near = 1e-5 + 1e-4 * reach
+        if reach <= near or any(np.linalg.norm(heads[c] - start) > near for c in cs[1:]):
+            continue  # children at the head, or at several places: a cluster, as it is
+        if np.linalg.norm(tails[b] - start) <= near:
+            continue  # the tail is where the children start
+        along = float(np.dot(tails[b] - heads[b], start - heads[b])) / (lengths[b] * reach)
+        if _GUESSED_TAIL * reach <= lengths[b] <= reach / _GUESSED_TAIL and along >= _GUESSED_ANGLE:
+            continue  # a real bone whose child starts off its tail (Rigify's shoulders)
+        ends[b], carries[b] = start, True
+    # A leaf far shorter than the bone it hangs from (a glTF head or toe 1 mm long): a particle
+    # that close to its head would swing by whole radians for a millimetre of lag. It ends
+    # along its own axis at half its parent's reach instead (a point fixed in the bone, so its
+    # turn about that axis stays the authored one).
+    for b in sim_bones:
+        p = int(sim_parent[b])
+        if b in kids or p < 0:
+            continue
+        parent_reach = float(np.linalg.norm(ends[p] - heads[p]))
+        if lengths[b] < _SHORT_LEAF * parent_reach:
+            axis = (tails[b] - heads[b]) / lengths[b]
+            ends[b], carries[b] = heads[b] + axis * (_LEAF_LENGTH * parent_reach), True
+    return ends, carries
+
+
+def _mass_lengths(units, rest_points, lengths, carries):
+    """(B,) the length each simulated bone's mass goes by: its rest length, or for a bone that
+    carries its children (see _carried_tails) or whose tail stops well short of the points it
+    carries, the farthest of those points from its head."""
+    out = np.asarray(lengths, float).copy()
+    for u in units:
+        reach = max(float(np.linalg.norm(rest_points[c] - rest_points[u.head])) for c in u.points)
+        if carries[u.bone] or out[u.bone] < _GUESSED_TAIL * reach:
+            out[u.bone] = reach
+    return out
 
 
 def _particles(sim_bones, sim_parent, parents, heads, tails, lengths, connected):

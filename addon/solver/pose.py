@@ -239,7 +239,15 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     for unit in body.units:
         if len(unit.points) > 1:
             idx = (unit.head,) + unit.points
-            delta[:, unit.bone] = kabsch(goal_points[:, idx], sim_points[:, idx])
+            far = _thin_cluster_point(body, unit)
+            if far is None:
+                delta[:, unit.bone] = kabsch(goal_points[:, idx], sim_points[:, idx])
+            elif far >= 0:
+                g = goal_points[:, far] - goal_points[:, unit.head]
+                s = sim_points[:, far] - sim_points[:, unit.head]
+                delta[:, unit.bone] = shortest_arc(
+                    g / np.linalg.norm(g, axis=-1, keepdims=True), s / np.linalg.norm(s, axis=-1, keepdims=True)
+                )
     parents = np.asarray(body.parents)
     has_parent = parents >= 0
     # Every bone's authored transform relative to its parent.
@@ -263,6 +271,28 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
         for b in level[joined[level] | (level == root_bone)]:
             out[:, b, :3, 3] = sim_points[:, body.head_particle[b]]
     return out
+
+
+# A cluster whose points lie this close to one line through its head (the second singular
+# value of their offsets against the first) has no turn about that line of its own.
+_THIN = 1e-2
+# Points within this share of the body's size from a unit's head are at its head.
+_POINT = 1e-3
+
+
+def _thin_cluster_point(body, unit):
+    """For a cluster unit whose points all lie on (or near) one line through its head (children
+    starting at the bone's head, a tail of no length): the particle farthest from the head, whose
+    swing alone turns the bone, or -1 when every point is at the head (the bone keeps its goal
+    rotation). None for a cluster that fixes a rotation."""
+    offsets = body.rest_points[list(unit.points)] - body.rest_points[unit.head]
+    sv = np.linalg.svd(offsets, compute_uv=False)
+    if sv[1] > _THIN * sv[0]:
+        return None
+    dist = np.linalg.norm(offsets, axis=1)
+    if dist.max() <= _POINT * body.size:
+        return -1
+    return int(unit.points[int(np.argmax(dist))])
 
 
 def local_bases(body, pose: np.ndarray) -> np.ndarray:
@@ -390,6 +420,20 @@ def forward_kinematics(body, basis: np.ndarray) -> np.ndarray:
     return out
 
 
+def bone_tails(body, world: np.ndarray, heads: np.ndarray) -> np.ndarray:
+    """(F, S, 3) the tail particles of the simulated bones (body.sim_bones) of a pose given as
+    bone world matrices (F, B, 4, 4), with their heads (F, S, 3): the head plus the bone's Y axis
+    times its rest length (the axis carries the scale), or for a bone that carries its children
+    (Body.carries) the point they start at, fixed in the bone's frame."""
+    sim = body.sim_bones
+    tails = heads + world[..., :3, 1][:, sim] * body.lengths[sim][None, :, None]
+    moved = np.flatnonzero(body.carries[sim])
+    if len(moved):
+        m = world[:, sim[moved], :3, :3]
+        tails[:, moved] = heads[:, moved] + np.einsum("fbij,bj->fbi", m, body.tail_offset[sim[moved]])
+    return tails
+
+
 def joint_points(body, world: np.ndarray) -> np.ndarray:
     """(F, P, 3) particle positions of a pose given as bone world matrices (F, B, 4, 4).
 
@@ -398,7 +442,7 @@ def joint_points(body, world: np.ndarray) -> np.ndarray:
     sim = body.sim_bones
     out = np.empty((world.shape[0], body.n_particles, 3))
     heads = world[..., :3, 3][:, sim]  # views first, so only the columns are copied
-    tails = heads + world[..., :3, 1][:, sim] * body.lengths[sim][None, :, None]
+    tails = bone_tails(body, world, heads)
     out[:, body.tail_particle[sim]] = tails
     out[:, body.head_particle[sim]] = heads
     return out

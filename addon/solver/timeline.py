@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -122,6 +122,59 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
         if uf.shape != (F, 3) or not np.isfinite(uf).all():
             raise InputError(f"user_force must be finite with shape ({F}, 3)")
     return F
+
+
+# An armature object's scale within this of 1 is taken as 1 (the rig is simulated as it is).
+_UNIT_SCALE = 1e-6
+# Column norms of the armature's world matrices that differ by more than this share are an
+# uneven (or changing) scale.
+_EVEN_SCALE = 1e-4
+
+
+def armature_scale(armature, what: str = "the armature object") -> float:
+    """The armature object's world scale (metres of the world per armature unit: 0.01 for an
+    FBX in centimetres), one number for the whole shot; an InputError for a scale that is not
+    even along its axes, mirrors, or changes over the shot."""
+    m = np.asarray(armature, float)[:, :3, :3]
+    norms = np.linalg.norm(m, axis=1)  # (F, 3) the length of each axis
+    s = float(norms[0].mean())
+    if np.abs(norms / s - 1.0).max() > _EVEN_SCALE:
+        f = int(np.argmax(np.abs(norms / s - 1.0).max(axis=1)))
+        x, y, z = norms[f]
+        if np.abs(norms[f] / norms[f].mean() - 1.0).max() > _EVEN_SCALE:
+            raise InputError(
+                f"{what} is scaled unevenly (X {x:.4g}, Y {y:.4g}, Z {z:.4g} at frame {f}): the rider "
+                "would be simulated with the wrong shape; apply its scale (Object > Apply > Scale) or scale it the "
+                "same along every axis"
+            )
+        raise InputError(
+            f"{what}'s scale changes over the shot (from {s:.4g} to {norms[f].mean():.4g} at frame {f}): "
+            "the rider needs one size; keep the armature's scale constant"
+        )
+    if (np.linalg.det(m) < 0).any():
+        raise InputError(f"{what} is mirrored (a negative scale): apply its scale (Object > Apply > Scale) first")
+    return 1.0 if abs(s - 1.0) <= _UNIT_SCALE else s
+
+
+def _in_metres(inputs: FrameInputs, s: float) -> FrameInputs:
+    """The inputs of an armature object scaled by s as those of a rig in metres: the pose's
+    translations (armature space) times s, the armature's world matrices without their scale.
+    World positions are unchanged."""
+    pose_m = np.array(inputs.pose, float)
+    pose_m[..., :3, 3] *= s
+    arm = np.array(inputs.armature, float)
+    arm[:, :3, :3] /= s
+    return replace(inputs, pose=pose_m, armature=arm)
+
+
+def _in_armature_units(result: Result, body: Body, armature, s: float) -> Result:
+    """A Result simulated in metres (see _in_metres) given back in the armature's own units."""
+    pose_m = result.pose.copy()
+    pose_m[..., :3, 3] /= s
+    pre = len(armature) - len(pose_m)
+    return replace(
+        result, pose=pose_m, location=result.location / s, armature=np.asarray(armature, float)[pre:], body=body
+    )
 
 
 _BLOCK = 256  # ticks per block of plain-list inputs in the per-tick loop
@@ -402,6 +455,14 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
     exact bone lengths restored; pose out.
     """
     F = _validate(body, inputs, fps)
+    s = armature_scale(inputs.armature)
+    if s != 1.0:
+        return _in_armature_units(
+            (yield from simulate_steps(body.scaled(s), settings, _in_metres(inputs, s), fps, first_frame)),
+            body,
+            inputs.armature,
+            s,
+        )
     pre = settings.preroll_frames
     if pre >= F:
         raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")

@@ -319,8 +319,10 @@ def check_case(seed, settings_maker=random_settings):
         out.lost_frames = int(result.contact_lost.sum())
         out.contact_error = float(err[claimed].max(initial=0.0))
     # The promise: no joint farther from its goal than 60 % of the body's stretched length
-    # (1.5 m for an adult, less than the body's height).
-    out.goal_distance = float(np.linalg.norm(x - g, axis=-1).max() / (0.6 * body_size(body)))
+    # (1.5 m for an adult, less than the body's height), in metres of the world: the body's
+    # rest is in the armature's units, which its object's scale makes metres.
+    scale = float(np.linalg.norm(np.asarray(inputs.armature)[0, :3, :3], axis=0).mean())
+    out.goal_distance = float(np.linalg.norm(x - g, axis=-1).max() / (0.6 * body_size(body) * scale))
     problems = []
     if out.length_error > 1e-6:
         problems.append(f"bone length error {out.length_error:.2e}")
