@@ -1,0 +1,129 @@
+"""Rigs as importers leave them (issue 27): three real characters by other people
+(tests/data/rigs, imported with Blender's glTF importer and nothing else done to them) baked
+standing on a braking truck bed and seated in the crash car with its colliders, by the command
+line and by the operator; an FBX in centimetres as Mixamo delivers them; scaled armature objects
+against their applied twins."""
+
+import math
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import addon
+from addon.blender import keys
+from devkit import imported
+
+from .conftest import ROOT, fresh_scene, run_cli
+from .helpers import action_keys
+
+RIGS = os.path.join(ROOT, "tests", "data", "rigs")
+NAMES = ["quaternius_casual", "mannequiny-0.3.0", "makehuman_godot_anim"]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("rigs")
+
+
+@pytest.fixture(scope="module")
+def driver(work):
+    return imported.sample_driver(str(work))
+
+
+_MEASURED = {}
+
+
+@pytest.fixture
+def rig(request, work):
+    name = request.param
+    if name not in _MEASURED:
+        _MEASURED[name] = imported.measure(os.path.join(RIGS, name + ".glb"), str(work))
+    return name, _MEASURED[name]
+
+
+@pytest.mark.parametrize("rig", NAMES, indirect=True)
+def test_a_real_rig_bakes_standing_and_seated_like_a_rig_made_in_blender(rig, driver):
+    name, m = rig
+    main = {"pelvis", "spine", "neck", "head"} | {
+        r + s for r in ("upper_arm", "forearm", "hand", "thigh", "shin", "foot") for s in (".L", ".R")
+    }
+    assert main <= set(m["roles"]), f"{name}: main roles not mapped: {sorted(main - set(m['roles']))}"
+    st, ap, se = m["standing"], m["applied"], m["seated"]
+    assert 0.03 <= st["head_peak"] <= 0.20, f"{name}: standing head peak {st['head_peak'] * 100:.1f} cm"
+    assert abs(st["head_peak"] / ap["head_peak"] - 1) <= 0.10, (
+        f"{name}: {st['head_peak'] * 100:.2f} cm as imported, {ap['head_peak'] * 100:.2f} cm after Apply"
+    )
+    ratio = se["head_peak"] / driver["head_peak"]
+    assert 0.5 <= ratio <= 2.0, f"{name}: seated crash head peak {ratio:.2f} times the sample driver's"
+    assert max(st["feet"], se["feet"], se["hands"]) < 1e-3, f"{name}: a held hand or foot moved"
+    for shot in ("standing rigid", "seated rigid"):
+        assert m[shot]["turn"] < 0.05, f"{name}, {shot}: a bone turned {m[shot]['turn']:.3f} degrees"
+        assert m[shot]["mesh"] < 1e-4, f"{name}, {shot}: the mesh moved {m[shot]['mesh'] * 1000:.3f} mm"
+
+
+@pytest.mark.parametrize("rig", ["quaternius_casual"], indirect=True)
+def test_the_operator_bakes_a_real_rig_as_the_command_line_does(rig):
+    _name, m = rig
+    seated = m["seated"]
+    bpy.ops.wm.open_mainfile(filepath=seated["file"])
+    cli = action_keys(keys.assigned(bpy.data.objects[seated["armature"]])[0])
+    bpy.ops.wm.open_mainfile(filepath=seated["source"])
+    arm = bpy.data.objects[seated["armature"]]
+    addon.register()
+    try:
+        arm.ridealong.vehicle = bpy.data.objects["car"]
+        arm.ridealong.colliders = bpy.data.collections["car_colliders"]
+        bpy.context.view_layer.objects.active = arm
+        assert bpy.ops.ridealong.apply_preset(name="car_driver") == {"FINISHED"}
+        bpy.context.view_layer.objects.active = arm
+        assert bpy.ops.ridealong.bake() == {"FINISHED"}
+        ui = action_keys(keys.assigned(arm)[0])
+    finally:
+        addon.unregister()
+    assert ui.keys() == cli.keys(), "the operator keys other curves"
+    worst = max(float(np.abs(ui[k] - cli[k]).max()) for k in ui)
+    assert worst < 1e-6, f"the operator's keys differ from the command line's by {worst}"
+
+
+# -- an FBX in centimetres, as Mixamo delivers them ---------------------------------------------
+
+
+def test_an_fbx_in_centimetres_bakes_as_the_same_rig_in_metres(tmp_path):
+    """Blender's FBX importer leaves a centimetre rig's armature object at scale 0.01 and turned
+    90 degrees about X (bones in centimetres). Seated on the braking car, it bakes as the same
+    rig imported from an FBX in metres."""
+    from devkit import demo_scene
+
+    results = {}
+    for unit in ("cm", "m"):
+        fbx = str(tmp_path / f"rider_{unit}.fbx")
+        fresh_scene()
+        demo_scene.build_braking_scene(duration=2.0)
+        rider, car = bpy.data.objects["rider"], bpy.data.objects["car"]
+        pelvis = np.array(rider.matrix_world) @ np.append(np.array(rider.pose.bones["spine"].head), 1.0)
+        imported.write_fbx(rider, fbx, centimetres=unit == "cm")
+        for obj in [o for o in bpy.data.objects if o == rider or o.parent == rider]:
+            bpy.data.objects.remove(obj)
+        arm = imported.import_rig(fbx)
+        s, turn = np.array(arm.matrix_world.to_scale()), arm.matrix_world.to_euler()
+        assert np.allclose(s, 0.01 if unit == "cm" else 1.0, rtol=1e-4), f"{unit}: imported at scale {s}"
+        assert abs(turn.x - math.pi / 2) < 1e-4, f"{unit}: imported turned {tuple(turn)}"
+        imported.seat(arm, car, pelvis[:3])
+        path = str(tmp_path / f"shot_{unit}.blend")
+        bpy.ops.wm.save_as_mainfile(filepath=path)
+        out = str(tmp_path / f"baked_{unit}.blend")
+        name = arm.name
+        code, _o, err = run_cli(path, "--armature", name, "--vehicle", "car", "--output", out)
+        assert code == 0, err
+        bpy.ops.wm.open_mainfile(filepath=out)
+        a = bpy.data.objects[name]
+        frames = range(bpy.context.scene.frame_start, bpy.context.scene.frame_end + 1)
+        results[unit] = imported.track(a, bpy.data.objects["car"], frames, [b.name for b in a.data.bones])
+        results[unit + " bone"] = a.data.bones["spine"].length
+    assert results["cm bone"] == pytest.approx(100 * results["m bone"], rel=1e-4), "bones in centimetres"
+    cm, m = results["cm"], results["m"]
+    worst = np.abs(cm - m).max()
+    assert worst < 1e-4 * 2.5, f"the centimetre rig moves {worst * 1000:.3f} mm away from the metre rig"
+    assert np.abs(m - m[:1]).max() > 0.02, "the rider moves in the braking (the test shows something)"
