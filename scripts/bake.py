@@ -8,7 +8,8 @@ With a Blender binary:
 Options: --armature repeatable (riders baked in one sweep), --vehicle-bone NAME (a car rig's
 body bone), --colliders NAME[,NAME...] (objects or collections the body is kept out of; 'none'),
 --frames START:END, --preset NAME, --set FIELD=VALUE (repeatable), --report FILE.json,
---in-place (write back to IN.blend), --map, --map-file, --detect, --list-settings, --list-presets.
+--in-place (write back to IN.blend), --map, --map-file, --allow-partial, --detect, --list-settings,
+--list-presets.
 --vehicle defaults to the rider's saved vehicle, else what it is parented to; --colliders to the
 rider's saved collider collection.
 Exit 0 on success; on bad input a one-line message on stderr, exit 2, and no file written.
@@ -17,7 +18,7 @@ Batch: --batch MANIFEST.json|.toml bakes a list of shots, each in its own proces
 once), prints a line per shot, goes on past a failed shot, and ends with a summary; exit 1 if
 any shot failed. A shot has input, armature (or a list), output, and optionally vehicle,
 vehicle_bone, colliders (names, or "none"), preset, settings (a table of field = value), frames
-("START:END"), report, map, map_file; paths are relative to the manifest. On a farm,
+("START:END"), report, map, map_file, allow_partial; paths are relative to the manifest. On a farm,
 --batch M --shot N --reports DIR bakes shot N alone (one task) and --batch M --gather DIR sums
 up the shots' reports (farm/ridealong-bake.yaml runs both as an Open Job Description job).
 """
@@ -233,6 +234,12 @@ def parser() -> argparse.ArgumentParser:
         help="map a role by hand (repeatable); replaces the automatic mapping",
     )
     ap.add_argument("--map-file", metavar="FILE.json", help="a role map as JSON: {role: bone or [bones]}")
+    ap.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="bake a mapping that lacks roles the settings need (the trunk to the head, the arms whose "
+        "hands hold contacts, the legs whose feet do); without it such a bake is refused (exit 2)",
+    )
     ap.add_argument("--detect", action="store_true", help="print the rider's mapping and exit without baking")
     ap.add_argument("--batch", metavar="MANIFEST", help="bake the shots listed in a JSON or TOML file")
     ap.add_argument("--jobs", type=int, default=1, help="shots baked at once in --batch (default 1)")
@@ -546,7 +553,8 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             raise CliError(str(e)) from None
         rider_map = manual or (properties.manual_map(props) if props is not None else None)
         found.setdefault("manual", rider_map)
-        riders.append(Rider(arm, veh, settings, rider_map, bone, _colliders(args.colliders, props, arm)))
+        partial = args.allow_partial or bool(props is not None and props.allow_partial)
+        riders.append(Rider(arm, veh, settings, rider_map, bone, _colliders(args.colliders, props, arm), partial))
     scene = choose_scene(bpy, riders[0].armature, riders[0].vehicle, args.scene)
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
@@ -659,6 +667,8 @@ def shot_command(shot, base, report=None):
         args += ["--map", f"{role}={bones if isinstance(bones, str) else ','.join(bones)}"]
     if shot.get("map_file"):
         args += ["--map-file", here(shot["map_file"])]
+    if shot.get("allow_partial"):
+        args += ["--allow-partial"]
     if "--" in sys.argv:  # under a Blender binary: run Blender again
         import bpy
 

@@ -175,7 +175,8 @@ class Rider:
     """One rider to bake: its armature; the vehicle it rides, an object or a bone of an
     armature (vehicle_bone: a car rig's body bone); its settings; an optional manual role map
     (role -> bone names) that replaces the automatic mapping; colliders: objects the body is
-    kept out of (see colliders.py for what each becomes)."""
+    kept out of (see colliders.py for what each becomes); allow_partial: bake a mapping that
+    lacks roles the settings need (see rig_mapping.required_roles) instead of refusing it."""
 
     armature: object
     vehicle: object = None
@@ -183,6 +184,7 @@ class Rider:
     manual_map: dict | None = None
     vehicle_bone: str | None = None
     colliders: tuple = ()
+    allow_partial: bool = False
 
 
 def default_vehicle(armature):
@@ -428,6 +430,8 @@ class _Rider:
         self.vehicle_bone = bone
         self.vehicle_warning = None
         self.mapping = rig_mapping.detect(armature, manual_map)
+        if not rider.allow_partial:
+            rig_mapping.check_complete(armature, self.mapping, settings)
         if "pelvis" not in self.mapping.found:
             raise BakeError(
                 f"no pelvis found on {armature.name!r} ({self.mapping.family} mapping); "

@@ -174,7 +174,7 @@ class Guess:
     notes: list = field(default_factory=list)
 
 
-def _name_role(ws):
+def name_role(ws):
     """(role or None, side or None, helper) from a bone's words."""
     s = set(ws)
     sides = ["L" if w in _LEFT else "R" for w in ws if w in _LEFT or w in _RIGHT]
@@ -259,7 +259,7 @@ def guess(names, parents, heads, tails, deform=None) -> Guess:
     B = len(names)
     notes = []
     ws = [words(n) for n in names]
-    parsed = [_name_role(w) for w in ws]
+    parsed = [name_role(w) for w in ws]
     usable = np.ones(B, dtype=bool)
     if deform is not None:
         deform = np.asarray(deform, dtype=bool)

@@ -6,7 +6,7 @@ import bpy
 
 from ..solver import collide
 from . import bake as bake_mod
-from . import keys, preview, properties
+from . import keys, preview, properties, rig_mapping
 
 CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
 
@@ -234,6 +234,15 @@ class RIDEALONG_PT_mapping(_Base, bpy.types.Panel):
                 for role in m.missing:
                     col.label(text=f"{role} not found", icon="ERROR")
                 layout.label(text="Detect Mapping, then map the missing roles by hand")
+            lacking = [r for r in rig_mapping.required_roles(properties.to_settings(props)) if r not in m.found]
+            if lacking:
+                row = layout.row()
+                row.alert = not props.allow_partial
+                row.label(
+                    text=("Bakes without " if props.allow_partial else "Bake refused: lacks ") + ", ".join(lacking),
+                    icon="INFO" if props.allow_partial else "ERROR",
+                )
+                layout.prop(props, "allow_partial")
         row = layout.row(align=True)
         row.operator("ridealong.detect_mapping", icon="VIEWZOOM")
         row.prop(props, "use_manual_map")

@@ -117,7 +117,8 @@ def bake_request(arm):
     props = arm.ridealong
     vehicle, bone = vehicle_of(arm)
     start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
-    return Rider(arm, vehicle, to_settings(props), manual_map(props), bone, colliders_of(arm)), start, end
+    rider = Rider(arm, vehicle, to_settings(props), manual_map(props), bone, colliders_of(arm), props.allow_partial)
+    return rider, start, end
 
 
 def _build_settings_group():
@@ -173,6 +174,14 @@ def _build_settings_group():
         options=set(),
         update=_changed,
         description="Use the role list below instead of the automatic mapping",
+    )
+    ann["allow_partial"] = BoolProperty(
+        name="Allow Partial Map",
+        default=False,
+        options=set(),
+        update=_changed,
+        description="Bake even when the mapping lacks roles the settings need (the trunk to the head, "
+        "the arms whose hands hold contacts, the legs whose feet do); off, such a bake is refused",
     )
     ann["roles"] = CollectionProperty(type=RIDEALONG_PG_role)
     ann["active_role"] = IntProperty(options=set())

@@ -243,3 +243,62 @@ def _finish(names, roles, family) -> Mapping:
             found.setdefault(r, []).append(n)
     missing = [r for r in EXPECTED if r not in found]
     return Mapping(roles=roles, family=family, found=found, missing=missing)
+
+
+_ARM = ("upper_arm", "forearm", "hand")
+_LEG = ("thigh", "shin", "foot")
+
+
+def required_roles(settings) -> list:
+    """The roles a bake under these settings cannot do without: the trunk from the pelvis to
+    the head, both arms when the hands hold contacts, both legs when the feet do."""
+    need = ["pelvis", "spine", "head"]
+    if settings.contact_hands:
+        need += [r + s for s in SIDES for r in _ARM]
+    if settings.contact_feet:
+        need += [r + s for s in SIDES for r in _LEG]
+    return need
+
+
+def candidates(arm_obj, mapping, roles, most=3) -> dict:
+    """role -> up to `most` unmapped bones whose names read as that role (humanoid's words), the
+    nearest the root first: where a user may look to map a missing role by hand."""
+    names, parents, *_rest = skeleton(arm_obj)
+    depth = []
+    for i in range(len(names)):
+        d, p = 0, parents[i]
+        while p >= 0:
+            d, p = d + 1, parents[p]
+        depth.append(d)
+    out = {}
+    for role in roles:
+        base, side = (role[:-2], role[-1]) if role.endswith(SIDES) else (role, None)
+        hits = []
+        for i, n in enumerate(names):
+            if mapping.roles[i]:
+                continue
+            r, s, helper = humanoid.name_role(humanoid.words(n))
+            if helper or (r != base and not (base in ("thigh", "shin") and r == "leg")):
+                continue
+            if side is not None and s != side:
+                continue
+            hits.append(i)
+        out[role] = [names[i] for i in sorted(hits, key=lambda i: (depth[i], i))[:most]]
+    return out
+
+
+def check_complete(arm_obj, mapping, settings):
+    """A MappingError naming the roles these settings need that the mapping lacks, with the
+    bones that may be them, and how to go on: map them, or bake the partial map on purpose."""
+    lacking = [r for r in required_roles(settings) if r not in mapping.found]
+    if not lacking:
+        return
+    cands = candidates(arm_obj, mapping, lacking)
+    hints = [f"{r}: {', '.join(repr(b) for b in cands[r])}" for r in lacking if cands[r]]
+    raise MappingError(
+        f"the {mapping.family} mapping of {arm_obj.name!r} lacks roles the bake needs: {', '.join(lacking)}"
+        + (f" (bones that may be them: {'; '.join(hints)})" if hints else " (no bone is named like them)")
+        + "; map them by hand (--map ROLE=BONE, or the panel's role list), or bake the partial map on purpose "
+        "(--allow-partial, the panel's Allow Partial Map)"
+    )
+

@@ -127,3 +127,66 @@ def test_an_fbx_in_centimetres_bakes_as_the_same_rig_in_metres(tmp_path):
     worst = np.abs(cm - m).max()
     assert worst < 1e-4 * 2.5, f"the centimetre rig moves {worst * 1000:.3f} mm away from the metre rig"
     assert np.abs(m - m[:1]).max() > 0.02, "the rider moves in the braking (the test shows something)"
+
+
+# -- no bake of a near-empty map ----------------------------------------------------------------
+
+TRUNK_ONLY = ["--map", "pelvis=spine", "--map", "spine=spine.001,spine.002,spine.003", "--map", "head=spine.006"]
+
+
+def test_a_map_without_the_limbs_the_contacts_need_is_refused_and_bakes_when_allowed(demo_file, tmp_path):
+    from .conftest import md5
+
+    before = md5(demo_file)
+    out, report = str(tmp_path / "out.blend"), str(tmp_path / "report.json")
+    args = [demo_file, "--armature", "rider", "--vehicle", "car", "--output", out, "--report", report, *TRUNK_ONLY]
+    code, _o, err = run_cli(*args)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert "lacks roles the bake needs" in lines[0] and "upper_arm.L" in lines[0] and "thigh.R" in lines[0], lines[0]
+    assert "'upper_arm.L'" in lines[0], "the message names the bones that may be the missing roles"
+    assert "--allow-partial" in lines[0]
+    assert not os.path.exists(out) and md5(demo_file) == before
+    import json
+
+    assert json.load(open(report))["status"] == "failed"
+    # Without contacts for the hands and feet the trunk alone is what the settings simulate.
+    code, _o, err = run_cli(*args, "--set", "contact_hands=false", "--set", "contact_feet=false")
+    assert code == 0, err
+    code, stdout, err = run_cli(*args, "--allow-partial")
+    assert code == 0 and os.path.isfile(out), err
+    assert "roles not found" in stdout
+
+
+def test_the_panel_and_a_manifest_opt_in_to_a_partial_map(demo_file, tmp_path):
+    import json
+
+    manifest = tmp_path / "shots.json"
+    shot = {"input": demo_file, "armature": "rider", "vehicle": "car", "output": "a.blend"}
+    shot["map"] = {"pelvis": "spine", "spine": ["spine.001", "spine.002", "spine.003"], "head": "spine.006"}
+    manifest.write_text(json.dumps([shot, dict(shot, output="b.blend", allow_partial=True)]))
+    code, stdout, _err = run_cli("--batch", str(manifest))
+    first = next(ln for ln in stdout.splitlines() if ln.startswith("[1/2]"))
+    second = next(ln for ln in stdout.splitlines() if ln.startswith("[2/2]"))
+    assert code == 1 and "FAILED" in first and "lacks roles" in first and ": ok in" in second, stdout
+    assert not (tmp_path / "a.blend").exists() and (tmp_path / "b.blend").exists(), stdout
+    bpy.ops.wm.open_mainfile(filepath=demo_file)
+    arm = bpy.data.objects["rider"]
+    authored = keys.assigned(arm)[0]
+    addon.register()
+    try:
+        arm.ridealong.vehicle = bpy.data.objects["car"]
+        arm.ridealong.use_manual_map = True
+        for role, bones in shot["map"].items():
+            for b in [bones] if isinstance(bones, str) else bones:
+                item = arm.ridealong.roles.add()
+                item.role, item.bone = role, b
+        bpy.context.view_layer.objects.active = arm
+        with pytest.raises(RuntimeError, match="lacks roles the bake needs"):
+            bpy.ops.ridealong.bake()
+        assert keys.assigned(arm)[0] == authored, "a refused bake leaves the rider as it was"
+        arm.ridealong.allow_partial = True
+        assert bpy.ops.ridealong.bake() == {"FINISHED"}
+        assert keys.assigned(arm)[0] != authored
+    finally:
+        addon.unregister()
