@@ -223,8 +223,12 @@ def detect(arm_obj, manual=None) -> Mapping:
         done = _finish(names, family_roles, best_family)
         if not done.missing:
             return done  # the family explains everything
+    # The mapper reads the rest pose with Z up and +X the character's left, as the character
+    # stands in the world: an importer's armature may hold its bones Y-up under a turned object.
+    turn = np.array(arm_obj.matrix_world)[:3, :3]
+    turn = turn / np.linalg.norm(turn, axis=0)
     try:
-        g = humanoid.guess(names, parents, heads, tails, deform)
+        g = humanoid.guess(names, parents, heads @ turn.T, tails @ turn.T, deform)
     except MappingError:
         if family_roles is not None:
             return _finish(names, family_roles, best_family)
