@@ -207,6 +207,13 @@ class _Tree:
         for i in self._order():
             p = self.parents[i]
             self.depth[i] = self.depth[p] + 1 if p >= 0 else 0
+        # How long each bone is as the skeleton shows it: to the farthest of its children's
+        # heads, or its own length (a leaf's, or a tail past them). An importer's guessed tail
+        # (a glTF bone 1 mm long) says nothing; where its children start does.
+        self.reach = np.linalg.norm(self.tails - self.heads, axis=1)
+        for i, cs in enumerate(self.kids):
+            for c in cs:
+                self.reach[i] = max(self.reach[i], float(np.linalg.norm(self.heads[c] - self.heads[i])))
 
     def _order(self):
         out, stack = [], [i for i, p in enumerate(self.parents) if p < 0][::-1]
@@ -429,7 +436,10 @@ def _from_shape(tree, usable, parsed, notes):
     top = np.maximum(tree.heads[:, 2], tree.tails[:, 2])
     low = np.minimum(tree.heads[:, 2], tree.tails[:, 2])
     x = tree.tails[:, 0]
-    head = max(ends, key=lambda d: (top[d], -d))
+    # The head is the highest end near the body's middle (a rest pose may raise the hands higher).
+    middle = float(np.median(tree.heads[usable, 0]))
+    near = [e for e in ends if abs(x[e] - middle) < 0.25 * float(top.max() - low.min())] or ends
+    head = max(near, key=lambda d: (top[d], -d))
     mid = tree.heads[head][0]
     side_of = {e: ("L" if x[e] > mid else "R") for e in ends if abs(x[e] - mid) > 1e-6}
     feet = {}
@@ -467,9 +477,16 @@ def _from_shape(tree, usable, parsed, notes):
     # The head chain: its last bone is the head, the bones between the chest and it the neck.
     # A short leaf on top of the head is an end bone, not the head.
     head_chain = spine_path[upto:]
+    # The head is where the chain above the chest branches (into a jaw, eyes, a face), not the
+    # highest of those branches (an eyelid).
+    branched = False
+    for k, b in enumerate(head_chain):
+        if sum(1 for c in tree.kids[b] if usable[c]) >= 2:
+            head_chain, branched = head_chain[: k + 1], True
+            break
     if not head_chain:
         raise MappingError("found no head above the chest; " + HOW)
-    if len(head_chain) >= 2 and np.linalg.norm(
+    if not branched and len(head_chain) >= 2 and np.linalg.norm(
         tree.tails[head_chain[-1]] - tree.heads[head_chain[-1]]
     ) < 0.35 * np.linalg.norm(tree.tails[head_chain[-2]] - tree.heads[head_chain[-2]]):
         head_chain = head_chain[:-1]
@@ -518,7 +535,7 @@ def _geometric_limb(tree, roles, chain, side, parts):
             names[-1] = "foot"
             mid = list(range(0, n - 1))
         upper, lower = "thigh", "shin"
-    lengths = [float(np.linalg.norm(tree.tails[chain[k]] - tree.heads[chain[k]])) for k in mid]
+    lengths = [float(tree.reach[chain[k]]) for k in mid]
     total, run = sum(lengths), 0.0
     for k, L in zip(mid, lengths):
         names[k] = upper if run + L / 2 < total / 2 or len(mid) == 1 else lower
@@ -536,7 +553,7 @@ def _check_plausible(tree, roles):
 
     def span(role_list):
         bones = [b for r in role_list for b in found.get(r, [])]
-        return sum(np.linalg.norm(tree.tails[b] - tree.heads[b]) for b in bones)
+        return sum(tree.reach[b] for b in bones)
 
     spine = span(["spine", "neck"])
     for s in SIDES:

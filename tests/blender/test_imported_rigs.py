@@ -190,3 +190,26 @@ def test_the_panel_and_a_manifest_opt_in_to_a_partial_map(demo_file, tmp_path):
         assert keys.assigned(arm)[0] != authored
     finally:
         addon.unregister()
+
+
+# -- numbered names: the tree and the rest pose alone -------------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_real_rig_with_numbered_names_maps_by_its_tree_and_rest_pose_as_by_its_names(fresh, name):
+    """The rig's bones renamed j000, j001 ...: the mapper has only the tree and the rest pose as
+    the importer leaves them (a Y-up armature under a turned object, bones of 9 mm, a rest pose
+    with the arms raised above the head), and finds what it finds by the names."""
+    from addon.blender import rig_mapping
+
+    arm = imported.import_rig(os.path.join(RIGS, name + ".glb"))
+    by_names = rig_mapping.detect(arm)
+    numbered = {b.name: f"j{i:03d}" for i, b in enumerate(arm.data.bones)}
+    for b in arm.data.bones:
+        b.name = numbered[b.name]
+    m = rig_mapping.detect(arm)
+    assert m.family == "bone tree"
+    want = {role: [numbered[b] for b in bones] for role, bones in by_names.found.items()}
+    assert m.found == want, {
+        r: (m.found.get(r), want.get(r)) for r in set(m.found) | set(want) if m.found.get(r) != want.get(r)
+    }
