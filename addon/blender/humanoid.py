@@ -321,12 +321,16 @@ def _from_names(tree, parsed, named, usable, notes):
     for s in "LR":
         path = tree.path(pelvis, feet[s])
         if path is None:
-            raise MappingError(
-                f"the foot {tree.names[feet[s]]!r} does not hang from the pelvis {tree.names[pelvis]!r}; {HOW}"
-            )
-        leg = path[1:]
-        start = leg.index(thighs[s]) if thighs[s] in leg else 0
-        _assign_chain(tree, roles, leg[start:], parsed, usable, s, ("thigh", "shin", "foot"), notes)
+            # An IK-style leg: the foot hangs from a root or a control, not from the shin.
+            if pelvis not in tree.ancestors(thighs[s]):
+                raise MappingError(
+                    f"the foot {tree.names[feet[s]]!r} does not hang from the pelvis {tree.names[pelvis]!r}; {HOW}"
+                )
+            _detached_end(tree, roles, thighs[s], feet[s], parsed, usable, s, ("thigh", "shin"), "foot", notes)
+        else:
+            leg = path[1:]
+            start = leg.index(thighs[s]) if thighs[s] in leg else 0
+            _assign_chain(tree, roles, leg[start:], parsed, usable, s, ("thigh", "shin", "foot"), notes)
         toes = [t for t in named.get(("toe", s), []) if feet[s] in tree.ancestors(t)]
         toe = _pick(tree, toes)
         if toe is not None:
@@ -336,7 +340,12 @@ def _from_names(tree, parsed, named, usable, notes):
     # Spine, neck, head: the path from the pelvis to the head, cut at the chest (where the arms
     # leave it).
     spine_path = tree.path(pelvis, head)[1:]
-    hands = {s: _pick(tree, [h for h in named.get(("hand", s), []) if pelvis in tree.ancestors(h)]) for s in "LR"}
+    # A hand hangs from the pelvis, or (IK-style) from a root or a control.
+    hands = {
+        s: _pick(tree, [h for h in named.get(("hand", s), []) if pelvis in tree.ancestors(h)])
+        or _pick(tree, named.get(("hand", s), []))
+        for s in "LR"
+    }
     arm_roots = {}
     for s in "LR":
         for role in ("clavicle", "upper_arm"):
@@ -344,7 +353,7 @@ def _from_names(tree, parsed, named, usable, notes):
             if c is not None:
                 arm_roots[s] = c
                 break
-        if s not in arm_roots and hands[s] is not None:
+        if s not in arm_roots and hands[s] is not None and pelvis in tree.ancestors(hands[s]):
             arm_roots[s] = hands[s]
     chest = None
     if len(arm_roots) == 2:
@@ -365,9 +374,14 @@ def _from_names(tree, parsed, named, usable, notes):
             continue
         path = tree.path(chest, hands[s])
         if path is None:
-            raise MappingError(
-                f"the hand {tree.names[hands[s]]!r} does not hang from the chest {tree.names[chest]!r}; {HOW}"
-            )
+            top = arm_roots.get(s)
+            if top is None or top == hands[s] or chest not in tree.ancestors(top):
+                raise MappingError(
+                    f"the hand {tree.names[hands[s]]!r} does not hang from the chest {tree.names[chest]!r}; {HOW}"
+                )
+            parts = ("clavicle", "upper_arm", "forearm") if parsed[top][0] == "clavicle" else ("upper_arm", "forearm")
+            _detached_end(tree, roles, top, hands[s], parsed, usable, s, parts, "hand", notes)
+            continue
         arm = path[1:]
         parts = ("clavicle", "upper_arm", "forearm", "hand")
         if not any(parsed[b][0] == "clavicle" for b in arm):
@@ -378,6 +392,38 @@ def _from_names(tree, parsed, named, usable, notes):
         if role and not roles[i] and usable[i] and helper:
             notes.append(f"{tree.names[i]!r} left out: a helper off the limb's path")
     return roles
+
+
+def _detached_end(tree, roles, top, end, parsed, usable, side, parts, end_role, notes):
+    """An IK-style limb: its hand or foot (`end`) hangs from a root or a control, not from the
+    limb. The limb is the chain below `top` (each bone's usable child that reaches farthest),
+    given `parts`; `end` takes `end_role` when the rest pose puts its head where that chain ends
+    (within a quarter of the chain's last bone), and the body joins it there by its role."""
+    chain = [top]
+    while True:
+        kids = [c for c in tree.kids[chain[-1]] if usable[c] and not parsed[c][2]]
+        if not kids:
+            break
+        chain.append(max(kids, key=lambda c: (_subtree_reach(tree, c), -c)))
+    chain = [b for b in chain if usable[b]]
+    last = chain[-1]
+    tip = max(
+        [tree.tails[last]] + [tree.heads[c] for c in tree.kids[last]],
+        key=lambda p: float(np.linalg.norm(p - tree.heads[last])),
+    )
+    if len(chain) < len(parts) or np.linalg.norm(tree.heads[end] - tip) > 0.25 * tree.reach[last]:
+        raise MappingError(
+            f"the {end_role} {tree.names[end]!r} does not hang from the {parts[-1]} {tree.names[last]!r} "
+            f"and does not start where it ends; {HOW}"
+        )
+    _assign_chain(tree, roles, chain, parsed, usable, side, parts, notes)
+    roles[end] = end_role + "." + side
+    notes.append(f"{tree.names[end]!r} ({end_role}.{side}) hangs elsewhere: joined where {tree.names[last]!r} ends")
+
+
+def _subtree_reach(tree, b):
+    """The farthest a joint below bone b lies from its head."""
+    return max(float(np.linalg.norm(tree.heads[d] - tree.heads[b])) for d in [b, *tree.descendants(b)])
 
 
 def _assign_chain(tree, roles, chain, parsed, usable, side, parts, notes):
@@ -486,9 +532,12 @@ def _from_shape(tree, usable, parsed, notes):
             break
     if not head_chain:
         raise MappingError("found no head above the chest; " + HOW)
-    if not branched and len(head_chain) >= 2 and np.linalg.norm(
-        tree.tails[head_chain[-1]] - tree.heads[head_chain[-1]]
-    ) < 0.35 * np.linalg.norm(tree.tails[head_chain[-2]] - tree.heads[head_chain[-2]]):
+    if (
+        not branched
+        and len(head_chain) >= 2
+        and np.linalg.norm(tree.tails[head_chain[-1]] - tree.heads[head_chain[-1]])
+        < 0.35 * np.linalg.norm(tree.tails[head_chain[-2]] - tree.heads[head_chain[-2]])
+    ):
         head_chain = head_chain[:-1]
     for b in head_chain[:-1]:
         if usable[b]:

@@ -305,4 +305,3 @@ def check_complete(arm_obj, mapping, settings):
         + "; map them by hand (--map ROLE=BONE, or the panel's role list), or bake the partial map on purpose "
         "(--allow-partial, the panel's Allow Partial Map)"
     )
-

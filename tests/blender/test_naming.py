@@ -601,3 +601,38 @@ def test_detect_prints_the_mapping_and_bakes_nothing(fresh, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["daz.blend"]
     code, _o, err = run_cli(path, "--armature", "rider", "--detect", "--map", "spine=nope")
     assert code == 2 and "'nope'" in err
+
+
+def _ik_style(scheme, ends):
+    """The scheme's bones with its feet (and toes) or hands hanging from a root bone at the
+    origin, as IK-style game rigs have them: the names say what they are, the tree does not."""
+    rows = skeleton(dict(scheme, root="root"))
+    names = {r: n for n, _p, _h, _t, r in rows if r}
+    moved = {names[e + "." + s] for e in ends for s in "LR"}
+    return [(n, "root" if n in moved else p, h, t, r) for n, p, h, t, r in rows]
+
+
+@pytest.mark.parametrize("ends", [("foot",), ("hand",), ("foot", "hand")], ids=["feet", "hands", "both"])
+def test_feet_and_hands_that_hang_from_the_root_are_mapped_where_their_limb_ends_and_held(fresh, ends):
+    rows = _ik_style(SCHEMES["plain_dot_L"], ends)
+    arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
+    m = rig_mapping.detect(arm)
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
+    assert not wrong, f"bone -> (got, wanted) {wrong}"
+    car = _braking_car()
+    arm.parent = car
+    held = [n for n, _p, _h, _t, r in rows if r in ("hand.L", "hand.R", "foot.L", "foot.R")]
+    before = _ends(arm, car, held)
+    report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"))])[0]
+    after = _ends(arm, car, held)
+    assert np.linalg.norm(after - before, axis=-1).max() < 1e-3, "a detached hand or foot leaves its contact"
+    assert report.solver["max_contact_error"] < 1e-3
+
+
+def test_a_detached_foot_far_from_where_its_leg_ends_is_refused(fresh):
+    rows = _ik_style(SCHEMES["plain_dot_L"], ("foot",))
+    rows = [(n, p, (h[0], h[1] - 0.4, h[2]) if r == "foot.L" else h, t, r) for n, p, h, t, r in rows]
+    arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
+    with pytest.raises(rig_mapping.MappingError, match="does not start where it ends"):
+        rig_mapping.detect(arm)
