@@ -1,6 +1,6 @@
 """The long seeded fuzz of the solver: random riders, settings anywhere in range, violent vehicles.
 
-    .venv/bin/python scripts/fuzz_solver.py [--cases 2000] [--start 0] [--jobs 2] [--presets]
+    .venv/bin/python scripts/fuzz_solver.py [--cases 2000] [--start 0] [--jobs 2] [--presets | --aliasing]
 
 Each case is one seed of tests/solver/fuzzgen.py (random humanoid bodies in any bone order,
 every setting at random inside its documented range, crashes up to 30 g, 300 km/h, rollovers,
@@ -26,7 +26,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _one(args):
-    seed, presets = args
+    seed, presets, aliasing = args
+    if aliasing:
+        return seed, fuzzgen.check_case(seed, fuzzgen.aliasing_settings, fuzzgen.vibration_vehicle)
     return seed, fuzzgen.check_case(seed, fuzzgen.preset_settings if presets else fuzzgen.random_settings)
 
 
@@ -36,9 +38,14 @@ def main(argv=None) -> int:
     ap.add_argument("--start", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--presets", action="store_true", help="preset settings instead of random ones")
+    ap.add_argument(
+        "--aliasing",
+        action="store_true",
+        help="solver rates of 10 to 24 Hz against vehicles vibrating at 15 to 60 Hz (issue 30's neighbourhood)",
+    )
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    seeds = [(s, args.presets) for s in range(args.start, args.start + args.cases)]
+    seeds = [(s, args.presets, args.aliasing) for s in range(args.start, args.start + args.cases)]
     worst = {"length": 0.0, "contact": 0.0, "reach": 0.0}
     failed, refused, lost = [], 0, 0
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:

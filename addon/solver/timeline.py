@@ -336,6 +336,43 @@ def _clocks(body, settings, vehicle, world, fps, starts, F):
     return clocks, accel_frames
 
 
+# The vehicle's acceleration is aliased when at least this share of it (its energy, over the
+# shot's frames) lies above half the solver rate and that part is stronger than this (m/s^2, RMS).
+_ALIASED_SHARE = 0.5
+_ALIASED_RMS = 1.0
+
+
+def _aliasing_warning(settings, vehicle, world, body, fps, starts, F):
+    """A warning when the solver ticks too rarely for the vehicle's motion that the frames hold
+    (a vibration faster than half the solver rate): the solver then sees it aliased, as a slower
+    shake, and the body answers that. Measured at the seat, per continuous segment."""
+    rate = settings.solver_rate
+    if rate >= fps:
+        return ()
+    root = world[:, body.sim_bones[0], :3, 3]
+    worst = None
+    for s, e in zip(starts, starts[1:] + [F]):
+        if e - s < 8:
+            continue
+        seat_local = np.linalg.solve(vehicle[s], np.append(root[s], 1.0))
+        seat = (vehicle[s:e] @ seat_local)[:, :3]
+        acc = np.diff(seat, n=2, axis=0) * fps * fps
+        spec = np.abs(np.fft.rfft(acc - acc.mean(axis=0), axis=0)) ** 2
+        freq = np.fft.rfftfreq(len(acc), 1.0 / fps)
+        high = freq > rate / 2
+        total, above = spec.sum(), spec[high].sum()
+        rms = math.sqrt(2 * above / len(acc) ** 2) if len(acc) else 0.0
+        if total > 0 and above / total >= _ALIASED_SHARE and rms > _ALIASED_RMS:
+            peak = float(freq[high][np.argmax(spec[high].sum(axis=1))])
+            worst = max(worst or peak, peak)
+    if worst is None:
+        return ()
+    return (
+        f"the vehicle shakes at about {worst:.0f} Hz, faster than the solver rate of {rate:g} Hz can follow "
+        f"(it sees the shake aliased into a slower one); raise solver_rate to {2 * worst:.0f} Hz or more",
+    )
+
+
 def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None):
     """Simulate one continuous segment tick by tick; a generator that yields after each tick and
     returns the particles' deviation from their goals at every tick, (K, P, 3), and the FABRIK
@@ -561,7 +598,10 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
         scale=scale,
         cuts=cuts,
         stats=stats,
-        warnings=balanced.warnings + ((lost,) if lost else ()) + collided,
+        warnings=balanced.warnings
+        + ((lost,) if lost else ())
+        + collided
+        + _aliasing_warning(settings, vehicle, world, body, fps, starts, F),
         contact_error=contact_error,
         contact_lost=contact_lost,
     )

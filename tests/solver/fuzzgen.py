@@ -212,6 +212,23 @@ def random_vehicle(rng, fps, n):
     return m, kind
 
 
+def vibration_vehicle(rng, fps, n):
+    """(n, 4, 4) a vehicle that stands, then vibrates at 15 to 60 Hz by 0.5 to 5 cm along any
+    axis: what a solver of 10 to 24 Hz sees aliased into large accelerations (issue 30)."""
+    t = np.arange(n) / fps
+    freq, amp = rng.uniform(15.0, 60.0), rng.uniform(0.005, 0.05)
+    start = float(rng.uniform(0.0, 0.5)) * t[-1] if n > 1 else 0.0
+    wave = amp * np.sin(2 * math.pi * freq * np.clip(t - start, 0.0, None))
+    m = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    m[:, :3, 3] = wave[:, None] * _unit(rng.normal(size=3))
+    return m, f"vibration {freq:.0f} Hz {amp * 100:.1f} cm"
+
+
+def aliasing_settings(rng, seated, frames):
+    """random_settings with the solver rate low, 10 to 24 Hz."""
+    return random_settings(rng, seated, frames).replace(solver_rate=float(rng.uniform(10.0, 24.0)))
+
+
 def preset_settings(rng, seated, frames):
     """The preset a user would pick for the body: a car driver when seated, else standing."""
     from addon.solver import preset
@@ -219,9 +236,10 @@ def preset_settings(rng, seated, frames):
     return preset("car_driver" if seated else "truck_bed_standing")
 
 
-def random_case(seed, settings_maker=random_settings):
+def random_case(seed, settings_maker=random_settings, vehicle_maker=None):
     """(body, settings, inputs, fps, description) for one seed. settings_maker(rng, seated,
-    frames): random_settings (any value in range) or preset_settings."""
+    frames): random_settings (any value in range) or preset_settings; vehicle_maker(rng, fps,
+    frames): random_vehicle by default."""
     rng = np.random.default_rng(seed)
     body, seated = random_body(rng)
     fps = float(rng.choice(FPS_CHOICES))
@@ -231,7 +249,7 @@ def random_case(seed, settings_maker=random_settings):
     max_frames = max(1, int(ticks / probe.solver_rate * fps))
     n = int(rng.integers(1, max_frames + 1)) if rng.random() < 0.9 else 1
     settings = settings_maker(np.random.default_rng(seed + 1), seated, n)
-    vehicle, kind = random_vehicle(rng, fps, n)
+    vehicle, kind = (vehicle_maker or random_vehicle)(rng, fps, n)
     # The authored pose: the rest pose with a gentle animation of the spine and head, parented
     # to the vehicle with a random offset (scaled armatures too).
     basis = np.broadcast_to(np.eye(4), (n, body.n_bones, 4, 4)).copy()
@@ -288,10 +306,10 @@ class Outcome:
     lost_frames: int = 0  # frames the solver reports as letting go of a contact
 
 
-def check_case(seed, settings_maker=random_settings):
+def check_case(seed, settings_maker=random_settings, vehicle_maker=None):
     """Run one case and measure it; never raises."""
     try:
-        body, settings, inputs, fps, desc = random_case(seed, settings_maker)
+        body, settings, inputs, fps, desc = random_case(seed, settings_maker, vehicle_maker)
     except RidealongError as e:  # the generator made something invalid
         return Outcome(f"seed {seed}", refused=f"generator: {e}")
     out = Outcome(desc)

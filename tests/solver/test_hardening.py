@@ -157,12 +157,19 @@ FUZZ_RANDOM = range(0, 200)
 FUZZ_PRESETS = range(10000, 10120)
 
 
-@pytest.mark.parametrize("maker, seeds", [("random", FUZZ_RANDOM), ("presets", FUZZ_PRESETS)])
+# Issue 30's neighbourhood: solver rates of 10 to 24 Hz against vibrations of 15 to 60 Hz.
+FUZZ_ALIASING = range(20000, 20060)
+
+
+@pytest.mark.parametrize(
+    "maker, seeds", [("random", FUZZ_RANDOM), ("presets", FUZZ_PRESETS), ("aliasing", FUZZ_ALIASING)]
+)
 def test_seeded_fuzz(maker, seeds):
-    make = fuzzgen.random_settings if maker == "random" else fuzzgen.preset_settings
+    make = {"random": fuzzgen.random_settings, "presets": fuzzgen.preset_settings}.get(maker, fuzzgen.aliasing_settings)
+    vehicle = fuzzgen.vibration_vehicle if maker == "aliasing" else None
     problems, refused = [], 0
     for seed in seeds:
-        out = fuzzgen.check_case(seed, make)
+        out = fuzzgen.check_case(seed, make, vehicle)
         refused += out.refused is not None
         if out.problem:
             problems.append(f"{out.description}: {out.problem}")
@@ -182,3 +189,26 @@ def test_fuzz_checks_catch_what_they_look_for():
     want = np.linalg.norm(good.goals[:, pts] - good.goals[:, heads], axis=-1)
     assert np.abs(got / want - 1).max() > 1e-5
     assert fuzzgen.body_size(body) == pytest.approx(body.size, rel=1e-12)
+
+
+def test_a_vibration_faster_than_the_solver_rate_can_follow_is_warned_about():
+    """Issue 30: a 25 Hz shake at 60 fps seen by a 10 Hz solver is aliased; the bake says so and
+    how to fix it. The same shake at 60 Hz, a 3 Hz sway at 10 Hz and a braking car are quiet."""
+    body = syn.metarig_rider()
+    fps, n = 60, 180
+    t = np.arange(n) / fps
+
+    def shaking(freq):
+        m = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        m[:, 2, 3] = 0.02 * np.sin(2 * np.pi * freq * t)
+        return m
+
+    def warned(vehicle, rate):
+        r = simulate(body, Settings(solver_rate=rate), syn.static_inputs(body, vehicle), fps)
+        return [w for w in r.warnings if "solver rate" in w]
+
+    got = warned(shaking(25.0), 10)
+    assert len(got) == 1 and "25 Hz" in got[0] and "solver_rate to 50 Hz" in got[0], got
+    assert warned(shaking(25.0), 60) == []
+    assert warned(shaking(3.0), 10) == []
+    assert warned(syn.braking_vehicle(fps), 10) == []
