@@ -212,3 +212,33 @@ def test_a_vibration_faster_than_the_solver_rate_can_follow_is_warned_about():
     assert warned(shaking(25.0), 60) == []
     assert warned(shaking(3.0), 10) == []
     assert warned(syn.braking_vehicle(fps), 10) == []
+
+
+def test_issue_30s_case_as_described_stays_within_the_bound():
+    """The case of issue 30 as its text gives it (its seed is not given, and no seed of this
+    fuzz generator makes it): a seated body with split limbs, three spine bones and no neck,
+    2.92 m stretched; 28 frames at 29.97 fps of a 30 Hz, 4.2 cm vibration from rest; a 10 Hz
+    solver and the listed settings. No joint ends farther from its goal than the bound."""
+    for seed in range(1000):
+        body, seated = fuzzgen.random_body(np.random.default_rng(seed))
+        names = set(body.names)
+        if seated and "spine2" in names and not {"spine3", "neck0"} & names and "upper_arm.001.L" in names:
+            break
+    body = body.scaled(2.92 / body.size)
+    fps, n = 29.97, 28
+    vehicle = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    vehicle[:, 2, 3] = 0.042 * np.sin(2 * np.pi * 30.0 * np.arange(n) / fps)
+    settings = Settings(
+        solver_rate=10,
+        balance_enabled=False,
+        stiffness_spine=0.588,
+        stiffness_neck_head=1.0,
+        stiffness_arms=0.966,
+        stiffness_legs=0.658,
+        calm_sigma=0.0232,
+        accel_smoothing=0.292,
+        lean_into_acceleration=0.57,
+    )
+    r = simulate(body, settings, syn.static_inputs(body, vehicle), fps)
+    far = np.linalg.norm(r.positions - r.goals, axis=-1).max()
+    assert far <= 0.6 * body.size, f"a joint {far:.2f} m from its goal (bound {0.6 * body.size:.2f} m)"
