@@ -70,6 +70,14 @@ def pose_by_directions(arm, directions=None):
             want /= np.linalg.norm(want)
             cur = pose[b][:3, 1] / np.linalg.norm(pose[b][:3, 1])
             pose[b][:3, :3] = posemod.shortest_arc(cur, want) @ pose[b][:3, :3]
+    set_pose(arm, pose, rest, parents)
+    tails = pose[:, :3, 3] + pose[:, :3, 1] * lengths[:, None]
+    return pose, tails, names
+
+
+def set_pose(arm, pose, rest, parents):
+    """Give every pose bone the local basis (quaternion and location) that puts it at `pose`
+    (B, 4, 4, armature space), from the rest matrices and parent indices."""
     for b, pb in enumerate(arm.pose.bones):
         p = parents[b]
         if p >= 0:
@@ -79,8 +87,6 @@ def pose_by_directions(arm, directions=None):
         pb.rotation_mode = "QUATERNION"
         pb.rotation_quaternion = tuple(posemod.quat_from_matrix(basis[:3, :3]))
         pb.location = tuple(basis[:3, 3])
-    tails = pose[:, :3, 3] + pose[:, :3, 1] * lengths[:, None]
-    return pose, tails, names
 
 
 MANNEQUIN_BONES = {

@@ -16,23 +16,20 @@ import bpy
 import numpy as np
 
 from addon.solver import pose as posemod
+from devkit import demo_scene
+from devkit.demo_scene import set_pose
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SAMPLES = os.path.join(ROOT, "blend_samples")
 
 # World directions of the seated pose in the crash sample's car (it faces -Y, +X is the
-# driver's left; '.R' mirrors X), by base role.
+# driver's left; '.R' mirrors X), by base role: the demo driver's limbs, its lower spine for the
+# whole spine, the neck and head upright.
 SEATED = {
-    "spine": (0.0, 0.08, 1.0),
+    **{role: d for role, d in demo_scene.SEATED.items() if "." not in role},
+    "spine": demo_scene.SEATED["spine.001"],
     "neck": (0.0, -0.05, 1.0),
     "head": (0.0, -0.05, 1.0),
-    "thigh": (0.0, -0.97, -0.1),
-    "shin": (0.0, -0.35, -0.94),
-    "foot": (0.0, -0.8, -0.6),
-    "toe": (0.0, -1.0, 0.0),
-    "upper_arm": (0.15, -0.75, -0.6),
-    "forearm": (-0.05, -0.85, 0.3),
-    "hand": (0.0, -0.95, 0.2),
 }
 
 
@@ -120,15 +117,7 @@ def pose_seated(arm, directions=None):
         offset = body.tail_offset[b] if body.tail_particle[b] >= 0 else np.array([0.0, 1.0, 0.0])
         cur = pose[b][:3, :3] @ offset
         pose[b][:3, :3] = posemod.shortest_arc(cur / np.linalg.norm(cur), want) @ pose[b][:3, :3]
-    for b, pb in enumerate(arm.pose.bones):
-        p = parents[b]
-        if p >= 0:
-            basis = np.linalg.solve(np.linalg.solve(rest[p], rest[b]), np.linalg.solve(pose[p], pose[b]))
-        else:
-            basis = np.linalg.solve(rest[b], pose[b])
-        pb.rotation_mode = "QUATERNION"
-        pb.rotation_quaternion = tuple(posemod.quat_from_matrix(basis[:3, :3]))
-        pb.location = tuple(basis[:3, 3])
+    set_pose(arm, pose, rest, parents)
     bpy.context.view_layer.update()
 
 
