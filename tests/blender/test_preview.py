@@ -1,5 +1,6 @@
-"""The live preview (preview.py): frame_set drives its frame handler, work() its refill (what the
-UI's modal timer calls), as the bpy module fires no timers."""
+"""The live preview (preview.py): the simulation shown as a temporary action on an NLA strip of its
+own (the active action while playing), work() its refill (what the UI's modal timer calls), as
+the bpy module fires no timers."""
 
 import os
 
