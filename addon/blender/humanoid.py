@@ -257,11 +257,14 @@ class _Tree:
         return out
 
 
-def guess(names, parents, heads, tails, deform=None) -> Guess:
+def guess(names, parents, heads, tails, deform=None, weighted=None) -> Guess:
     """Roles for every bone of a humanoid skeleton (rest heads and tails in armature space).
     deform: (B,) use_deform flags; when the rig has both deform and other bones (a generated or
-    game rig with controls), only deform bones get roles. Raises MappingError when no pelvis,
-    legs and spine can be found, or when a guess from the shape alone is implausible."""
+    game rig with controls), only deform bones get roles. weighted: (B,) whether the rig's skin
+    has weights for each bone (None: no skin); from the shape alone, a chain end with no weights
+    below it (an IK target, a pole, a socket, even one marked deform) is not taken for a hand,
+    a foot or the head. Raises MappingError when no pelvis, legs and spine can be found, or when
+    a guess from the shape alone is implausible."""
     tree = _Tree(names, parents, heads, tails)
     B = len(names)
     notes = []
@@ -283,7 +286,7 @@ def guess(names, parents, heads, tails, deform=None) -> Guess:
     by_names = _from_names(tree, parsed, named, usable, notes)
     if by_names is not None:
         return Guess(by_names, "names", notes)
-    roles = _from_shape(tree, usable, parsed, notes)
+    roles = _from_shape(tree, usable, parsed, notes, weighted)
     return Guess(roles, "tree", notes)
 
 
@@ -470,13 +473,17 @@ def _check_sides(tree, roles, parsed):
 # --- from the shape alone -------------------------------------------------------------------
 
 
-def _from_shape(tree, usable, parsed, notes):
+def _from_shape(tree, usable, parsed, notes, weighted=None):
     """Roles from the tree and the rest pose alone, checked for plausibility: the head is the
     highest chain end, the feet the lowest ends on either side of it, the hands the ends
     farthest out on either side; the pelvis is where the feet's and the head's chains meet,
     the chest where the hands' and the head's do."""
     B = len(tree.names)
     ends = [i for i in range(B) if usable[i] and not any(usable[c] for c in tree.descendants(i))]
+    if weighted is not None and np.asarray(weighted).sum() >= 5:
+        skinned = [e for e in ends if weighted[e] or any(weighted[d] for d in tree.descendants(e))]
+        if len(skinned) >= 5:
+            ends = skinned
     if len(ends) < 5:
         raise MappingError(f"the skeleton has fewer than five chain ends (two feet, two hands and a head); {HOW}")
     top = np.maximum(tree.heads[:, 2], tree.tails[:, 2])

@@ -186,6 +186,29 @@ def skeleton(arm_obj):
     return names, parents, heads.reshape(B, 3), tails.reshape(B, 3), deform
 
 
+def weighted_bones(arm_obj):
+    """(B,) whether any mesh that an Armature modifier deforms by this armature gives the bone's
+    vertex group a weight; None when no mesh is skinned to it."""
+    import bpy
+
+    index = {b.name: i for i, b in enumerate(arm_obj.data.bones)}
+    meshes = [
+        o
+        for o in bpy.data.objects
+        if o.type == "MESH" and any(m.type == "ARMATURE" and m.object == arm_obj for m in o.modifiers)
+    ]
+    if not meshes:
+        return None
+    out = np.zeros(len(index), dtype=bool)
+    for o in meshes:
+        bone_of = {g.index: index[g.name] for g in o.vertex_groups if g.name in index}
+        for v in o.data.vertices:
+            for g in v.groups:
+                if g.weight > 0 and g.group in bone_of:
+                    out[bone_of[g.group]] = True
+    return out
+
+
 def detect(arm_obj, manual=None) -> Mapping:
     """The role of every bone of an armature object, with what was found and what is missing.
 
@@ -228,7 +251,7 @@ def detect(arm_obj, manual=None) -> Mapping:
     turn = np.array(arm_obj.matrix_world)[:3, :3]
     turn = turn / np.linalg.norm(turn, axis=0)
     try:
-        g = humanoid.guess(names, parents, heads @ turn.T, tails @ turn.T, deform)
+        g = humanoid.guess(names, parents, heads @ turn.T, tails @ turn.T, deform, weighted_bones(arm_obj))
     except MappingError:
         if family_roles is not None:
             return _finish(names, family_roles, best_family)

@@ -636,3 +636,38 @@ def test_a_detached_foot_far_from_where_its_leg_ends_is_refused(fresh):
     arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
     with pytest.raises(rig_mapping.MappingError, match="does not start where it ends"):
         rig_mapping.detect(arm)
+
+
+def _skin(arm, bones):
+    """A mesh skinned to the armature: a vertex at each named bone's head, weighted 1 to it."""
+    heads = [tuple(arm.data.bones[b].head_local) for b in bones]
+    me = bpy.data.meshes.new("skin")
+    me.from_pydata(heads, [], [])
+    obj = bpy.data.objects.new("skin", me)
+    bpy.context.scene.collection.objects.link(obj)
+    for i, b in enumerate(bones):
+        obj.vertex_groups.new(name=b).add([i], 1.0, "REPLACE")
+    obj.modifiers.new("Armature", "ARMATURE").object = arm
+    return obj
+
+
+def test_from_the_shape_alone_ends_without_skin_weights_are_not_taken_for_feet(fresh):
+    """An anonymous rig with IK targets at the ground under its root, marked deform as an FBX
+    import marks every bone: by the shape they are the lowest ends, and the guess either fails
+    or takes them for feet. With the skin, which gives them no weight, the rig maps as it does
+    without them."""
+    rows = _anonymous(dict(SCHEMES["plain_dot_L"], root="root"))
+    real = [(n, p, h, t, False) for n, p, h, t, _r in rows]
+    base = rig_mapping.detect(build_armature("plain", real))
+    assert {r for r in base.found} >= {"pelvis", "head", "hand.L", "foot.L", "foot.R"}, base.found
+    feet = [h for _n, _p, h, _t, r in rows if r in ("foot.L", "foot.R")]
+    targets = [(f"t{k}", "b00", (h[0], h[1], -0.02), (h[0], h[1] - 0.1, -0.02), False) for k, h in enumerate(feet)]
+    arm = build_armature("anon", real + targets)
+    try:
+        fooled = rig_mapping.detect(arm).found != base.found
+    except rig_mapping.MappingError:
+        fooled = True
+    assert fooled, "the test rig must fool the shape alone"
+    _skin(arm, [n for n, *_rest in real])
+    m = rig_mapping.detect(arm)
+    assert m.found == base.found, {r: (m.found.get(r), base.found.get(r)) for r in set(m.found) | set(base.found)}
