@@ -517,7 +517,12 @@ def _from_shape(tree, usable, parsed, notes, weighted=None):
         ]
         if not cands:
             raise MappingError(f"found no arm on the {'left' if s == 'L' else 'right'} side; {HOW}")
-        hands[s] = max(cands, key=lambda d: (abs(x[d] - mid), -d))
+        # Of the ends well out to that side (not a face's), the farthest along the tree from the
+        # pelvis: a twist leaf off the upper arm may stick out farther than the hand of an arm
+        # that hangs.
+        out = max(abs(x[d] - mid) for d in cands)
+        cands = [d for d in cands if abs(x[d] - mid) >= 0.5 * out]
+        hands[s] = max(cands, key=lambda d: (round(_along(tree, pelvis, d), 6), abs(x[d] - mid), -d))
     chest = tree.lca([hands["L"], hands["R"], head])
     if chest not in spine_path:
         raise MappingError("the arms do not leave the spine below the head; " + HOW)
@@ -567,6 +572,15 @@ def _from_shape(tree, usable, parsed, notes, weighted=None):
     _check_plausible(tree, roles)
     notes.append("mapped from the bone tree and the rest pose alone (no names to go by)")
     return roles
+
+
+def _along(tree, top, end):
+    """How far bone `end` reaches from `top` along the tree: the joints' distances down the path
+    between them, and the end's own reach."""
+    path = tree.path(top, end)
+    return sum(float(np.linalg.norm(tree.heads[b] - tree.heads[a])) for a, b in zip(path, path[1:])) + float(
+        tree.reach[end]
+    )
 
 
 def _geometric_limb(tree, roles, chain, side, parts):

@@ -671,3 +671,15 @@ def test_from_the_shape_alone_ends_without_skin_weights_are_not_taken_for_feet(f
     _skin(arm, [n for n, *_rest in real])
     m = rig_mapping.detect(arm)
     assert m.found == base.found, {r: (m.found.get(r), base.found.get(r)) for r in set(m.found) | set(base.found)}
+
+
+def test_shape_alone_takes_the_hand_not_a_twist_leaf_off_the_upper_arm(fresh):
+    """The plain scheme anonymised: its upper arms carry a twist leaf that sticks out about as
+    far sideways as the hand. The hand is the end farthest along the arm; before, the arms came
+    out one part off (the clavicle as the upper arm, a finger as the hand) and baked."""
+    rows = _anonymous(dict(SCHEMES["plain_dot_L"], root="root"))
+    arm = build_armature("anon", [(n, p, h, t, False) for n, p, h, t, _r in rows])
+    m = rig_mapping.detect(arm)
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
+    assert not wrong, f"bone -> (got, wanted) {wrong}"
