@@ -261,7 +261,8 @@ def guess(names, parents, heads, tails, deform=None, weighted=None) -> Guess:
     """Roles for every bone of a humanoid skeleton (rest heads and tails in armature space).
     deform: (B,) use_deform flags; when the rig has both deform and other bones (a generated or
     game rig with controls), only deform bones get roles. weighted: (B,) whether the rig's skin
-    has weights for each bone (None: no skin); from the shape alone, a chain end with no weights
+    has weights for each bone (None: no skin), or a function giving that, called only when the
+    shape must decide; from the shape alone, a chain end with no weights
     below it (an IK target, a pole, a socket, even one marked deform) is not taken for a hand,
     a foot or the head. Raises MappingError when no pelvis, legs and spine can be found, or when
     a guess from the shape alone is implausible."""
@@ -286,7 +287,7 @@ def guess(names, parents, heads, tails, deform=None, weighted=None) -> Guess:
     by_names = _from_names(tree, parsed, named, usable, notes)
     if by_names is not None:
         return Guess(by_names, "names", notes)
-    roles = _from_shape(tree, usable, parsed, notes, weighted)
+    roles = _from_shape(tree, usable, parsed, notes, weighted() if callable(weighted) else weighted)
     return Guess(roles, "tree", notes)
 
 

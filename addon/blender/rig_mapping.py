@@ -251,7 +251,8 @@ def detect(arm_obj, manual=None) -> Mapping:
     turn = np.array(arm_obj.matrix_world)[:3, :3]
     turn = turn / np.linalg.norm(turn, axis=0)
     try:
-        g = humanoid.guess(names, parents, heads @ turn.T, tails @ turn.T, deform, weighted_bones(arm_obj))
+        # The skin is read only if the shape must decide (it costs a pass over every vertex).
+        g = humanoid.guess(names, parents, heads @ turn.T, tails @ turn.T, deform, lambda: weighted_bones(arm_obj))
     except MappingError:
         if family_roles is not None:
             return _finish(names, family_roles, best_family)
