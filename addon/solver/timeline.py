@@ -315,6 +315,13 @@ class _Clock:
     acc: np.ndarray
 
 
+def _seat(vehicle, root, s, e):
+    """(e - s, 3) the seat over frames s to e: the authored pelvis at frame s (root: (F, 3)
+    world), fixed in the vehicle's frame."""
+    seat_local = np.linalg.solve(vehicle[s], np.append(root[s], 1.0))
+    return (vehicle[s:e] @ seat_local)[:, :3]
+
+
 def _clocks(body, settings, vehicle, world, fps, starts, F):
     """The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
     the seat (the authored pelvis, fixed in the vehicle's frame) at its ticks and at the frames."""
@@ -327,8 +334,7 @@ def _clocks(body, settings, vehicle, world, fps, starts, F):
         n = e - s
         K = int(math.ceil((n - 1) / fps / h - 1e-9)) + 1
         tk = np.arange(K) * h
-        seat_local = np.linalg.solve(vehicle[s], np.append(authored_root[s], 1.0))
-        seat = motion.catmull_rom((vehicle[s:e] @ seat_local)[:, :3], fps, tk)
+        seat = motion.catmull_rom(_seat(vehicle, authored_root, s, e), fps, tk)
         acc = motion.acceleration(seat, h, settings.accel_smoothing)
         tf = np.arange(n) / fps
         accel_frames[s:e] = np.stack([np.interp(tf, tk, acc[:, k]) for k in range(3)], -1)
@@ -354,14 +360,12 @@ def _aliasing_warning(settings, vehicle, world, body, fps, starts, F):
     for s, e in zip(starts, starts[1:] + [F]):
         if e - s < 8:
             continue
-        seat_local = np.linalg.solve(vehicle[s], np.append(root[s], 1.0))
-        seat = (vehicle[s:e] @ seat_local)[:, :3]
-        acc = np.diff(seat, n=2, axis=0) * fps * fps
+        acc = np.diff(_seat(vehicle, root, s, e), n=2, axis=0) * fps * fps
         spec = np.abs(np.fft.rfft(acc - acc.mean(axis=0), axis=0)) ** 2
         freq = np.fft.rfftfreq(len(acc), 1.0 / fps)
         high = freq > rate / 2
         total, above = spec.sum(), spec[high].sum()
-        rms = math.sqrt(2 * above / len(acc) ** 2) if len(acc) else 0.0
+        rms = math.sqrt(2 * above / len(acc) ** 2)
         if total > 0 and above / total >= _ALIASED_SHARE and rms > _ALIASED_RMS:
             peak = float(freq[high][np.argmax(spec[high].sum(axis=1))])
             worst = max(worst or peak, peak)
