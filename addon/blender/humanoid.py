@@ -411,10 +411,7 @@ def _detached_end(tree, roles, top, end, parsed, usable, side, parts, end_role, 
         chain.append(max(kids, key=lambda c: (_subtree_reach(tree, c), -c)))
     chain = [b for b in chain if usable[b]]
     last = chain[-1]
-    tip = max(
-        [tree.tails[last]] + [tree.heads[c] for c in tree.kids[last]],
-        key=lambda p: float(np.linalg.norm(p - tree.heads[last])),
-    )
+    tip = _tip(tree, last)
     if len(chain) < len(parts) or np.linalg.norm(tree.heads[end] - tip) > 0.25 * tree.reach[last]:
         raise MappingError(
             f"the {end_role} {tree.names[end]!r} does not hang from the {parts[-1]} {tree.names[last]!r} "
@@ -480,8 +477,11 @@ def _from_shape(tree, usable, parsed, notes, weighted=None):
     farthest out on either side; the pelvis is where the feet's and the head's chains meet,
     the chest where the hands' and the head's do."""
     B = len(tree.names)
+    if weighted is not None and np.asarray(weighted).sum() < 5:
+        weighted = None
+    tree, joined = _rejoined(tree, usable, weighted)
     ends = [i for i in range(B) if usable[i] and not any(usable[c] for c in tree.descendants(i))]
-    if weighted is not None and np.asarray(weighted).sum() >= 5:
+    if weighted is not None:
         skinned = [e for e in ends if weighted[e] or any(weighted[d] for d in tree.descendants(e))]
         if len(skinned) >= 5:
             ends = skinned
@@ -536,6 +536,13 @@ def _from_shape(tree, usable, parsed, notes, weighted=None):
     # The head chain: its last bone is the head, the bones between the chest and it the neck.
     # A short leaf on top of the head is an end bone, not the head.
     head_chain = spine_path[upto:]
+    # A bone that starts where its parent starts, not where it ends, is carried by it (the
+    # metarig's face bone, at the head's pivot): the chain ends at that parent.
+    for k, b in enumerate(head_chain[1:], start=1):
+        p = head_chain[k - 1]
+        if np.linalg.norm(tree.heads[b] - tree.heads[p]) < 0.1 * tree.reach[p]:
+            head_chain = head_chain[:k]
+            break
     # The head is where the chain above the chest branches (into a jaw, eyes, a face), not the
     # highest of those branches (an eyelid).
     branched = False
@@ -572,7 +579,71 @@ def _from_shape(tree, usable, parsed, notes, weighted=None):
         _geometric_limb(tree, roles, cut(arm), s, ("clavicle", "upper_arm", "forearm", "hand"))
     _check_plausible(tree, roles)
     notes.append("mapped from the bone tree and the rest pose alone (no names to go by)")
+    for d, t in joined.items():
+        if roles[d]:
+            notes.append(f"{tree.names[d]!r} ({roles[d]}) hangs elsewhere: joined where {tree.names[t]!r} ends")
     return roles
+
+
+def _tip(tree, b, but=None):
+    """Where bone b ends as the skeleton shows it: its tail or its farthest child's head (not
+    counting the child `but`)."""
+    return max(
+        [tree.tails[b]] + [tree.heads[c] for c in tree.kids[b] if c != but],
+        key=lambda p: float(np.linalg.norm(p - tree.heads[b])),
+    )
+
+
+def _rejoined(tree, usable, weighted):
+    """The tree with IK-style hands and feet joined where their limbs end, and {bone: the bone
+    it now hangs from}. A bone hangs elsewhere when it starts where a chain of the body ends
+    (within a quarter of that end bone's reach) and far from the body bone above it (controls in
+    between do not count). Body bones are the usable ones, and where the skin tells, those it
+    weights; a chain end counts when it or a bone below it is weighted. Two such bones at one
+    chain end that the skin does not tell apart (a foot and its IK target) are refused."""
+    B = len(tree.names)
+    below = [[b, *tree.descendants(b)] for b in range(B)]
+    skinned = np.asarray(usable, dtype=bool) & (True if weighted is None else np.asarray(weighted, dtype=bool))
+    ends = [
+        t
+        for t in range(B)
+        if usable[t] and any(skinned[b] for b in below[t]) and not any(usable[c] for c in tree.kids[t])
+    ]
+    tips = {t: _tip(tree, t) for t in ends}
+    wanted = {}
+    for d in range(B):
+        if not skinned[d]:
+            continue
+        anchor = next((a for a in tree.ancestors(d) if skinned[a]), None)
+        own = np.inf
+        if anchor is not None:
+            ends_of_anchor = (tree.heads[anchor], _tip(tree, anchor, but=tree.path(anchor, d)[1]))
+            own = min(float(np.linalg.norm(tree.heads[d] - p)) for p in ends_of_anchor)
+        best = None
+        for t in ends:
+            if t == d or t in below[d] or d in below[t]:
+                continue
+            gap = float(np.linalg.norm(tree.heads[d] - tips[t]))
+            near = gap <= 0.25 * tree.reach[t] and own > max(4 * gap, 0.25 * tree.reach[t])
+            if near and (best is None or gap < best[0]):
+                best = (gap, t)
+        if best is not None:
+            wanted.setdefault(best[1], []).append(d)
+    joined = {}
+    for t, ds in wanted.items():
+        if len(ds) > 1:
+            listed = ", ".join(repr(tree.names[d]) for d in ds)
+            raise MappingError(
+                f"bones {listed} all start where {tree.names[t]!r} ends and the skin does not tell "
+                f"which of them the limb goes on to; {HOW}"
+            )
+        joined[ds[0]] = t
+    if not joined:
+        return tree, joined
+    parents = list(tree.parents)
+    for d, t in joined.items():
+        parents[d] = t
+    return _Tree(tree.names, parents, tree.heads, tree.tails), joined
 
 
 def _along(tree, top, end):

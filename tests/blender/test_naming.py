@@ -683,3 +683,85 @@ def test_shape_alone_takes_the_hand_not_a_twist_leaf_off_the_upper_arm(fresh):
     got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
     wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
     assert not wrong, f"bone -> (got, wanted) {wrong}"
+
+
+def _renamed(rows):
+    """The rows with every bone renamed b00, b01, ...: no names to go by."""
+    names = {n: f"b{i:02d}" for i, (n, *_r) in enumerate(rows)}
+    return [(names[n], names.get(p) if p else None, h, t, r) for n, p, h, t, r in rows]
+
+
+@pytest.mark.parametrize("ends", [("foot",), ("hand",), ("foot", "hand")], ids=["feet", "hands", "both"])
+def test_unnamed_feet_and_hands_that_hang_from_the_root_are_mapped_by_the_rest_pose_and_held(fresh, ends):
+    """An IK-style rig with no names to go by: its feet (with their toes) or hands (with their
+    fingers) hang from the root. The rest pose puts each where a leg or an arm ends; mapped
+    there, every role lands on its bone and the bake keeps them on their contacts."""
+    rows = _renamed(_ik_style(SCHEMES["plain_dot_L"], ends))
+    arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
+    m = rig_mapping.detect(arm)
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
+    assert not wrong, f"bone -> (got, wanted) {wrong}"
+    car = _braking_car()
+    arm.parent = car
+    held = [n for n, _p, _h, _t, r in rows if r in ("hand.L", "hand.R", "foot.L", "foot.R")]
+    before = _ends(arm, car, held)
+    report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"))])[0]
+    after = _ends(arm, car, held)
+    assert np.linalg.norm(after - before, axis=-1).max() < 1e-3, "a detached hand or foot leaves its contact"
+    assert report.solver["max_contact_error"] < 1e-3
+
+
+def test_unnamed_detached_feet_beside_ik_targets_are_told_apart_by_the_skin(fresh):
+    """The unnamed IK-style rig also has an IK target at each ankle, hanging from the root: a
+    target and the foot start at the same point. The skin weights the foot and not the target,
+    so the foot is mapped; without a skin the rig is refused, not guessed."""
+    rows = _renamed(_ik_style(SCHEMES["plain_dot_L"], ("foot",)))
+    feet = [h for _n, _p, h, _t, r in rows if r in ("foot.L", "foot.R")]
+    targets = [(f"t{k}", "b00", h, (h[0], h[1] - 0.1, h[2]), "") for k, h in enumerate(feet)]
+    bare = build_armature("bare", [(n, p, h, t, False) for n, p, h, t, _r in rows + targets])
+    with pytest.raises(rig_mapping.MappingError):
+        rig_mapping.detect(bare)
+    arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows + targets])
+    _skin(arm, [n for n, *_rest in rows])
+    m = rig_mapping.detect(arm)
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows + targets if got[n] != r}
+    assert not wrong, f"bone -> (got, wanted) {wrong}"
+
+
+def test_unnamed_feet_under_controls_at_the_ankle_are_joined_where_the_shin_ends(fresh):
+    """The unnamed IK-style feet hang from controls that sit at the ankle (under the root), as
+    a rig's foot controls do; the skin gives the controls no weight, so they are not the body
+    and the feet join where the shins end."""
+    rows = _renamed(_ik_style(SCHEMES["plain_dot_L"], ("foot",)))
+    feet = {n: h for n, _p, h, _t, r in rows if r in ("foot.L", "foot.R")}
+    controls = [(f"c{k}", "b00", h, (h[0], h[1], h[2] + 0.1), "") for k, h in enumerate(feet.values())]
+    under = dict(zip(feet, (c[0] for c in controls)))
+    rows = [(n, under.get(n, p), h, t, r) for n, p, h, t, r in rows]
+    rows = rows[:1] + controls + rows[1:]  # the controls after the root they hang from
+    arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
+    _skin(arm, [n for n, *_rest in rows if not n.startswith("c")])
+    m = rig_mapping.detect(arm)
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
+    assert not wrong, f"bone -> (got, wanted) {wrong}"
+
+
+def test_shape_alone_takes_the_head_not_a_face_bone_at_its_pivot(fresh):
+    """As in Blender's human metarig: a 'face' bone starts at the head's pivot, under the head,
+    and the jaw, the eyes and the nose hang from it. By the shape alone it is where the chain
+    branches, and it was taken for the head; the head is the bone that carries it."""
+    rows = _anonymous(dict(SCHEMES["plain_dot_L"], root="root"), rename=False)
+    head = next((h, t) for n, _p, h, t, r in rows if r == "head")
+    pivot, top = head
+    face = [("face", "head", pivot, _lerp(pivot, top, 0.45), "")]
+    for n, off in (("jaw", (0, -0.09, -0.03)), ("eye.L", (0.03, -0.1, 0.1)), ("eye.R", (-0.03, -0.1, 0.1))):
+        at = tuple(a + b for a, b in zip(pivot, off))
+        face.append((n, "face", at, (at[0], at[1] - 0.03, at[2]), ""))
+    rows = _renamed(rows + face)
+    arm = build_armature("meta", [(n, p, h, t, False) for n, p, h, t, _r in rows])
+    m = rig_mapping.detect(arm)
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
+    assert not wrong, f"bone -> (got, wanted) {wrong}"
