@@ -375,6 +375,29 @@ def measure(rig_path, workdir):
     return out
 
 
+def synthetic_stander(fps=30, duration=3.0, v0=14.0, decel=8.0, t_brake=0.5):
+    """The yardstick for the standing figures: the standing rider of devkit.synthetic (a rig
+    built with the metarig's topology) on the bed of truck_bed_shot, simulated with
+    truck_bed_standing; {'head_peak': the farthest the middle of its head bone gets from where
+    the authored pose has it, in the bed's frame (m)}."""
+    from addon.solver import preset, simulate
+    from addon.solver.pose import joint_points
+    from devkit import synthetic as syn
+
+    body = syn.standing_rider()
+    t = np.arange(int(round(duration * fps)) + 1) / fps
+    bed = syn.translation_track(syn.braking_distance(t, v0, decel, t_brake)[:, None] * syn.FORWARD)
+    inputs = syn.static_inputs(body, bed)
+    res = simulate(body, preset("truck_bed_standing"), inputs, fps)
+    b = body.bone_index("spine.006")
+    parts = [body.head_particle[b], body.tail_particle[b]]
+    sim = syn.relative_to_vehicle(res.positions, bed)[:, parts].mean(axis=1)
+    auth = syn.relative_to_vehicle(joint_points(body, inputs.armature[:, None] @ inputs.pose), bed)[:, parts].mean(
+        axis=1
+    )
+    return {"head_peak": float(np.linalg.norm(sim - auth, axis=-1).max())}
+
+
 def sample_driver(workdir):
     """The crash sample's own driver, baked with its preset and colliders and measured as
     measure() measures a rig seated in its place: the yardstick for the seated figures."""

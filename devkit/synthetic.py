@@ -258,3 +258,18 @@ def car_colliders(body: Body, vehicle: np.ndarray, settings=None) -> tuple:
         Collider("seat_back", "box", (0.25, 0.04, 0.35), track(box_frame((0.0, back + 0.04, seat_top + 0.36)))),
         Collider("dashboard", "box", (0.75, 0.15, 0.3), track(box_frame((0.0, toes - 0.15, 0.35)))),
     )
+
+
+def suspension(target: np.ndarray, dt: float, hz: float = 1.3, zeta: float = 0.35) -> np.ndarray:
+    """A car body's answer through its suspension to `target` (a wheel's height, or the roll or
+    pitch the load asks for) sampled every dt s: a linear second-order system of `hz` and
+    damping ratio `zeta`, integrated semi-implicitly (keep dt small: a millisecond)."""
+    w = 2 * np.pi * hz
+    z, v = 0.0, 0.0
+    out = np.empty(len(target))
+    rate = np.gradient(np.asarray(target, float), dt)
+    for i, x in enumerate(np.asarray(target, float)):
+        v += dt * (w * w * (x - z) + 2 * zeta * w * (rate[i] - v))
+        z += dt * v
+        out[i] = z
+    return out

@@ -4,7 +4,8 @@ nothing else done to them) baked as riders, and what they show (issue 27):
     .venv/bin/python scripts/bench_rigs.py [--out out/rigs] [RIG.glb ...]
 
 Per rig: the roles mapped; the head's peak excursion standing on a truck bed braking at 8 m/s^2
-(truck_bed_standing) and the same after Object > Apply > All Transforms; the head's peak in the
+(truck_bed_standing, against the synthetic standing rider on the same bed) and the same after
+Object > Apply > All Transforms; the head's peak in the
 crash car with its colliders (car_driver) against the sample's own driver; the farthest the hands
 and feet get from where they are held; and under the rigid preset the worst turn of a mapped
 bone and the farthest a skinned vertex moves. The head point is the centroid of the vertices
@@ -32,8 +33,10 @@ def main(argv=None) -> int:
 
     driver = imported.sample_driver(args.out)
     print(f"sample driver (car_crash.blend): seated crash head peak {driver['head_peak'] * 100:.1f} cm")
+    stander = imported.synthetic_stander()
+    print(f"synthetic standing rider on the same bed: head peak {stander['head_peak'] * 100:.1f} cm")
     head = (
-        "| rig | roles mapped | standing head peak | after Apply | seated crash head peak (x driver) "
+        "| rig | roles mapped | standing head peak (x synthetic) | after Apply | seated crash head peak (x driver) "
         "| hands / feet held (max) | rigid: worst bone turn | rigid: mesh |"
     )
     rows = [head, "|" + "---|" * 8]
@@ -45,7 +48,8 @@ def main(argv=None) -> int:
         mesh = max(m["standing rigid"]["mesh"], m["seated rigid"]["mesh"])
         rows.append(
             f"| {os.path.basename(rig)} | {len(m['roles'])} ({', '.join(m['missing']) or 'none'} missing) "
-            f"| {st['head_peak'] * 100:.2f} cm | {ap_['head_peak'] * 100:.2f} cm "
+            f"| {st['head_peak'] * 100:.2f} cm ({st['head_peak'] / stander['head_peak']:.2f}) "
+            f"| {ap_['head_peak'] * 100:.2f} cm "
             f"| {se['head_peak'] * 100:.1f} cm ({se['head_peak'] / driver['head_peak']:.2f}) "
             f"| {held * 1000:.3f} mm | {turn:.3f} deg | {mesh * 1000:.4f} mm |"
         )

@@ -97,6 +97,7 @@ class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):
         col = self.layout.column(align=True)
         for region in ("pelvis", "spine", "neck_head", "arms", "legs"):
             col.prop(props, "stiffness_" + region, text=region.replace("_", " and ").title(), slider=True)
+        self.layout.prop(props, "lateral_sway")
 
 
 class _Toggled(_Base):
@@ -134,6 +135,10 @@ class RIDEALONG_PT_balance(_Toggled, bpy.types.Panel):
         props, col = self.column(context)
         col.row().prop(props, "balance_mode", expand=True)
         col.prop(props, "lean_into_acceleration", slider=True)
+        col.prop(props, "balance_reaction_time")
+        col.prop(props, "balance_max_lean")
+        col.prop(props, "head_level", slider=True)
+        col.prop(props, "head_level_reaction_time")
         col.prop(props, "balance_reference")
         col.prop(props, "com_weight", slider=True)
 

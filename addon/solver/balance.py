@@ -26,7 +26,7 @@ import numpy as np
 from . import pose as posemod
 from .body import base_role
 from .limits import cone_limits, contact_groups
-from .motion import GRAVITY
+from .motion import GRAVITY, rotation_part, upright_axis
 
 # How much each region turns in the balance solve, relative to the others.
 _MOBILITY = {"neck": 0.3, "head": 0.3}
@@ -248,9 +248,11 @@ class BalanceModel:
 
     # -- the solve ---------------------------------------------------------------------------------
 
-    def solve(self, world, vehicle, accel) -> BalanceResult:
+    def solve(self, world, vehicle, accel, fps=None, starts=(0,)) -> BalanceResult:
         """Balance every frame. world: (F, B, 4, 4) authored bone world matrices. vehicle:
-        (F, 4, 4) vehicle world matrices. accel: (F, 3) vehicle acceleration at the seat, m/s^2."""
+        (F, 4, 4) vehicle world matrices. accel: (F, 3) vehicle acceleration at the seat, m/s^2.
+        fps, starts: the frame rate and the frames where continuous segments start, for the
+        reaction time (see felt_force; without fps the rider reacts at once)."""
         s = self.settings
         F = len(world)
         none = np.zeros(F, dtype=bool)
@@ -264,7 +266,7 @@ class BalanceModel:
                 0,
             )
         warnings = []
-        g = GRAVITY[None, :] - s.lean_into_acceleration * np.asarray(accel, float)
+        g = felt_force(vehicle, accel, s, fps, starts)
         gnorm = np.linalg.norm(g, axis=-1)
         down = g / np.maximum(gnorm, 1e-12)[:, None]
         plane = _plane_axes(down)  # (F, 2, 3)
@@ -402,6 +404,74 @@ class BalanceModel:
             else:
                 out[f] = c2[f] if _inside(hull, c2[f]) else _closest_on_polygon(hull, c2[f])
         return out, bad
+
+
+def felt_force(vehicle, accel, settings, fps=None, starts=(0,)) -> np.ndarray:
+    """(F, 3) world, m/s^2: the force per unit mass the rider balances against, frame by frame.
+
+    What a body feels is the specific force, gravity minus the vehicle's acceleration (an
+    accelerometer's reading, negated); a rider balances against a share k of it
+    (`lean_into_acceleration`), and holds the rest of its posture against its upright, which is
+    the vehicle's own for a seated rider (the seat carries it: a car that rolls in a turn or
+    dives when it brakes does not lean it into the turn or back) and the world's for a standing
+    one (its feet do not: it leans uphill on a slope):
+
+        f = k (g - a) + (1 - k) u,  u = -|g| up_vehicle (seated) or g (standing),
+
+    taken in the vehicle's frame and answered there a reaction time late
+    (`balance_reaction_time`: delayed by half of it, then two first-order lags of half),
+    causally, from its value at the start of each continuous segment (a shot starts settled),
+    and tilted from the upright by at most `balance_max_lean`. Without fps (or with no
+    reaction time) the rider reacts at once."""
+    s = settings
+    vehicle = np.asarray(vehicle, float)
+    rot = rotation_part(vehicle)  # (F, 3, 3)
+    k = s.lean_into_acceleration
+    g = np.broadcast_to(GRAVITY, (len(vehicle), 3))
+    if s.balance_mode == "STANDING":
+        rest = g
+    else:
+        rest = -float(np.linalg.norm(GRAVITY)) * (rot @ upright_axis(vehicle))
+    felt = rest if k == 0 else k * (g - np.asarray(accel, float)) + (1.0 - k) * rest
+    if k != 0:
+        felt = _tilted_at_most(felt, rest, math.radians(s.balance_max_lean))
+    tau = s.balance_reaction_time
+    if fps is None or tau <= 0 or k == 0 and s.balance_mode != "STANDING":
+        return np.array(felt)
+    local = np.einsum("fji,fj->fi", rot, felt)  # R^T f: in the vehicle's frame
+    # Nothing for half the reaction time (a body first lurches with the load: a postural
+    # answer starts a tenth of a second or so late), then two first-order lags of half of it
+    # each (an S-shaped rise to leaning against it, most of the way there within half a second
+    # more).
+    delay = 0.5 * tau * fps  # frames
+    c = 1.0 - math.exp(-2.0 / (fps * tau))
+    out = np.empty_like(local)
+    bounds = list(starts) + [len(local)]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        at = np.clip(np.arange(b - a) - delay, 0.0, None)
+        late = np.stack([np.interp(at, np.arange(b - a), local[a:b, k]) for k in range(3)], -1)
+        y1, y2 = late[0].copy(), late[0].copy()
+        for f in range(b - a):
+            y1 += c * (late[f] - y1)
+            y2 += c * (y1 - y2)
+            out[a + f] = y2
+    return np.einsum("fij,fj->fi", rot, out)
+
+
+def _tilted_at_most(v, upright, limit):
+    """(F, 3) the vectors v (F, 3) turned toward `upright` (F, 3) where they lean farther than
+    `limit` radians from it (their length kept)."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    a = v / np.maximum(n, 1e-12)
+    u = upright / np.maximum(np.linalg.norm(upright, axis=-1, keepdims=True), 1e-12)
+    cos = np.clip(np.sum(a * u, axis=-1), -1.0, 1.0)
+    over = cos < math.cos(limit)
+    if not over.any():
+        return v
+    side = a - cos[:, None] * u
+    side /= np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
+    capped = (math.cos(limit) * u + math.sin(limit) * side) * n
+    return np.where(over[:, None], capped, v)
 
 
 def _cross_columns(v: np.ndarray) -> np.ndarray:

@@ -570,12 +570,18 @@ def _regions_and_masses(sim_bones, roles, head_p, tail_p, bone_mass, P):
 
 
 def _contacts(sim_bones, roles, head_p, tail_p, root):
-    """The contact groups: each hand's and foot's two particles, and the pelvis."""
+    """The contact groups: each hand's and foot's two particles (a foot's with the tips of its
+    toes: held at the ankle and the ball alone, a foot could roll about the line between them
+    and slide its toe tips on the floor), and the pelvis."""
     contacts = {}
     for b in sim_bones:
         r = roles[b]
         if base_role(r) in ("hand", "foot"):
             contacts[r] = (int(head_p[b]), int(tail_p[b]))
+    for b in sim_bones:
+        r = roles[b]
+        if base_role(r) == "toe" and "foot" + r[3:] in contacts and int(tail_p[b]) not in contacts["foot" + r[3:]]:
+            contacts["foot" + r[3:]] += (int(tail_p[b]),)
     contacts["pelvis"] = (int(head_p[root]),)
 
     return contacts

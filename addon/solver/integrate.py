@@ -58,9 +58,12 @@ def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: 
     beta: (P,) with goals_before (P, 3), the goals at the start of the step: the velocity
     relative to the goal's, vg = (goals - goals_before) / h, keeps (1 - beta) of itself instead
     of (1 - alpha),
-        v(t+h) = vg + alpha (g(t) - x(t)) / h + (1 - beta) (v(t) - vg) + h (1 - alpha) a_ext,
+        v(t+h) = vg + alpha (g(t) - x(t)) / h + (1 - beta) (v(t) - vg) + h (1 - beta) a_ext,
     which is the equation above when beta = alpha; beta = 2 zeta sqrt(alpha) makes the return a
-    spring of damping ratio zeta (see `damping`).
+    spring of damping ratio zeta (see `damping`). The external term takes (1 - beta) here, as
+    the goal's acceleration does (its steady lag is (1 - beta) h^2 a / alpha), so a uniform
+    acceleration still deflects a particle exactly as far as the opposite acceleration of its
+    goal: a tilted vehicle pushes the body as the same acceleration would.
     """
     x, v = state.positions, state.velocities
     a = alpha[:, None]
@@ -70,7 +73,8 @@ def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: 
         # The same pull, with its own damping of the velocity relative to the goal's: with
         # beta = alpha this is the line above.
         vg = (goals - goals_before) / h
-        v_new = vg + a * (goals_before - x) / h + (1.0 - beta[:, None]) * (v - vg) + h * (1.0 - a) * ext_accel
+        keep = 1.0 - beta[:, None]
+        v_new = vg + a * (goals_before - x) / h + keep * (v - vg) + h * keep * ext_accel
     state.velocities = v_new
     state.positions = x + h * v_new
     return x

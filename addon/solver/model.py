@@ -16,7 +16,7 @@ from itertools import chain
 
 import numpy as np
 
-from . import integrate, motion
+from . import integrate
 from .body import Body
 from .collide import Collisions, NearCache
 from .limits import chest_particle
@@ -34,7 +34,6 @@ class Model:
     alpha: np.ndarray  # (P,) stiffness of every particle, from its region's setting
     radii: np.ndarray  # (P,) m: how far each particle may be from its goal after the chase
     reach: float  # m: the farthest any joint may end a tick from its goal
-    gravity: np.ndarray  # (3,) m/s^2: gravity beyond the 1 g the authored pose already holds
     collisions: Collisions | None = None  # the body's capsules against the shot's colliders
 
     @classmethod
@@ -49,7 +48,6 @@ class Model:
             alpha=integrate.particle_stiffness(body, settings),
             radii=_belted(integrate.reach_radii(body), body, settings),
             reach=integrate.MAX_REACH * body.size,
-            gravity=(settings.gravity_scale - 1.0) * motion.GRAVITY,
             collisions=collisions,
         )
 
@@ -98,12 +96,13 @@ def step(
     strain limiting's iterations.
 
     row: the strain limiter's inputs at this tick (StrainLimiter.prepare); alpha: (P,) the
-    stiffness at this tick; ext: (3,) the external acceleration (extra gravity and the user
-    force), m/s^2; beta, goals_before: the damping of the return and the goals at the start of
-    the tick (integrate.step). shapes: with colliders, (their matrices at the end and at the
-    start of the tick, how deep the authored pose puts each capsule in each of them): the body
-    is kept out of them inside the strain limiting, checked along its motion from the start of
-    the tick, with friction where it touches them; state.touching says whether it did.
+    stiffness at this tick; ext: (3,) or (P, 3) the external acceleration (the gravity the authored
+    pose does not hold, motion.felt_gravity, and the user force), m/s^2; beta, goals_before:
+    the damping of the return and the goals at the start of the tick (integrate.step).
+    shapes: with colliders, (their matrices at the end and at the start of the tick, how deep
+    the authored pose puts each capsule in each of them): the body is kept out of them inside
+    the strain limiting, checked along its motion from the start of the tick, with friction
+    where it touches them; state.touching says whether it did.
     """
     before = integrate.step(state, goals, alpha, ext, h, beta, goals_before)
     integrate.bound(state, goals, model.radii)

@@ -215,7 +215,7 @@ def depth_levels(body, parents=None):
     return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
 
 
-def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, goal_points: np.ndarray):
+def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, goal_points: np.ndarray, extra=None):
     """New bone world matrices (F, B, 4, 4) from simulated particles.
 
     goal_world: (F, B, 4, 4) goal-pose bone world matrices (authored, after balance), metres.
@@ -223,7 +223,9 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     A segment bone turns by the shortest arc from its goal direction to its simulated direction,
     on top of its goal rotation, so the authored twist is kept. A cluster bone turns by the
     Kabsch rotation of its points. The root simulated bone also moves to its head particle.
-    Unsimulated bones keep their authored transform relative to their parent.
+    Unsimulated bones keep their authored transform relative to their parent. extra: {bone:
+    (F, 3, 3) world rotations} turned on top of those bones' own (the head kept level), which
+    what they carry follows.
     """
     F, B = goal_world.shape[:2]
     delta = np.broadcast_to(np.eye(3), (F, B, 3, 3)).copy()
@@ -248,6 +250,8 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
                 delta[:, unit.bone] = shortest_arc(
                     g / np.linalg.norm(g, axis=-1, keepdims=True), s / np.linalg.norm(s, axis=-1, keepdims=True)
                 )
+    for b, rot in (extra or {}).items():
+        delta[:, b] = rot @ delta[:, b]
     parents = np.asarray(body.parents)
     has_parent = parents >= 0
     # Every bone's authored transform relative to its parent.

@@ -30,6 +30,16 @@ class Settings:
     stiffness_neck_head: float = _f(0.04, "1/tick", 0.0, 1.0, "Stiffness of the neck and head", group="stiffness")
     stiffness_arms: float = _f(0.08, "1/tick", 0.0, 1.0, "Stiffness of the arms and hands", group="stiffness")
     stiffness_legs: float = _f(0.2, "1/tick", 0.0, 1.0, "Stiffness of the legs and feet", group="stiffness")
+    lateral_sway: float = _f(
+        3.0,
+        "x",
+        1.0,
+        10.0,
+        "How many times as far the trunk sways across the rider (its left-right axis, fixed in the vehicle) as "
+        "fore and aft under the same acceleration: a seat back gives no support sideways, so the pelvis rolls "
+        "and slides on the cushion and the trunk sways out of a turn. 1 sways as fore and aft",
+        group="stiffness",
+    )
     recovery_damping: float = _f(
         0.6,
         "ratio",
@@ -245,8 +255,39 @@ class Settings:
         "x",
         0.0,
         1.0,
-        "Balance against gravity minus this share of the vehicle's acceleration, so riders lean into turns",
+        "Balance against this share of what the body feels (gravity minus the vehicle's acceleration, after the "
+        "reaction time), so riders lean into turns; the rest of the posture is held upright in the vehicle when "
+        "seated, in the world when standing",
         group="balance",
+    )
+    balance_max_lean: float = _f(
+        10.0,
+        "deg",
+        0.0,
+        60.0,
+        "The most the rider leans against what it feels, away from its upright: a person who would have to lean "
+        "farther steps or holds on",
+        group="balance",
+    )
+    balance_reaction_time: float = _f(
+        0.25,
+        "s",
+        0.0,
+        2.0,
+        "How late the balance answers what the body feels (a person's reaction time); 0 answers at once",
+        group="balance",
+    )
+    head_level: float = _f(
+        0.0,
+        "fraction",
+        0.0,
+        1.0,
+        "Keep the head's roll level with the horizon by this share, as drivers keep their eyes level and tilt "
+        "their heads into a turn while the body sways out; 0 leaves the head as the body carries it",
+        group="balance",
+    )
+    head_level_reaction_time: float = _f(
+        0.2, "s", 0.0, 2.0, "How late the head levels itself (a first-order lag)", group="balance"
     )
     posture_weight: float = _f(
         0.5, "x", 0.0, 1.0, "Pull back toward the authored pose in the balance solve's spare freedom", group="balance"
@@ -378,6 +419,7 @@ PRESETS: dict[str, dict] = {
         "stiffness_spine": 0.08,
         "stiffness_neck_head": 0.06,
         "lean_into_acceleration": 1.0,
+        "balance_max_lean": 30.0,
         "tether_radius": 0.03,
     },
     "tractor_driver": {"stiffness_pelvis": 0.15, "stiffness_spine": 0.06, "tether_radius": 0.08},
@@ -387,8 +429,10 @@ PRESETS: dict[str, dict] = {
         "stiffness_arms": 0.1,
         "tether_radius": 0.06,
     },
+    # Standing, a rider balances against all it feels (it leans into turns and against braking).
     "truck_bed_standing": {
         "balance_mode": "STANDING",
+        "lean_into_acceleration": 1.0,
         "contact_hands": False,
         "contact_pelvis": False,
         "stiffness_pelvis": 0.1,

@@ -16,8 +16,8 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from . import collide, motion, pose
-from .balance import BalanceModel
-from .body import Body
+from .balance import BalanceModel, rotation_vectors_to_matrices
+from .body import REGIONS, Body, base_role
 from .errors import InputError
 from .integrate import damping, effective_stiffness, held_back
 from .model import Model, State, step
@@ -306,13 +306,17 @@ class Stats:
 @dataclass(frozen=True)
 class _Clock:
     """One continuous segment [s, e) of frames: its K solver ticks at times tk (seconds from its
-    first frame) and the vehicle's smoothed acceleration at the seat at those ticks."""
+    first frame), the vehicle's smoothed acceleration at the seat at those ticks, and the
+    vehicle's own up axis and the rider's left-right axis (fixed in the vehicle; None when the
+    body has no sides) in the world there (K, 3)."""
 
     s: int
     e: int
     K: int
     tk: np.ndarray
     acc: np.ndarray
+    up: np.ndarray
+    across: np.ndarray | None = None
 
 
 def _seat(vehicle, root, s, e):
@@ -322,11 +326,42 @@ def _seat(vehicle, root, s, e):
     return (vehicle[s:e] @ seat_local)[:, :3]
 
 
+def _axis_at_ticks(frames, fps, tk):
+    """(K, 3) an axis fixed in the vehicle at the ticks: the frames' interpolated and made unit,
+    or the frames' own when it never turns (so a vehicle that does not tilt feels exactly 1 g)."""
+    if (frames == frames[:1]).all():
+        return np.broadcast_to(frames[0], (len(tk), 3)).copy()
+    axis = motion.catmull_rom(frames, fps, tk)
+    return axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+
+
+# Roles whose left and right bones give the rider's left-right axis, in order of preference.
+_SIDE_PAIRS = (("thigh.L", "thigh.R"), ("upper_arm.L", "upper_arm.R"), ("clavicle.L", "clavicle.R"))
+
+
+def _across(body, world, vehicle, up_local):
+    """(3,) the rider's left-right axis in the vehicle's frame, level in it (from its hips, or
+    its shoulders, at the first frame), or None when the body has no sides."""
+    for left, right in _SIDE_PAIRS:
+        if left in body.roles and right in body.roles:
+            d = world[0, body.roles.index(left), :3, 3] - world[0, body.roles.index(right), :3, 3]
+            d = motion.rotation_part(vehicle[0]).T @ d
+            d = d - (d @ up_local) * up_local
+            n = float(np.linalg.norm(d))
+            if n > 1e-9:
+                return d / n
+    return None
+
+
 def _clocks(body, settings, vehicle, world, fps, starts, F):
     """The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
     the seat (the authored pelvis, fixed in the vehicle's frame) at its ticks and at the frames."""
     h = settings.tick
     authored_root = world[:, body.sim_bones[0], :3, 3]
+    up_local = motion.upright_axis(vehicle)
+    up_frames = motion.rotation_part(vehicle) @ up_local
+    across = _across(body, world, vehicle, up_local) if settings.lateral_sway != 1.0 else None
+    across_frames = None if across is None else motion.rotation_part(vehicle) @ across
     bounds = starts + [F]
     clocks = []
     accel_frames = np.zeros((F, 3))
@@ -338,7 +373,8 @@ def _clocks(body, settings, vehicle, world, fps, starts, F):
         acc = motion.acceleration(seat, h, settings.accel_smoothing)
         tf = np.arange(n) / fps
         accel_frames[s:e] = np.stack([np.interp(tf, tk, acc[:, k]) for k in range(3)], -1)
-        clocks.append(_Clock(s, e, K, tk, acc))
+        lateral = None if across is None else _axis_at_ticks(across_frames[s:e], fps, tk)
+        clocks.append(_Clock(s, e, K, tk, acc, _axis_at_ticks(up_frames[s:e], fps, tk), lateral))
     return clocks, accel_frames
 
 
@@ -398,7 +434,17 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
         force = motion.catmull_rom(np.asarray(user_force, float)[clock.s : clock.e], fps, tk)
     else:
         force = np.broadcast_to(np.array(settings.user_force, float), (K, 3))
-    ext = model.gravity + force / settings.body_mass
+    felt = motion.felt_gravity(clock.up, settings.gravity_scale)
+    ext = felt + force / settings.body_mass
+    sway = None
+    if clock.across is not None:
+        # The trunk (the pelvis on the cushion, the spine, the neck and head) sways across the
+        # rider `lateral_sway` times as far as fore and aft: the sideways part of what it feels
+        # (the tilt's gravity less the vehicle's acceleration) loads it that many times. The
+        # limbs, held at the wheel and the pedals or hanging from them, take it once.
+        trunk = np.isin(body.particle_region, [REGIONS.index(r) for r in ("pelvis", "spine", "neck_head")])
+        side = np.einsum("kj,kj->k", felt - clock.acc, clock.across)
+        sway = (trunk[:, None].astype(float), (settings.lateral_sway - 1.0) * side[:, None] * clock.across)
 
     dev = np.zeros((K,) + goals.shape[1:])
     g01 = block(slice(0, 2))[0]
@@ -426,10 +472,11 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
             now = shapes_now[j]
             at = (now, shapes_before, allow_k[j])
             shapes_before = now
+        ext_k = ext[k] if sway is None else ext[k] + sway[0] * sway[1][k]
         if beta_k is None:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h, shapes=at)
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_k, h, shapes=at)
         else:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext[k], h, beta_k[k], goal_before, at)
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_k, h, beta_k[k], goal_before, at)
             goal_before = gk[j]
         stats.collision_ticks += state.touching
         dev[k] = state.positions - gk[j]
@@ -453,7 +500,47 @@ def _at_frames(goals, dev, n, fps, h):
     return goals + (1 - w) * dev[k0] + w * dev[k1]
 
 
-def _pose_out(body, goal_world, positions, goals, armature):
+def _head_level(body, settings, positions, authored_points, vehicle, across, fps, starts):
+    """{head bone: (F, 3, 3) world rotations} that take `head_level` of the head's roll away
+    from the horizon, a first-order lag of `head_level_reaction_time` late; {} when off.
+
+    The roll is the lean of the head bone (from its head to its tail particle) toward the
+    rider's left, about the horizontal forward axis, in the world, less the lean the authored
+    pose gives it in the vehicle: a head authored upright in its seat is kept toward the
+    world's upright, whatever the car's roll and the body's sway."""
+    s = settings.head_level
+    heads = [b for b in body.sim_bones if base_role(body.roles[b]) == "head"]
+    if s <= 0 or across is None or not heads:
+        return {}
+    b = heads[0]
+    ph, pt = body.head_particle[b], body.tail_particle[b]
+    rot_v = motion.rotation_part(vehicle)
+    side_v = rot_v @ across
+    up_v = rot_v @ motion.upright_axis(vehicle)
+    up = np.array([0.0, 0.0, 1.0])
+
+    def roll(points, side, upward):
+        u = points[:, pt] - points[:, ph]
+        return np.arctan2(np.einsum("fi,fi->f", u, side), np.einsum("fi,fi->f", u, upward))
+
+    side_w = side_v - np.outer(side_v @ up, up)
+    side_w /= np.maximum(np.linalg.norm(side_w, axis=-1, keepdims=True), 1e-12)
+    lean = roll(positions, side_w, np.broadcast_to(up, side_w.shape)) - roll(authored_points, side_v, up_v)
+    tau = settings.head_level_reaction_time
+    if tau > 0:
+        c = 1.0 - math.exp(-1.0 / (fps * tau))
+        bounds = list(starts) + [len(lean)]
+        for a, e in zip(bounds[:-1], bounds[1:]):
+            y = lean[a]
+            for f in range(a, e):
+                y += c * (lean[f] - y)
+                lean[f] = y
+    axis = np.cross(side_w, up)
+    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
+    return {b: rotation_vectors_to_matrices(axis * (s * lean)[:, None])}
+
+
+def _pose_out(body, goal_world, positions, goals, armature, extra=None):
     """The bones' armature-space matrices and keyable channels from the particles, a block of
     frames at a time (flat memory on long shots; a generator that yields after each block of
     matrices and each bone based again): returns pose (F, B, 4, 4), location, sign-continuous
@@ -465,7 +552,8 @@ def _pose_out(body, goal_world, positions, goals, armature):
     keyed = np.asarray(body.unit_of_bone) >= 0
     for c in range(0, Fo, _POSE_BLOCK):
         sl = slice(c, c + _POSE_BLOCK)
-        world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl])
+        part = None if not extra else {b: r[sl] for b, r in extra.items()}
+        world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl], part)
         pose_arm[sl] = arm_inv[sl][:, None] @ world_c
         yield
     for c in range(0, Fo, _BLOCK):
@@ -517,7 +605,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
 
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
-    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames)
+    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames, fps, starts)
     t_bal = time.perf_counter() - t_bal
     yield 0.04, "balancing"
     goal_world = balanced.world
@@ -579,8 +667,18 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
     arm_out = armature[out]
     t1 = time.perf_counter()
     yield 0.85, "pose out"
+    level = _head_level(
+        body,
+        settings,
+        positions,
+        pose.joint_points(body, world)[out],
+        vehicle[out],
+        _across(body, world, vehicle, motion.upright_axis(vehicle)),
+        fps,
+        [max(c - pre, 0) for c in starts if c >= pre] or [0],
+    )
     pose_arm, loc, quat, scale = yield from stages(
-        _pose_out(body, goal_world, positions, goals, arm_out), 0.85, "pose out"
+        _pose_out(body, goal_world, positions, goals, arm_out, level), 0.85, "pose out"
     )
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)

@@ -327,10 +327,16 @@ def test_a_collider_follows_its_animation(tmp_path, fresh):
     out = str(tmp_path / "out.blend")
     code, _o, err = run_cli(src, "--armature", "rider", "--colliders", "visor", "--frames", "1:45", "--output", out)
     assert code == 0, err
+    # The board sweeps down through the chest of the authored pose, which is kept where it is
+    # (the bake warns): no part may go deeper than the authored pose puts it.
+    a_ends, a_radii, _names, _a, a_mats, a_boxes, _car = rider_geometry(src, range(1, 46), ["visor"])
+    authored = depths(a_ends, a_radii, a_mats, a_boxes)
     ends, radii, names, _n, mats, boxes, carm = rider_geometry(out, range(1, 46), ["visor"])
-    deep = depths(ends, radii, mats, boxes)
-    f, n = np.unravel_index(np.argmax(deep), deep.shape)
-    assert deep.max() <= 0.005, f"{names[n]} {deep.max() * 1000:.1f} mm in the visor at frame {f + 1}"
+    deeper = depths(ends, radii, mats, boxes) - authored
+    f, n = np.unravel_index(np.argmax(deeper), deeper.shape)
+    assert deeper.max() <= 0.001, (
+        f"{names[n]} {deeper.max() * 1000:.1f} mm deeper in the visor than authored at frame {f + 1}"
+    )
     h = names.index("spine.006")
     inv = np.linalg.inv(carm)
     head = np.einsum("fij,fj->fi", inv[:, :3, :3], ends[:, h, 1]) + inv[:, :3, 3]

@@ -32,6 +32,11 @@ def driver(work):
     return imported.sample_driver(str(work))
 
 
+@pytest.fixture(scope="module")
+def stander():
+    return imported.synthetic_stander()
+
+
 _MEASURED = {}
 
 
@@ -44,14 +49,17 @@ def rig(request, work):
 
 
 @pytest.mark.parametrize("rig", NAMES, indirect=True)
-def test_a_real_rig_bakes_standing_and_seated_like_a_rig_made_in_blender(rig, driver):
+def test_a_real_rig_bakes_standing_and_seated_like_a_rig_made_in_blender(rig, driver, stander):
     name, m = rig
     main = {"pelvis", "spine", "neck", "head"} | {
         r + s for r in ("upper_arm", "forearm", "hand", "thigh", "shin", "foot") for s in (".L", ".R")
     }
     assert main <= set(m["roles"]), f"{name}: main roles not mapped: {sorted(main - set(m['roles']))}"
     st, ap, se = m["standing"], m["applied"], m["seated"]
-    assert 0.03 <= st["head_peak"] <= 0.20, f"{name}: standing head peak {st['head_peak'] * 100:.1f} cm"
+    # Standing, the rider leans back against the braking (by balance_max_lean at most): the
+    # head goes as far as the synthetic standing rider's does on the same bed, within half to twice.
+    ratio = st["head_peak"] / stander["head_peak"]
+    assert 0.5 <= ratio <= 2.0, f"{name}: standing head peak {st['head_peak'] * 100:.1f} cm, {ratio:.2f} times"
     assert abs(st["head_peak"] / ap["head_peak"] - 1) <= 0.10, (
         f"{name}: {st['head_peak'] * 100:.2f} cm as imported, {ap['head_peak'] * 100:.2f} cm after Apply"
     )

@@ -126,10 +126,12 @@ def test_standing_on_a_15_degree_slope(reference):
 
 @pytest.mark.parametrize("kind", ["metarig", "mixamo"])
 def test_seated_on_a_10_degree_side_slope(kind):
+    """A seated rider that balances against what it feels (lean_into_acceleration 1) leans
+    uphill on a side slope, as the talk's figure 3 shows."""
     body, head, chest = body_and_bones(kind)
     veh = _still(syn.rotation_y(np.radians(10)))  # the rider's left (+X) side down
     world = _world(body, veh)
-    s = Settings()
+    s = Settings(lean_into_acceleration=1.0)
     model = BalanceModel(body, s)
     res = model.solve(world, veh, np.zeros((3, 3)))
     assert res.balanced.all() and not res.warnings, res.warnings
@@ -144,6 +146,21 @@ def test_seated_on_a_10_degree_side_slope(kind):
     uphill = veh[0, :3, :3] @ np.array([-1.0, 0, 0])  # toward the raised right side
     assert ((p1[:, head] - p0[:, head]) @ uphill).min() > 0.02, "the body should lean uphill"
     assert ((p1[:, chest] - p0[:, chest]) @ uphill).min() > 0.0
+
+
+@pytest.mark.parametrize(
+    "tilt", [syn.rotation_y(np.radians(10)), syn.rotation_x(np.radians(-8))], ids=["roll", "pitch"]
+)
+def test_a_seated_rider_keeps_its_posture_upright_in_its_vehicle(tilt):
+    """Seated with lean_into_acceleration 0 (the car presets), the upright the balance holds
+    the posture against is the vehicle's own: a car that rolls in a turn or dives when it brakes
+    does not lean the rider into the turn or back (before, it straightened the upper body
+    against world gravity, as on a slope)."""
+    body, _head, _chest = body_and_bones("metarig")
+    veh = _still(tilt)
+    world = _world(body, veh)
+    res = BalanceModel(body, Settings()).solve(world, veh, np.zeros((3, 3)))
+    assert np.abs(res.world - world).max() < 1e-9 and not res.balanced.any()
 
 
 def _left_turn(fps=24, radius=25.0, speed=8.0, duration=4.0):

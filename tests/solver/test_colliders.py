@@ -12,6 +12,7 @@ import pytest
 
 from addon.solver import InputError, collide, preset, simulate
 from addon.solver.collide import Collider
+from addon.solver.pose import joint_points
 from devkit import synthetic as syn
 
 
@@ -138,10 +139,19 @@ def test_a_standing_rider_leans_into_the_headboard_and_stops_there():
     body = syn.standing_rider()
     vehicle = syn.braking_vehicle(fps, duration=4.0, v0=12.0, decel=8.0, t_brake=1.0)
     inputs = syn.static_inputs(body, vehicle)
-    settings = preset("truck_bed_standing")
+    # A rider that does not lean back against the braking (the preset's does, and then barely
+    # lurches forward): the board has a lurch to stop.
+    settings = preset("truck_bed_standing", lean_into_acceleration=0.0)
     chest = body.tail_particle[body.bone_index("spine.003")]
     free = simulate(body, settings, inputs, fps)
-    lean = forward(free, vehicle, chest).max()
+    authored = syn.relative_to_vehicle(joint_points(body, inputs.armature[:, None] @ inputs.pose), vehicle)
+
+    def ahead(res):
+        """(F,) how far the chest is ahead of its authored place in the truck (the balance leans
+        the goal back while the truck brakes: the headboard stays where it is)."""
+        return (syn.relative_to_vehicle(res.positions, vehicle)[:, chest] - authored[:, chest]) @ syn.FORWARD
+
+    lean = ahead(free).max()
     # The headboard's face half the free lean in front of the foremost point of the upper body.
     caps = [c for c in body_capsules(body, settings) if c[3].startswith(("spine", "shoulder"))]
     front = min(body.rest_points[p][1] - r for a, b, r, _n in caps for p in (a, b))
@@ -154,7 +164,7 @@ def test_a_standing_rider_leans_into_the_headboard_and_stops_there():
     deep = depths(res.positions, body_capsules(body, settings), (board,))
     assert lean > 0.02, f"the free lean is {lean * 100:.1f} cm: no test"
     assert deep.max() <= 0.005, f"{deep.max() * 1000:.1f} mm into the headboard"
-    held = forward(res, vehicle, chest).max()
+    held = ahead(res).max()
     assert held < gap + 0.01, f"the chest went {held * 100:.1f} cm with the board {gap * 100:.1f} cm away"
     assert held > gap - 0.02, "the rider never reached the headboard"
     assert res.stats.max_contact_error <= 1e-3
@@ -255,7 +265,9 @@ def test_bad_colliders_are_refused_by_name(collider, message):
 
 def test_friction_holds_a_part_that_slides_along_a_collider():
     """A driver braking hard against a pad at the belly while the car turns: the trunk slides
-    sideways along the pad less with friction."""
+    sideways along the pad less with friction. Measured over the first half second of the
+    sideways push: friction holds back a share of the slide every tick, so a push held for
+    seconds slides in the end anyway."""
     fps = 24
     body = syn.metarig_rider()
     t = np.arange(int(4 * fps) + 1) / fps
@@ -273,6 +285,6 @@ def test_friction_holds_a_part_that_slides_along_a_collider():
     for mu in (0.0, 1.0):
         res = simulate(body, settings.replace(collision_friction=mu), replace(inputs, colliders=(pad,)), fps)
         rel = syn.relative_to_vehicle(res.positions, vehicle) - syn.relative_to_vehicle(res.goals, vehicle)
-        slide[mu] = np.abs(rel[:, belly, 0]).max()
+        slide[mu] = np.abs(rel[t <= 1.7, belly, 0]).max()
         assert res.stats.collision_ticks > 50 and res.stats.max_penetration <= 0.005
     assert slide[1.0] < 0.95 * slide[0.0], slide

@@ -56,7 +56,8 @@ def _length_error(body, r):
 def test_bone_order_does_not_matter_on_a_slope(make):
     """Legs before arms used to index the balance solve's contacts wrongly (IndexError)."""
     body = make()
-    settings = preset("truck_bed_standing") if make is syn.standing_rider else Settings()
+    # Seated, a rider balancing against what it feels: the slope needs the balance.
+    settings = preset("truck_bed_standing") if make is syn.standing_rider else Settings(lean_into_acceleration=1.0)
     veh = _side_slope(24)
     a = simulate(body, settings, syn.static_inputs(body, veh), 24)
     other, order = _reordered(body)

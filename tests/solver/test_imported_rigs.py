@@ -267,5 +267,8 @@ def test_a_bone_of_no_length_whose_children_start_at_its_head_keeps_its_pose():
     b = body.bone_index("Spine1")
     turned = _angles(got.pose[:, b, :3, :3], base.pose[:, b, :3, :3])
     steps = _angles(got.pose[1:, b, :3, :3], got.pose[:-1, b, :3, :3])
-    assert steps.max() < 2.0, f"the pivot bone jumps {steps.max():.1f} degrees between frames"
+    # No flip: between frames it turns no more than the chest it hangs from does.
+    p = body.parents[b]
+    chest_steps = _angles(got.pose[1:, p, :3, :3], got.pose[:-1, p, :3, :3])
+    assert (steps - chest_steps).max() < 0.05, f"the pivot bone jumps {(steps - chest_steps).max():.2f} degrees"
     assert turned.max() < 30.0, f"the pivot bone turned {turned.max():.1f} degrees"

@@ -55,3 +55,34 @@ def test_the_stiffening_rising_at_once_snaps_the_body_back():
     return is faster than a person recovers."""
     f = pl.figures(*pl.head_excursion(preset("car_driver").replace(calm_rise_time=0.0), pl.crash, 60))
     assert f["return_speed"] > 5.0, f
+
+
+CAR_PRESETS = ["car_driver", "car_passenger", "car_driver_belted", "car_passenger_belted"]
+
+
+@pytest.mark.parametrize("name", CAR_PRESETS)
+@pytest.mark.parametrize("manoeuvre", ["lane_change", "cornering", "bump"])
+def test_lateral_and_vertical_manoeuvres_stay_inside_the_envelopes(manoeuvre, name):
+    """The reference's lane change, cornering and speed bump (issue 26), the car rolling and
+    pitching as the reference's does: every envelope of REPORT.md holds (the head out of both
+    turns, the torso rolling outward), and in the turns the head moves at least as far as in
+    the same manoeuvre with the car kept level. Before, it leaned into the turns."""
+    settings = preset(name)
+    f = pl.manoeuvre_figures(settings, manoeuvre)
+    missed = pl.check_lateral(manoeuvre, f)
+    assert not missed, f"{name} {manoeuvre}: {missed} ({f})"
+    if manoeuvre != "bump":
+        level = pl.manoeuvre_figures(settings, manoeuvre, rotation=False)
+        assert f["peak"] >= level["peak"], f"the roll took the head in: {f['peak']:.3f} against {level['peak']:.3f}"
+
+
+@pytest.mark.parametrize("name", CAR_PRESETS)
+def test_a_nose_dive_moves_the_head_forward_at_least_as_far_as_a_level_stop(name):
+    """Braking at 8 m/s^2 in a car that dives about 3 degrees: the head goes forward, at least
+    as far as in the same stop kept level. Before, the balance righted the rider against world
+    gravity and the head went back while the car braked."""
+    settings = preset(name)
+    _t, dive, _r, _a = pl.head_motion(settings, "dive", 60)
+    _t, level, _r, _a = pl.head_motion(settings, "dive", 60, rotation=False)
+    ahead, ahead_level = float(-dive[:, 1].min()), float(-level[:, 1].min())  # the car's forward is -Y
+    assert ahead >= ahead_level > 0.02, (ahead, ahead_level)
