@@ -46,11 +46,14 @@ SAMPLES = {
     "car_crash": "the car hits the wall at t = 1 s and stops 0.15 s later",
     "city_braking": "the car pulls away, brakes at a light, pulls away again",
     "rigify_driver": "a generated Rigify rig: a speed bump at t = 1 s, braking at 8 m/s^2 from t = 2.5 s",
+    "real_drive": "a car rolling and pitching: a lane change from 1 s, a left turn from 4.5 s, a bump at 8 s, "
+    "a stop from 9 s (the driver keeps its head level; a belted passenger beside it)",
 }
 SHEET_FRAMES = {
     "car_crash": (20, 25, 27, 29, 32, 36, 44, 60),
     "city_braking": (20, 60, 150, 170, 185, 200),
     "rigify_driver": (20, 27, 30, 62, 70, 90, 105, 120),
+    "real_drive": (40, 60, 80, 130, 160, 195, 230, 262),
 }
 
 
@@ -93,24 +96,20 @@ def main(argv=None) -> int:
     src = os.path.join(ROOT, "blend_samples", f"{name}.blend")
     dst = os.path.join(args.out, f"{name}_baked.blend")
     report = os.path.join(args.out, f"{name}_report.json")
-    code = bake_cli.main(
-        [
-            "bake.py",
-            src,
-            "--armature",
-            "rider",
-            "--vehicle",
-            "car",
-            "--preset",
-            "car_driver",
-            "--output",
-            dst,
-            "--report",
-            report,
-        ]
-    )
-    if code != 0:
-        return code
+    with open(os.path.join(ROOT, "blend_samples", "samples.json")) as fh:
+        shots = json.load(fh)[name]["shots"]
+    # Every shot of the sample, each baked into the file the one before wrote (the report is
+    # the first's: the driver's).
+    for i, shot in enumerate(shots):
+        code = bake_cli.main(
+            ["bake.py", src if i == 0 else dst, "--armature", shot["armature"], "--vehicle", shot["vehicle"]]
+            + ["--preset", shot["preset"]]
+            + (["--output", dst] if i == 0 else ["--in-place"])
+            + [a for kv in shot.get("set", []) for a in ("--set", kv)]
+            + (["--report", report] if i == 0 else [])
+        )
+        if code != 0:
+            return code
     roles = json.load(open(report))["roles"]
     import bpy
 
@@ -121,6 +120,7 @@ def main(argv=None) -> int:
     before = head_and_hands(src, frames, roles)
     after = head_and_hands(dst, frames, roles)
     forward = -(after[:, 0, 1] - before[:, 0, 1])  # the car drives along -Y
+    sideways = after[:, 0, 0] - before[:, 0, 0]  # + the rider's left
     hands = np.linalg.norm(after[:, 1:] - before[:, 1:], axis=-1).max()
     t = (np.array(frames) - frames[0]) / fps
     print(
@@ -132,17 +132,17 @@ def main(argv=None) -> int:
         bar = (" " * (20 - min(n, 20)) + "#" * min(n, 20) + "|") if forward[i] < 0 else (" " * 20 + "|" + "#" * n)
         print(f"  t {t[i]:5.2f} s  {100 * forward[i]:6.1f}  {bar}")
     print(
-        f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; hands off the wheel "
-        f"at most {1000 * hands:.3f} mm."
+        f"\nPeak {100 * forward.max():.1f} cm at t = {t[forward.argmax()]:.2f} s; sideways at most "
+        f"{100 * np.abs(sideways).max():.1f} cm; hands off the wheel at most {1000 * hands:.3f} mm."
     )
     sheet = contact_sheet(src, dst, args.out, SHEET_FRAMES[name], name)
     print("contact sheet: top row authored, bottom row baked, frames " + ", ".join(map(str, SHEET_FRAMES[name])))
     path = os.path.join(args.out, f"{name}_head.csv")
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["frame", "time_s", "head_forward_m"])
-        for f, ti, x in zip(frames, t, forward):
-            w.writerow([f, f"{ti:.4f}", f"{x:.6f}"])
+        w.writerow(["frame", "time_s", "head_forward_m", "head_left_m"])
+        for f, ti, x, y in zip(frames, t, forward, sideways):
+            w.writerow([f, f"{ti:.4f}", f"{x:.6f}", f"{y:.6f}"])
     for p in (dst, report, sheet, path):
         print("wrote", os.path.relpath(p, ROOT))
     return 0

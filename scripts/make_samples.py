@@ -343,6 +343,76 @@ def sample_city_braking():
     }
 
 
+def sample_real_drive():
+    """A car that rolls and pitches on its suspension (1.3 Hz, damping ratio 0.35: roll 0.55
+    degrees and dive 0.39 degrees per m/s^2, bumps felt by the front wheels and then the rear):
+    a lane change, a left turn, a speed bump and a stop at 72 km/h, with its driver (keeping
+    the head level, head_level 0.7) and a belted passenger."""
+    from devkit.synthetic import suspension
+
+    scene, t, frames = new_scene(12.0)
+    ground()
+    fine = np.arange(int(12.0 * 1000) + 1) / 1000.0
+    dt = 1e-3
+    v0, decel, t_stop = 20.0, 8.0, 9.0
+    lateral = np.zeros_like(fine)
+    for k, sign in enumerate((1, -1, -1, 1)):  # the lane change: four sin^2 lobes of 0.75 s
+        u = (fine - 1.0 - 0.75 * k) / 0.75
+        on = (u >= 0) & (u < 1)
+        lateral[on] += sign * 4.0 * np.sin(np.pi * u[on]) ** 2
+    up, down = np.clip(fine - 4.5, 0, 1), np.clip(fine - 6.5, 0, 1)  # the turn: ramp, hold, release
+    lateral += 4.0 * 0.5 * ((1 - np.cos(np.pi * up)) - (1 - np.cos(np.pi * down)))
+    braking = np.where((fine >= t_stop) & (fine < t_stop + v0 / decel), decel, 0.0)
+    speed = np.maximum(v0 - decel * np.clip(fine - t_stop, 0, None), 0.0)
+    wheelbase = 2.7
+    front = (fine >= 8.0) & (fine < 8.0 + 0.25 * 20.0 / v0)
+    bump_front = np.where(front, 0.06 * np.sin(np.pi * np.clip((fine - 8.0) / 0.25, 0, 1)), 0.0)
+    bump_rear = np.interp(fine - wheelbase / v0, fine, bump_front, left=0.0)
+    z_front, z_rear = suspension(bump_front, dt), suspension(bump_rear, dt)
+    roll = suspension(math.radians(0.55) * lateral, dt)  # + lifts the left side: outward
+    pitch = suspension(math.radians(3.5 / 9.0) * braking, dt) + np.arctan2(z_rear - z_front, wheelbase)
+    heave = 0.5 * (z_front + z_rear)
+    yaw = np.concatenate(
+        [
+            [0.0],
+            np.cumsum(
+                0.5 * (lateral[1:] / np.maximum(speed[1:], 1e-3) + lateral[:-1] / np.maximum(speed[:-1], 1e-3)) * dt
+            ),
+        ]
+    )
+    at = lambda v: np.interp(t, fine, v)  # noqa: E731
+    loc = integrate_path(fine, speed, yaw, 0 * fine)
+    loc = np.stack([at(loc[:, k]) for k in range(3)], -1)
+    loc[:, 2] += at(heave)
+    veh = car()
+    rider, tails = seated_rider(veh, SEATED, 0.45)
+    wheel_and_pedals(veh, tails, "car")
+    colliders(rider, "car_colliders", ("car_wheel", "car_dashboard", "car_seat", "car_seat_back"))
+    from devkit.demo_scene import add_camera_and_light, box
+
+    # The passenger on the right-hand seat, hands on its lap, feet on the floor.
+    seat = box("car_seat_right", (-0.7, 0.05, 0.22), (0.5, 0.5, 0.44), veh)
+    back = box("car_seat_back_right", (-0.7, 0.2, 0.8), (0.5, 0.08, 0.7), veh)
+    back.color = (0.2, 0.2, 0.22, 1)
+    passenger, _tails = seated_rider(veh, PASSENGER, 0.45, name="passenger")
+    passenger.location.x = -0.7
+    colliders(passenger, "passenger_colliders", (seat.name, back.name))
+    import bpy
+
+    for m in bpy.data.objects:
+        if m.name.startswith("passenger") and m.type == "MESH":
+            m.color = (0.35, 0.55, 0.85, 1)
+    key_transform(veh, frames, loc, np.stack([at(pitch), -at(roll), at(yaw)], -1))
+    add_camera_and_light(veh, offset=(-0.35, -2.6, 1.75), look_at=(-0.35, 0.1, 1.0))
+    return {
+        "shots": [
+            {"armature": "rider", "vehicle": "car", "preset": "car_driver", "set": ["head_level=0.7"]},
+            {"armature": "passenger", "vehicle": "car", "preset": "car_passenger_belted"},
+        ],
+        "check_frames": [40, 60, 130, 195, 230, 262],
+    }
+
+
 def sample_rigify_driver():
     """A generated Rigify rig (face and fingers), posed seated through its controls with IK
     hands held on the wheel, driving over a speed bump and braking at 8 m/s^2."""
@@ -372,6 +442,7 @@ SAMPLES = {
     "motorbike": sample_motorbike,
     "speedboat": sample_speedboat,
     "city_braking": sample_city_braking,
+    "real_drive": sample_real_drive,
     "rigify_driver": sample_rigify_driver,
 }
 

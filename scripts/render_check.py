@@ -48,7 +48,7 @@ def bake_sample(name, info, sets=(), colliders=True):
         bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, info["file"]))
         reports = []
         for shot in info["shots"]:
-            settings = bake_cli.build_settings(shot["preset"], list(sets))
+            settings = bake_cli.build_settings(shot["preset"], list(shot.get("set", [])) + list(sets))
             arm = bpy.data.objects[shot["armature"]]
             shapes = properties.colliders_of(arm) if colliders else ()
             rider = Rider(arm, bpy.data.objects[shot["vehicle"]], settings, colliders=shapes)

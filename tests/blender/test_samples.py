@@ -65,6 +65,7 @@ def test_every_sample_shot_bakes_from_the_cli_without_missing_roles_or_a_wrong_v
                 out,
                 "--report",
                 report,
+                *[a for kv in shot.get("set", []) for a in ("--set", kv)],
             )
             assert code == 0, f"{name} shot {i}: {err}"
             data = json.load(open(report))
