@@ -295,7 +295,7 @@ def bone_rotations(arm, frames, bones):
     return out
 
 
-def _bake_cli(path, arm, vehicle, preset, out, colliders=None):
+def _bake_cli(path, arm, vehicle, preset, out, colliders=None, sets=()):
     import json
     import subprocess
     import sys
@@ -304,6 +304,8 @@ def _bake_cli(path, arm, vehicle, preset, out, colliders=None):
     args += ["--preset", preset, "--output", out, "--report", out + ".json"]
     if colliders:
         args += ["--colliders", colliders]
+    for kv in sets:
+        args += ["--set", kv]
     p = subprocess.run(args, capture_output=True, text=True, cwd=ROOT)
     if p.returncode != 0:
         raise RuntimeError(f"bake of {os.path.basename(path)} failed: {p.stderr.strip()}")
@@ -349,10 +351,10 @@ def _compare(authored, baked):
 
 def measure(rig_path, workdir):
     """Bake one rig as an animator would (imported and nothing else done to it) and measure
-    it: standing on a braking truck bed (truck_bed_standing, and rigid), the same after Apply
-    All Transforms, and seated in the crash car with its colliders (car_driver, and rigid).
-    Returns {'roles', 'missing', shot name: figures (metres, degrees)}; the baked files and
-    reports stay in workdir."""
+    it: standing on a braking truck bed (truck_bed_standing, the same not leaning back against
+    the braking, and rigid), the same after Apply All Transforms, and seated in the crash car
+    with its colliders (car_driver, and rigid). Returns {'roles', 'missing', shot name:
+    figures (metres, degrees)}; the baked files and reports stay in workdir."""
     name = os.path.splitext(os.path.basename(rig_path))[0]
     out = {}
     shots = {
@@ -372,6 +374,11 @@ def measure(rig_path, workdir):
             figures["contact_error"] = report["solver"]["max_contact_error"]
             figures["file"], figures["armature"], figures["source"] = baked_path, arm, path
             out[f"{shot} {p}" if p == "rigid" else shot] = figures
+        if shot == "standing":
+            # The same rider not leaning back against the braking: the lurch alone.
+            thrown = os.path.join(workdir, f"{name}_{shot}_thrown.blend")
+            _bake_cli(path, arm, vehicle, preset, thrown, colliders, ("lean_into_acceleration=0",))
+            out["standing thrown"] = _compare(authored, _evaluate(thrown, arm, vehicle, authored["head_point"]))
     return out
 
 

@@ -73,7 +73,7 @@ def test_openjd_bakes_the_samples_with_the_keys_of_the_batch(tmp_path):
     info = json.load(open(os.path.join(SAMPLES, "samples.json")))
     shots = []
     for name, sample in info.items():
-        if name == "rigify_driver":  # the six samples of the metarig rider; the Rigify one is slow
+        if name == "rigify_driver":  # the samples of the metarig rider; the Rigify one is slow
             continue
         shot = sample["shots"][0]
         shots.append(
@@ -86,17 +86,18 @@ def test_openjd_bakes_the_samples_with_the_keys_of_the_batch(tmp_path):
                 "output": f"farm/{name}.blend",
             }
         )
-    assert len(shots) == 6
+    n = len(shots)
+    assert n >= 6
     (tmp_path / "farm").mkdir()
     (tmp_path / "batch").mkdir()
     farm = _manifest(tmp_path / "farm.json", shots)
     batch = _manifest(tmp_path / "batch.json", [dict(s, output=f"batch/{s['name']}.blend") for s in shots])
     reports = str(tmp_path / "reports")
-    p = _openjd("run", TEMPLATE, *_params(farm, 6, reports), "--step", "Gather", "--run-dependencies")
+    p = _openjd("run", TEMPLATE, *_params(farm, n, reports), "--step", "Gather", "--run-dependencies")
     assert p.returncode == 0, p.stdout[-3000:]
-    assert "gather: 6 baked, 0 failed or missing" in p.stdout
+    assert f"gather: {n} baked, 0 failed or missing" in p.stdout
     summary = json.load(open(os.path.join(reports, "summary.json")))
-    assert [r["status"] for r in summary["shots"]] == ["ok"] * 6 and summary["failed"] == 0
+    assert [r["status"] for r in summary["shots"]] == ["ok"] * n and summary["failed"] == 0
     code, out, err = run_cli("--batch", batch)
     assert code == 0, out + err
     for s in shots:

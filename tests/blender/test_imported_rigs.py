@@ -60,6 +60,9 @@ def test_a_real_rig_bakes_standing_and_seated_like_a_rig_made_in_blender(rig, dr
     # head goes as far as the synthetic standing rider's does on the same bed, within half to twice.
     ratio = st["head_peak"] / stander["head_peak"]
     assert 0.5 <= ratio <= 2.0, f"{name}: standing head peak {st['head_peak'] * 100:.1f} cm, {ratio:.2f} times"
+    # Not leaning back (lean_into_acceleration 0), the head lurches forward as far as a person's.
+    thrown = m["standing thrown"]["head_peak"]
+    assert 0.03 <= thrown <= 0.20, f"{name}: standing head lurch {thrown * 100:.1f} cm"
     assert abs(st["head_peak"] / ap["head_peak"] - 1) <= 0.10, (
         f"{name}: {st['head_peak'] * 100:.2f} cm as imported, {ap['head_peak'] * 100:.2f} cm after Apply"
     )
