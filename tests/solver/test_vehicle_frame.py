@@ -185,3 +185,23 @@ def test_head_level_keeps_the_head_toward_the_horizon_in_a_rolling_car():
     assert roll[0.0] < -2.0, f"the head should roll out of the turn with the car, rolled {roll[0.0]:.2f} degrees"
     assert abs(roll[1.0]) < 0.3, f"head_level 1 leaves {roll[1.0]:.2f} degrees of roll"
     assert abs(roll[0.5] - roll[0.0] / 2) < 0.3, roll
+
+
+def test_a_car_climbing_a_hill_for_the_whole_shot_presses_the_rider_back():
+    """A car pitched 10 degrees nose up from the first frame to the last, driving on at constant
+    speed: its own up axis is the upright (not the world's at the first frame), so the rider
+    is pushed back toward the seat from the start, by as much as a level car accelerating at
+    g sin 10 degrees would push it (the same settled lag)."""
+    fps = 24
+    body, head, _chest = body_and_bones("metarig")
+    t = np.arange(3 * fps + 1) / fps
+    climb = syn.rotation_x(-np.radians(10.0))  # the nose (-Y) up
+    path = np.outer(t * 10.0, climb[:3, :3] @ syn.FORWARD)
+    hill = syn.translation_track(path) @ climb
+    settings = Settings(calm_enabled=False, balance_enabled=False)
+    back = -(_deflection(body, hill, settings, fps, head)[-12:].mean(axis=0) @ syn.FORWARD)
+    a = 9.81 * np.sin(np.radians(10.0))
+    level = syn.translation_track(np.outer(0.5 * a * t**2, syn.FORWARD))
+    lag = -(_deflection(body, level, settings, fps, head)[-12:].mean(axis=0) @ syn.FORWARD)
+    assert back > 0.005, f"the climbing car pushed the head {back * 1000:.1f} mm back"
+    assert abs(back - lag) < 0.1 * lag, (back, lag)
