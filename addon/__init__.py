@@ -15,13 +15,27 @@ def version() -> str:
         return tomllib.load(fh)["version"]
 
 
+_CLI = []  # the handle of the registered command line command, while registered
+
+
 def register():
     from .blender import register as _register
 
     _register()
+    import bpy
+
+    # `blender -b --command ridealong bake IN.blend ...` (Blender 4.2 and later).
+    if hasattr(bpy.utils, "register_cli_command") and not _CLI:
+        from .cli import command
+
+        _CLI.append(bpy.utils.register_cli_command("ridealong", command))
 
 
 def unregister():
+    import bpy
+
     from .blender import unregister as _unregister
 
+    while _CLI:
+        bpy.utils.unregister_cli_command(_CLI.pop())
     _unregister()

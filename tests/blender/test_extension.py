@@ -38,6 +38,20 @@ res["preset_add"] = list(bpy.ops.ridealong.preset_add(name="my rider"))
 import os
 res["user_preset_files"] = sorted(os.listdir(bpy.utils.preset_paths("ridealong")[0]))
 mod = res["module"][0]
+# The command line from the installed extension, as `blender -b --command ridealong ...` runs
+# it (the bpy module has no --command: its function, called as Blender would).
+import importlib, io, contextlib
+ext = importlib.import_module(mod)
+res["cli_registered"] = len(ext._CLI)
+buf = io.StringIO()
+with contextlib.redirect_stdout(buf):
+    res["cli_presets"] = ext.cli.command(["presets"])
+res["cli_presets_out"] = buf.getvalue()
+bpy.ops.wm.save_as_mainfile(filepath=out + ".in.blend")
+res["cli_bake"] = ext.cli.command(["bake", out + ".in.blend", "--armature", "rider", "--vehicle", "car",
+                                    "--output", out + ".baked.blend", "--frames", "1:20"])
+res["cli_bad"] = ext.cli.command(["bake", out + ".in.blend", "--armature", "nobody", "--output", out + ".x.blend"])
+res["cli_no_sub"] = ext.cli.command([])
 for _ in range(2):
     addon_utils.disable(mod)
     res.setdefault("after_disable", []).append(
@@ -70,6 +84,13 @@ def test_zip_builds_installs_and_works(tmp_path):
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(out.read_text())
     assert res["install"] == ["FINISHED"] and res["module"] == ["bl_ext.user_default.ridealong"]
+    # The command line comes with the extension: registered, and working from the installed
+    # package (not the checkout).
+    assert res["cli_registered"] == 1
+    assert res["cli_presets"] == 0 and "car_driver" in res["cli_presets_out"]
+    assert res["cli_bake"] == 0 and os.path.isfile(str(out) + ".baked.blend")
+    assert res["cli_bad"] == 2 and not os.path.exists(str(out) + ".x.blend")
+    assert res["cli_no_sub"] == 2
     assert res["bake"] == ["FINISHED"] and res["baked_action"] == "rider_ridealong"
     assert res["revert"] == ["FINISHED"] and res["reverted_to_authored"]
     assert res["show"] == ["FINISHED"] and res["clear"] == ["FINISHED"] and res["cleared"]
