@@ -1,5 +1,5 @@
 """Armature -> body roles: a manual map, exact name tables of known rig families, the general
-humanoid mapper (humanoid.py) for everything else.
+humanoid mapper (addon/rig/humanoid.py) for everything else.
 
 The manual map lives on the armature data as the ID property ``ridealong_roles`` (role -> bone
 name or list of bone names) and wins over everything else. A known family (Rigify metarig and
@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..rig import humanoid
+from ..rig.humanoid import MappingError
 from ..solver.body import ROLES, SIDED_ROLES, SIDES
-from . import humanoid
-from .humanoid import MappingError
 
 MANUAL_KEY = "ridealong_roles"
 

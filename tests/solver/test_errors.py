@@ -126,9 +126,9 @@ def test_bad_frame_inputs():
     assert issubclass(InputError, RidealongError)
 
 
-def test_solver_imports_without_blender():
+def test_solver_and_the_humanoid_mapper_import_without_blender():
     code = (
-        "import sys, addon.solver, addon\n"
+        "import sys, addon.solver, addon.rig.humanoid, addon\n"
         "bad = [m for m in sys.modules if m == 'bpy' or m.startswith(('bpy.', 'mathutils'))]\n"
         "assert not bad, bad\n"
     )
