@@ -26,7 +26,7 @@ import numpy as np
 from . import pose as posemod
 from .body import base_role
 from .limits import cone_limits, contact_groups
-from .motion import GRAVITY, rotation_part, upright_axis
+from .motion import GRAVITY, lagged, rotation_part, upright_axis
 
 # How much each region turns in the balance solve, relative to the others.
 _MOBILITY = {"neck": 0.3, "head": 0.3}
@@ -450,11 +450,7 @@ def felt_force(vehicle, accel, settings, fps=None, starts=(0,)) -> np.ndarray:
     for a, b in zip(bounds[:-1], bounds[1:]):
         at = np.clip(np.arange(b - a) - delay, 0.0, None)
         late = np.stack([np.interp(at, np.arange(b - a), local[a:b, k]) for k in range(3)], -1)
-        y1, y2 = late[0].copy(), late[0].copy()
-        for f in range(b - a):
-            y1 += c * (late[f] - y1)
-            y2 += c * (y1 - y2)
-            out[a + f] = y2
+        out[a:b] = lagged(lagged(late, c), c)
     return np.einsum("fij,fj->fi", rot, out)
 
 

@@ -136,3 +136,15 @@ def felt_gravity(up: np.ndarray, gravity_scale: float) -> np.ndarray:
     side as the same acceleration would: world gravity times the scale, plus 1 g along up."""
     g = float(np.linalg.norm(GRAVITY))
     return gravity_scale * GRAVITY + g * np.asarray(up, float)
+
+
+def lagged(values: np.ndarray, share: float) -> np.ndarray:
+    """A causal first-order lag of a sequence (K, ...) from its first value: each step moves
+    `share` of the way from the last output to the new value (1 - exp(-dt / tau) for a time
+    constant tau)."""
+    out = np.empty_like(np.asarray(values, float))
+    y = np.array(values[0], float)
+    for k, x in enumerate(values):
+        y += share * (x - y)
+        out[k] = y
+    return out

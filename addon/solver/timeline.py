@@ -353,14 +353,15 @@ def _across(body, world, vehicle, up_local):
     return None
 
 
-def _clocks(body, settings, vehicle, world, fps, starts, F):
+def _clocks(body, settings, vehicle, world, fps, starts, F, across=None):
     """The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
-    the seat (the authored pelvis, fixed in the vehicle's frame) at its ticks and at the frames."""
+    the seat (the authored pelvis, fixed in the vehicle's frame) at its ticks and at the frames.
+    across: the rider's left-right axis in the vehicle's frame (`_across`), for the sway."""
     h = settings.tick
     authored_root = world[:, body.sim_bones[0], :3, 3]
     up_local = motion.upright_axis(vehicle)
     up_frames = motion.rotation_part(vehicle) @ up_local
-    across = _across(body, world, vehicle, up_local) if settings.lateral_sway != 1.0 else None
+    across = across if settings.lateral_sway != 1.0 else None
     across_frames = None if across is None else motion.rotation_part(vehicle) @ across
     bounds = starts + [F]
     clocks = []
@@ -531,10 +532,7 @@ def _head_level(body, settings, positions, authored_points, vehicle, across, fps
         c = 1.0 - math.exp(-1.0 / (fps * tau))
         bounds = list(starts) + [len(lean)]
         for a, e in zip(bounds[:-1], bounds[1:]):
-            y = lean[a]
-            for f in range(a, e):
-                y += c * (lean[f] - y)
-                lean[f] = y
+            lean[a:e] = motion.lagged(lean[a:e], c)
     axis = np.cross(side_w, up)
     axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
     return {b: rotation_vectors_to_matrices(axis * (s * lean)[:, None])}
@@ -601,7 +599,9 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
     starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps, settings.cut_acceleration)
-    clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F)
+    # The rider's left-right axis in the vehicle's frame: the sway's and the head level's.
+    across = _across(body, world, vehicle, motion.upright_axis(vehicle))
+    clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F, across)
 
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
@@ -673,7 +673,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
         positions,
         pose.joint_points(body, world)[out],
         vehicle[out],
-        _across(body, world, vehicle, motion.upright_axis(vehicle)),
+        across,
         fps,
         [max(c - pre, 0) for c in starts if c >= pre] or [0],
     )

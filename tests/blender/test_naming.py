@@ -612,9 +612,15 @@ def _ik_style(scheme, ends):
     return [(n, "root" if n in moved else p, h, t, r) for n, p, h, t, r in rows]
 
 
+@pytest.mark.parametrize("named", [True, False], ids=["named", "unnamed"])
 @pytest.mark.parametrize("ends", [("foot",), ("hand",), ("foot", "hand")], ids=["feet", "hands", "both"])
-def test_feet_and_hands_that_hang_from_the_root_are_mapped_where_their_limb_ends_and_held(fresh, ends):
+def test_feet_and_hands_that_hang_from_the_root_are_mapped_where_their_limb_ends_and_held(fresh, ends, named):
+    """An IK-style rig: its feet (with their toes) or hands (with their fingers) hang from the
+    root. By their names, or with no names to go by (bones renamed b00, b01 ...) by the rest
+    pose, which puts each where a leg or an arm ends: every role lands on its bone and the bake
+    keeps them on their contacts."""
     rows = _ik_style(SCHEMES["plain_dot_L"], ends)
+    rows = rows if named else _renamed(rows)
     arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
     m = rig_mapping.detect(arm)
     got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
@@ -689,27 +695,6 @@ def _renamed(rows):
     """The rows with every bone renamed b00, b01, ...: no names to go by."""
     names = {n: f"b{i:02d}" for i, (n, *_r) in enumerate(rows)}
     return [(names[n], names.get(p) if p else None, h, t, r) for n, p, h, t, r in rows]
-
-
-@pytest.mark.parametrize("ends", [("foot",), ("hand",), ("foot", "hand")], ids=["feet", "hands", "both"])
-def test_unnamed_feet_and_hands_that_hang_from_the_root_are_mapped_by_the_rest_pose_and_held(fresh, ends):
-    """An IK-style rig with no names to go by: its feet (with their toes) or hands (with their
-    fingers) hang from the root. The rest pose puts each where a leg or an arm ends; mapped
-    there, every role lands on its bone and the bake keeps them on their contacts."""
-    rows = _renamed(_ik_style(SCHEMES["plain_dot_L"], ends))
-    arm = build_armature("ik", [(n, p, h, t, False) for n, p, h, t, _r in rows])
-    m = rig_mapping.detect(arm)
-    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
-    wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
-    assert not wrong, f"bone -> (got, wanted) {wrong}"
-    car = _braking_car()
-    arm.parent = car
-    held = [n for n, _p, _h, _t, r in rows if r in ("hand.L", "hand.R", "foot.L", "foot.R")]
-    before = _ends(arm, car, held)
-    report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"))])[0]
-    after = _ends(arm, car, held)
-    assert np.linalg.norm(after - before, axis=-1).max() < 1e-3, "a detached hand or foot leaves its contact"
-    assert report.solver["max_contact_error"] < 1e-3
 
 
 def test_unnamed_detached_feet_beside_ik_targets_are_told_apart_by_the_skin(fresh):
