@@ -550,7 +550,8 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             bpy.ops.wm.open_mainfile(filepath=path)
         except RuntimeError as e:
             raise CliError(f"cannot open {args.input}: {str(e).strip().splitlines()[-1]}") from None
-    from .blender.bake import Rider, bake, default_vehicle
+    from .blender.bake import bake
+    from .blender.request import rider_request, to_settings
 
     riders = []
     for name in args.armature:
@@ -559,30 +560,22 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
             raise CliError(f"no object named {name!r} in {os.path.basename(path)}")
         found.setdefault("armature", arm)
         props = arm.ridealong if arm.type == "ARMATURE" else None
+        veh = None
         if args.vehicle:
             veh = bpy.data.objects.get(args.vehicle)
             if veh is None:
                 raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
-            bone = args.vehicle_bone
-            parent, parent_bone = default_vehicle(arm) if arm.type == "ARMATURE" else (None, None)
-            if bone is None and parent == veh:
-                bone = parent_bone  # --vehicle CarRig: the body bone the rider is parented to
-        elif props is not None and props.vehicle is not None:
-            veh, bone = props.vehicle, args.vehicle_bone or props.vehicle_bone or None
-        else:
-            veh, bone = default_vehicle(arm)
-            bone = args.vehicle_bone or bone
-            if veh is None:
-                raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented to nothing")
-        found.setdefault("vehicle", veh.name)
         try:
-            settings = build_settings(args.preset, args.sets, properties.to_settings(props) if props else None)
+            settings = build_settings(args.preset, args.sets, to_settings(props) if props else None)
         except RidealongError as e:
             raise CliError(str(e)) from None
-        rider_map = manual or (properties.manual_map(props) if props is not None else None)
-        found.setdefault("manual", rider_map)
-        partial = args.allow_partial or bool(props is not None and props.allow_partial)
-        riders.append(Rider(arm, veh, settings, rider_map, bone, _colliders(args.colliders, props, arm), partial))
+        colliders = _colliders(args.colliders, props, arm)
+        rider = rider_request(arm, veh, args.vehicle_bone, settings, manual, colliders, args.allow_partial)
+        if rider.vehicle is None:
+            raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented to nothing")
+        found.setdefault("vehicle", rider.vehicle.name)
+        found.setdefault("manual", rider.manual_map)
+        riders.append(rider)
     scene = choose_scene(bpy, riders[0].armature, riders[0].vehicle, args.scene)
     if scene != bpy.context.scene:
         bpy.context.window.scene = scene
@@ -618,10 +611,10 @@ def _bake_file(args, start, end, properties, path, out, report, found, manual=No
 def _colliders(option, props, arm) -> tuple:
     """The collider objects of one rider: --colliders (object or collection names, 'none'), else
     the rider's saved collection."""
-    from .blender import colliders, properties
+    from .blender import colliders, request
 
     if option is None:
-        return properties.colliders_of(arm) if props is not None else ()
+        return request.colliders_of(arm) if props is not None else ()
     names = [n.strip() for n in option.split(",") if n.strip()]
     if [n.lower() for n in names] == ["none"]:
         return ()

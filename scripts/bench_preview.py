@@ -66,7 +66,7 @@ def handler_way(arm, p, frames, own):
     import bpy
 
     from addon.blender import bake as bake_mod
-    from addon.blender import preview
+    from addon.blender import preview, record
 
     widths = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
     index = {pb.name: i for i, pb in enumerate(arm.pose.bones)}
@@ -91,14 +91,14 @@ def handler_way(arm, p, frames, own):
         own.append(time.perf_counter() - t)
 
     with preview.suspended([arm]):
-        muted = bake_mod._active_constraints(arm, p.job.keyed_names())
-        bake_mod._set_mutes(arm, muted, True)
+        muted = record.active_constraints(arm, p.job.keyed_names())
+        record.set_mutes(arm, muted, True)
         bpy.app.handlers.frame_change_post.append(write)
         try:
             yield
         finally:
             bpy.app.handlers.frame_change_post.remove(write)
-            bake_mod._set_mutes(arm, muted, False)
+            record.set_mutes(arm, muted, False)
 
 
 @contextmanager
@@ -107,11 +107,11 @@ def playing():
     action is then the rider's active action, as a bake's is."""
     from addon.blender import preview
 
-    preview._on_playback_pre()
+    preview.PREVIEWS.post("playing")
     try:
         yield
     finally:
-        preview._on_playback_post()
+        preview.PREVIEWS.post("stopped")
 
 
 def rounds(scene, arm, frames, repeats, count, way):
@@ -144,6 +144,7 @@ def measure(label, scene, arm, repeats, count, log=print):
     from addon.blender import bake as bake_mod
     from addon.blender import preview
     from addon.blender.operators import _rider_job
+    from addon.blender.preview.refill import action_steps
     from addon.solver.steps import drain
 
     bpy.context.view_layer.objects.active = arm
@@ -159,7 +160,7 @@ def measure(label, scene, arm, repeats, count, log=print):
     own = []
     handler = rounds(scene, arm, frames, repeats, count, lambda: handler_way(arm, p, frames, own))
     t = time.perf_counter()
-    drain(preview._action_steps(arm, p.channels, p.frames))
+    drain(action_steps(arm, p.channels, p.frames))
     t_action = time.perf_counter() - t
     scene.frame_set(int(frames[0]))
 
@@ -173,7 +174,7 @@ def measure(label, scene, arm, repeats, count, log=print):
     t_again, again_steps = refill()
     in_place = p.action == action
     # The whole cache: an edit of the authored action sweeps the inputs again.
-    preview.get(arm).dirty = True
+    preview.PREVIEWS.post("evaluated", updates=(("object", arm.session_uid, True, False),))
     t_refill, sweep_steps = refill()
     preview.disable(arm)
 

@@ -38,7 +38,7 @@ def bake_sample(name, info, sets=(), colliders=True):
     import bake as bake_cli
     import bpy
 
-    from addon.blender import properties
+    from addon.blender import properties, request
     from addon.blender.bake import Rider, bake
 
     own = not hasattr(bpy.types.Object, "ridealong")
@@ -50,7 +50,7 @@ def bake_sample(name, info, sets=(), colliders=True):
         for shot in info["shots"]:
             settings = bake_cli.build_settings(shot["preset"], list(shot.get("set", [])) + list(sets))
             arm = bpy.data.objects[shot["armature"]]
-            shapes = properties.colliders_of(arm) if colliders else ()
+            shapes = request.colliders_of(arm) if colliders else ()
             rider = Rider(arm, bpy.data.objects[shot["vehicle"]], settings, colliders=shapes)
             reports.append(bake(bpy.context.scene, rider)[0])
     finally:

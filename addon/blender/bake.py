@@ -34,6 +34,7 @@ from ..solver.steps import drain
 from ..solver.timeline import FrameInputs, armature_scale
 from . import colliders as colliders_mod
 from . import keys, record, rig_graph, rig_mapping, sampling
+from .request import Rider, default_vehicle, vehicle_label
 
 BAKED_TAG = record.BAKED_TAG
 
@@ -168,42 +169,6 @@ def _why_not_evaluated(obj, view_layer) -> str:
 def is_baked(armature) -> bool:
     act = armature.get(record.BAKED)
     return act is not None and keys.assigned(armature)[0] == act
-
-
-@dataclass
-class Rider:
-    """One rider to bake: its armature; the vehicle it rides, an object or a bone of an
-    armature (vehicle_bone: a car rig's body bone); its settings; an optional manual role map
-    (role -> bone names) that replaces the automatic mapping; colliders: objects the body is
-    kept out of (see colliders.py for what each becomes); allow_partial: bake a mapping that
-    lacks roles the settings need (see rig_mapping.required_roles) instead of refusing it."""
-
-    armature: object
-    vehicle: object = None
-    settings: Settings = field(default_factory=Settings)
-    manual_map: dict | None = None
-    vehicle_bone: str | None = None
-    colliders: tuple = ()
-    allow_partial: bool = False
-
-
-def default_vehicle(armature):
-    """(object, bone name or None) the rider rides by default: the bone it is parented to
-    (parent type Bone) or follows by a Child Of constraint, else the object it is parented to
-    or follows; (None, None) when there is none."""
-    if armature.parent is not None and armature.parent_type == "BONE" and armature.parent_bone:
-        return armature.parent, armature.parent_bone
-    for c in armature.constraints:
-        if c.type == "CHILD_OF" and not c.mute and c.influence > 0 and c.target is not None:
-            bone = c.subtarget if c.target.type == "ARMATURE" and c.subtarget else None
-            return c.target, bone
-    if armature.parent is not None:
-        return armature.parent, None
-    return None, None
-
-
-def vehicle_label(vehicle, bone=None) -> str:
-    return f"{vehicle.name!r} bone {bone!r}" if bone else repr(vehicle.name)
 
 
 def run_steps(steps, progress=None):
@@ -428,6 +393,7 @@ class _Rider:
                 )
         self.fitted = [(o,) + colliders_mod.fit(o, armature, depsgraph) for o in self.collider_objects]
         self.vehicle_bone = bone
+        self.manual_map = manual_map
         self.vehicle_warning = None
         self.mapping = rig_mapping.detect(armature, manual_map)
         if not rider.allow_partial:
@@ -468,9 +434,9 @@ class _Rider:
         # The first bake's fake-user state goes back to the action it belonged to (at commit:
         # until then nothing here is changed that rollback does not put back).
         self.forget_fake_user = record.FAKE_USER in arm and stored is not self.authored
-        self.muted_before = _muted(arm) if is_baked(arm) else []
+        self.muted_before = record.muted(arm) if is_baked(arm) else []
         keys.assign(arm, self.authored, self.authored_slot)
-        _set_mutes(arm, self.muted_before, False)
+        record.set_mutes(arm, self.muted_before, False)
         record.restore_channels(arm)  # a shown bake left its values in the channels
         # With the authored constraints on: which other deform bones must be baked so the
         # mesh follows (see rig_graph), and every bone the bake reads.
@@ -548,7 +514,7 @@ class _Rider:
         return channels
 
     def write(self, frames):
-        self.constrained = _active_constraints(self.armature, self.keyed_names())
+        self.constrained = record.active_constraints(self.armature, self.keyed_names())
         self.new_action, self.bones_keyed = _write_action(
             self.armature, frames, self.authored, self.authored_slot, self.keyed_channels()
         )
@@ -605,7 +571,7 @@ class _Rider:
             bpy.data.actions.remove(self.new_action)
             self.new_action = None
         keys.assign(self.armature, self.prev_action, self.prev_slot_id)
-        _set_mutes(self.armature, self.muted_before, True)
+        record.set_mutes(self.armature, self.muted_before, True)
 
     def commit(self):
         arm, authored = self.armature, self.authored
@@ -615,7 +581,7 @@ class _Rider:
                 stored.use_fake_user = bool(arm[record.FAKE_USER])
             del arm[record.FAKE_USER]
         keys.assign(arm, self.new_action)
-        _set_mutes(arm, self.constrained, True)
+        record.set_mutes(arm, self.constrained, True)
         if record.FAKE_USER not in arm:
             arm[record.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
         if authored is not None:
@@ -706,7 +672,7 @@ def revert(armature) -> bool:
         return False
     authored = armature.get(record.AUTHORED)
     keys.assign(armature, authored, armature.get(record.AUTHORED_SLOT, ""))
-    _set_mutes(armature, _muted(armature), False)
+    record.set_mutes(armature, record.muted(armature), False)
     record.restore_channels(armature)
     armature[record.BAKED].use_fake_user = True
     return True
@@ -719,7 +685,7 @@ def show_bake(armature) -> bool:
     baked = armature[record.BAKED]
     baked.use_fake_user = False
     keys.assign(armature, baked)
-    _set_mutes(armature, _muted(armature), True)
+    record.set_mutes(armature, record.muted(armature), True)
     return True
 
 
@@ -818,30 +784,6 @@ def _write_bone(armature, bag, name, frames, loc, quat, scale) -> set:
             keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
         done.add(base + path)
     return done
-
-
-def _active_constraints(armature, names):
-    out = []
-    for name in names:
-        pb = armature.pose.bones[name]
-        for c in pb.constraints:
-            if not c.mute and c.influence > 0:
-                out.append(f"{pb.name}\t{c.name}")
-    return out
-
-
-def _muted(armature):
-    text = armature.get(record.MUTED, "")
-    return [e for e in str(text).split("\n") if e]
-
-
-def _set_mutes(armature, entries, mute):
-    for entry in entries:
-        bone, _, name = entry.partition("\t")
-        pb = armature.pose.bones.get(bone)
-        c = pb.constraints.get(name) if pb is not None else None
-        if c is not None:
-            c.mute = mute
 
 
 def _transform_drivers(armature, names):

@@ -80,19 +80,36 @@ def new_action(obj, name):
     if not SLOTTED:
         return action, action
     slot = action.slots.new(id_type="OBJECT", name=obj.name)
+    return action, _ensure_channelbag(action, slot)
+
+
+def channelbag(action, slot_identifier=""):
+    """The channelbag of an action's slot (by identifier, else its first object slot), made
+    when it has none; a legacy action stands for its own."""
+    if not SLOTTED:
+        return action
+    slot = next((s for s in action.slots if s.identifier == slot_identifier), None)
+    if slot is None:
+        slot = next((s for s in action.slots if s.target_id_type in ("OBJECT", "UNSPECIFIED")), None)
+    if slot is None:
+        slot = action.slots.new(id_type="OBJECT", name="Object")
+    return _ensure_channelbag(action, slot)
+
+
+def _ensure_channelbag(action, slot):
     from bpy_extras import anim_utils
 
     ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
     if ensure is not None:  # 5.0 and later
-        return action, ensure(action, slot)
+        return ensure(action, slot)
     layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
     strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
-    return action, strip.channelbag(slot, ensure=True)
+    return strip.channelbag(slot, ensure=True)
 
 
 def write_curve(bag, data_path, index, group, frames, values):
     """One F-curve with a key per frame, written in bulk. frames, values: (F,)."""
-    fc = _new_curve(bag, data_path, index, group)
+    fc = new_curve(bag, data_path, index, group)
     n = len(frames)
     fc.keyframe_points.add(n)
     co = np.empty(2 * n, dtype=np.float32)
@@ -107,7 +124,8 @@ def write_curve(bag, data_path, index, group, frames, values):
 _LINEAR = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
 
 
-def _new_curve(bag, data_path, index, group):
+def new_curve(bag, data_path, index, group):
+    """A new F-curve in a channelbag (or legacy action), in the named group."""
     fcurves = bag.fcurves
     params = fcurves.bl_rna.functions["new"].parameters.keys()
     if "group_name" in params:  # 5.0 and later channelbags
@@ -122,7 +140,7 @@ def _new_curve(bag, data_path, index, group):
 
 def copy_curve(src, bag):
     """Copy an F-curve (keys, handles, interpolation, extrapolation) into a channelbag."""
-    fc = _new_curve(bag, src.data_path, src.array_index, src.group.name if src.group else "")
+    fc = new_curve(bag, src.data_path, src.array_index, src.group.name if src.group else "")
     n = len(src.keyframe_points)
     fc.keyframe_points.add(n)
     for prop, dtype, width in (

@@ -9,7 +9,7 @@ from bpy.props import EnumProperty
 from ..solver.errors import RidealongError
 from ..solver.settings import PRESET_DOCS, PRESETS, preset
 from . import bake as bake_mod
-from . import preview, properties, rig_mapping
+from . import preview, properties, request, rig_mapping
 
 PRESET_SUBDIR = "ridealong"
 _PRESET_ITEMS = [(n, n.replace("_", " ").title(), PRESET_DOCS[n]) for n in PRESETS]
@@ -28,17 +28,17 @@ def riders_to_bake(context):
     a vehicle of its own set: all baked in one frame sweep."""
     arm = properties.rider(context)
     out = [arm]
-    ride = properties.vehicle_of(arm)
+    ride = request.vehicle_of(arm)
     for obj in getattr(context, "selected_objects", []) or []:
         if obj is arm or obj.type != "ARMATURE":
             continue
-        if obj.ridealong.vehicle is not None or properties.vehicle_of(obj) == ride:
+        if obj.ridealong.vehicle is not None or request.vehicle_of(obj) == ride:
             out.append(obj)
     return out
 
 
 def _rider_job(arm):
-    return properties.bake_request(arm)[0]
+    return request.request_of(arm)[0]
 
 
 class RIDEALONG_OT_bake(bpy.types.Operator):
@@ -57,12 +57,12 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         if context.mode not in ("OBJECT", "POSE"):
             cls.poll_message_set("Switch to Object or Pose Mode to bake")
             return False
-        if properties.vehicle_of(arm)[0] is None:
+        if request.vehicle_of(arm)[0] is None:
             cls.poll_message_set("Choose the vehicle in the Ridealong panel (the rider is parented to nothing)")
             return False
         m = properties.mapping_status(arm)
         if isinstance(m, Exception):
-            manual = properties.manual_map(arm.ridealong)
+            manual = request.manual_map(arm.ridealong)
             cls.poll_message_set(f"Fix the manual mapping: {m}" if manual else f"No body found on this rig: {m}")
             return False
         if "pelvis" not in m.found:
@@ -71,7 +71,7 @@ class RIDEALONG_OT_bake(bpy.types.Operator):
         return True
 
     def _start(self, context):
-        _rider, start, end = properties.bake_request(properties.rider(context))
+        _rider, start, end = request.request_of(properties.rider(context))
         return bake_mod.bake_steps(context.scene, [_rider_job(a) for a in riders_to_bake(context)], start, end)
 
     def _finish(self, reports):
@@ -212,15 +212,19 @@ class RIDEALONG_OT_preview_worker(bpy.types.Operator):
     BUDGET = 0.025  # seconds of work per timer event
 
     def invoke(self, context, event):
-        if preview._state["worker"] or context.window is None:
+        ticket = preview.PREVIEWS.worker_start() if context.window is not None else None
+        if ticket is None:  # one runs already (or no window to run in)
             return {"CANCELLED"}
-        preview._state["worker"] = True
+        self._ticket = ticket
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.02, window=context.window)
         wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
+        if self._ticket.cancelled:
+            self._end(context)
+            return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         try:
@@ -236,9 +240,17 @@ class RIDEALONG_OT_preview_worker(bpy.types.Operator):
             return {"FINISHED"}
         return {"PASS_THROUGH"}
 
+    def cancel(self, context):
+        """Blender drops the worker (a file load, its window closed): a new one is started by
+        the next event that leaves work."""
+        self._end(context)
+        preview.PREVIEWS.post("worker_dropped", ticket=self._ticket)
+
     def _end(self, context):
-        context.window_manager.event_timer_remove(self._timer)
-        preview._state["worker"] = False
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        preview.PREVIEWS.worker_end(self._ticket)
 
 
 class _BakeStateOperator:

@@ -6,7 +6,7 @@ import bpy
 
 from ..solver import collide
 from . import bake as bake_mod
-from . import keys, preview, properties, rig_mapping
+from . import keys, preview, properties, request, rig_mapping
 
 CONTACT_ROLES = ("hand.L", "hand.R", "foot.L", "foot.R", "pelvis")
 
@@ -40,7 +40,7 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         if props.vehicle is not None and props.vehicle.type == "ARMATURE":
             layout.prop_search(props, "vehicle_bone", props.vehicle.data, "bones", text="Bone")
         elif props.vehicle is None:
-            obj, bone = properties.vehicle_of(arm)
+            obj, bone = request.vehicle_of(arm)
             if obj is not None:
                 layout.label(text=f"Rides its parent: {obj.name}" + (f", bone {bone}" if bone else ""), icon="INFO")
         row = layout.row(align=True)
@@ -185,14 +185,14 @@ class RIDEALONG_PT_colliders(_Base, bpy.types.Panel):
         props = arm.ridealong
         layout = self.layout
         layout.prop(props, "colliders", text="")
-        objs = properties.colliders_of(arm)
+        objs = request.colliders_of(arm)
         if props.colliders is not None:
             layout.label(text=f"{len(objs)} object(s) in the collection", icon="MESH_CUBE")
         col = layout.column(align=True)
         col.active = props.colliders is not None
         col.prop(props, "collision_friction", slider=True)
         size = properties.body_size(arm)
-        settings = properties.to_settings(props)
+        settings = request.to_settings(props)
         box = col.box()
         box.label(text="Collision radius")
         for region, role in (
@@ -239,7 +239,7 @@ class RIDEALONG_PT_mapping(_Base, bpy.types.Panel):
                 for role in m.missing:
                     col.label(text=f"{role} not found", icon="ERROR")
                 layout.label(text="Detect Mapping, then map the missing roles by hand")
-            lacking = [r for r in rig_mapping.required_roles(properties.to_settings(props)) if r not in m.found]
+            lacking = [r for r in rig_mapping.required_roles(request.to_settings(props)) if r not in m.found]
             if lacking:
                 row = layout.row()
                 row.alert = not props.allow_partial

@@ -1,4 +1,4 @@
-"""PropertyGroups (user settings only) and to_settings().
+"""PropertyGroups (user settings only); request.to_settings reads them.
 
 The settings properties are generated from the solver's Settings fields (name, default, range,
 tooltip with unit), so there is one list of settings. They live on the armature object as
@@ -22,16 +22,14 @@ from bpy.props import (
 from ..solver.body import ROLES
 from ..solver.errors import RidealongError
 from ..solver.settings import Settings, describe_fields
-from . import rig_mapping
+from . import preview, rig_mapping, sampling
+from .request import FORCE, default_vehicle, manual_map
 
-_FORCE = ("user_force_x", "user_force_y", "user_force_z")
 _ROLE_ITEMS = [(r, r, "") for r in ROLES]
 
 
 def _changed(self, context):
-    """Any setting of a rider changed: its live preview looks again (see preview.py)."""
-    from . import preview
-
+    """Any setting of a rider changed: its live preview looks again (see preview/)."""
     preview.changed(self.id_data)
 
 
@@ -78,8 +76,6 @@ def _vehicle_poll(self, obj):
 def _vehicle_update(self, context):
     """Picking an armature as the vehicle picks the bone the rider is parented to (or follows)
     on it, if any: a car rig's body bone."""
-    from .bake import default_vehicle
-
     obj, bone = default_vehicle(self.id_data)
     if self.vehicle is not None and self.vehicle == obj and bone:
         self.vehicle_bone = bone
@@ -88,43 +84,10 @@ def _vehicle_update(self, context):
     _changed(self, context)
 
 
-def vehicle_of(arm):
-    """(object, bone name or None) the rider's bake uses: its chosen vehicle (and bone), else
-    what it is parented to or follows."""
-    from .bake import default_vehicle
-
-    props = arm.ridealong
-    if props.vehicle is not None:
-        return props.vehicle, props.vehicle_bone or None
-    return default_vehicle(arm)
-
-
-def colliders_of(arm) -> tuple:
-    """The objects of the rider's saved collider collection (none when it has no collection)."""
-    coll = arm.ridealong.colliders
-    if coll is None:
-        return ()
-    from .colliders import collection_objects
-
-    return tuple(collection_objects(coll))
-
-
-def bake_request(arm):
-    """(bake.Rider, frame start, frame end) that Bake makes of a rider's properties: its vehicle
-    (and bone), settings, manual map and colliders; the frames None for the scene's range."""
-    from .bake import Rider
-
-    props = arm.ridealong
-    vehicle, bone = vehicle_of(arm)
-    start, end = (None, None) if props.use_scene_range else (props.frame_start, props.frame_end)
-    rider = Rider(arm, vehicle, to_settings(props), manual_map(props), bone, colliders_of(arm), props.allow_partial)
-    return rider, start, end
-
-
 def _build_settings_group():
     ann = {}
     for f in describe_fields():
-        if f["name"] not in _FORCE:
+        if f["name"] not in FORCE:
             ann[f["name"]] = _setting_property(f)
     ann["user_force"] = FloatVectorProperty(
         name="User force",
@@ -201,45 +164,14 @@ def _build_settings_group():
 RIDEALONG_PG_settings = _build_settings_group()
 
 
-def to_settings(props) -> Settings:
-    """The solver's Settings from a rider's properties (the user force at the current frame)."""
-    values = {}
-    for f in describe_fields():
-        name = f["name"]
-        if name in _FORCE:
-            values[name] = _decimal(props.user_force[_FORCE.index(name)])
-        else:
-            v = getattr(props, name)
-            values[name] = _decimal(v) if f["type"] == "float" else v
-    return Settings(**values)
-
-
-def _decimal(v) -> float:
-    """Blender keeps float properties in single precision; 7 significant digits give back the
-    value that was typed (0.05, not 0.0500000007), so a saved default equals Settings()'s."""
-    return float(f"{float(v):.7g}")
-
-
 def set_from_settings(props, settings: Settings):
     """Write Settings into a rider's properties."""
     for f in describe_fields():
         name = f["name"]
-        if name in _FORCE:
-            props.user_force[_FORCE.index(name)] = getattr(settings, name)
+        if name in FORCE:
+            props.user_force[FORCE.index(name)] = getattr(settings, name)
         else:
             setattr(props, name, getattr(settings, name))
-
-
-def manual_map(props):
-    """role -> bones (in the list's order) of the manual mapping, or None when it is off or
-    empty. A role may have several entries: a spine or neck of several bones, split limbs."""
-    if not props.use_manual_map or not len(props.roles):
-        return None
-    out = {}
-    for r in props.roles:
-        if r.bone:
-            out.setdefault(r.role, []).append(r.bone)
-    return out or None
 
 
 CLASSES = (RIDEALONG_PG_role, RIDEALONG_PG_settings)
@@ -302,8 +234,6 @@ def body_size(arm):
         return None
     key = (arm.as_pointer(), id(m))
     if key not in _SIZE_CACHE:
-        from . import sampling
-
         try:
             _SIZE_CACHE[key] = sampling.rest_body(arm, m.roles, sampling.needed_bones(arm, m.roles)).size
         except RidealongError:

@@ -66,3 +66,31 @@ def restore_channels(armature):
         for attr, n in CHANNEL_LAYOUT:
             setattr(pb, attr, values[i : i + n])
             i += n
+
+
+def active_constraints(armature, names) -> list:
+    """The constraints on these bones that act now (not muted, some influence), as
+    "bone<tab>constraint" entries: what a bake or the preview mutes."""
+    out = []
+    for name in names:
+        pb = armature.pose.bones[name]
+        for c in pb.constraints:
+            if not c.mute and c.influence > 0:
+                out.append(f"{pb.name}\t{c.name}")
+    return out
+
+
+def muted(armature) -> list:
+    """The constraints the rider's bake muted, as "bone<tab>constraint" entries."""
+    text = armature.get(MUTED, "")
+    return [e for e in str(text).split("\n") if e]
+
+
+def set_mutes(armature, entries, mute):
+    """Mute (or unmute) the "bone<tab>constraint" entries that are still there."""
+    for entry in entries:
+        bone, _, name = entry.partition("\t")
+        pb = armature.pose.bones.get(bone)
+        c = pb.constraints.get(name) if pb is not None else None
+        if c is not None:
+            c.mute = mute

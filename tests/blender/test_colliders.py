@@ -275,7 +275,7 @@ def test_a_bad_collider_is_refused_with_one_line_and_no_file(what, message, tmp_
 
 def test_the_collider_collection_is_saved_with_the_rider_and_the_panel_bakes_with_it(tmp_path, fresh):
     import addon
-    from addon.blender import properties
+    from addon.blender import request
 
     addon.register()
     try:
@@ -290,7 +290,7 @@ def test_the_collider_collection_is_saved_with_the_rider_and_the_panel_bakes_wit
         bpy.ops.wm.save_as_mainfile(filepath=path)
         bpy.ops.wm.open_mainfile(filepath=path)
         arm = bpy.data.objects["rider"]
-        assert [o.name for o in properties.colliders_of(arm)] == ["car_wheel"]
+        assert [o.name for o in request.colliders_of(arm)] == ["car_wheel"]
         bpy.context.view_layer.objects.active = arm
         assert bpy.ops.ridealong.bake() == {"FINISHED"}
         from addon.blender.keys import fcurves_of

@@ -548,9 +548,9 @@ def test_a_manual_map_with_three_spine_bones_bakes_all_three_and_the_cli_map_agr
             for b in bones:
                 item = props.roles.add()
                 item.role, item.bone = role, b
-        from addon.blender import properties
+        from addon.blender import request
 
-        stored = properties.manual_map(props)
+        stored = request.manual_map(props)
         assert stored["spine"] == ["spine1", "spine2", "chest"]
         report = bk.bake(bpy.context.scene, [bk.Rider(arm, car, preset("car_driver"), manual_map=stored)])[0]
     finally:

@@ -10,7 +10,7 @@ import pytest
 
 import addon
 from addon.blender import bake as bake_mod
-from addon.blender import keys, preview
+from addon.blender import keys, preview, record
 from addon.blender.operators import _rider_job
 
 from .conftest import ROOT, fresh_scene
@@ -72,6 +72,11 @@ def _same_state(a, b):
     assert a[1] == b[1] and a[2] == b[2]
     for k in a[0]:
         np.testing.assert_array_equal(a[0][k], b[0][k])
+
+
+def _handler(name):
+    """The preview's handler Blender calls for this event."""
+    return next(fn for n, fn in preview.handlers.HANDLERS if n == name)
 
 
 def _same_keys(got, want):
@@ -168,7 +173,7 @@ def test_a_stiffness_change_refills_the_cache_in_steps_and_changes_the_pose(regi
         progress.append(p.progress)
     assert p.valid() and calls > 10, calls
     assert progress == sorted(progress)
-    assert not p.task_inputs  # only the solver ran again: the sampled inputs were kept
+    assert not p.sweeps  # only the solver ran again: the sampled inputs were kept
     # The frame on screen shows the new simulation at once, without a frame change.
     now = _evaluated(arm)
     second = _pose(arm, frames)
@@ -200,8 +205,12 @@ def test_the_scene_evaluated_between_the_worker_steps_is_not_taken_for_an_edit(r
     bpy.ops.ridealong.preview()
     p = preview.get(arm)
     starts = []
-    start = preview._start
-    monkeypatch.setattr(preview, "_start", lambda p_, gen, inputs: (starts.append(inputs), start(p_, gen, inputs)))
+    start = preview.PREVIEWS._start
+    monkeypatch.setattr(
+        preview.PREVIEWS,
+        "_start",
+        lambda p_, gen, sweeps, target: (starts.append(sweeps), start(p_, gen, sweeps, target)),
+    )
 
     def ui_work():
         for _ in range(5000):
@@ -210,7 +219,7 @@ def test_the_scene_evaluated_between_the_worker_steps_is_not_taken_for_an_edit(r
             bpy.context.view_layer.update()
         raise AssertionError("the refill does not end")
 
-    p.dirty = True  # as an edit of the animation would
+    preview.PREVIEWS.post("evaluated", updates=(("object", arm.session_uid, True, False),))  # an edit of the rider
     ui_work()
     assert starts == [True] and p.valid()
     kept, starts[:] = p.inputs, []
@@ -259,7 +268,7 @@ def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip
     stopped = _pose(arm, frames)
     assert _shown_way(arm, p) == "strip"
 
-    preview._on_playback_pre(scene, None)  # what Blender calls when playback starts
+    _handler("animation_playback_pre")(scene, None)  # what Blender calls when playback starts
     assert _shown_way(arm, p) == "active"
     assert keys.assigned(arm)[0] == authored  # what the add-on (and its panel) sees
     assert bake_mod.authored_of(arm)[0] == authored
@@ -269,19 +278,18 @@ def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip
     # A setting changed while it plays: the refill shows its new action the same way.
     arm.ridealong.stiffness_spine = 0.5
     preview.work()
-    assert p.valid() and not p.task_inputs  # only simulated again: the authored action was seen
+    assert p.valid() and not p.sweeps  # only simulated again: the authored action was seen
     assert _shown_way(arm, p) == "active"
     assert [a for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None] == [p.action]
     changed = _pose(arm, frames)
     assert np.abs(changed - playing).max() > 1e-3
 
-    # A key set while it plays goes into the preview's action, not the authored one, and the
-    # panel says so (the preview's own rewrites above said nothing).
+    # A key set while it plays goes into the preview's action: the authored one is untouched
+    # until playback stops (the preview's own rewrites above set no note).
     assert p.note is None
     authored_keys = action_keys(authored)
     arm.pose.bones["spine"].keyframe_insert("rotation_quaternion", frame=frames[1])
     bpy.context.view_layer.update()
-    assert p.note == preview.LOST_KEYS
     _same_keys(action_keys(authored), authored_keys)
 
     # Saved while it plays: the file has the authored action and no preview state.
@@ -289,15 +297,19 @@ def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip
     bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
     assert _shown_way(arm, p) == "active"
 
-    preview._on_playback_post(scene, None)
+    _handler("animation_playback_post")(scene, None)
     assert _shown_way(arm, p) == "strip" and arm.animation_data.action == authored
-    np.testing.assert_allclose(_pose(arm, frames), changed, rtol=0, atol=1e-6)
-    preview._on_playback_pre(scene, None)
+    after = action_keys(authored)
+    moved = [k for k in after if k not in authored_keys or not np.array_equal(after[k], authored_keys[k])]
+    assert moved and all('"spine"' in k[0] for k in moved), moved  # the key moved into it
+    preview.work()  # the authored animation changed: refilled
+    assert p.valid()
+    _handler("animation_playback_pre")(scene, None)
     assert bpy.ops.ridealong.preview() == {"FINISHED"}  # off while it plays
     scene.frame_set(frames[0])
     _same_state(_state(arm), before)
-    assert arm.animation_data.action == authored and preview.record.PREVIEW_AUTHORED not in arm
-    preview._on_playback_post(scene, None)
+    assert arm.animation_data.action == authored and record.PREVIEW_AUTHORED not in arm
+    _handler("animation_playback_post")(scene, None)
 
     name = authored.name
     bpy.ops.wm.open_mainfile(filepath=path)
@@ -314,14 +326,14 @@ def test_a_file_autosaved_while_playing_opens_with_the_authored_action(registere
     before = _state(arm)
     authored = arm.animation_data.action.name
     bpy.ops.ridealong.preview()
-    preview._on_playback_pre(scene, None)
+    _handler("animation_playback_pre")(scene, None)
     assert arm.animation_data.action.get(preview.ACTION_TAG) is not None
     assert bpy.data.actions[authored].users == 1  # the record is its user now
     path = _autosave(tmp_path)
-    preview._on_playback_post(scene, None)
+    _handler("animation_playback_post")(scene, None)
     bpy.ops.wm.open_mainfile(filepath=path)
     rider = bpy.data.objects["rider"]
-    assert preview.MARK not in rider and preview.record.PREVIEW_AUTHORED not in rider
+    assert preview.MARK not in rider and record.PREVIEW_AUTHORED not in rider
     assert not [a.name for a in bpy.data.actions if a.get(preview.ACTION_TAG) is not None]
     _same_state(_state(rider), before)
     assert rider.animation_data.action.name == authored
@@ -373,11 +385,12 @@ def test_a_saved_file_has_no_preview_state(registered, tmp_path):
 def _autosave(tmp_path):
     """Save a copy as autosave does, calling no save handlers; returns its path."""
     path = str(tmp_path / "autosaved.blend")
-    bpy.app.handlers.save_pre.remove(preview._on_save_pre)
+    handler = _handler("save_pre")
+    bpy.app.handlers.save_pre.remove(handler)
     try:
         bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
     finally:
-        bpy.app.handlers.save_pre.append(preview._on_save_pre)
+        bpy.app.handlers.save_pre.append(handler)
     return path
 
 
@@ -423,7 +436,7 @@ def test_deleting_the_vehicle_or_the_rider_and_switching_scenes(registered):
     bpy.data.objects.remove(arm)
     bpy.context.view_layer.update()
     preview.work()
-    assert not preview._PREVIEWS, name
+    assert not preview.PREVIEWS.riders, name
     scene.frame_set(3)
 
 
@@ -437,8 +450,8 @@ def test_disabling_the_addon_takes_the_preview_off(fresh):
         assert np.abs(_pose(arm, frames) - authored).max() > 1e-3
     finally:
         addon.unregister()
-    assert preview.MARK not in arm and not preview._PREVIEWS
-    handlers = [f for name, f in preview._HANDLERS if f in getattr(bpy.app.handlers, name)]
+    assert preview.MARK not in arm and not preview.PREVIEWS.riders
+    handlers = [f for name, f in preview.handlers.HANDLERS if f in getattr(bpy.app.handlers, name)]
     assert not handlers
     np.testing.assert_array_equal(_pose(arm, frames), authored)
     fresh_scene()
@@ -528,9 +541,9 @@ def test_the_panel_draws_the_preview_while_it_refills_and_when_it_stopped(regist
     assert "simulated" in lines[0] and "%" in lines[1] and lines[2].startswith("Preview stopped"), lines
 
     _Layout.labels.clear()  # a warning that does not stop it is drawn whole
-    p.note = preview.LOST_KEYS
+    p.note = preview.MOVED_KEYS.format(n=3)
     draw()
-    assert preview.LOST_KEYS in " ".join(_Layout.labels), _Layout.labels
+    assert p.note in " ".join(_Layout.labels), _Layout.labels
 
 
 def test_the_worker_runs_the_refill_on_timer_events_and_ends_when_it_is_done(registered):
@@ -550,8 +563,10 @@ def test_the_worker_runs_the_refill_on_timer_events_and_ends_when_it_is_done(reg
         screen=SimpleNamespace(areas=[area]),
         window_manager=SimpleNamespace(event_timer_remove=removed.append),
     )
-    worker = SimpleNamespace(BUDGET=Worker.BUDGET, _timer="timer", _end=lambda c: Worker._end(worker, c))
-    preview._state["worker"] = True
+    ticket = preview.PREVIEWS.worker_start()
+    worker = SimpleNamespace(
+        BUDGET=Worker.BUDGET, _timer="timer", _ticket=ticket, _end=lambda c: Worker._end(worker, c)
+    )
     assert Worker.modal(worker, context, SimpleNamespace(type="MOUSEMOVE")) == {"PASS_THROUGH"}
     assert not p.valid()
     results = []
@@ -559,7 +574,7 @@ def test_the_worker_runs_the_refill_on_timer_events_and_ends_when_it_is_done(reg
         results.append(Worker.modal(worker, context, SimpleNamespace(type="TIMER")))
         assert len(results) < 10000
     assert p.valid() and len(results) > 1 and redrawn
-    assert removed == ["timer"] and not preview._state["worker"]
+    assert removed == ["timer"] and preview.PREVIEWS.worker is None
 
 
 def test_two_riders_are_previewed_and_baked_from_the_cache_together(registered):

@@ -60,13 +60,13 @@ def test_settings_survive_save_and_reload(registered, tmp_path):
     assert abs(props.stiffness_spine - 0.123) < 1e-6 and props.balance_mode == "STANDING"
     assert not props.calm_enabled and tuple(props.user_force) == (10.0, 0.0, -5.0)
     assert props.use_manual_map and props.roles[0].role == "hand.L" and props.roles[0].bone == "hand.L"
-    s = addon.blender.properties.to_settings(props)
+    s = addon.blender.request.to_settings(props)
     assert s.stiffness_spine == 0.123 and s.user_force_x == 10.0 and s.balance_mode == "STANDING"
 
 
 def test_default_properties_give_default_settings(registered):
     car, rider = demo_scene.build_braking_scene(duration=0.5)
-    assert addon.blender.properties.to_settings(rider.ridealong) == Settings()
+    assert addon.blender.request.to_settings(rider.ridealong) == Settings()
 
 
 def _activate(obj):
@@ -147,7 +147,7 @@ def test_every_shipped_preset_applies(registered):
     for name in PRESETS:
         props.stiffness_legs = 0.77  # every preset must reset what it does not set
         assert bpy.ops.ridealong.apply_preset(name=name) == {"FINISHED"}
-        assert addon.blender.properties.to_settings(props) == preset(name), name
+        assert addon.blender.request.to_settings(props) == preset(name), name
         assert props.preset_name == name
 
 
@@ -157,9 +157,9 @@ def test_manual_mapping_list_keeps_several_bones_per_role(registered):
     assert bpy.ops.ridealong.detect_mapping() == {"FINISHED"}
     props = arm.ridealong
     props.use_manual_map = True
-    from addon.blender import properties
+    from addon.blender import request
 
-    assert properties.manual_map(props)["spine"] == ["spine.001", "spine.002", "spine.003"], (
+    assert request.manual_map(props)["spine"] == ["spine.001", "spine.002", "spine.003"], (
         "Detect Mapping then Manual Mapping keeps every bone it found"
     )
     n = len(props.roles)

@@ -200,7 +200,7 @@ def test_car_rig_bone_picked_in_the_panel(car_rig_file):
         bpy.context.view_layer.objects.active = arm
         arm.select_set(True)
         assert bpy.ops.ridealong.apply_preset(name="car_driver") == {"FINISHED"}
-        assert addon.blender.properties.to_settings(props) == preset("car_driver")
+        assert addon.blender.request.to_settings(props) == preset("car_driver")
         assert bpy.ops.ridealong.bake() == {"FINISHED"}
         _agree(_head(arm, "mixamorig:Head", body, frames) - before, reference, "the panel's bone")
         path2 = path.replace(".blend", "_saved.blend")
