@@ -65,14 +65,13 @@ def handler_way(arm, p, frames, own):
     evaluates the rider a second time). The handler's own seconds are appended to `own`."""
     import bpy
 
-    from addon.blender import bake as bake_mod
-    from addon.blender import preview, record
+    from addon.blender import channels, preview, record
 
     widths = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
     index = {pb.name: i for i, pb in enumerate(arm.pose.bones)}
     table = {}
     for name, loc, quat, scale in p.channels:
-        for path, vals in bake_mod.keyed_values(arm, name, loc, quat, scale):
+        for path, vals in channels.keyed_values(arm, name, loc, quat, scale):
             table.setdefault(path, []).append((index[name], vals))
     table = [(path, np.array([i for i, _ in v]), np.stack([x for _, x in v], 1)) for path, v in table.items()]
     start = int(frames[0])

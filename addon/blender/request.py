@@ -10,10 +10,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..solver import RidealongError
 from ..solver.settings import Settings, describe_fields
 from .colliders import collection_objects
 
 FORCE = ("user_force_x", "user_force_y", "user_force_z")  # one animatable vector property
+
+
+class BakeError(RidealongError):
+    """A bad bake request: the message names the object, bone, frame or setting at fault."""
 
 
 @dataclass

@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..solver.body import Body
+from . import keys
 
 
 def needed_bones(arm_obj, roles) -> np.ndarray:
@@ -146,8 +147,6 @@ def _is_animated(obj, path) -> bool:
     ad = obj.animation_data
     if ad is None:
         return False
-    from . import keys
-
     action, slot = keys.assigned(obj)
     curves = list(keys.fcurves_of(action, slot)) if action is not None else []
     return any(fc.data_path == path for fc in curves) or any(d.data_path == path for d in ad.drivers)

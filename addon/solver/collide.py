@@ -36,6 +36,8 @@ import numpy as np
 
 from .body import REGION_OF, base_role
 from .errors import InputError
+from .motion import catmull_rom
+from .strain import arc, mat_mul, mat_vec, orthonormal
 
 KINDS = ("box", "sphere", "capsule", "plane")
 # How deep (m) the solid behind a plane collider is: a body part is pushed out of it through
@@ -125,8 +127,6 @@ def interpolated(matrices, fps, times) -> list:
     """The shapes' rigid matrices at some times (s from the first frame): matrices (F, C, 4, 4)
     at the frames; per time a plain list of [r0..r8 row-major, tx, ty, tz] per shape.
     Catmull-Rom on the matrix entries, made rotations again."""
-    from .motion import catmull_rom
-
     F, C = matrices.shape[:2]
     T = len(times)
     flat = catmull_rom(matrices[:, :, :3, :].reshape(F, C * 12), fps, times).reshape(T, C, 3, 4)
@@ -550,8 +550,6 @@ class Contact:
     def cluster(self, u, ph, pts, offs, r):
         """Unit u's cluster rotation r (its points at ph + r offs) turned about ph so that its
         capsules are out of the shapes; r itself when they are clear."""
-        from .strain import arc, mat_mul, mat_vec, orthonormal
-
         cis = self.plan.unit_caps[u]
         if not any(self.near[ci] for ci in cis):
             return r

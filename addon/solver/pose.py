@@ -9,6 +9,9 @@ import math
 
 import numpy as np
 
+from .errors import InputError
+from .steps import drain
+
 
 def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations taking unit vectors a to unit vectors b with no twist about them.
@@ -185,8 +188,6 @@ def _bone_inverse(body, m: np.ndarray, what: str) -> np.ndarray:
     out = affine_inverse(m)
     bad = np.argwhere(~np.isfinite(out).all(axis=(-2, -1)))
     if len(bad):
-        from .errors import InputError
-
         f, b = bad[0]
         raise InputError(
             f"the {what} matrix of bone {body.names[b]!r} cannot be inverted at frame {f} (a bone scaled to zero?)"
@@ -354,8 +355,6 @@ def decompose_keyable(basis: np.ndarray):
 
 def keyable_channels(body, pose: np.ndarray, keyed=None):
     """keyable_channel_steps run to its end: see there."""
-    from .steps import drain
-
     return drain(keyable_channel_steps(body, pose, keyed))
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from addon.blender import bake as bk
+from addon.blender import job as job_mod
 from addon.blender import keys
 from addon.solver import Settings, preset
 
@@ -224,7 +225,7 @@ def test_a_failing_bake_restores_the_previous_bake(demo_file, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr(bk, "simulate", boom)
+    monkeypatch.setattr(job_mod, "simulate", boom)  # the solver, as the job calls it
     with pytest.raises(RuntimeError):
         bk.bake(scene, [bk.Rider(rider, car, Settings(stiffness_arms=0.3))], 1, 20)
     assert keys.assigned(rider)[0] == first and baked_actions() == [first]

@@ -83,13 +83,15 @@ def test_a_bake_holds_the_preview_and_writes_its_cache(registered):
     seen = []
     with preview.suspended([arm]):
         seen.append(p.phase)
-        job = addon.blender.bake.prepare(scene, [addon.blender.request.request_of(arm)[0]])[0][0]
-        job.begin()
+        job = addon.blender.job.prepare(scene, [addon.blender.request.request_of(arm)[0]])[0][0]
+        edit = addon.blender.edit.RiderEdit(arm)
+        edit.begin()
         try:
+            job.analyse()
             start, end, fps = p.frames
             seen.append(preview.solution(job, start, end, fps) is kept)
         finally:
-            job.rollback()
+            edit.rollback()
     assert seen == [HELD, True]
     assert p.phase == STALE  # looked at again after it: the bake may have changed something
     preview.work()

@@ -126,9 +126,14 @@ def test_bad_frame_inputs():
     assert issubclass(InputError, RidealongError)
 
 
-def test_solver_and_the_humanoid_mapper_import_without_blender():
+def test_the_solver_and_the_rig_code_import_without_blender():
+    """Every module of addon.solver and addon.rig (the humanoid mapper, the rig graph, the
+    follower math) imports with no bpy or mathutils."""
     code = (
-        "import sys, addon.solver, addon.rig.humanoid, addon\n"
+        "import sys, pkgutil, importlib, addon, addon.solver, addon.rig\n"
+        "names = [m.name for p in (addon.solver, addon.rig) for m in pkgutil.iter_modules(p.__path__, p.__name__ + '.')]\n"
+        "assert {'addon.rig.humanoid', 'addon.rig.graph', 'addon.rig.followers'} <= set(names), names\n"
+        "[importlib.import_module(n) for n in names]\n"
         "bad = [m for m in sys.modules if m == 'bpy' or m.startswith(('bpy.', 'mathutils'))]\n"
         "assert not bad, bad\n"
     )

@@ -36,6 +36,7 @@ import bpy
 
 from ...solver.errors import RidealongError
 from ...solver.steps import drain
+from ..request import request_of
 from . import key as cachekey
 from . import refill, show
 
@@ -72,10 +73,10 @@ class RiderPreview:
         self.made_from = None  # the inputs part of the key the inputs were sampled for
         self.settings = None  # the settings of the solution
         self.closure = set()  # session_uids of the objects whose motion reaches the inputs
-        self.job = None  # the bake job the inputs were sampled with (bake._Rider)
-        self.inputs = None  # (FrameInputs, authored pose at the output frames)
+        self.job = None  # the bake job the inputs were sampled with (job.Job)
+        self.inputs = None  # job.Sampled: the solver inputs, the authored pose, a warning
         self.frames = None  # (start, end, fps)
-        self.solution = None  # bake.Solution
+        self.solution = None  # job.Solution
         self.channels = None  # what a bake keys: [(bone, location, quaternions, scale)] per frame
         self.bone_count = 0  # of the rider when its channels were made
         self.action = None  # the temporary action that shows them
@@ -274,8 +275,6 @@ class Previews:
     def _look(self, p, scene):
         """Compare what the cache (or the refill under way) is made from with what a bake
         would use now, and go on: a sweep of the inputs, a simulation only, or showing."""
-        from ..request import request_of
-
         arm = p.rider()
         if arm is None:
             return

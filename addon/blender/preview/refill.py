@@ -17,7 +17,8 @@ import numpy as np
 
 from ...solver.steps import stages
 from ...solver.timeline import simulate_steps
-from .. import keys, record
+from .. import channels, job, keys, record
+from ..edit import RiderEdit, authored_of
 from . import show
 
 STEP = 0.02  # seconds a step of the sweep aims at
@@ -28,24 +29,24 @@ def sweep(p, scene, rider, start, end, made_from, objects):
     """Sample the inputs a few frames a step, then simulate them with the refill's target
     settings. The rider is in its bake's sampling state (the authored action, its constraints
     on) until the sampling ends or the generator is closed, which puts it back."""
-    from .. import bake
-
     arm = rider.armature
-    job = None
+    edit = None
     try:
         show.give_back(arm)
-        jobs, start, end, frames, view_layer = bake.prepare(scene, [rider], start, end)
+        jobs, start, end, frames, view_layer = job.prepare(scene, [rider], start, end)
+        the_job = jobs[0]
         parts = []
         whole = _unbaked_rigid_body(scene)  # its frames must be stepped in one sweep
         yield 0.0, SAMPLING
-        jobs[0].begin()
-        job = jobs[0]
+        edit = RiderEdit(arm)
+        edit.begin()
+        the_job.analyse()
         yield 0.0, SAMPLING
         c, chunk = 0, len(frames) if whole else 1
         while c < len(frames):
             part = frames[c : c + chunk]
             t = time.perf_counter()
-            parts.append(bake.sweep_part(scene, job, part, view_layer))
+            parts.append(job.sweep_part(scene, the_job, part, view_layer))
             took = time.perf_counter() - t
             c += len(part)
             # As many frames a step as fit in about STEP seconds with the animator's frame
@@ -56,37 +57,35 @@ def sweep(p, scene, rider, start, end, made_from, objects):
                 chunk //= 2
             yield c / len(frames) * 0.5, SAMPLING
     finally:
-        if job is not None:
-            _put_back(job)
-    inputs = bake.inputs_of(job, bake.joined(parts), frames, start)
-    p.job, p.inputs, p.made_from, p.closure = job, inputs, made_from, set(objects)
+        if edit is not None:
+            _put_back(edit)
+    sampled = job.inputs_of(the_job, job.joined(parts), frames, start)
+    p.job, p.inputs, p.made_from, p.closure = the_job, sampled, made_from, set(objects)
     p.frames = (start, end, scene.render.fps / scene.render.fps_base)
     p.settings = p.solution = None
     yield 0.5, "simulating"
     yield from resimulate(p, p.target.settings, 0.5)
 
 
-def _put_back(job):
+def _put_back(edit):
     """Undo a sweep's begin(): the rider's action and constraints as they were, unless the
     animator assigned another action meanwhile (then that one stays)."""
     try:
-        current = keys.assigned(job.armature)[0]
+        current = keys.assigned(edit.armature)[0]
     except ReferenceError:
         return
-    if current == job.authored:
-        job.rollback()
+    if current == edit.authored:
+        edit.rollback()
 
 
 def resimulate(p, settings, offset=0.0, in_place=False):
     """Simulate the kept inputs with these settings, then make the channels to show (in the
     action shown, when `in_place` and it has their curves: see _same_curves)."""
-    job = p.job
-    job.settings = settings
-    job.armature = arm = p.rider()  # the object again after an undo
-    inputs, authored_pose = p.inputs
+    arm = p.rider()
+    sampled = p.inputs
     start, _end, fps = p.frames
     t = time.perf_counter()
-    steps = simulate_steps(job.body, settings, inputs, fps, start)
+    steps = simulate_steps(p.job.body, settings, sampled.inputs, fps, start)
     while True:
         try:
             fraction, stage = next(steps)
@@ -94,14 +93,13 @@ def resimulate(p, settings, offset=0.0, in_place=False):
             result = done.value
             break
         yield offset + (1 - offset) * 0.95 * fraction, stage
-    job.result, job.authored_pose = result, authored_pose
-    job.solver_seconds = time.perf_counter() - t
-    channels = yield from stages(job.keyed_channel_steps(), 0.96, "pose out")
+    solution = p.job.solution(result, sampled.authored_pose, sampled.vehicle_warning, time.perf_counter() - t)
+    made = yield from stages(p.job.channel_steps(solution), 0.96, "pose out")
     plan = None
     if in_place:
-        plan = yield from stages(_timed(_plan_steps(arm, channels), STEP), 0.97, "keys")
+        plan = yield from stages(_timed(_plan_steps(arm, made), STEP), 0.97, "keys")
         yield 0.98, "keys"
-    curves = _same_curves(p, arm, channels) if plan is not None else None
+    curves = _same_curves(p, arm, made) if plan is not None else None
     if curves is not None:
         # Only a setting changed and the same curves are keyed: their keys are rewritten in
         # place in the last step, which the owner ends by evaluating the scene as its own
@@ -113,63 +111,57 @@ def resimulate(p, settings, offset=0.0, in_place=False):
         # The new action is made while the old one is shown; the owner shows it when this
         # ends. Every step that adds curves makes Blender rebuild the scene's relations once:
         # a few long steps rather than one per bone.
-        action = yield from stages(_timed(action_steps(arm, channels, p.frames), STEP), 0.98, "keys")
-    p.channels, p.action, p.action_inputs = channels, action, p.inputs
-    p.solution = job.solution()
+        action = yield from stages(_timed(action_steps(arm, made, p.frames), STEP), 0.98, "keys")
+    p.channels, p.action, p.action_inputs = made, action, p.inputs
+    p.solution = solution
     p.settings = settings
     p.bone_count = len(arm.pose.bones)
     if curves is None:
         yield 1.0, "done"  # showing the new action is a step of its own
 
 
-def action_steps(arm, channels, frames):
+def action_steps(arm, made, frames):
     """The temporary action of these channels, made a few curves a step."""
-    from .. import bake
-
-    authored, slot = bake.authored_of(arm)
+    authored, slot = authored_of(arm)
     start, end, _fps = frames
-    action = yield from bake.write_action_steps(
-        arm, np.arange(start, end + 1), authored, slot, channels, f"{arm.name}_ridealong_preview", show.ACTION_TAG
+    action = yield from channels.write_action_steps(
+        arm, np.arange(start, end + 1), authored, slot, made, f"{arm.name}_ridealong_preview", show.ACTION_TAG
     )
     action[show.ACTION_TAG] = arm.name
     action.use_fake_user = False
     return action
 
 
-def _plan_steps(arm, channels):
+def _plan_steps(arm, made):
     """[((data path, index), float32 values per frame)] of the curves a bake keys for these
     channels, a bone a step."""
-    from .. import bake
-
     plan = []
-    for bone, loc, quat, scale in channels:
+    for bone, loc, quat, scale in made:
         base = keys.bone_path(bone)
-        for path, vals in bake.keyed_values(arm, bone, loc, quat, scale):
+        for path, vals in channels.keyed_values(arm, bone, loc, quat, scale):
             plan.extend(((base + path, i), vals[:, i]) for i in range(vals.shape[1]))
         yield
     return plan
 
 
-def _curve_keys(arm, channels) -> set:
+def _curve_keys(arm, made) -> set:
     """The (data path, index) of the curves a bake keys for these channels."""
-    from .. import bake
-
     width = dict(record.CHANNEL_LAYOUT)
     out = set()
-    for bone, _loc, _quat, scale in channels:
+    for bone, _loc, _quat, scale in made:
         base = keys.bone_path(bone)
-        for path in bake.keyed_channels(arm, bone, scale):
+        for path in channels.keyed_channels(arm, bone, scale):
             out.update((base + path, i) for i in range(width[path]))
     return out
 
 
-def _same_curves(p, arm, channels):
+def _same_curves(p, arm, made):
     """{(data path, index): F-curve} of the preview's action, when the curves a bake keys for
     these channels are exactly those it was made with (the same paths, a key per frame); else
     None (a bone's scale came to be keyed or stopped, an undo took the action)."""
     if not show.action_ok(p.action) or p.channels is None or p.action_inputs is not p.inputs:
         return None  # (made before a sweep: its copies of the authored curves may be old)
-    want = _curve_keys(arm, channels)
+    want = _curve_keys(arm, made)
     if want != _curve_keys(arm, p.channels):
         return None
     start, end, _fps = p.frames

@@ -1,0 +1,136 @@
+"""The bake's edit of one rider, as a transaction, and what the rider remembers of it.
+
+`RiderEdit.begin()` puts the authored animation on for sampling (the authored action assigned,
+the constraints a shown bake muted unmuted, the pose channels a shown bake left restored);
+`rollback()` puts back exactly what begin() found and removes an action written meanwhile;
+`commit()` makes the written action the rider's bake (the record in record.py: the authored
+action with a fake user, the mutes, the channels). Revert, Show and Clear are edits too.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from . import keys, record
+
+
+def is_baked(armature) -> bool:
+    """Its bake is the action shown."""
+    act = armature.get(record.BAKED)
+    return act is not None and keys.assigned(armature)[0] == act
+
+
+def has_bake(armature) -> bool:
+    return armature.get(record.BAKED) is not None
+
+
+def authored_of(armature):
+    """(action, slot identifier) of the rider's authored animation: the one its bake was made
+    from while the bake (or the authored one) is assigned, else the action assigned (the first
+    bake, or the animator assigned another action since: that one is authored now)."""
+    action, slot = keys.assigned(armature)
+    slot_id = slot.identifier if slot is not None else ""
+    baked, stored = armature.get(record.BAKED), armature.get(record.AUTHORED)
+    if baked is not None and action in (baked, stored):
+        return stored, armature.get(record.AUTHORED_SLOT, "")
+    return action, slot_id
+
+
+class RiderEdit:
+    """One rider's change by a bake: begin, then rollback or commit."""
+
+    def __init__(self, armature):
+        self.armature = armature
+        self.new_action = None  # the action written for it (removed by rollback)
+
+    def begin(self):
+        """Put the authored animation on for sampling (the authored action, constraints on)."""
+        arm = self.armature
+        prev_action, prev_slot = keys.assigned(arm)
+        self.prev_action = prev_action
+        self.prev_slot_id = prev_slot.identifier if prev_slot is not None else ""
+        self.baked_before = arm.get(record.BAKED)
+        stored = arm.get(record.AUTHORED)
+        self.authored, self.authored_slot = authored_of(arm)
+        # The first bake's fake-user state goes back to the action it belonged to (at commit:
+        # until then nothing here is changed that rollback does not put back).
+        self.forget_fake_user = record.FAKE_USER in arm and stored is not self.authored
+        self.muted_before = record.muted(arm) if is_baked(arm) else []
+        keys.assign(arm, self.authored, self.authored_slot)
+        record.set_mutes(arm, self.muted_before, False)
+        record.restore_channels(arm)  # a shown bake left its values in the channels
+
+    def rollback(self):
+        if self.new_action is not None:
+            bpy.data.actions.remove(self.new_action)
+            self.new_action = None
+        keys.assign(self.armature, self.prev_action, self.prev_slot_id)
+        record.set_mutes(self.armature, self.muted_before, True)
+
+    def commit(self, constrained, channels):
+        """The written action becomes the rider's bake; `constrained`: the constraints it mutes
+        ("bone<tab>constraint"), `channels`: the keyed bones' pose channels as they were."""
+        arm, authored = self.armature, self.authored
+        if self.forget_fake_user:
+            stored = arm.get(record.AUTHORED)
+            if stored is not None:
+                stored.use_fake_user = bool(arm[record.FAKE_USER])
+            del arm[record.FAKE_USER]
+        keys.assign(arm, self.new_action)
+        record.set_mutes(arm, constrained, True)
+        if record.FAKE_USER not in arm:
+            arm[record.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
+        if authored is not None:
+            authored.use_fake_user = True  # unassigned, it must still be saved
+            arm[record.AUTHORED] = authored
+        elif record.AUTHORED in arm:
+            del arm[record.AUTHORED]
+        arm[record.AUTHORED_SLOT] = self.authored_slot or ""
+        arm[record.BAKED] = self.new_action
+        arm[record.MUTED] = "\n".join(constrained)
+        arm[record.CHANNELS] = channels
+        old = self.baked_before
+        if old is not None and old != self.new_action and old.name in bpy.data.actions:
+            bpy.data.actions.remove(old)
+
+
+def revert(armature) -> bool:
+    """Give the armature its authored action back; the bake is kept (show_bake() shows it again,
+    clear() deletes it). False if there is nothing to revert."""
+    if not is_baked(armature):
+        return False
+    authored = armature.get(record.AUTHORED)
+    keys.assign(armature, authored, armature.get(record.AUTHORED_SLOT, ""))
+    record.set_mutes(armature, record.muted(armature), False)
+    record.restore_channels(armature)
+    armature[record.BAKED].use_fake_user = True
+    return True
+
+
+def show_bake(armature) -> bool:
+    """Show the kept bake again after a revert. False if there is none or it is shown."""
+    if not has_bake(armature) or is_baked(armature):
+        return False
+    baked = armature[record.BAKED]
+    baked.use_fake_user = False
+    keys.assign(armature, baked)
+    record.set_mutes(armature, record.muted(armature), True)
+    return True
+
+
+def clear(armature) -> bool:
+    """Remove the bake: the authored action comes back with its fake-user state, the muted
+    constraints are unmuted, the baked action is deleted. False if there is no bake."""
+    if not has_bake(armature):
+        return False
+    revert(armature)
+    authored = armature.get(record.AUTHORED)
+    if authored is not None:
+        authored.use_fake_user = bool(armature.get(record.FAKE_USER, False))
+    baked = armature.get(record.BAKED)
+    for key in record.KEYS:
+        if key in armature:
+            del armature[key]
+    if baked is not None and baked.name in bpy.data.actions:
+        bpy.data.actions.remove(baked)
+    return True
