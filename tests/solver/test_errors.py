@@ -131,7 +131,8 @@ def test_the_solver_and_the_rig_code_import_without_blender():
     follower math) imports with no bpy or mathutils."""
     code = (
         "import sys, pkgutil, importlib, addon, addon.solver, addon.rig\n"
-        "names = [m.name for p in (addon.solver, addon.rig) for m in pkgutil.iter_modules(p.__path__, p.__name__ + '.')]\n"
+        "pkgs = (addon.solver, addon.rig)\n"
+        "names = [m.name for p in pkgs for m in pkgutil.iter_modules(p.__path__, p.__name__ + '.')]\n"
         "assert {'addon.rig.humanoid', 'addon.rig.graph', 'addon.rig.followers'} <= set(names), names\n"
         "[importlib.import_module(n) for n in names]\n"
         "bad = [m for m in sys.modules if m == 'bpy' or m.startswith(('bpy.', 'mathutils'))]\n"

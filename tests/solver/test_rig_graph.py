@@ -71,7 +71,7 @@ def test_a_follower_keeps_its_authored_pose_relative_to_the_bone_it_follows():
         except StopIteration as done:
             out = done.value
             break
-    (name, basis), = out
+    ((name, basis),) = out
     assert name == "DEF-face" and basis.shape == (F, 4, 4)
     # Composed again under its parent (ORG-face, attached: as authored), the follower sits where
     # the simulated bone's motion carries its authored pose.
