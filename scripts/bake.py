@@ -1,14 +1,16 @@
 """Bake a rider's secondary motion from the command line (the checkout's entry point; the
-command line itself is addon/cli.py, which the installed extension also registers as Blender's
-`blender -b --command ridealong ...`).
+command line itself is the package addon/cli, which the installed extension also registers as
+Blender's `blender -b --command ridealong ...`).
 
-With the bpy module:
+With the bpy module, the options alone or a subcommand (bake, detect, batch, shot, gather,
+settings, presets) first:
     .venv/bin/python scripts/bake.py IN.blend --armature NAME --vehicle NAME --output OUT.blend
+    .venv/bin/python scripts/bake.py detect IN.blend --armature NAME
 With a Blender binary:
     PYTHONPATH=CHECKOUT blender -b --python-use-system-env IN.blend --python scripts/bake.py -- --armature NAME ...
 
-`--help` lists the options; addon/cli.py's docstring says what each does and how a batch
-manifest is written.
+`--help` (or SUBCOMMAND --help) lists the options; addon/cli/__init__.py's docstring says what
+each does, addon/cli/manifest.py how a batch manifest is written.
 """
 
 import os
@@ -16,10 +18,10 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from addon import cli  # noqa: E402
-from addon.cli import *  # noqa: E402, F403 - the command line's names, for the scripts that import bake
+from addon.cli import Manifest, build_settings, main  # noqa: E402, F401 - what the scripts import
+from addon.cli.errors import NAMES, CliError  # noqa: E402, F401
 
-cli.SCRIPT = os.path.abspath(__file__)
+NAMES.script = os.path.abspath(__file__)
 
 if __name__ == "__main__":
-    sys.exit(cli.main())
+    sys.exit(main())

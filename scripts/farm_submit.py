@@ -29,12 +29,11 @@ TEMPLATE = os.path.join(ROOT, "farm", "ridealong-bake.yaml")
 
 def job_parameters(manifest, reports, python) -> dict:
     """The template's parameters for the manifest (checked as --batch checks it)."""
-    shots = bake_cli.load_manifest(manifest)
-    base = os.path.dirname(os.path.abspath(manifest))
-    bake_cli.check_batch_outputs(shots, base)
-    for i, shot in enumerate(shots):
+    shots = bake_cli.Manifest.load(manifest)
+    shots.check_outputs()
+    for i in range(len(shots)):
         try:
-            bake_cli.shot_command(shot, base)
+            shots.shot(i)
         except bake_cli.CliError as e:
             raise bake_cli.CliError(f"shot {i + 1}: {e}") from None
     return {

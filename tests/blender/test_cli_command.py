@@ -15,7 +15,7 @@ import pytest
 from addon import cli
 from addon.blender import keys
 
-from .conftest import md5, run_cli
+from .conftest import BAKE, md5, run_cli
 from .helpers import action_keys
 
 
@@ -24,7 +24,7 @@ def in_process():
     """Call cli.command here, with this process's signal handlers and the messages' name put
     back afterwards; returns (exit code, stdout, stderr)."""
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    prog = cli.PROG
+    prog = cli.NAMES.prog
 
     def call(*argv):
         out, err = io.StringIO(), io.StringIO()
@@ -35,7 +35,7 @@ def in_process():
     yield call
     for s, h in handlers.items():
         signal.signal(s, h)
-    cli.PROG = prog
+    cli.NAMES.prog = prog
 
 
 def _keys(path):
@@ -84,4 +84,104 @@ def test_the_shot_and_gather_subcommands_are_a_farm_task_and_its_summary(demo_fi
     assert code == 0, err
     assert "gather: 1 baked, 0 failed or missing" in out
     code, _o, err = in_process("shot", str(manifest))
-    assert code == 2 and "shot needs MANIFEST N" in err
+    assert code == 2 and err.startswith("ridealong: error:") and "N" in err, err
+    code, _o, err = in_process("gather", str(manifest), reports, "--armature", "rider")
+    assert code == 2 and "--armature" in err  # not an option of gather
+
+
+def test_the_shim_takes_the_subcommands_too(demo_file, tmp_path):
+    """scripts/bake.py SUBCOMMAND ...: what Blender's command takes, in the script's own process."""
+    before = md5(demo_file)
+    code, out, err = run_cli("detect", demo_file, "--armature", "rider")
+    assert code == 0 and "pelvis:" in out, err
+    code, out, _e = run_cli("presets")
+    assert code == 0 and "car_driver" in out
+    code, _o, err = run_cli("bake", demo_file, "--armature", "nobody", "--output", str(tmp_path / "x.blend"))
+    assert code == 2 and err.startswith("bake.py: error:") and "'nobody'" in err
+    code, out, err = run_cli("bake", demo_file, "--armature", "rider", "--output", str(tmp_path / "y.blend"))
+    assert code == 0 and "baked rider on car" in out, err
+    assert "\r" not in err and "%" not in err  # no terminal: no progress line
+    assert sorted(os.listdir(tmp_path)) == ["y.blend"] and md5(demo_file) == before
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_is_shown_on_a_terminal_with_the_time_left_and_not_with_quiet(demo_file, tmp_path, in_process):
+    from addon.cli import progress
+
+    ticks = iter(range(0, 1000, 2))  # a clock of 2 s a reading: the estimate is known
+    shown = progress.Progress("rider", _Terminal(), clock=lambda: next(ticks))
+    shown.update(0.25, "sampling")
+    assert shown.stream.getvalue().endswith("rider: sampling 25 %, 6 s left")  # 2 s for a quarter
+    shown.clear()
+    assert shown.stream.getvalue().endswith("\r\x1b[K")
+
+    out = tmp_path / "a.blend"
+    for quiet, want in ((False, True), (True, False)):
+        term = _Terminal()
+        with contextlib.redirect_stderr(term):
+            code = cli.command(
+                ["bake", demo_file, "--armature", "rider", "--output", str(out), "--frames", "1:40"]
+                + (["--quiet"] if quiet else [])
+            )
+        assert code == 0
+        text = term.getvalue()
+        assert ("rider: sampling" in text and "rider: writing keys" in text and "rider: saved 100 %" in text) is want, (
+            text
+        )
+        assert text.endswith("\r\x1b[K") is want  # the line is taken away at the end
+
+
+def test_a_manifest_shot_is_a_dataclass_and_a_misspelt_key_is_refused(tmp_path):
+    from addon.cli.manifest import Manifest
+
+    path = tmp_path / "shots.json"
+    path.write_text(
+        json.dumps(
+            [
+                {
+                    "input": "a.blend",
+                    "armature": ["r1", "r2"],
+                    "output": "o.blend",
+                    "preset": "car_driver",
+                    "settings": {"lateral_sway": 2, "use_collisions": False},
+                    "colliders": ["seat", "door"],
+                },
+                {"input": "b.blend", "armature": "r", "output": "p.blend", "presset": "car_driver"},
+            ]
+        )
+    )
+    m = Manifest.load(str(path))
+    shot = m.shot(0, reports=str(tmp_path / "rep"))
+    assert shot.input == str(tmp_path / "a.blend") and shot.armature == ["r1", "r2"]
+    assert shot.report == str(tmp_path / "rep" / "shot-1.json") and shot.colliders == "seat,door"
+    # The command line of a batch's shot says what the in-process farm task bakes.
+    parsed = vars(cli.with_defaults(cli.subcommand_parser().parse_args(["bake", *shot.argv()])))
+    assert {k: parsed[k] for k in shot.options()} == shot.options()
+    assert parsed["sets"] == ["lateral_sway=2", "use_collisions=false"]
+    with pytest.raises(cli.CliError, match="presset"):
+        m.shot(1)
+
+
+def test_a_batch_shows_its_shots_done_and_the_time_left_on_a_terminal(demo_file, tmp_path, in_process):
+    manifest = tmp_path / "shots.json"
+    shots = [{"input": demo_file, "armature": "rider", "output": f"{n}.blend", "frames": "1:20"} for n in "ab"]
+    manifest.write_text(json.dumps(shots))
+    code, _o, err = in_process("batch", str(manifest))  # the bpy module: no Blender to run the shots
+    assert code == 2 and "no Blender binary" in err and not (tmp_path / "a.blend").exists()
+    term = _Terminal()
+    out = io.StringIO()
+    script, cli.NAMES.script = cli.NAMES.script, BAKE  # as scripts/bake.py sets it
+    try:
+        with contextlib.redirect_stderr(term), contextlib.redirect_stdout(out):
+            code = cli.command(["batch", str(manifest)])
+    finally:
+        cli.NAMES.script = script
+    assert code == 0, term.getvalue()
+    text = term.getvalue()
+    assert "batch: 0 of 2 shots 0 %" in text and "batch: 1 of 2 shots 50 %" in text, text
+    assert "left" in text and text.endswith("\r\x1b[K")
+    assert "[1/2]" in out.getvalue() and "batch: 2 baked, 0 failed" in out.getvalue()
