@@ -1,8 +1,10 @@
 """The solver's cost against another revision's, in the same run: each tree is exported to a
 temporary folder and timed in its own processes, the two taking turns, on the same shot (the
-metarig rider in stop-and-go driving, as solver_cost.py), and the results compared bit for bit.
+metarig rider in stop-and-go driving, as solver_cost.py; or with --shot crash the crash of
+scripts/profile_solver.py, with --shot crash-colliders that crash with the car's colliders), and
+the results compared bit for bit.
 
-    .venv/bin/python scripts/solver_ab.py REV [--frames 480] [--rounds 6]
+    .venv/bin/python scripts/solver_ab.py REV [--frames 480] [--rounds 6] [--shot drive|crash|crash-colliders]
 
 Prints each tree's best and median ms per frame and the ratio of the working tree to REV.
 """
@@ -27,10 +29,20 @@ try:
 except ImportError:
     from addon.solver import synthetic as syn
 from addon.solver import Settings, simulate
-frames, repeats, fps = int(sys.argv[1]), int(sys.argv[2]), 24.0
+frames, repeats, shot, fps = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], 24.0
 t = np.arange(frames) / fps
 body = syn.metarig_rider()
-inputs = syn.static_inputs(body, syn.translation_track(np.outer(8.0 * t + 8.0 * np.sin(t), syn.FORWARD)))
+if shot == "drive":
+    vehicle = syn.translation_track(np.outer(8.0 * t + 8.0 * np.sin(t), syn.FORWARD))
+else:  # 50 km/h into a wall after a second, stopped within 0.15 s
+    v0, t_hit, stop = 50 / 3.6, 1.0, 0.15
+    tb = np.clip(t - t_hit, 0, stop)
+    d = v0 * np.minimum(t, t_hit) + v0 * tb - 0.5 * (v0 / stop) * tb**2
+    vehicle = syn.translation_track(d[:, None] * syn.FORWARD)
+inputs = syn.static_inputs(body, vehicle)
+if shot == "crash-colliders":
+    import dataclasses
+    inputs = dataclasses.replace(inputs, colliders=syn.car_colliders(body, vehicle))
 times = []
 for _ in range(repeats):
     t0 = time.perf_counter()
@@ -54,10 +66,10 @@ def export(rev: str, into: str) -> str:
     return into
 
 
-def run(tree: str, frames: int, repeats: int) -> dict:
+def run(tree: str, frames: int, repeats: int, shot: str = "drive") -> dict:
     env = dict(os.environ, PYTHONPATH=tree)
     out = subprocess.run(
-        [sys.executable, "-S", "-c", _with_site(CHILD), str(frames), str(repeats)],
+        [sys.executable, "-S", "-c", _with_site(CHILD), str(frames), str(repeats), shot],
         cwd=tree,
         env=env,
         capture_output=True,
@@ -79,6 +91,7 @@ def main(argv=None) -> int:
     ap.add_argument("rev", help="the revision to compare with (a commit, a tag, HEAD~3)")
     ap.add_argument("--frames", type=int, default=480)
     ap.add_argument("--rounds", type=int, default=6, help="turns each tree takes (2 runs a turn)")
+    ap.add_argument("--shot", choices=("drive", "crash", "crash-colliders"), default="drive")
     args = ap.parse_args(argv)
     import numpy as np
 
@@ -87,12 +100,12 @@ def main(argv=None) -> int:
         times, digests = {"old": [], "new": []}, {}
         for r in range(args.rounds):
             for name in ("old", "new") if r % 2 == 0 else ("new", "old"):
-                got = run(trees[name], args.frames, 2)
+                got = run(trees[name], args.frames, 2, args.shot)
                 times[name] += got["times"]
                 digests[name] = got["digest"]
     ms = {k: 1000 * np.array(v) / args.frames for k, v in times.items()}
     for name, label in (("old", args.rev), ("new", "working tree")):
-        print(f"{label:>14}: best {ms[name].min():.3f}, median {np.median(ms[name]):.3f} ms/frame")
+        print(f"{label:>14} ({args.shot}): best {ms[name].min():.3f}, median {np.median(ms[name]):.3f} ms/frame")
     print(
         f"working tree / {args.rev}: best {ms['new'].min() / ms['old'].min():.3f}, "
         f"median {np.median(ms['new']) / np.median(ms['old']):.3f}"
