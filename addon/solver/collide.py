@@ -318,6 +318,7 @@ class Contact:
     __slots__ = (
         "plan",
         "now",
+        "frames",
         "before",
         "start",
         "origin",
@@ -333,6 +334,8 @@ class Contact:
     def __init__(self, plan, now, before, start, x, allow, cache=None):
         self.plan = plan
         self.now, self.before, self.allow = now, before, allow
+        # Each shape's 12 numbers at `now`, split once a tick (local() reads them many times).
+        self.frames = [tuple(now[12 * c : 12 * c + 12]) for c in range(len(plan.shapes))]
         self.planes = {}  # (capsule, shape) -> (shape-local normal, offset) or None: the sweep's answer
         self.touching = False  # whether a part was turned out of a shape this tick
         C = len(plan.shapes)
@@ -382,18 +385,17 @@ class Contact:
             got = self.seen.get(key)
             if got is not None:
                 return got
-            mats = self.now
-        else:
-            key = None
+            r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = self.frames[sh]
+            dx, dy, dz = p[0] - tx, p[1] - ty, p[2] - tz
+            out = (r0 * dx + r3 * dy + r6 * dz, r1 * dx + r4 * dy + r7 * dz, r2 * dx + r5 * dy + r8 * dz)
+            self.seen[key] = out
+            return out
         r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = mats[12 * sh : 12 * sh + 12]
         dx, dy, dz = p[0] - tx, p[1] - ty, p[2] - tz
-        out = (r0 * dx + r3 * dy + r6 * dz, r1 * dx + r4 * dy + r7 * dz, r2 * dx + r5 * dy + r8 * dz)
-        if key is not None:
-            self.seen[key] = out
-        return out
+        return (r0 * dx + r3 * dy + r6 * dz, r1 * dx + r4 * dy + r7 * dz, r2 * dx + r5 * dy + r8 * dz)
 
     def world_normal(self, n, sh):
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = self.now[12 * sh : 12 * sh + 9]
+        r0, r1, r2, r3, r4, r5, r6, r7, r8, _tx, _ty, _tz = self.frames[sh]
         return (r0 * n[0] + r1 * n[1] + r2 * n[2], r3 * n[0] + r4 * n[1] + r5 * n[2], r6 * n[0] + r7 * n[1] + r8 * n[2])
 
     def _deepest(self, ci, ph, tail):
@@ -479,7 +481,7 @@ class Contact:
         the shape, since the start of the tick) less by the plan's share, on the sphere of its
         length (the caller turns it out again if that dips it in)."""
         x0 = self.origin[self.plan.capsules[ci][1]]
-        r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = self.now[12 * sh : 12 * sh + 12]
+        r0, r1, r2, r3, r4, r5, r6, r7, r8, tx, ty, tz = self.frames[sh]
         q = self.local(x0, sh, self.before)
         was = (
             r0 * q[0] + r1 * q[1] + r2 * q[2] + tx,
@@ -713,6 +715,20 @@ def _box_sdf(h, p):
     return qz, (0.0, 0.0, math.copysign(1.0, p[2]))
 
 
+def _box_depth(h0, h1, h2, x, y, z):
+    """_box_sdf's distance alone, of the point (x, y, z): the golden-section search needs no
+    normal (the same arithmetic, so the same values)."""
+    qx, qy, qz = abs(x) - h0, abs(y) - h1, abs(z) - h2
+    if qx > 0 or qy > 0 or qz > 0:
+        ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
+        return math.sqrt(ox * ox + oy * oy + oz * oz)
+    if qx >= qy and qx >= qz:
+        return qx
+    if qy >= qz:
+        return qy
+    return qz
+
+
 def _box(h, a, b, r):
     """The capsule a-b against the box of half extents h: the least signed distance along the
     segment (a convex function of the parameter: golden-section search), less r."""
@@ -746,21 +762,20 @@ def _box(h, a, b, r):
             if gap > 0:
                 return gap / n, 0.0, (0.0, 0.0, 1.0)
 
-    def f(t):
-        return _box_sdf(h, (a[0] + t * dx, a[1] + t * dy, a[2] + t * dz))[0]
-
+    a0, a1, a2 = a
     x1 = hi - _GOLDEN * (hi - lo)
     x2 = lo + _GOLDEN * (hi - lo)
-    f1, f2 = f(x1), f(x2)
+    f1 = _box_depth(h0, h1, h2, a0 + x1 * dx, a1 + x1 * dy, a2 + x1 * dz)
+    f2 = _box_depth(h0, h1, h2, a0 + x2 * dx, a1 + x2 * dy, a2 + x2 * dz)
     for _ in range(16):
         if f1 <= f2:
             hi, x2, f2 = x2, x1, f1
             x1 = hi - _GOLDEN * (hi - lo)
-            f1 = f(x1)
+            f1 = _box_depth(h0, h1, h2, a0 + x1 * dx, a1 + x1 * dy, a2 + x1 * dz)
         else:
             lo, x1, f1 = x1, x2, f2
             x2 = lo + _GOLDEN * (hi - lo)
-            f2 = f(x2)
+            f2 = _box_depth(h0, h1, h2, a0 + x2 * dx, a1 + x2 * dy, a2 + x2 * dz)
     t = x1 if f1 <= f2 else x2
     d, n = _box_sdf(h, (a[0] + t * dx, a[1] + t * dy, a[2] + t * dz))
     return d - r, t, n
