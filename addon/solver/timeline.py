@@ -179,7 +179,10 @@ def _in_armature_units(result: Result, body: Body, armature, s: float) -> Result
 
 _BLOCK = 256  # ticks per block of plain-list inputs in the per-tick loop
 _YIELD_TICKS = 2  # simulate_steps yields every this many ticks
-_POSE_BLOCK = 8  # frames per block of the pose out (a step of simulate_steps)
+_POSE_BLOCK = 8  # frames per block of the pose out: a step of simulate_steps (the live preview)
+# simulate() (run to its end, nothing to yield to) takes bigger blocks: the pose out of a frame
+# does not depend on its block, and each block costs the same numpy calls whatever its length.
+_POSE_BLOCK_WHOLE = _BLOCK
 # A held contact farther than this from its place at an output frame is reported as let go.
 CONTACT_TOLERANCE = 1e-3
 
@@ -538,7 +541,7 @@ def _head_level(body, settings, positions, authored_points, vehicle, across, fps
     return {b: rotation_vectors_to_matrices(axis * (s * lean)[:, None])}
 
 
-def _pose_out(body, goal_world, positions, goals, armature, extra=None):
+def _pose_out(body, goal_world, positions, goals, armature, extra=None, block=_POSE_BLOCK):
     """The bones' armature-space matrices and keyable channels from the particles, a block of
     frames at a time (flat memory on long shots; a generator that yields after each block of
     matrices and each bone based again): returns pose (F, B, 4, 4), location, sign-continuous
@@ -548,8 +551,8 @@ def _pose_out(body, goal_world, positions, goals, armature, extra=None):
     loc, quat, scale = np.empty((Fo, B, 3)), np.empty((Fo, B, 4)), np.empty((Fo, B, 3))
     arm_inv = pose.affine_inverse(armature)
     keyed = np.asarray(body.unit_of_bone) >= 0
-    for c in range(0, Fo, _POSE_BLOCK):
-        sl = slice(c, c + _POSE_BLOCK)
+    for c in range(0, Fo, block):
+        sl = slice(c, c + block)
         part = None if not extra else {b: r[sl] for b, r in extra.items()}
         world_c = pose.pose_from_particles(body, goal_world[sl], positions[sl], goals[sl], part)
         pose_arm[sl] = arm_inv[sl][:, None] @ world_c
@@ -564,10 +567,12 @@ def _pose_out(body, goal_world, positions, goals, armature, extra=None):
 def simulate(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0) -> Result:
     """Simulate the rider over the given frames and return the baked motion (simulate_steps
     run to its end)."""
-    return drain(simulate_steps(body, settings, inputs, fps, first_frame))
+    return drain(simulate_steps(body, settings, inputs, fps, first_frame, pose_block=_POSE_BLOCK_WHOLE))
 
 
-def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0):
+def simulate_steps(
+    body: Body, settings: Settings, inputs: FrameInputs, fps: float, first_frame: int = 0, pose_block=_POSE_BLOCK
+):
     """`simulate` as a generator of (fraction done, stage) whose value is the Result: it yields
     after each tick, each frame strain-limited again and each block of the pose out, so a caller
     (the live preview) can spread a simulation over short slices of time. Running it to its end
@@ -575,7 +580,8 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
 
     The first `settings.preroll_frames` frames are simulated but not returned. The state starts
     on the goals with their velocity, and resets the same way at every cut. first_frame: the
-    scene frame number of the first returned frame, for messages.
+    scene frame number of the first returned frame, for messages. pose_block: frames per step
+    of the pose out (simulate takes bigger ones; the result does not depend on it).
 
     The stages: the cuts and each segment's clock; the balance IK (the goal pose leaned over its
     support); the tick loop of every segment (model.step); the deviation at the frames, with
@@ -585,7 +591,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
     s = armature_scale(inputs.armature)
     if s != 1.0:
         return _in_armature_units(
-            (yield from simulate_steps(body.scaled(s), settings, _in_metres(inputs, s), fps, first_frame)),
+            (yield from simulate_steps(body.scaled(s), settings, _in_metres(inputs, s), fps, first_frame, pose_block)),
             body,
             inputs.armature,
             s,
@@ -678,7 +684,7 @@ def simulate_steps(body: Body, settings: Settings, inputs: FrameInputs, fps: flo
         [max(c - pre, 0) for c in starts if c >= pre] or [0],
     )
     pose_arm, loc, quat, scale = yield from stages(
-        _pose_out(body, goal_world, positions, goals, arm_out, level), 0.85, "pose out"
+        _pose_out(body, goal_world, positions, goals, arm_out, level, pose_block), 0.85, "pose out"
     )
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
