@@ -22,6 +22,7 @@ from ..edit import RiderEdit, authored_of
 from . import show
 
 STEP = 0.02  # seconds a step of the sweep aims at
+POSE_BLOCK = 32  # frames of the pose out a step (about 8 ms for the metarig rider)
 SAMPLING = "sampling"  # the stage of the steps that change the scene (see owner.work)
 
 
@@ -85,7 +86,7 @@ def resimulate(p, settings, offset=0.0, in_place=False):
     sampled = p.inputs
     start, _end, fps = p.frames
     t = time.perf_counter()
-    steps = simulate_steps(p.job.body, settings, sampled.inputs, fps, start)
+    steps = simulate_steps(p.job.body, settings, sampled.inputs, fps, start, pose_block=POSE_BLOCK)
     while True:
         try:
             fraction, stage = next(steps)
