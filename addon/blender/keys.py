@@ -138,20 +138,23 @@ def new_curve(bag, data_path, index, group):
     return fc
 
 
+# A keyframe's properties read and written in bulk (foreach_get / foreach_set): (name, dtype,
+# values per key); the points, then the enums (read as their values).
+KEY_POINTS = (("co", np.float32, 2), ("handle_left", np.float32, 2), ("handle_right", np.float32, 2))
+KEY_ENUMS = (
+    ("interpolation", np.int32, 1),
+    ("handle_left_type", np.int32, 1),
+    ("handle_right_type", np.int32, 1),
+    ("easing", np.int32, 1),
+)
+
+
 def copy_curve(src, bag):
     """Copy an F-curve (keys, handles, interpolation, extrapolation) into a channelbag."""
     fc = new_curve(bag, src.data_path, src.array_index, src.group.name if src.group else "")
     n = len(src.keyframe_points)
     fc.keyframe_points.add(n)
-    for prop, dtype, width in (
-        ("co", np.float32, 2),
-        ("handle_left", np.float32, 2),
-        ("handle_right", np.float32, 2),
-        ("interpolation", np.int32, 1),
-        ("handle_left_type", np.int32, 1),
-        ("handle_right_type", np.int32, 1),
-        ("easing", np.int32, 1),
-    ):
+    for prop, dtype, width in KEY_POINTS + KEY_ENUMS:
         buf = np.empty(n * width, dtype=dtype)
         src.keyframe_points.foreach_get(prop, buf)
         fc.keyframe_points.foreach_set(prop, buf)

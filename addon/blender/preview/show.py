@@ -147,14 +147,9 @@ def give_back(arm, written=None) -> int | None:
 
 # -- the animator's keys -----------------------------------------------------------------------
 
-_KEY_PROPS = (
-    ("co", np.float32, 2),
-    ("interpolation", np.int32, 1),
-    ("handle_left_type", np.int32, 1),
-    ("handle_right_type", np.int32, 1),
-    ("easing", np.int32, 1),
-    ("type", np.int32, 1),
-)
+# What is kept of an animator's key: its frame and value, its enums and its type (its handles
+# are made again where it is inserted).
+_KEY_PROPS = keys.KEY_POINTS[:1] + keys.KEY_ENUMS + (("type", np.int32, 1),)
 
 
 def _slot_of(action):
