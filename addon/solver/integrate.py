@@ -42,7 +42,22 @@ def damping(alpha: np.ndarray, settings) -> np.ndarray | None:
     return np.minimum(2.0 * settings.recovery_damping * np.sqrt(alpha), 1.0)
 
 
-def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float, beta=None, goals_before=None):
+def terms(alpha, ext_accel, h, beta=None, goals=None, goals_before=None):
+    """What `step` reads that does not depend on the positions, for K ticks at once: alpha (K, P),
+    ext_accel (K, 3) or (K, P, 3) (or anything that broadcasts to (K, P, 3)), beta (K, P) with
+    goals and goals_before (K, P, 3), or None. Returns (the share of the velocity kept (K, P, 1),
+    the goals' velocity (K, P, 3) or None, the external term (K, P, 3)): the same arithmetic as
+    step would do tick by tick, so the same numbers."""
+    if beta is None:
+        keep, vg = 1.0 - alpha[..., None], None
+    else:
+        keep, vg = 1.0 - beta[..., None], (goals - goals_before) / h
+    return keep, vg, h * keep * ext_accel
+
+
+def step(
+    state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float, beta=None, goals_before=None, terms_k=None
+):
     """Advance `state` (a model.State: positions, velocities) in place by one tick and return
     the positions before the step.
 
@@ -64,17 +79,29 @@ def step(state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: 
     the goal's acceleration does (its steady lag is (1 - beta) h^2 a / alpha), so a uniform
     acceleration still deflects a particle exactly as far as the opposite acceleration of its
     goal: a tilted vehicle pushes the body as the same acceleration would.
+
+    terms_k: this tick's part of `terms` (made for many ticks at once by the caller; made here
+    when None).
     """
+    if terms_k is None:
+        one = terms(
+            alpha[None],
+            np.asarray(ext_accel, float)[None],
+            h,
+            None if beta is None else beta[None],
+            None if beta is None else goals[None],
+            None if beta is None else goals_before[None],
+        )
+        terms_k = tuple(None if t is None else t[0] for t in one)
+    keep, vg, push = terms_k
     x, v = state.positions, state.velocities
     a = alpha[:, None]
-    if beta is None:
-        v_new = a * (goals - x) / h + (1.0 - a) * v + h * (1.0 - a) * ext_accel
+    if vg is None:
+        v_new = a * (goals - x) / h + keep * v + push
     else:
         # The same pull, with its own damping of the velocity relative to the goal's: with
         # beta = alpha this is the line above.
-        vg = (goals - goals_before) / h
-        keep = 1.0 - beta[:, None]
-        v_new = vg + a * (goals_before - x) / h + keep * (v - vg) + h * keep * ext_accel
+        v_new = vg + a * (goals_before - x) / h + keep * (v - vg) + push
     state.velocities = v_new
     state.positions = x + h * v_new
     return x

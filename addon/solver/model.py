@@ -91,6 +91,7 @@ def step(
     beta: np.ndarray | None = None,
     goals_before: np.ndarray | None = None,
     shapes=None,
+    terms_k=None,
 ):
     """Advance the state by one tick of h seconds toward `goals` (P, 3) at its end; returns the
     strain limiting's iterations.
@@ -102,9 +103,10 @@ def step(
     shapes: with colliders, (their matrices at the end and at the start of the tick, how deep
     the authored pose puts each capsule in each of them): the body is kept out of them inside
     the strain limiting, checked along its motion from the start of the tick, with friction
-    where it touches them; state.touching says whether it did.
+    where it touches them; state.touching says whether it did. terms_k: the tick's
+    integrate.terms, when the caller made them for many ticks at once.
     """
-    before = integrate.step(state, goals, alpha, ext, h, beta, goals_before)
+    before = integrate.step(state, goals, alpha, ext, h, beta, goals_before, terms_k)
     integrate.bound(state, goals, model.radii)
     P = model.body.n_particles
     contact = None

@@ -19,7 +19,7 @@ from . import collide, motion, pose
 from .balance import BalanceModel, rotation_vectors_to_matrices
 from .body import REGIONS, Body, base_role
 from .errors import InputError
-from .integrate import damping, effective_stiffness, held_back
+from .integrate import damping, effective_stiffness, held_back, terms
 from .model import Model, State, step
 from .settings import Settings
 from .steps import drain, stages
@@ -467,6 +467,13 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
             gk, gdir, glen, hinge = block(b)
             # The loop reads plain lists (see strain.py).
             rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
+            # What the step reads that does not depend on the positions, for the block.
+            ext_b = ext[b][:, None] if sway is None else ext[b][:, None] + sway[0][None] * sway[1][b][:, None]
+            if beta_k is None:
+                keep, vg, push = terms(alpha_k[b], ext_b, h)
+            else:
+                before_b = np.concatenate([goal_before[None], gk[:-1]])
+                keep, vg, push = terms(alpha_k[b], ext_b, h, beta_k[b], gk, before_b)
             if coll is not None:
                 shapes_now = collide.interpolated(seg_shapes, fps, tk[b])
                 # A tick may go as deep as the authored pose does at the frames either side.
@@ -476,11 +483,11 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
             now = shapes_now[j]
             at = (now, shapes_before, allow_k[j])
             shapes_before = now
-        ext_k = ext[k] if sway is None else ext[k] + sway[0] * sway[1][k]
+        terms_k = (keep[j], None if vg is None else vg[j], push[j])
         if beta_k is None:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_k, h, shapes=at)
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_b[j], h, shapes=at, terms_k=terms_k)
         else:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_k, h, beta_k[k], goal_before, at)
+            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_b[j], h, beta_k[k], goal_before, at, terms_k)
             goal_before = gk[j]
         stats.collision_ticks += state.touching
         dev[k] = state.positions - gk[j]

@@ -68,7 +68,8 @@ def test_goal_taken_at_start_of_step_would_be_caught(monkeypatch):
     real_step = integrate.step
     last = {}
 
-    def lagging_step(state, goals, alpha, ext, h, beta=None, goals_before=None):
+    def lagging_step(state, goals, alpha, ext, h, beta=None, goals_before=None, terms_k=None):
+        # terms_k (made from the goals on time) is dropped: the step makes its own from the lagged ones.
         prev, prev_before = last.get("g", goals), last.get("b", goals_before)
         last["g"], last["b"] = goals.copy(), goals_before
         return real_step(state, prev, alpha, ext, h, beta, prev_before)

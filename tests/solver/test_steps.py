@@ -30,3 +30,26 @@ def test_the_steps_give_the_result_of_simulate_whatever_their_size(scale):
         steps = drain(simulate_steps(body, settings, inputs, fps, pose_block=block))
         for name in ("pose", "rotation", "location", "scale", "positions"):
             np.testing.assert_array_equal(getattr(steps, name), getattr(whole, name), err_msg=f"{name}, block {block}")
+
+
+@pytest.mark.parametrize("damping", [0.0, 0.6])
+def test_the_tick_loop_gives_the_same_result_whatever_its_block(monkeypatch, damping):
+    """The tick loop makes its inputs (the strain limiter's rows, the step's terms) a block of
+    ticks at once; blocks of 7 ticks (a block boundary every few frames, the goals at the start
+    of each block's first tick carried over) give the result of one block, bit for bit, with the
+    talk's damping and with recovery_damping."""
+    from addon.solver import timeline
+
+    body = syn.metarig_rider()
+    fps = 24.0
+    t = np.arange(60) / fps
+    vehicle = syn.translation_track(np.outer(8.0 * t + 8.0 * np.sin(3 * t), syn.FORWARD))
+    inputs = syn.static_inputs(body, vehicle)
+    settings = Settings(recovery_damping=damping, user_force_y=40.0)
+    whole = simulate(body, settings, inputs, fps)
+    assert whole.stats.ticks > 7
+    monkeypatch.setattr(timeline, "_BLOCK", 7)
+    blocks = simulate(body, settings, inputs, fps)
+    for name in ("rotation", "location", "positions"):
+        np.testing.assert_array_equal(getattr(blocks, name), getattr(whole, name), err_msg=name)
+    assert np.abs(whole.positions - whole.goals).max() > 1e-3  # the body did move off its goals
