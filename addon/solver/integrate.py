@@ -56,7 +56,14 @@ def terms(alpha, ext_accel, h, beta=None, goals=None, goals_before=None):
 
 
 def step(
-    state, goals: np.ndarray, alpha: np.ndarray, ext_accel: np.ndarray, h: float, beta=None, goals_before=None, terms_k=None
+    state,
+    goals: np.ndarray,
+    alpha: np.ndarray,
+    ext_accel: np.ndarray,
+    h: float,
+    beta=None,
+    goals_before=None,
+    terms_k=None,
 ):
     """Advance `state` (a model.State: positions, velocities) in place by one tick and return
     the positions before the step.
