@@ -137,6 +137,11 @@ def bound(state, goals: np.ndarray, radii: np.ndarray) -> None:
     """Pull particles farther than `radii` (P,) from their goals (P, 3) back onto that sphere,
     in place. The velocity is made consistent by the caller's fix-up after strain limiting."""
     d = state.positions - goals
+    if np.abs(d).max() <= 0.5 * radii.min():
+        # Every particle well inside its sphere (the usual case: no coordinate farther than
+        # half the least radius, so no distance farther than 0.87 of it): the exact test
+        # below would move none.
+        return
     n2 = np.einsum("ij,ij->i", d, d)
     over = n2 > radii * radii
     if over.any():
@@ -152,6 +157,8 @@ def held_back(points: np.ndarray, goals: np.ndarray, root: int, limit: float) ->
     (a user force of tonnes, no stiffness and no contacts) gets here; the points are returned
     unchanged otherwise."""
     d = points - goals
-    if np.einsum("ij,ij->i", d, d).max() <= limit * limit:
+    # The same test on the largest coordinate first (it passes the exact one with room to
+    # spare), which is cheaper.
+    if np.abs(d).max() <= 0.5 * limit or np.einsum("ij,ij->i", d, d).max() <= limit * limit:
         return points
     return goals + d[root]

@@ -396,3 +396,37 @@ def test_a_body_hung_off_control_bones_moves_as_one_hung_off_itself():
     from addon.solver.pose import forward_kinematics
 
     assert np.abs(forward_kinematics(hung, b.basis) - b.pose).max() < 1e-9
+
+
+def test_the_bound_moves_exactly_the_particles_beyond_their_radius():
+    """integrate.bound: a particle just beyond its radius (along a diagonal, along an axis) goes
+    onto its sphere; one just inside it, and one well inside, are not touched."""
+    from types import SimpleNamespace
+
+    from addon.solver.integrate import bound
+
+    goals = np.zeros((5, 3))
+    radii = np.array([1.0, 1.0, 1.0, 2.0, 1.0])
+    diag = np.ones(3) / math.sqrt(3.0)
+    x = np.array([1.01 * diag, 0.99 * diag, [0.0, -1.01, 0.0], [0.3, 0.0, 0.0], [0.0, 0.0, 0.999]])
+    state = SimpleNamespace(positions=x.copy())
+    bound(state, goals, radii)
+    np.testing.assert_allclose(np.linalg.norm(state.positions[[0, 2]], axis=1), 1.0, rtol=1e-12)
+    np.testing.assert_array_equal(state.positions[[1, 3, 4]], x[[1, 3, 4]])
+    inside = SimpleNamespace(positions=x[[1, 3, 4]].copy())
+    bound(inside, goals[:3], radii[[1, 3, 4]])
+    np.testing.assert_array_equal(inside.positions, x[[1, 3, 4]])
+
+
+def test_the_last_guard_holds_back_a_joint_just_beyond_the_limit_only():
+    """integrate.held_back: points all within the limit (one at 0.99 of it along a diagonal)
+    come back as they are; a joint at 1.01 of it along a diagonal brings back the goals moved by
+    the root's deviation."""
+    from addon.solver.integrate import held_back
+
+    goals = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    diag = np.ones(3) / math.sqrt(3.0)
+    ok = goals + np.array([[0.01, 0.0, 0.0], [0.0, 0.0, 0.0], 0.99 * diag])
+    assert held_back(ok, goals, 0, 1.0) is ok
+    far = goals + np.array([[0.01, 0.0, 0.0], [0.0, 0.0, 0.0], 1.01 * diag])
+    np.testing.assert_array_equal(held_back(far, goals, 0, 1.0), goals + [0.01, 0.0, 0.0])
