@@ -11,7 +11,10 @@ particles and strain limiting; and with pose out added). Then how
 the cost grows with frames and riders, and the extra memory of a --memory frames bake (the peak
 of memory allocated during it, by tracemalloc, in a separate untimed run). Last, the samples
 with colliders baked with and without them (--colliders): the solver's ms per frame and the
-whole bake's seconds.
+whole bake's seconds. And whole processes (--processes): the command line (scripts/bake.py of
+the tree whose `addon` is imported) baking the one-rider scene saved to a file, against a
+process that opens the same file, runs bpy.ops.nla.bake as above and saves it, each started
+afresh (Python, bpy, the file loaded and saved).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ import argparse
 import gc
 import math
 import os
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 
@@ -207,6 +212,55 @@ def collider_rows(names, repeats):
         print(f"{name:>14} {frames:>6} {n:>9} | {ms:11.3f} {ms0:8.3f} {ms / ms0:5.2f} | {total:6.2f} {total0:7.2f}")
 
 
+# The Bake Action process of the whole-process row: open the file, bake every pose bone of the
+# armature (as nla_bake does), save.
+NLA_PROCESS = r"""
+import sys
+import bpy
+src, arm, frames, out = sys.argv[-4:]
+bpy.ops.wm.open_mainfile(filepath=src)
+for o in bpy.context.view_layer.objects:
+    o.select_set(False)
+a = bpy.data.objects[arm]
+a.select_set(True)
+bpy.context.view_layer.objects.active = a
+bpy.ops.nla.bake(frame_start=1, frame_end=int(frames), only_selected=False, visual_keying=True,
+                 bake_types={"POSE"}, use_current_action=False)
+bpy.ops.wm.save_as_mainfile(filepath=out)
+"""
+
+
+def processes(frames, repeats):
+    """The command line's bake of the one-rider scene against a Bake Action process on the same
+    file, as whole processes (best of `repeats` each, alternated); prints the row."""
+    import bpy
+
+    import addon
+
+    tree = os.path.dirname(os.path.dirname(os.path.abspath(addon.__file__)))
+    build(frames, 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        src = os.path.join(tmp, "shot.blend")
+        bpy.ops.wm.save_as_mainfile(filepath=src)
+        ours = [sys.executable, os.path.join(tree, "scripts", "bake.py"), src, "--armature", "rider0"]
+        ours += ["--vehicle", "car", "--output", os.path.join(tmp, "ours.blend")]
+        nla = [sys.executable, "-c", NLA_PROCESS, src, "rider0", str(frames), os.path.join(tmp, "nla.blend")]
+        best = {"ours": math.inf, "nla": math.inf}
+        for _ in range(repeats):
+            for name, cmd in (("ours", ours), ("nla", nla)):
+                t0 = time.perf_counter()
+                done = subprocess.run(cmd, capture_output=True, text=True)
+                took = time.perf_counter() - t0
+                if done.returncode != 0:
+                    raise SystemExit(f"{name} process failed ({done.returncode}): {done.stderr.strip()[-2000:]}")
+                best[name] = min(best[name], took)
+    print(
+        f"whole processes, 1 rider, {frames} frames: the command line {best['ours']:.2f} s, "
+        f"a Bake Action process {best['nla']:.2f} s, ratio {best['ours'] / best['nla']:.2f}",
+        flush=True,
+    )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", default="250,1000,4000")
@@ -218,6 +272,7 @@ def main(argv=None) -> int:
         "--bus", type=int, default=12, help="riders of the bus row: one sweep against one bake each (0: skip)"
     )
     ap.add_argument("--bus-frames", type=int, default=250, help="frames of the bus row")
+    ap.add_argument("--processes", type=int, default=1000, help="frames of the whole-process row (0: skip)")
     ap.add_argument(
         "--colliders",
         default="car_crash,city_braking,rough_terrain,speedboat",
@@ -281,6 +336,8 @@ def main(argv=None) -> int:
             print(f"{frames} frames: {b} riders ({b * 23} simulated bones) cost {grow:.2f}x {a} rider ({a * 23} bones)")
     if args.bus:
         bus(args.bus, args.bus_frames, args.repeats)
+    if args.processes:
+        processes(args.processes, args.repeats)
     if args.colliders:
         collider_rows([n for n in args.colliders.split(",") if n], args.repeats)
     if args.memory:
