@@ -514,24 +514,39 @@ def euler_from_matrix(m: np.ndarray, order: str) -> np.ndarray:
 
 def compatible_eulers(e: np.ndarray, order: str) -> np.ndarray:
     """Make a time series of Euler angles (F, ..., 3) continuous: each frame takes, of its two
-    equivalent solutions and their 2 pi shifts, the one nearest the previous frame."""
+    equivalent solutions and their 2 pi shifts, the one nearest the previous frame (the sum of
+    the absolute differences of its angles; the first of the two on a tie).
+
+    Each frame depends on the one before, so this is a loop over frames: on three angles plain
+    floats cost a tenth of numpy's per-call price (the numbers are those numpy's arithmetic
+    gives: Python's % is numpy's, floored)."""
     e = np.array(e, float)
+    if len(e) < 2 or e.size == 0:
+        return e
     i, j, k = ("XYZ".index(a) for a in order)
-    for f in range(1, len(e)):
-        prev = e[f - 1]
-        alt = e[f].copy()
-        alt[..., i] += np.pi
-        alt[..., j] = np.pi - alt[..., j]
-        alt[..., k] += np.pi
-        best = None
-        for cand in (e[f], alt):
-            cand = prev + (cand - prev + np.pi) % (2 * np.pi) - np.pi
-            dist = np.abs(cand - prev).sum(axis=-1)
-            if best is None:
-                best, bd = cand, dist
+    pi, two_pi = math.pi, 2.0 * math.pi
+    series = e.reshape(len(e), -1, 3)
+    out = np.empty_like(series)
+    for m in range(series.shape[1]):
+        frames = series[:, m].tolist()
+        prev = frames[0]
+        done = [prev]
+        for cur in frames[1:]:
+            alt = list(cur)
+            alt[i] += pi
+            alt[j] = pi - alt[j]
+            alt[k] += pi
+            p0, p1, p2 = prev
+            a0 = p0 + (cur[0] - p0 + pi) % two_pi - pi
+            a1 = p1 + (cur[1] - p1 + pi) % two_pi - pi
+            a2 = p2 + (cur[2] - p2 + pi) % two_pi - pi
+            b0 = p0 + (alt[0] - p0 + pi) % two_pi - pi
+            b1 = p1 + (alt[1] - p1 + pi) % two_pi - pi
+            b2 = p2 + (alt[2] - p2 + pi) % two_pi - pi
+            if abs(b0 - p0) + abs(b1 - p1) + abs(b2 - p2) < abs(a0 - p0) + abs(a1 - p1) + abs(a2 - p2):
+                prev = (b0, b1, b2)
             else:
-                better = dist < bd
-                best = np.where(better[..., None], cand, best)
-                bd = np.minimum(dist, bd)
-        e[f] = best
-    return e
+                prev = (a0, a1, a2)
+            done.append(prev)
+        out[:, m] = done
+    return out.reshape(e.shape)

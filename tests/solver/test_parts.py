@@ -430,3 +430,42 @@ def test_the_last_guard_holds_back_a_joint_just_beyond_the_limit_only():
     assert held_back(ok, goals, 0, 1.0) is ok
     far = goals + np.array([[0.01, 0.0, 0.0], [0.0, 0.0, 0.0], 1.01 * diag])
     np.testing.assert_array_equal(held_back(far, goals, 0, 1.0), goals + [0.01, 0.0, 0.0])
+
+
+def _continuous_eulers_by_numpy(e, order):
+    """The definition of compatible_eulers, frame by frame in numpy: of the frame's angles and
+    their other solution, each wrapped to within pi of the previous frame, the nearer (the sum
+    of the absolute differences; the first on a tie)."""
+    e = np.array(e, float)
+    i, j, k = ("XYZ".index(a) for a in order)
+    for f in range(1, len(e)):
+        prev = e[f - 1]
+        alt = e[f].copy()
+        alt[..., i] += np.pi
+        alt[..., j] = np.pi - alt[..., j]
+        alt[..., k] += np.pi
+        first = prev + (e[f] - prev + np.pi) % (2 * np.pi) - np.pi
+        second = prev + (alt - prev + np.pi) % (2 * np.pi) - np.pi
+        nearer = np.abs(second - prev).sum(axis=-1) < np.abs(first - prev).sum(axis=-1)
+        e[f] = np.where(nearer[..., None], second, first)
+    return e
+
+
+@pytest.mark.parametrize("order", ["XYZ", "ZXY", "YZX", "XZY"])
+def test_continuous_eulers_are_the_nearest_solution_frame_by_frame(order):
+    """pose.compatible_eulers against its definition in numpy, bit for bit, on angles that jump
+    by 2 pi and flip to their other solution (as euler_from_matrix gives them near gimbal lock),
+    in (F, 3) and (F, 2, 3); the result is continuous and turns the same."""
+    from addon.solver.pose import compatible_eulers, euler_from_matrix, matrix_from_euler
+
+    rng = np.random.default_rng(7)
+    smooth = np.cumsum(rng.normal(0.0, 0.15, (400, 2, 3)), axis=0)
+    raw = euler_from_matrix(matrix_from_euler(smooth, order), order)  # wrapped and flipped
+    raw[::37] += 2 * np.pi
+    for e in (raw[:, 0], raw):
+        got = compatible_eulers(e, order)
+        np.testing.assert_array_equal(got, _continuous_eulers_by_numpy(e, order))
+        np.testing.assert_allclose(matrix_from_euler(got, order), matrix_from_euler(e, order), atol=1e-12)
+        assert np.abs(np.diff(got, axis=0)).max() < 1.0  # no jumps left
+        assert np.abs(np.diff(e, axis=0)).max() > 3.0  # there were
+    assert compatible_eulers(raw[:1, 0], order).shape == (1, 3)
