@@ -86,6 +86,7 @@ def parts(body, settings, inputs, fps):
         simulate(body, settings, inputs, fps)
     finally:
         strain.StrainLimiter.solve_row, strain.fit_rotation = solve_row, fit_rotation
+    numpy_part = min(_numpy_part(lambda: simulate(body, settings, inputs, fps)) for _ in range(5))
 
     def replay_rows():
         warm = [copy.deepcopy(w) for *_rest, w in rows]
@@ -102,12 +103,41 @@ def parts(body, settings, inputs, fps):
         n = next(n for n in range(1, f[2] + 1) if fit_rotation(f[0], f[1], n, *f[3:]) == out)
         steps["backward (one step)" if f[2] == 1 else f"forward, {n} step(s)"] += 1
     print(f"  simulate() over its ticks: {best / ticks * 1e6:.0f} us a tick ({ticks} ticks, best of 5)")
+    print(f"  the step, the bound and the last guard (numpy): {numpy_part / ticks * 1e6:.0f} us a tick (best of 5)")
     if not rows:  # with colliders every tick has its collisions, which are not replayed
         return
     print(f"  strain limiting alone: {t_rows / len(rows) * 1e6:.0f} us a tick (solve_row replayed, best of 7)")
     print(f"  its rotation fits alone: {t_fits / ticks * 1e6:.0f} us a tick (fit_rotation replayed, best of 7)")
     for label, n in sorted(steps.items()):
         print(f"    {label}: {n / ticks:.2f} a tick")
+
+
+def _numpy_part(run):
+    """Seconds that integrate.step, bound and held_back take in one run, each call timed."""
+    from addon.solver import integrate
+
+    spent = [0.0]
+    names = ("step", "bound", "held_back")
+    real = {n: getattr(integrate, n) for n in names}
+
+    def timed(f):
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent[0] += time.perf_counter() - t0
+
+        return call
+
+    for n in names:
+        setattr(integrate, n, timed(real[n]))
+    try:
+        run()
+    finally:
+        for n in names:
+            setattr(integrate, n, real[n])
+    return spent[0]
 
 
 def _timed(run):
