@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 PYTHON45 ?= $(shell sh scripts/find_python.sh 3.11)
 VENV45   ?= .venv-45
 
-.PHONY: venv test test-solver test-45 lint demo extension clean
+.PHONY: venv test test-solver test-45 test-ui real-blender lint demo extension clean
 
 venv: $(VENV)/.installed
 
@@ -22,7 +22,7 @@ $(VENV)/.installed: requirements.txt
 	@touch $@
 
 test: venv
-	$(PY) -m pytest -q -n 2 --dist loadfile tests
+	$(PY) -m pytest -q -n 2 --dist loadfile tests --ignore=tests/ui
 
 $(VENV45)/.installed: requirements-4.5.txt
 	@test -n "$(PYTHON45)" || { echo "No Python 3.11 found; set PYTHON45=..."; exit 1; }
@@ -33,7 +33,16 @@ $(VENV45)/.installed: requirements-4.5.txt
 	@touch $@
 
 test-45: $(VENV45)/.installed
-	$(VENV45)/bin/python -m pytest -q -n 2 --dist loadfile tests
+	$(VENV45)/bin/python -m pytest -q -n 2 --dist loadfile tests --ignore=tests/ui
+
+# The fourth tier: a real, windowed Blender (Debian unstable's LTS in a root of its own, on a
+# virtual display; scripts/real_blender.sh). Needs root and Debian's archive; says why and fails
+# where it cannot run.
+real-blender:
+	bash scripts/real_blender.sh setup
+
+test-ui: real-blender
+	bash scripts/real_blender.sh run python3 -m pytest -q -p no:cacheprovider tests/ui
 
 lint: venv
 	$(VENV)/bin/ruff check .
