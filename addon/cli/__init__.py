@@ -91,8 +91,13 @@ def _flat(argv):
 
 
 def _subcommand(argv):
+    if argv and argv[0] in ("-h", "--help"):
+        subcommand_parser().print_help()
+        return 0
     if not argv or argv[0] not in SUBCOMMANDS:
-        raise CliError("give a subcommand: " + ", ".join(SUBCOMMANDS) + " (then its options; SUBCOMMAND --help)")
+        raise CliError(
+            "give a subcommand: " + ", ".join(SUBCOMMANDS) + " (then its options; --help, or SUBCOMMAND --help)"
+        )
     try:
         args = subcommand_parser().parse_args(normalise_argv(argv))
     except SystemExit as e:  # --help
