@@ -292,12 +292,18 @@ class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):
             col.prop(props, name)
 
 
-def draw_pose_menu(self, context):
+def draw_menu(self, context):
+    """Ridealong's entries at the bottom of the Pose menu and of Object > Animation, so that Bake
+    Ride is in the menu search (F3) in either mode."""
     layout = self.layout
     layout.separator()
     layout.operator("ridealong.bake", icon="RENDER_ANIMATION")
+    layout.operator("ridealong.preview", text="Ridealong Live Preview", icon="PLAY")
     layout.operator("ridealong.revert")
     layout.operator("ridealong.clear")
+
+
+_MENUS = ("VIEW3D_MT_pose", "VIEW3D_MT_object_animation")
 
 
 CLASSES = (
@@ -316,10 +322,12 @@ CLASSES = (
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
-    bpy.types.VIEW3D_MT_pose.append(draw_pose_menu)
+    for m in _MENUS:
+        getattr(bpy.types, m).append(draw_menu)
 
 
 def unregister():
-    bpy.types.VIEW3D_MT_pose.remove(draw_pose_menu)
+    for m in _MENUS:
+        getattr(bpy.types, m).remove(draw_menu)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -19,14 +19,15 @@ def registered(fresh):
 
 
 def _leftovers():
-    """What registration leaves in Blender: classes, the property, the Pose menu entry."""
+    """What registration leaves in Blender: classes, the property, the menu entries."""
     from addon.blender import panels
 
     names = [n for n in dir(bpy.types) if n.startswith("RIDEALONG_")]
     if hasattr(bpy.types.Object, "ridealong"):
         names.append("Object.ridealong")
-    if panels.draw_pose_menu in getattr(bpy.types.VIEW3D_MT_pose.draw, "_draw_funcs", []):
-        names.append("Pose menu entry")
+    for menu in panels._MENUS:
+        if panels.draw_menu in getattr(getattr(bpy.types, menu).draw, "_draw_funcs", []):
+            names.append(f"{menu} entry")
     return names
 
 
@@ -35,7 +36,8 @@ def test_register_and_unregister_twice_leave_nothing(fresh):
     for _ in range(2):
         addon.register()
         assert hasattr(bpy.types.Object, "ridealong") and "RIDEALONG_PT_main" in dir(bpy.types)
-        assert addon.blender.panels.draw_pose_menu in bpy.types.VIEW3D_MT_pose.draw._draw_funcs
+        for menu in ("VIEW3D_MT_pose", "VIEW3D_MT_object_animation"):
+            assert addon.blender.panels.draw_menu in getattr(bpy.types, menu).draw._draw_funcs, menu
         addon.unregister()
         assert not _leftovers(), _leftovers()
 
