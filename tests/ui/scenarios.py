@@ -1,0 +1,278 @@
+"""Scenarios run in a windowed Blender by tests/ui (conftest.scenario): each is a generator that
+acts as a user does (keys through Blender's event simulation, menu search, playback) and records
+what the user would see, for the test to assert on. Started as
+
+    blender --enable-event-simulate [FILE] --python tests/ui/scenarios.py -- NAME RESULT.json ARGS...
+"""
+
+import hashlib
+import importlib
+import os
+import sys
+import time
+
+import bpy
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import window as w  # noqa: E402
+
+MODULE = "bl_ext.user_default.ridealong"
+
+
+def ext(sub=""):
+    return importlib.import_module(MODULE + (("." + sub) if sub else ""))
+
+
+def rider_active(name="rider"):
+    """Make the rider the active, selected object, in Object Mode, as a click in the outliner
+    does."""
+    if bpy.context.object is not None and bpy.context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    arm = bpy.data.objects[name]
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o is arm)
+    bpy.context.view_layer.objects.active = arm
+    return arm
+
+
+def sidebar(category="Ridealong"):
+    """The 3D View's sidebar shown (N) and on a tab, reached as a user can: Ctrl+wheel over the
+    sidebar steps through its tabs."""
+    space = w.area("VIEW_3D").spaces.active
+    for _ in range(3):
+        if space.show_region_ui and w.region("VIEW_3D", "UI").width > 1:
+            break
+        w.hover("VIEW_3D")
+        yield
+        w.key("N")
+        yield 0.3
+    for wheel in ("WHEELDOWNMOUSE",) * 15 + ("WHEELUPMOUSE",) * 30:  # the tabs do not wrap round
+        if w.region("VIEW_3D", "UI").active_panel_category == category:
+            return
+        w.hover("VIEW_3D", "UI", top=True)
+        yield
+        w.key(wheel, ctrl=True)
+        yield
+    r = w.region("VIEW_3D", "UI")
+    raise RuntimeError(
+        f"no sidebar tab {category!r} in {bpy.data.filepath}: at {r.active_panel_category!r} "
+        f"(sidebar {space.show_region_ui}, {r.width}x{r.height})"
+    )
+
+
+def dismiss_autorun_warning():
+    """A file with a registered text script (Rigify's rig_ui.py) opens behind Blender's warning
+    that auto-run is disabled: Esc answers it with Ignore, as a user may."""
+    if any(t.use_module for t in bpy.data.texts):
+        w.hover("VIEW_3D")
+        yield
+        w.key("ESC")
+        yield 0.2
+
+
+def open_file(path):
+    bpy.ops.wm.open_mainfile(filepath=path)
+    yield 0.2
+    yield from dismiss_autorun_warning()
+
+
+def menu_search(text):
+    """F3, type, Enter: the first menu entry that matches runs, as it runs from its menu."""
+    w.hover("VIEW_3D")
+    yield
+    w.key("F3")
+    yield 0.3
+    w.type_text(text)
+    yield 0.5
+    w.key("RET")
+
+
+def watch_bake():
+    """Record the bake's progress as the operator sees it: every (fraction, stage) its steps yield,
+    with the time, wrapped around the installed extension's bake_steps."""
+    bake_mod = ext("blender.bake")
+    seen = []
+    original = bake_mod.bake_steps
+
+    def bake_steps(*a, **k):
+        gen = original(*a, **k)
+        try:
+            while True:
+                item = next(gen)
+                seen.append((time.perf_counter(), item[0], item[1]))
+                yield item
+        except StopIteration as done:
+            return done.value
+        finally:
+            gen.close()
+
+    bake_mod.bake_steps = bake_steps
+    return seen
+
+
+def file_bytes(path):
+    """Save a copy, uncompressed (so that the test can read its blocks); its md5."""
+    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, compress=False)
+    with open(path, "rb") as fh:
+        return hashlib.md5(fh.read()).hexdigest()
+
+
+def scrubbed():
+    """The scene as a user has it once Blender evaluated it (a frame forward and back): a
+    sample's script stored 0.0 where the evaluated animation gives -0.0."""
+    scene = bpy.context.scene
+    f = scene.frame_current
+    scene.frame_set(f + 1)
+    scene.frame_set(f)
+
+
+def baked_state(arm_name="rider"):
+    """What the user sees of the rider's animation: the active action, its keys, every action."""
+    arm = bpy.data.objects[arm_name]
+    act = arm.animation_data.action if arm.animation_data else None
+    keys = ext("blender.keys")
+    curves = list(keys.fcurves_of(act)) if act is not None else []
+    total = sum(len(c.keyframe_points) for c in curves)
+    return {
+        "action": act.name if act else None,
+        "keys": total,
+        "actions": sorted(a.name for a in bpy.data.actions),
+        "tracks": [t.name for t in arm.animation_data.nla_tracks] if arm.animation_data else [],
+    }
+
+
+def pose_at(arm, frame):
+    """Every pose bone's world matrix at a frame, flat."""
+    bpy.context.scene.frame_set(frame)
+    mw = arm.matrix_world
+    return [round(v, 6) for pb in arm.pose.bones for row in (mw @ pb.matrix) for v in row]
+
+
+# ---- scenarios ----------------------------------------------------------------------------------
+
+
+def panels(r, *files):
+    """Every sample's riders, active in turn with the Ridealong tab shown and every panel open:
+    what each panel's draw did (calls and errors) per rider."""
+    from bpy.types import Panel
+
+    mod = ext("blender.panels")
+    record = {}
+
+    def wrap(cls, attr):
+        fn = getattr(cls, attr)
+
+        def drawn(self, context):
+            key = f"{cls.__name__}.{attr}"
+            entry = record.setdefault(key, {"calls": 0, "errors": []})
+            entry["calls"] += 1
+            try:
+                return fn(self, context)
+            except Exception as e:
+                entry["errors"].append(f"{type(e).__name__}: {e}")
+                raise
+
+        setattr(cls, attr, drawn)
+
+    classes = [c for c in mod.CLASSES if issubclass(c, Panel)]
+    for c in classes:
+        # Open every panel (a closed panel draws its header only): registered again without
+        # DEFAULT_CLOSED, which only sets how a panel starts.
+        bpy.utils.unregister_class(c)
+        c.bl_options = set(getattr(c, "bl_options", set())) - {"DEFAULT_CLOSED"}
+        wrap(c, "draw")
+        if hasattr(c, "draw_header"):
+            wrap(c, "draw_header")
+        bpy.utils.register_class(c)
+    r["riders"] = {}
+    for path in files:
+        yield from open_file(path)
+        for arm in [o for o in bpy.data.objects if o.type == "ARMATURE" and o.ridealong.vehicle is not None] or [
+            o for o in bpy.data.objects if o.type == "ARMATURE" and o.name.startswith("rider")
+        ]:
+            record.clear()
+            rider_active(arm.name)
+            yield from sidebar()
+            yield 0.3
+            w.area("VIEW_3D").tag_redraw()
+            yield 0.3
+            r["riders"][f"{os.path.basename(path)}:{arm.name}"] = {k: dict(v) for k, v in record.items()}
+    r["panels"] = [c.__name__ for c in classes]
+
+
+def bake(r, shot_png=""):
+    """Bake Ride through the menu search, as a user starts it: does it run modally, with
+    progress, and what does the user see at the end."""
+    rider_active()
+    yield from sidebar()
+    seen = watch_bake()
+    r["before"] = baked_state()
+    yield 0.3
+    yield from menu_search("bake ride")
+    # The window's own turns while the bake runs: a timer of ours fires only between the modal
+    # operator's events, so turns that fall between its first and last step show it is modal.
+    turns = []
+
+    def done():
+        turns.append((time.perf_counter(), seen[-1][1] if seen else None))
+        if shot_png and not getattr(done, "shot", False) and seen and 0.2 < seen[-1][1] < 0.9:
+            os.system(f"import -window root {shot_png}")
+            done.shot = True
+        return bool(seen) and baked_state()["action"] != r["before"]["action"]
+
+    yield w.until(done, 120, "the bake to end")
+    first, last = seen[0][0], seen[-1][0]
+    inside = [f for t, f in turns if first < t < last]
+    r["turns_while_running"] = len(inside)
+    r["progress_seen_while_running"] = sorted({round(f, 3) for f in inside if f is not None})
+    r["progress"] = [(round(t - first, 3), round(f, 4), s) for t, f, s in seen]
+    yield 0.5  # the operator reports on its last event, after the keys are in
+    r["after"] = baked_state()
+    r["reports"] = w.reports()
+
+
+def esc(r, before_path, after_path):
+    """Start Bake Ride, press Esc once it has made progress: the saved file before and after."""
+    rider_active()
+    yield from sidebar()
+    scrubbed()
+    yield 0.2
+    r["before_md5"] = file_bytes(before_path)
+    r["before"] = baked_state()
+    seen = watch_bake()
+    yield from menu_search("bake ride")
+    yield w.until(lambda: seen and seen[-1][1] > 0.05, 30, "the bake to make progress")
+    r["progress_at_esc"] = seen[-1][1]
+    w.key("ESC")
+    yield 0.5
+    n = len(seen)
+    yield 0.5
+    r["steps_after_esc"] = len(seen) - n
+    r["after"] = baked_state()
+    r["after_md5"] = file_bytes(after_path)
+    r["reports"] = w.reports()
+
+
+def undo(r):
+    """Bake Ride, then Ctrl+Z and Ctrl+Shift+Z as a user presses them."""
+    rider_active()
+    yield 0.2
+    r["before"] = baked_state()
+    yield from menu_search("bake ride")
+    yield w.until(lambda: baked_state()["action"] != r["before"]["action"], 120, "the bake to end")
+    yield 0.3
+    r["baked"] = baked_state()
+    w.hover("VIEW_3D")
+    w.key("Z", ctrl=True)
+    yield 0.5
+    r["undone"] = baked_state()
+    w.key("Z", ctrl=True, shift=True)
+    yield 0.5
+    r["redone"] = baked_state()
+
+
+SCENARIOS = {f.__name__: f for f in (panels, bake, esc, undo)}
+
+if __name__ == "__main__":
+    argv = sys.argv[sys.argv.index("--") + 1 :]
+    w.run(SCENARIOS[argv[0]], argv[1], *argv[2:])

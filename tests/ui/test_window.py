@@ -1,0 +1,64 @@
+"""The UI in a real, windowed Blender: the panel as drawn, Bake Ride as a user starts it, Esc,
+undo and redo. Each test starts Blender with the extension installed from its zip."""
+
+import os
+
+from .conftest import MODULE, data_blocks, sample, samples
+
+
+def test_the_zip_installs_and_enables_through_the_extension_operator(installed):
+    _home, res, zip_path = installed
+    assert res["install"] == ["FINISHED"], res
+    assert res["enabled"] == [MODULE], f"enabled add-ons: {res['enabled']}"
+    assert os.path.basename(zip_path).startswith("ridealong-")
+
+
+def test_every_panel_draws_without_error_for_every_samples_rider(scenario):
+    files = [sample(n) for n in samples()]
+    run = scenario("panels", *files, timeout=400)
+    riders = run["riders"]
+    assert len(riders) >= len(files), f"riders drawn: {sorted(riders)}"
+    for rider, drawn in riders.items():
+        for panel in run["panels"]:
+            entry = drawn.get(f"{panel}.draw")
+            assert entry and entry["calls"] > 0, f"{rider}: {panel} was not drawn ({sorted(drawn)})"
+            assert not entry["errors"], f"{rider}: {panel} raised {entry['errors']}"
+    assert not run.errors(), "Blender printed Python errors:\n" + "\n".join(run.errors())
+
+
+def test_bake_ride_from_the_menu_search_runs_modally_with_progress(scenario):
+    run = scenario("bake", blend=sample("city_braking"))
+    progress = run["progress"]
+    fractions = [f for _t, f, _s in progress]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0, f"progress not rising to 1: {fractions[-5:]}"
+    assert {s for _t, _f, s in progress} >= {"sampling"}, f"stages: {sorted({s for *_x, s in progress})}"
+    # Modal: the window kept turning between the bake's steps, at several progress points.
+    seen = run["progress_seen_while_running"]
+    assert run["turns_while_running"] >= 3 and len(seen) >= 3, f"turns {run['turns_while_running']}, {progress}"
+    assert seen[0] > 0 and seen[-1] < 1, f"progress seen while it ran: {seen}"
+    before, after = run["before"], run["after"]
+    assert after["action"] != before["action"] and after["keys"] > before["keys"], (before, after)
+    assert before["action"] in after["actions"], "the authored action is gone"
+    assert any(line.startswith("Baked ") for line in run["reports"]), run["reports"]
+
+
+def test_esc_during_a_bake_leaves_the_file_bit_identical(scenario, tmp_path):
+    run = scenario("esc", tmp_path / "before.blend", tmp_path / "after.blend", blend=sample("car_crash"))
+    assert 0 < run["progress_at_esc"] < 1, run["progress_at_esc"]
+    assert run["steps_after_esc"] == 0, "the bake went on after Esc"
+    assert run["after"] == run["before"], (run["before"], run["after"])
+    before, after = data_blocks(tmp_path / "before.blend"), data_blocks(tmp_path / "after.blend")
+    assert before.keys() == after.keys(), (
+        f"blocks added {after.keys() - before.keys()}, gone {before.keys() - after.keys()}"
+    )
+    changed = [k for k in before if before[k] != after[k]]
+    assert not changed, f"the file's data differs after Esc in {changed}"
+    assert len(before) > 20, f"only {len(before)} blocks read"
+    assert any("cancelled" in line for line in run["reports"]), run["reports"]
+
+
+def test_ctrl_z_undoes_a_bake_in_one_step_and_ctrl_shift_z_redoes_it(scenario):
+    run = scenario("undo", blend=sample("car_crash"))
+    assert run["baked"] != run["before"], "the bake changed nothing"
+    assert run["undone"] == run["before"], ("one Ctrl+Z", run["before"], run["undone"])
+    assert run["redone"] == run["baked"], ("Ctrl+Shift+Z", run["baked"], run["redone"])
