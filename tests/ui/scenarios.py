@@ -271,7 +271,145 @@ def undo(r):
     r["redone"] = baked_state()
 
 
-SCENARIOS = {f.__name__: f for f in (panels, bake, esc, undo)}
+def preview_state(arm):
+    """The rider's preview as the panel shows it: on or off, its phase and status line."""
+    pv = ext("blender.preview")
+    p = pv.get(arm)
+    return {"on": pv.is_on(arm), "phase": p.phase if p else None, "status": p.status() if p else None}
+
+
+def bone_matrices(arm):
+    """Every pose bone's matrix as evaluated now, flat."""
+    return [v for pb in arm.pose.bones for row in pb.matrix for v in row]
+
+
+def start_preview(r, arm, key="phases"):
+    """Live Preview from the menu search; its phases as the panel shows them, until it shows."""
+    seen = r.setdefault(key, [])
+
+    def showing():
+        st = preview_state(arm)
+        if not seen or seen[-1][1:] != [st["phase"], st["status"]]:
+            seen.append([round(time.perf_counter(), 3), st["phase"], st["status"]])
+        return st["on"] and st["phase"] == "showing"
+
+    yield from menu_search("ridealong live preview")
+    yield w.until(showing, 180, "the preview to show")
+
+
+def preview(r, saved_path):
+    """The live preview as a user meets it: turned on from the menu search, its phases, frames
+    stepped with the arrow keys against a bake of the same frames, then the file saved with the
+    preview on and opened again."""
+    arm = rider_active()
+    yield from sidebar()
+    scene = bpy.context.scene
+    start = scene.frame_current
+    yield from start_preview(r, arm)
+    # Scrubbing: Right arrow, as a user steps through frames; the pose shown at each.
+    shown = {}
+    w.hover("VIEW_3D")
+    for _ in range(6):
+        w.key("RIGHT_ARROW")
+        yield 0.2
+        yield w.until(lambda: preview_state(arm)["phase"] == "showing", 30, "the preview after a frame step")
+        shown[scene.frame_current] = bone_matrices(arm)
+    r["frames_stepped"] = sorted(shown)
+    r["preview_track"] = [t.name for t in arm.animation_data.nla_tracks]
+    # Saved with the preview on: the session keeps showing it, the file opens with the authored pose.
+    authored = arm.animation_data.action.name
+    p = ext("blender.preview").get(arm)
+    n = len(p.history)
+    bpy.ops.wm.save_as_mainfile(filepath=saved_path, copy=True)
+    yield 0.3
+    yield w.until(lambda: preview_state(arm)["phase"] == "showing", 60, "the preview after saving")
+    r["after_save"] = preview_state(arm)
+    r["phases_after_save"] = list(p.history)[n:]
+    r["authored"] = authored
+    # The same frames baked: what the preview showed is what a bake keys.
+    bpy.ops.ridealong.preview(mode="OFF")
+    yield 0.2
+    with bpy.context.temp_override(window=w.window(), area=w.area("VIEW_3D")):
+        r["bake"] = sorted(bpy.ops.ridealong.bake("EXEC_DEFAULT"))
+    baked = {}
+    for f in shown:
+        scene.frame_set(f)
+        baked[f] = bone_matrices(arm)
+    r["largest_difference"] = max(abs(a - b) for f in shown for a, b in zip(shown[f], baked[f]))
+    scene.frame_set(start)
+    name = arm.name
+    yield from open_file(saved_path)
+    arm = bpy.data.objects[name]
+    ad = arm.animation_data
+    r["reopened"] = {
+        "action": ad.action.name if ad.action else None,
+        "influence": ad.action_influence,
+        "tracks": [t.name for t in ad.nla_tracks],
+        "preview_actions": [a.name for a in bpy.data.actions if a.get(ext("blender.preview").ACTION_TAG) is not None],
+        "preview": preview_state(arm),
+    }
+
+
+def playback_fps(r, seconds, rounds):
+    """Frames per second of playback (Space, as the user plays) with the preview off and on,
+    alternated `rounds` times, each for `seconds`."""
+    arm = rider_active()
+    scene = bpy.context.scene
+    stamps = []
+
+    def count(_scene, *_a):
+        stamps.append(time.perf_counter())
+
+    bpy.app.handlers.frame_change_post.append(count)
+    r["fps"] = {"off": [], "on": []}
+    for i in range(2 * int(rounds)):
+        mode = ("off", "on")[i % 2]
+        if mode == "on":
+            yield from start_preview(r, arm, "phases_" + str(i))
+        elif preview_state(arm)["on"]:
+            bpy.ops.ridealong.preview(mode="OFF")
+        scene.frame_set(scene.frame_start)
+        yield 0.5
+        w.hover("VIEW_3D")
+        w.key("SPACE")
+        yield w.until(lambda: bpy.context.screen.is_animation_playing, 10, "playback to start")
+        stamps.clear()
+        yield float(seconds)
+        n, t = len(stamps), stamps[-1] - stamps[0] if len(stamps) > 1 else 0.0
+        w.key("SPACE")
+        yield w.until(lambda: not bpy.context.screen.is_animation_playing, 10, "playback to stop")
+        r["fps"][mode].append(round((n - 1) / t, 3) if t else 0.0)
+        r.setdefault("states", []).append(preview_state(arm))
+    bpy.app.handlers.frame_change_post.remove(count)
+
+
+def extension_toggle(r):
+    """Disable the extension in Preferences with the preview on, and enable it again: what is
+    left in Blender, and whether Bake Ride works after."""
+    arm = rider_active()
+    yield from start_preview(r, arm)
+    r["tracks_on"] = [t.name for t in arm.animation_data.nla_tracks]
+    bpy.ops.preferences.addon_disable(module=MODULE)
+    yield 0.3
+    arm = bpy.data.objects["rider"]
+    r["disabled"] = {
+        "classes": [n for n in dir(bpy.types) if n.startswith("RIDEALONG_")],
+        "tracks": [t.name for t in arm.animation_data.nla_tracks],
+        "action": arm.animation_data.action.name,
+        "influence": arm.animation_data.action_influence,
+    }
+    bpy.ops.preferences.addon_enable(module=MODULE)
+    yield 0.3
+    arm = rider_active()
+    yield from sidebar()
+    r["enabled_classes"] = sorted(n for n in dir(bpy.types) if n.startswith("RIDEALONG_PT"))
+    before = baked_state()
+    yield from menu_search("bake ride")
+    yield w.until(lambda: baked_state()["action"] != before["action"], 120, "the bake after enabling")
+    r["baked_after"] = baked_state()
+
+
+SCENARIOS = {f.__name__: f for f in (panels, bake, esc, undo, preview, playback_fps, extension_toggle)}
 
 if __name__ == "__main__":
     argv = sys.argv[sys.argv.index("--") + 1 :]

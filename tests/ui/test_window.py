@@ -62,3 +62,41 @@ def test_ctrl_z_undoes_a_bake_in_one_step_and_ctrl_shift_z_redoes_it(scenario):
     assert run["baked"] != run["before"], "the bake changed nothing"
     assert run["undone"] == run["before"], ("one Ctrl+Z", run["before"], run["undone"])
     assert run["redone"] == run["baked"], ("Ctrl+Shift+Z", run["baked"], run["redone"])
+
+
+def test_the_preview_refills_in_phases_shows_a_bake_when_scrubbed_and_is_not_saved(scenario, tmp_path):
+    saved = tmp_path / "saved.blend"
+    run = scenario("preview", saved, blend=sample("car_crash"))
+    phases = [p for _t, p, _s in run["phases"]]
+    assert phases[-1] == "showing" and "sampling" in phases, f"phases: {run['phases']}"
+    assert phases.index("sampling") < len(phases) - 1, "it showed before it had sampled"
+    assert any("sampling the animation" in (s or "") for *_x, s in run["phases"]), run["phases"]
+    assert run["frames_stepped"] == list(range(2, 8)), run["frames_stepped"]
+    assert "Ridealong preview" in run["preview_track"], run["preview_track"]
+    assert run["bake"] == ["FINISHED"]
+    assert run["largest_difference"] < 1e-5, f"the preview showed {run['largest_difference']} off the bake"
+    assert run["after_save"]["on"] and run["after_save"]["phase"] == "showing", run["after_save"]
+    print("phases after a save:", run["phases_after_save"])
+    reopened = run["reopened"]
+    assert reopened["action"] == run["authored"] and reopened["influence"] == 1.0, reopened
+    assert "Ridealong preview" not in reopened["tracks"] and not reopened["preview_actions"], reopened
+    assert not reopened["preview"]["on"], reopened
+
+
+def test_playback_with_the_preview_on_costs_at_most_a_tenth(scenario):
+    run = scenario("playback_fps", 4, 2, blend=sample("car_crash"), size=(1280, 800))
+    on, off = run["fps"]["on"], run["fps"]["off"]
+    print(f"playback fps, preview off: {off}, on: {on}")
+    assert min(on + off) > 0, run["fps"]
+    assert all(s["on"] for s in run["states"][1::2]), "the preview was not on while it played"
+    assert max(on) >= 0.9 * max(off), f"the preview costs more than a tenth: on {on}, off {off}"
+
+
+def test_disabling_the_extension_turns_the_preview_off_and_enabling_brings_it_back(scenario):
+    run = scenario("extension_toggle", blend=sample("car_crash"))
+    assert "Ridealong preview" in run["tracks_on"]
+    gone = run["disabled"]
+    assert gone["classes"] == [] and "Ridealong preview" not in gone["tracks"], gone
+    assert gone["influence"] == 1.0, gone
+    assert "RIDEALONG_PT_main" in run["enabled_classes"], run["enabled_classes"]
+    assert run["baked_after"]["keys"] > 0 and run["baked_after"]["action"] != gone["action"], run["baked_after"]
