@@ -109,8 +109,8 @@ run() {
 	# preferences and caches of one run from the next.
 	in_root "$root" /bin/bash -euc '
 		cwd="$1"; shift
-		export HOME="$(mktemp -d /tmp/ridealong-home.XXXXXX)"
-		rundir="$(mktemp -d /tmp/ridealong-x.XXXXXX)"
+		export HOME="$(mktemp -d -t ridealong-home.XXXXXX)"
+		rundir="$(mktemp -d -t ridealong-x.XXXXXX)"
 		Xvfb -displayfd 3 -screen 0 1600x1000x24 -nolisten tcp -noreset 3>"$rundir/display" \
 			>"$rundir/xvfb.log" 2>&1 &
 		xvfb=$!
