@@ -99,7 +99,12 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
             constrained = record.active_constraints(j.armature, j.keyed_names())
             channels = drain(j.channel_steps(solution))
             out = np.arange(start, end + 1)
-            e.new_action, keyed = channels_mod.write_action(j.armature, out, e.authored, e.authored_slot, channels)
+            keep = None
+            if j.reduce is not None:
+                keep = channels_mod.reduced_frames(j.armature, j.body, solution.result, channels, j.reduce)
+            e.new_action, keyed = channels_mod.write_action(
+                j.armature, out, e.authored, e.authored_slot, channels, keep=keep
+            )
             written.append((e.new_action, keyed, constrained))
         t4 = time.perf_counter()
     except BaseException:

@@ -3,9 +3,12 @@ them: the keyed bones' channels, every other curve copied from the authored acti
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..solver import pose as posemod
+from ..solver import reduce as reduce_mod
 from ..solver.steps import drain
 from . import keys, record
 
@@ -49,14 +52,124 @@ def keyed_values(armature, name, loc, quat, scale):
     return out
 
 
-def write_action(armature, frames, authored, authored_slot, channels):
+# The contacts' tolerance when keys are reduced, metres: half the 1 mm a bake holds them to.
+CONTACT_TOLERANCE = 0.0005
+
+
+def reduced_frames(armature, body, result, channels, degrees) -> dict:
+    """{bone: kept frame indices} for keys reduced to a tolerance of `degrees`: each keyed bone's
+    rotation within it, its location within the arc of that angle at a quarter of the rider's
+    size (0.5 degrees on a 1.8 m body: 3.9 mm), its scale within that share; then the contacts
+    (hands, feet, pelvis) within CONTACT_TOLERANCE of the dense keys' by forward kinematics of the
+    simulated bones, keys added along a contact's chain where it is not. channels as
+    bone_channels gives them (the simulated bones first)."""
+    tol = math.radians(degrees)
+    unit = float(np.linalg.norm(result.armature[0, :3, 0]))  # metres per armature unit
+    loc_tol = tol * body.size / 4.0
+    n = len(result.armature)
+    frames = np.arange(n, dtype=np.float64)
+    bones = {}
+    for name, loc, quat, scale in channels:
+        mode = armature.pose.bones[name].rotation_mode
+        parts, cols, at = [], [], 0
+        for path, vals in keyed_values(armature, name, loc, quat, scale):
+            parts.append((path, slice(at, at + vals.shape[1])))
+            cols.append(np.asarray(vals, dtype=np.float64))
+            at += vals.shape[1]
+        values = np.concatenate(cols, axis=1)
+        bones[name] = (mode, parts, values, _bone_error(mode, parts, values, tol, loc_tol, unit))
+    kept = {name: reduce_mod.keep_frames(frames, b[2], b[3]) for name, b in bones.items()}
+    _hold_contacts(body, result, bones, kept, frames, unit)
+    return kept
+
+
+def _bone_error(mode, parts, dense, tol, loc_tol, unit):
+    """error(rebuilt) -> (F,): the worst of a bone's channels off the dense ones, as a share of
+    its tolerance."""
+    rots = {path: reduce_mod.rotation_matrices(mode, dense[:, sl]) for path, sl in parts if path.startswith("rotation")}
+
+    def error(rebuilt):
+        worst = np.zeros(len(dense))
+        for path, sl in parts:
+            if path == "location":
+                e = np.linalg.norm(rebuilt[:, sl] - dense[:, sl], axis=1) * unit / loc_tol
+            elif path == "scale":
+                e = np.abs(rebuilt[:, sl] - dense[:, sl]).max(axis=1) / tol
+            else:
+                e = reduce_mod.angle_between(reduce_mod.rotation_matrices(mode, rebuilt[:, sl]), rots[path]) / tol
+            worst = np.maximum(worst, e)
+        return worst
+
+    return error
+
+
+def _rebuilt_bases(body, dense_basis, bones, kept, frames):
+    """(F, B, 4, 4) the local bases as the reduced keys play them: each keyed simulated bone's
+    rebuilt channels, the dense basis where a channel is not keyed."""
+    basis = dense_basis.copy()
+    for b in body.sim_bones:
+        name = body.names[int(b)]
+        if name not in bones:
+            continue
+        mode, parts, values, _err = bones[name]
+        rebuilt = reduce_mod.rebuild(frames, values, kept[name], reduce_mod.slopes(frames, values))
+        rot, scale = None, None
+        loc = basis[:, b, :3, 3].copy()
+        for path, sl in parts:
+            if path == "location":
+                loc = rebuilt[:, sl]
+            elif path == "scale":
+                scale = rebuilt[:, sl]
+            else:
+                rot = reduce_mod.rotation_matrices(mode, rebuilt[:, sl])
+        if scale is None:
+            scale = np.linalg.norm(basis[:, b, :3, :3], axis=1)
+        basis[:, b, :3, :3] = rot * scale[:, None, :]
+        basis[:, b, :3, 3] = loc
+    return basis
+
+
+def _hold_contacts(body, result, bones, kept, frames, unit):
+    """Add keys along the chain of every contact that the reduced keys move more than
+    CONTACT_TOLERANCE from where the dense keys put it, until none does (or every frame it is
+    off at is keyed on its whole chain)."""
+    dense_basis = result.basis
+    dense = posemod.joint_points(body, posemod.forward_kinematics(body, dense_basis))
+    chains = []
+    for particles in body.contacts.values():
+        b = int(np.flatnonzero(body.head_particle == particles[0])[0])
+        chain = []
+        while b >= 0:
+            if body.names[b] in bones:
+                chain.append(body.names[b])
+            b = int(body.parents[b])
+        chains.append((list(particles), chain))
+    for _ in range(len(frames)):
+        basis = _rebuilt_bases(body, dense_basis, bones, kept, frames)
+        now = posemod.joint_points(body, posemod.forward_kinematics(body, basis))
+        added = False
+        for particles, chain in chains:
+            err = np.linalg.norm(now[:, particles] - dense[:, particles], axis=2).max(axis=1)
+            err *= unit / CONTACT_TOLERANCE
+            for name in chain:
+                off = err > 1.0
+                off[kept[name]] = False
+                if off.any():
+                    kept[name] = reduce_mod.add_worst(kept[name], err, off)
+                    added = True
+        if not added:
+            return
+
+
+def write_action(armature, frames, authored, authored_slot, channels, keep=None):
     """The baked action: the keyed bones' channels ((name, loc, quat, scale), bone_channels),
-    the rest copied from `authored`; returns (action, bones keyed)."""
-    action = drain(write_action_steps(armature, frames, authored, authored_slot, channels))
+    the rest copied from `authored`; keep: {bone: kept frame indices} for reduced keys
+    (reduced_frames), else a key per frame; returns (action, bones keyed)."""
+    action = drain(write_action_steps(armature, frames, authored, authored_slot, channels, keep=keep))
     return action, len(channels)
 
 
-def write_action_steps(armature, frames, authored, authored_slot, channels, name=None, tag=record.BAKED_TAG):
+def write_action_steps(armature, frames, authored, authored_slot, channels, name=None, tag=record.BAKED_TAG, keep=None):
     """write_action as a generator that yields after each bone and every 20 copied curves;
     its value is the action (named `name`, tagged `tag`)."""
     action, bag = keys.new_action(armature, name or f"{armature.name}_ridealong")
@@ -64,7 +177,8 @@ def write_action_steps(armature, frames, authored, authored_slot, channels, name
     done_paths = set()
     ff = frames.astype(np.float32)
     for bone, loc, quat, scale in channels:
-        done_paths |= _write_bone(armature, bag, bone, ff, loc, quat, scale)
+        kept = None if keep is None else keep.get(bone)
+        done_paths |= _write_bone(armature, bag, bone, ff, loc, quat, scale, kept)
         yield
     slot = None
     if authored is not None and keys.SLOTTED:
@@ -77,13 +191,20 @@ def write_action_steps(armature, frames, authored, authored_slot, channels, name
     return action
 
 
-def _write_bone(armature, bag, name, frames, loc, quat, scale) -> set:
-    """The keys of keyed_values; returns the data paths written (and the other rotation
-    modes', which the baked action must not copy from the authored one)."""
+def _write_bone(armature, bag, name, frames, loc, quat, scale, kept=None) -> set:
+    """The keys of keyed_values, a key per frame or (kept: frame indices) Bezier keys at the
+    kept frames with the handles that rebuild the dense curve; returns the data paths written
+    (and the other rotation modes', which the baked action must not copy from the authored one)."""
     base = keys.bone_path(name)
     done = {base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle")}
     for path, vals in keyed_values(armature, name, loc, quat, scale):
-        for i in range(vals.shape[1]):
-            keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
+        if kept is None:
+            for i in range(vals.shape[1]):
+                keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
+        else:
+            dense = vals.astype(np.float64)
+            left, right = reduce_mod.handles(frames, dense, kept, reduce_mod.slopes(frames, dense))
+            for i in range(vals.shape[1]):
+                keys.write_curve(bag, base + path, i, name, frames[kept], dense[kept, i], (left[:, i], right[:, i]))
         done.add(base + path)
     return done

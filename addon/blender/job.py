@@ -288,6 +288,9 @@ class Job:
         self.fitted = [(o,) + colliders_mod.fit(o, armature, depsgraph) for o in self.collider_objects]
         self.vehicle_bone = bone
         self.manual_map = manual_map
+        if rider.reduce is not None and not (0.0 < rider.reduce <= 45.0):
+            raise BakeError(f"the keys' tolerance must be more than 0 and at most 45 degrees, not {rider.reduce:g}")
+        self.reduce = rider.reduce
         self.mapping = rig_mapping.detect(armature, manual_map)
         if not rider.allow_partial:
             rig_mapping.check_complete(armature, self.mapping, settings)

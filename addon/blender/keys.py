@@ -107,21 +107,34 @@ def _ensure_channelbag(action, slot):
     return strip.channelbag(slot, ensure=True)
 
 
-def write_curve(bag, data_path, index, group, frames, values):
-    """One F-curve with a key per frame, written in bulk. frames, values: (F,)."""
+def write_curve(bag, data_path, index, group, frames, values, handles=None):
+    """One F-curve written in bulk: a linear key per frame (frames, values: (F,)), or with
+    `handles` ((K, 2) left, (K, 2) right: frame and value) Bezier keys with those free handles."""
     fc = new_curve(bag, data_path, index, group)
     n = len(frames)
     fc.keyframe_points.add(n)
     co = np.empty(2 * n, dtype=np.float32)
     co[0::2] = frames
     co[1::2] = values
-    fc.keyframe_points.foreach_set("co", co)
-    fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
+    points = fc.keyframe_points
+    if handles is None:
+        points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
+    else:
+        points.foreach_set("interpolation", np.full(n, _BEZIER, dtype=np.int32))
+        free = np.full(n, _FREE, dtype=np.int32)
+        points.foreach_set("handle_left_type", free)
+        points.foreach_set("handle_right_type", free)
+        points.foreach_set("handle_left", np.asarray(handles[0], dtype=np.float32).ravel())
+        points.foreach_set("handle_right", np.asarray(handles[1], dtype=np.float32).ravel())
+    points.foreach_set("co", co)
     fc.update()
     return fc
 
 
-_LINEAR = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+_ENUMS = bpy.types.Keyframe.bl_rna.properties
+_LINEAR = _ENUMS["interpolation"].enum_items["LINEAR"].value
+_BEZIER = _ENUMS["interpolation"].enum_items["BEZIER"].value
+_FREE = _ENUMS["handle_left_type"].enum_items["FREE"].value
 
 
 def new_curve(bag, data_path, index, group):

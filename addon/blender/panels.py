@@ -53,6 +53,11 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.operator("ridealong.preset_add", text="", icon="ADD")
         row.operator("ridealong.preset_add", text="", icon="REMOVE").remove_active = True
         row = layout.row(align=True)
+        row.prop(props, "reduce_keys")
+        sub = row.row(align=True)
+        sub.active = props.reduce_keys
+        sub.prop(props, "reduce_tolerance", text="")
+        row = layout.row(align=True)
         row.operator("ridealong.bake", icon="RENDER_ANIMATION")
         on = preview.is_on(arm)
         row.operator("ridealong.preview", text="Preview", icon="PLAY", depress=on)

@@ -6,6 +6,8 @@ tooltip with unit), so there is one list of settings. They live on the armature 
 animatable vector here (``user_force``): its value at each frame is sampled by the bake.
 """
 
+import math
+
 import bpy
 import numpy as np
 from bpy.props import (
@@ -145,6 +147,26 @@ def _build_settings_group():
         update=_changed,
         description="Bake even when the mapping lacks roles the settings need (the trunk to the head, "
         "the arms whose hands hold contacts, the legs whose feet do); off, such a bake is refused",
+    )
+    ann["reduce_keys"] = BoolProperty(
+        name="Reduce Keys",
+        default=False,
+        options=set(),
+        description="Bake Bezier keys only where they are needed to rebuild the motion within the tolerance, "
+        "instead of a key per frame; the hands and feet in contact stay within 0.5 mm of the dense bake",
+    )
+    ann["reduce_tolerance"] = FloatProperty(
+        name="Tolerance",
+        subtype="ANGLE",
+        default=math.radians(0.5),
+        min=math.radians(0.01),
+        max=math.radians(45.0),
+        soft_max=math.radians(5.0),
+        precision=2,
+        step=5,
+        options=set(),
+        description="How far a bone may turn from the dense bake between reduced keys (locations: the arc of "
+        "this angle at a quarter of the rider's size)",
     )
     ann["roles"] = CollectionProperty(type=RIDEALONG_PG_role)
     ann["active_role"] = IntProperty(options=set())

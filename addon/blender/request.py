@@ -8,6 +8,7 @@ and a vehicle that is neither given nor saved is what the rider is parented to o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from ..solver import RidealongError
@@ -27,7 +28,8 @@ class Rider:
     armature (vehicle_bone: a car rig's body bone); its settings; an optional manual role map
     (role -> bone names) that replaces the automatic mapping; colliders: objects the body is
     kept out of (see colliders.py for what each becomes); allow_partial: bake a mapping that
-    lacks roles the settings need (see rig_mapping.required_roles) instead of refusing it."""
+    lacks roles the settings need (see rig_mapping.required_roles) instead of refusing it;
+    reduce: the keys' tolerance in degrees (channels.reduced_frames), None for a key per frame."""
 
     armature: object
     vehicle: object = None
@@ -36,6 +38,7 @@ class Rider:
     vehicle_bone: str | None = None
     colliders: tuple = ()
     allow_partial: bool = False
+    reduce: float | None = None
 
 
 def default_vehicle(armature):
@@ -115,8 +118,18 @@ def colliders_of(arm) -> tuple:
     return () if coll is None else tuple(collection_objects(coll))
 
 
-def rider_request(arm, vehicle=None, vehicle_bone=None, settings=None, manual=None, colliders=None, partial=False):
-    """The Rider of an armature: what is given, the rest from its saved properties."""
+def reduce_of(props):
+    """The keys' tolerance in degrees that a rider's saved properties ask for, or None."""
+    if props is None or not props.reduce_keys:
+        return None
+    return _decimal(math.degrees(props.reduce_tolerance))
+
+
+def rider_request(
+    arm, vehicle=None, vehicle_bone=None, settings=None, manual=None, colliders=None, partial=False, reduce=None
+):
+    """The Rider of an armature: what is given, the rest from its saved properties (reduce: 0
+    for a key per frame whatever the rider's saved choice, None for that choice)."""
     props = _props(arm)
     veh, bone = vehicle_of(arm, vehicle, vehicle_bone)
     if settings is None:
@@ -126,7 +139,9 @@ def rider_request(arm, vehicle=None, vehicle_bone=None, settings=None, manual=No
     if colliders is None:
         colliders = colliders_of(arm)
     partial = bool(partial or (props is not None and props.allow_partial))
-    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial)
+    if reduce is None:
+        reduce = reduce_of(props)
+    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None)
 
 
 def request_of(arm):

@@ -254,7 +254,9 @@ def _bake_file(args, start, end, path, out, report, found, manual=None):
         except RidealongError as e:
             raise CliError(str(e)) from None
         colliders = _colliders(args.colliders, props, arm)
-        rider = rider_request(arm, veh, args.vehicle_bone, settings, manual, colliders, args.allow_partial)
+        if args.reduce is not None and not (0.0 <= args.reduce <= 45.0):
+            raise CliError(f"--reduce takes an angle from 0 to 45 degrees, not {args.reduce:g}")
+        rider = rider_request(arm, veh, args.vehicle_bone, settings, manual, colliders, args.allow_partial, args.reduce)
         if rider.vehicle is None:
             raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented to nothing")
         found.setdefault("vehicle", rider.vehicle.name)

@@ -17,6 +17,7 @@ tables. Paths in it are relative to the manifest's folder. A shot is a table of:
     map            a table of role = bone (or [bones]): a manual mapping
     map_file       a role map as JSON
     allow_partial  true to bake a mapping that lacks roles the settings need
+    reduce         the keys' tolerance in degrees (as --reduce): Bezier keys only where needed
 
 A key not in this list is refused with its name (a misspelt "preset" would otherwise bake
 with the rider's saved settings and exit 0).
@@ -51,6 +52,7 @@ class Shot:
     map: dict = field(default_factory=dict)
     map_file: str | None = None
     allow_partial: bool = False
+    reduce: float | None = None
 
     @classmethod
     def of(cls, table, base, report=None):
@@ -85,6 +87,7 @@ class Shot:
             map=dict(table.get("map") or {}),
             map_file=here(str(table["map_file"])) if table.get("map_file") else None,
             allow_partial=bool(table.get("allow_partial")),
+            reduce=_degrees(table.get("reduce")),
         )
 
     def options(self) -> dict:
@@ -103,6 +106,7 @@ class Shot:
             "maps": [f"{r}={b if isinstance(b, str) else ','.join(b)}" for r, b in self.map.items()],
             "map_file": self.map_file,
             "allow_partial": self.allow_partial,
+            "reduce": self.reduce,
         }
 
     def argv(self) -> list:
@@ -128,7 +132,18 @@ class Shot:
             args += ["--map-file", o["map_file"]]
         if o["allow_partial"]:
             args += ["--allow-partial"]
+        if o["reduce"] is not None:
+            args += ["--reduce", repr(o["reduce"])]
         return args
+
+
+def _degrees(value):
+    """A shot's `reduce`: None when absent, else a number of degrees (a CliError otherwise)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CliError(f"the shot's reduce must be a number of degrees, not {value!r}")
+    return float(value)
 
 
 @dataclass

@@ -95,6 +95,17 @@ OPTIONS = (
     ),
     (("--map-file",), dict(metavar="FILE.json", help="a role map as JSON: {role: bone or [bones]}")),
     (
+        ("--reduce",),
+        dict(
+            metavar="DEG",
+            type=float,
+            help="Bezier keys only where needed to rebuild the motion within DEG degrees (locations: the arc of "
+            "that angle at a quarter of the rider's size; the hands and feet in contact within 0.5 mm), instead of "
+            "a key per frame; 0: a key per frame whatever the rider's saved choice (default: the rider's saved "
+            "choice)",
+        ),
+    ),
+    (
         ("--allow-partial",),
         dict(
             action="store_true",
@@ -141,7 +152,17 @@ def parser() -> argparse.ArgumentParser:
 
 
 _BAKE = ("input", "--armature", "--vehicle", "--vehicle-bone", "--colliders", "--output", "--scene", "--in-place")
-_BAKE += ("--frames", "--preset", "--set", "--report", "--quiet", "--map", "--map-file", "--allow-partial")
+_BAKE += (
+    "--frames",
+    "--preset",
+    "--set",
+    "--report",
+    "--quiet",
+    "--map",
+    "--map-file",
+    "--allow-partial",
+    "--reduce",
+)
 
 # The subcommands of `ridealong SUBCOMMAND` (and of scripts/bake.py SUBCOMMAND): what each does,
 # its positional arguments (as the option they stand for), and the options it takes.
