@@ -275,7 +275,7 @@ class BalanceModel:
         com0 = self.com(world)
         ref, bad_support = self._reference(points0, com0, vehicle, plane)
         here = _mv(plane, com0)
-        ref = here + s.com_weight * (ref - here)
+        ref = here + (s.com_weight * s.amount) * (ref - here)
         want = ref - here
         shift = np.linalg.norm(want, axis=-1)
         active = ~bad_support & (gnorm > 1e-6) & (shift > 1e-12)

@@ -24,6 +24,17 @@ def _f(default, unit, lo=None, hi=None, doc="", choices=None, group="general"):
 class Settings:
     """All solver settings. Stiffness values are alpha of the talk's eq. 1, per solver tick."""
 
+    # How much of the secondary motion is baked, 1 all of it.
+    amount: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How much of the secondary motion is baked: the particles' deviation from their goals, the balance's lean "
+        "and the head's levelling are scaled by it before the bone lengths and the hand, foot and pelvis contacts "
+        "are restored, so the contacts hold at any amount; 0 gives the authored pose",
+        group="output",
+    )
     # Per-region stiffness: 1 follows the authored pose exactly, 0 has no restoring force.
     stiffness_pelvis: float = _f(0.3, "1/tick", 0.0, 1.0, "Stiffness of the pelvis particle", group="stiffness")
     stiffness_spine: float = _f(0.05, "1/tick", 0.0, 1.0, "Stiffness of the spine and clavicles", group="stiffness")

@@ -519,7 +519,7 @@ def _head_level(body, settings, positions, authored_points, vehicle, across, fps
     rider's left, about the horizontal forward axis, in the world, less the lean the authored
     pose gives it in the vehicle: a head authored upright in its seat is kept toward the
     world's upright, whatever the car's roll and the body's sway."""
-    s = settings.head_level
+    s = settings.head_level * settings.amount
     heads = [b for b in body.sim_bones if base_role(body.roles[b]) == "head"]
     if s <= 0 or across is None or not heads:
         return {}
@@ -659,6 +659,8 @@ def simulate_steps(
         stats.seconds_loop += time.perf_counter() - t0
         iter_total += iterations
         s, e = clock.s, clock.e
+        if settings.amount != 1.0:  # before the lengths and contacts are restored, so they hold
+            dev = settings.amount * dev
         positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
         shapes_at = collide.at_frames(shapes, np.arange(s, e)) if shapes else None
         stats.frames_restored += yield from stages(
