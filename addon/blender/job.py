@@ -181,17 +181,20 @@ def sample_jobs(scene, jobs, frames, start, view_layer, every=10):
 @dataclass
 class Sampled:
     """What a sweep gives one rider: the solver's inputs, the authored pose of every sampled
-    bone at the output frames, and the wrong-vehicle warning (or None)."""
+    bone at the output frames, the wrong-vehicle warning (or None), and the authored local bases
+    (PoseBone.matrix_basis: the channels' values, before constraints) of the sampled bones at the
+    output frames, what a layer's correction is made against."""
 
     inputs: FrameInputs
     authored_pose: np.ndarray
     vehicle_warning: str | None
+    authored_basis: np.ndarray | None = None
 
 
 def inputs_of(job, raw, frames, start) -> Sampled:
     """An analysed job's inputs (its own preroll cut) from its part of a sweep (vehicle,
     armature, pose, force, colliders arrays over `frames`)."""
-    veh_m, arm_m, pose_m, force, coll_m = raw
+    veh_m, arm_m, pose_m, force, coll_m, basis_m = raw
     pre = int(start) - int(frames[0])
     cut = slice(pre - job.settings.preroll_frames, None)  # each rider's own preroll
     warning = job.check_vehicle(veh_m[pre:], arm_m[pre:])
@@ -202,7 +205,7 @@ def inputs_of(job, raw, frames, start) -> Sampled:
         None if force is None else force[cut],
         colliders_mod.tracks(job.fitted, coll_m[cut]) if job.fitted else (),
     )
-    return Sampled(inputs, pose_m[pre:], warning)
+    return Sampled(inputs, pose_m[pre:], warning, basis_m[pre:])
 
 
 def sweep_part(scene, job, frames, view_layer):
@@ -233,6 +236,7 @@ class Solution:
     vehicle_warning: str | None
     solver_seconds: float
     structure: tuple
+    authored_basis: np.ndarray | None = None
 
 
 # The wrong-vehicle check: a rider that travels this far (m) over the shot while its vehicle
@@ -291,6 +295,7 @@ class Job:
         if rider.reduce is not None and not (0.0 < rider.reduce <= 45.0):
             raise BakeError(f"the keys' tolerance must be more than 0 and at most 45 degrees, not {rider.reduce:g}")
         self.reduce = rider.reduce
+        self.layer = rider.layer
         self.mapping = rig_mapping.detect(armature, manual_map)
         if not rider.allow_partial:
             rig_mapping.check_complete(armature, self.mapping, settings)
@@ -373,8 +378,11 @@ class Job:
         simulated, followed and sampled (after analyse())."""
         return (tuple(self.body.names), tuple(self.followers), tuple(int(b) for b in self.sampled))
 
-    def solution(self, result, authored_pose, vehicle_warning, seconds) -> Solution:
-        return Solution(result, authored_pose, vehicle_warning, seconds, self.structure())
+    def solution(self, result, sampled, seconds) -> Solution:
+        """The Solution of a simulation `result` of what was `sampled` (a Sampled)."""
+        return Solution(
+            result, sampled.authored_pose, sampled.vehicle_warning, seconds, self.structure(), sampled.authored_basis
+        )
 
     def keyed_names(self):
         """The bones a bake keys: the simulated ones, then the followers."""

@@ -113,6 +113,7 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 "vehicle": np.empty((F, 4, 4)),
                 "armature": np.empty((F, 4, 4)),
                 "pose": np.empty((F, len(keep), 4, 4)),
+                "basis": np.empty((F, len(keep), 4, 4)),
                 "force": np.zeros((F, 3)) if animated else None,
                 "colliders": colliders,
                 "collider_m": np.empty((F, len(colliders), 4, 4)),
@@ -132,6 +133,8 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 r["armature"][i] = np.array(arm.matrix_world)
                 arm.pose.bones.foreach_get("matrix", r["buf"].reshape(-1))
                 r["pose"][i] = r["buf"][r["keep"]].reshape(-1, 4, 4).transpose(0, 2, 1)
+                arm.pose.bones.foreach_get("matrix_basis", r["buf"].reshape(-1))
+                r["basis"][i] = r["buf"][r["keep"]].reshape(-1, 4, 4).transpose(0, 2, 1)
                 if r["force"] is not None:
                     r["force"][i] = tuple(r["arm"].ridealong.user_force)
                 for c, obj in enumerate(r["colliders"]):
@@ -140,7 +143,7 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 yield (i + 1) / F, "sampling"
     finally:
         scene.frame_set(frame0, subframe=sub0)
-    return [(r["vehicle"], r["armature"], r["pose"], r["force"], r["collider_m"]) for r in out]
+    return [(r["vehicle"], r["armature"], r["pose"], r["force"], r["collider_m"], r["basis"]) for r in out]
 
 
 def _is_animated(obj, path) -> bool:

@@ -94,7 +94,7 @@ def resimulate(p, settings, offset=0.0, in_place=False):
             result = done.value
             break
         yield offset + (1 - offset) * 0.95 * fraction, stage
-    solution = p.job.solution(result, sampled.authored_pose, sampled.vehicle_warning, time.perf_counter() - t)
+    solution = p.job.solution(result, sampled, time.perf_counter() - t)
     made = yield from stages(p.job.channel_steps(solution), 0.96, "pose out")
     plan = None
     if in_place:
