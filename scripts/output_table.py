@@ -1,6 +1,12 @@
 """What a bake's output options give, measured in Blender on the samples: prints a table.
 
-    .venv/bin/python scripts/output_table.py [--reduce DEG] [--sample city_braking]
+    .venv/bin/python scripts/output_table.py [--reduce DEG] [--sample city_braking] [--layer-sample car_crash]
+
+Layer: the layer sample baked as a plain bake and as layers (--layer) at amounts 1, 0.5 and 0;
+each file played in Blender; printed: the largest joint deviation of the amount-1 layer from the
+plain bake, the head's peak displacement from the authored pose (in the vehicle's frame) at 0.5
+against the plain bake's, how far the hands get from where the authored pose holds them in the
+vehicle at 0.5, and the largest joint deviation from the authored pose at amount 0.
 
 Reduce: the sample baked with a key per frame and with `--reduce DEG`, both through the command
 line; each file opened and played frame by frame in Blender; printed: the keys the bake wrote in
@@ -27,6 +33,73 @@ from addon.blender import keys, record  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXTREMITIES = ("hand", "foot")
+
+
+def relative(path, armature, vehicle):
+    """(F, 2B, 3) every bone's head and tail per frame in the vehicle's frame, as Blender plays the
+    file, and the bone names."""
+    bpy.ops.wm.open_mainfile(filepath=path)
+    arm, veh = bpy.data.objects[armature], bpy.data.objects[vehicle]
+    scene = bpy.context.scene
+    out = []
+    for f in range(scene.frame_start, scene.frame_end + 1):
+        scene.frame_set(f)
+        m = np.linalg.inv(np.array(veh.matrix_world)) @ np.array(arm.matrix_world)
+        out.append([(m @ np.append(np.array(v), 1.0))[:3] for pb in arm.pose.bones for v in (pb.head, pb.tail)])
+    return np.array(out), [pb.name for pb in arm.pose.bones]
+
+
+def strip_half(path, vehicle):
+    """The layer of a baked file played with its strip's influence at 0.5: (F, 2B, 3)."""
+    bpy.ops.wm.open_mainfile(filepath=path)
+    strip = bpy.data.objects["rider"].animation_data.nla_tracks["Ridealong layer"].strips[0]
+    strip.use_animated_influence = True
+    strip.influence = 0.5
+    for fc in list(strip.fcurves):  # use_animated_influence keys the influence: a constant 0.5
+        for k in fc.keyframe_points:
+            k.co.y = 0.5
+    tmp = path + ".half.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True)
+    return relative(tmp, "rider", vehicle)[0]
+
+
+def layer_rows(sample_name, vehicle="car"):
+    sample = os.path.join(ROOT, "blend_samples", sample_name + ".blend")
+    with tempfile.TemporaryDirectory() as tmp:
+        authored, names = relative(sample, "rider", vehicle)
+        files = {}
+        for label, extra in (
+            ("plain", []),
+            ("layer 1", ["--layer"]),
+            ("layer 0.5", ["--layer", "--amount", "0.5"]),
+            ("plain 0.5", ["--amount", "0.5"]),
+            ("layer 0", ["--layer", "--amount", "0"]),
+        ):
+            files[label] = os.path.join(tmp, label.replace(" ", "_") + ".blend")
+            bake(sample, "rider", files[label], extra)
+        got = {label: relative(path, "rider", vehicle)[0] for label, path in files.items()}
+        files_kept = {"layer 1": files["layer 1"]}
+        strip_half.result = strip_half(files_kept["layer 1"], vehicle)
+    head = 2 * next(i for i, n in enumerate(names) if n.lower() in ("head", "spine.006")) + 1  # its tail
+    hands = [2 * i + k for i, n in enumerate(names) if n.lower().startswith("hand") for k in (0, 1)]
+
+    def peak(a):
+        return float(np.linalg.norm(a[:, head] - authored[:, head], axis=-1).max())
+
+    dev = np.linalg.norm(got["layer 1"] - got["plain"], axis=-1)
+    print(f"Layer, {sample_name} (command line bakes, played in Blender, in the vehicle's frame)")
+    print(f"  largest joint deviation, layer at 1 from the plain bake   {1000 * dev.max():.3f} mm")
+    print(
+        f"  head's peak at amount 0.5 against the plain bake's         {100 * peak(got['layer 0.5']):.1f} cm of "
+        f"{100 * peak(got['plain']):.1f} cm ({peak(got['layer 0.5']) / peak(got['plain']):.3f})"
+    )
+    hand = np.linalg.norm(got["layer 0.5"][:, hands] - authored[:, hands], axis=-1).max()
+    print(f"  hands from where the authored pose holds them, at 0.5    {1000 * hand:.3f} mm")
+    zero = np.linalg.norm(got["layer 0"] - authored, axis=-1).max()
+    print(f"  largest joint deviation from the authored pose at 0       {1000 * zero:.4f} mm")
+    strip = strip_half.result
+    hand = np.linalg.norm(strip[:, hands] - authored[:, hands], axis=-1).max()
+    print(f"  hands from the wheel with the strip's influence at 0.5   {1000 * hand:.1f} mm (not the amount)")
 
 
 def played(path, armature):
@@ -85,7 +158,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reduce", type=float, default=0.5)
     ap.add_argument("--sample", default="city_braking")
+    ap.add_argument("--layer-sample", default="car_crash")
     args = ap.parse_args(argv)
+    layer_rows(args.layer_sample)
     reduce_rows(args.sample, args.reduce)
 
 

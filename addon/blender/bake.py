@@ -92,7 +92,7 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
             yield 0.7 + 0.2 * i / len(todo), "simulating"
             s = sampled[i]  # the baked frames, every sampled bone
             result, seconds = jobs[n].solve(s.inputs, fps, start)
-            solutions[n] = jobs[n].solution(result, s.authored_pose, s.vehicle_warning, seconds)
+            solutions[n] = jobs[n].solution(result, s, seconds)
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
         for j, e, solution in zip(jobs, edits, solutions):
@@ -102,9 +102,15 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
             keep = None
             if j.reduce is not None:
                 keep = channels_mod.reduced_frames(j.armature, j.body, solution.result, channels, j.reduce)
-            e.new_action, keyed = channels_mod.write_action(
-                j.armature, out, e.authored, e.authored_slot, channels, keep=keep
-            )
+            if j.layer:
+                bases = {c[0]: solution.authored_basis[:, j.sampled_index[c[0]]] for c in channels}
+                e.new_action, keyed = channels_mod.write_layer(
+                    j.armature, out, e.authored, e.authored_slot, channels, bases, keep=keep
+                )
+            else:
+                e.new_action, keyed = channels_mod.write_action(
+                    j.armature, out, e.authored, e.authored_slot, channels, keep=keep
+                )
             written.append((e.new_action, keyed, constrained))
         t4 = time.perf_counter()
     except BaseException:
@@ -112,7 +118,7 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
             e.rollback()
         raise
     for j, e, w in zip(jobs, edits, written):  # commit: nothing below can fail on good data
-        e.commit(w[2], j.pose_channels)
+        e.commit(w[2], j.pose_channels, start if j.layer else None)
     yield 1.0, "done"
     share = 1.0 / len(jobs)
     seconds = {"sampling": (t2 - t1) * share, "keys": (t4 - t3) * share, "total": (time.perf_counter() - t0) * share}

@@ -11,6 +11,7 @@ from ..solver import pose as posemod
 from ..solver import reduce as reduce_mod
 from ..solver.steps import drain
 from . import keys, record
+from .request import BakeError
 
 
 def bone_channels(body, result, followers=()):
@@ -161,6 +162,85 @@ def _hold_contacts(body, result, bones, kept, frames, unit):
             return
 
 
+_DEFAULTS = {"location": 0.0, "scale": 1.0, "rotation_euler": 0.0}
+
+
+def layer_values(armature, name, loc, quat, scale, basis, animated=frozenset()):
+    """What a layer keys on one bone (the channels keyed_values keys): the correction that Blender's
+    Combine mode puts together with the authored channels (basis: (F, 4, 4) their local bases,
+    PoseBone.matrix_basis) into the baked ones: locations add, scales multiply, quaternions
+    multiply (the layer's on the left: it lies below the active action), Euler angles add.
+    animated: the (channel, index) pairs the authored action has curves for; a channel it does
+    not animate adds nothing in Combine mode, so the correction is made against its default
+    there. [(channel, (F, n) float32)]."""
+    mode = armature.pose.bones[name].rotation_mode
+    if mode == "AXIS_ANGLE":
+        raise BakeError(
+            f"the bone {name!r} rotates in axis and angle, which a layer cannot combine: set its rotation mode "
+            "to a quaternion or Euler angles, or bake without --layer"
+        )
+    a_loc, a_quat, a_scale = posemod.decompose_keyable(np.asarray(basis, dtype=np.float64))
+
+    def under(path, values):
+        """The authored values of a channel where it is animated, its default elsewhere."""
+        on = np.array([(path, i) in animated for i in range(values.shape[1])])
+        return np.where(on[None, :], values, _DEFAULTS[path])
+
+    out = []
+    for path in keyed_channels(armature, name, scale):
+        if path == "location":
+            vals = loc - under(path, a_loc)
+        elif path == "scale":
+            below = under(path, a_scale)
+            vals = scale / np.where(np.abs(below) > 1e-12, below, 1.0)
+        elif mode == "QUATERNION":
+            below = a_quat if all((path, i) in animated for i in range(4)) else np.array([[1.0, 0.0, 0.0, 0.0]])
+            vals = posemod.make_continuous(_quat_mul(quat, below * [1.0, -1.0, -1.0, -1.0]), axis=0)
+        else:
+            baked = keys.rotation_channels(mode, quat)[1]
+            authored = keys.rotation_channels(mode, posemod.make_continuous(a_quat, axis=0))[1]
+            vals = baked - under(path, authored)
+        out.append((path, np.asarray(vals, dtype=np.float32)))
+    return out
+
+
+def _quat_mul(a, b):
+    """(F, 4) Hamilton products a b of (w, x, y, z) quaternions."""
+    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        axis=-1,
+    )
+
+
+def write_layer(armature, frames, authored, authored_slot, channels, bases, keep=None):
+    """A layer's action: the correction (layer_values) of every keyed bone, against `bases`
+    ({bone: (F, 4, 4) authored local bases}) where the `authored` action animates a channel,
+    and nothing else (the authored action gives the rest); keep as for write_action; returns
+    (action, bones keyed)."""
+    animated = set()
+    if authored is not None:
+        slot = None
+        if keys.SLOTTED:
+            slot = next((s for s in authored.slots if s.identifier == authored_slot), None)
+        animated = {(fc.data_path, fc.array_index) for fc in keys.fcurves_of(authored, slot)}
+    action, bag = keys.new_action(armature, f"{armature.name}_ridealong_layer")
+    action[record.BAKED_TAG] = True
+    ff = frames.astype(np.float32)
+    for bone, loc, quat, scale in channels:
+        base = keys.bone_path(bone)
+        mine = {(p[len(base) :], i) for p, i in animated if p.startswith(base)}
+        values = layer_values(armature, bone, loc, quat, scale, bases[bone], mine)
+        _write_values(bag, bone, ff, values, None if keep is None else keep.get(bone))
+    return action, len(channels)
+
+
 def write_action(armature, frames, authored, authored_slot, channels, keep=None):
     """The baked action: the keyed bones' channels ((name, loc, quat, scale), bone_channels),
     the rest copied from `authored`; keep: {bone: kept frame indices} for reduced keys
@@ -197,14 +277,21 @@ def _write_bone(armature, bag, name, frames, loc, quat, scale, kept=None) -> set
     (and the other rotation modes', which the baked action must not copy from the authored one)."""
     base = keys.bone_path(name)
     done = {base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle")}
-    for path, vals in keyed_values(armature, name, loc, quat, scale):
+    values = keyed_values(armature, name, loc, quat, scale)
+    _write_values(bag, name, frames, values, kept)
+    return done | {base + path for path, _v in values}
+
+
+def _write_values(bag, name, frames, values, kept=None):
+    """One bone's curves ([(channel, (F, n))]): a key per frame, or Bezier keys at the kept
+    frames with the handles that rebuild the dense curve."""
+    base = keys.bone_path(name)
+    for path, vals in values:
         if kept is None:
             for i in range(vals.shape[1]):
                 keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
-        else:
-            dense = vals.astype(np.float64)
-            left, right = reduce_mod.handles(frames, dense, kept, reduce_mod.slopes(frames, dense))
-            for i in range(vals.shape[1]):
-                keys.write_curve(bag, base + path, i, name, frames[kept], dense[kept, i], (left[:, i], right[:, i]))
-        done.add(base + path)
-    return done
+            continue
+        dense = vals.astype(np.float64)
+        left, right = reduce_mod.handles(frames, dense, kept, reduce_mod.slopes(frames, dense))
+        for i in range(vals.shape[1]):
+            keys.write_curve(bag, base + path, i, name, frames[kept], dense[kept, i], (left[:, i], right[:, i]))

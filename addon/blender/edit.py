@@ -14,10 +14,67 @@ import bpy
 from . import keys, record
 
 
+def is_layer(armature) -> bool:
+    """Its bake is a layer: a correction on the LAYER_TRACK, combined with the authored action."""
+    return record.LAYER in armature
+
+
+def layer_track(armature):
+    ad = armature.animation_data
+    return ad.nla_tracks.get(record.LAYER_TRACK) if ad is not None else None
+
+
 def is_baked(armature) -> bool:
-    """Its bake is the action shown."""
+    """Its bake is shown: the baked action assigned, or a layer's track on."""
     act = armature.get(record.BAKED)
-    return act is not None and keys.assigned(armature)[0] == act
+    if act is None:
+        return False
+    if is_layer(armature):
+        track = layer_track(armature)
+        return track is not None and not track.mute and any(s.action == act for s in track.strips)
+    return keys.assigned(armature)[0] == act
+
+
+def _show_layer(armature, on):
+    """A layer on (its track unmuted, the active action combined with it) or off (muted, the
+    active action's blend mode as it was before the layer)."""
+    track = layer_track(armature)
+    if track is not None:
+        track.mute = not on
+    ad = armature.animation_data
+    if ad is not None:
+        ad.action_blend_type = "COMBINE" if on else str(armature.get(record.LAYER, "REPLACE"))
+
+
+def _remove_layer(armature):
+    """The layer's track gone and the active action's blend mode as it was before it."""
+    ad = armature.animation_data
+    track = layer_track(armature)
+    if track is not None:
+        ad.nla_tracks.remove(track)
+    if ad is not None and record.LAYER in armature:
+        ad.action_blend_type = str(armature[record.LAYER])
+    if record.LAYER in armature:
+        del armature[record.LAYER]
+
+
+def _add_layer(armature, action, first_frame):
+    """The LAYER_TRACK at the top of the NLA stack with `action` as one Combine strip, and the
+    active action combined with it."""
+    ad = armature.animation_data or armature.animation_data_create()
+    if record.LAYER not in armature:
+        armature[record.LAYER] = ad.action_blend_type
+    track = layer_track(armature)
+    if track is not None:
+        ad.nla_tracks.remove(track)
+    track = ad.nla_tracks.new()
+    track.name = record.LAYER_TRACK
+    strip = track.strips.new(record.LAYER_TRACK, int(first_frame), action)
+    strip.blend_type = "COMBINE"
+    strip.extrapolation = "HOLD"
+    if keys.SLOTTED and len(action.slots):
+        strip.action_slot = action.slots[0]
+    ad.action_blend_type = "COMBINE"
 
 
 def has_bake(armature) -> bool:
@@ -56,7 +113,10 @@ class RiderEdit:
         # until then nothing here is changed that rollback does not put back).
         self.forget_fake_user = record.FAKE_USER in arm and stored is not self.authored
         self.muted_before = record.muted(arm) if is_baked(arm) else []
+        self.layer_shown = is_layer(arm) and is_baked(arm)
         keys.assign(arm, self.authored, self.authored_slot)
+        if self.layer_shown:
+            _show_layer(arm, False)
         record.set_mutes(arm, self.muted_before, False)
         record.restore_channels(arm)  # a shown bake left its values in the channels
 
@@ -65,18 +125,27 @@ class RiderEdit:
             bpy.data.actions.remove(self.new_action)
             self.new_action = None
         keys.assign(self.armature, self.prev_action, self.prev_slot_id)
+        if self.layer_shown:
+            _show_layer(self.armature, True)
         record.set_mutes(self.armature, self.muted_before, True)
 
-    def commit(self, constrained, channels):
+    def commit(self, constrained, channels, layer_at=None):
         """The written action becomes the rider's bake; `constrained`: the constraints it mutes
-        ("bone<tab>constraint"), `channels`: the keyed bones' pose channels as they were."""
+        ("bone<tab>constraint"), `channels`: the keyed bones' pose channels as they were;
+        layer_at: the first frame of a layer (the action a correction, on the LAYER_TRACK, the
+        authored action staying active), None for a bake that replaces the active action."""
         arm, authored = self.armature, self.authored
         if self.forget_fake_user:
             stored = arm.get(record.AUTHORED)
             if stored is not None:
                 stored.use_fake_user = bool(arm[record.FAKE_USER])
             del arm[record.FAKE_USER]
-        keys.assign(arm, self.new_action)
+        if layer_at is None:
+            _remove_layer(arm)
+            keys.assign(arm, self.new_action)
+        else:
+            keys.assign(arm, authored, self.authored_slot)
+            _add_layer(arm, self.new_action, layer_at)
         record.set_mutes(arm, constrained, True)
         if record.FAKE_USER not in arm:
             arm[record.FAKE_USER] = bool(authored.use_fake_user) if authored is not None else False
@@ -101,6 +170,8 @@ def revert(armature) -> bool:
         return False
     authored = armature.get(record.AUTHORED)
     keys.assign(armature, authored, armature.get(record.AUTHORED_SLOT, ""))
+    if is_layer(armature):
+        _show_layer(armature, False)
     record.set_mutes(armature, record.muted(armature), False)
     record.restore_channels(armature)
     armature[record.BAKED].use_fake_user = True
@@ -112,8 +183,12 @@ def show_bake(armature) -> bool:
     if not has_bake(armature) or is_baked(armature):
         return False
     baked = armature[record.BAKED]
-    baked.use_fake_user = False
-    keys.assign(armature, baked)
+    if is_layer(armature):
+        baked.use_fake_user = True  # a strip is a user too, but the track may be removed by hand
+        _show_layer(armature, True)
+    else:
+        baked.use_fake_user = False
+        keys.assign(armature, baked)
     record.set_mutes(armature, record.muted(armature), True)
     return True
 
@@ -128,6 +203,7 @@ def clear(armature) -> bool:
     if authored is not None:
         authored.use_fake_user = bool(armature.get(record.FAKE_USER, False))
     baked = armature.get(record.BAKED)
+    _remove_layer(armature)
     for key in record.KEYS:
         if key in armature:
             del armature[key]

@@ -53,6 +53,9 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.operator("ridealong.preset_add", text="", icon="ADD")
         row.operator("ridealong.preset_add", text="", icon="REMOVE").remove_active = True
         row = layout.row(align=True)
+        row.prop(props, "bake_layer")
+        row.prop(props, "amount", slider=True)
+        row = layout.row(align=True)
         row.prop(props, "reduce_keys")
         sub = row.row(align=True)
         sub.active = props.reduce_keys

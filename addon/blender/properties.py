@@ -148,6 +148,14 @@ def _build_settings_group():
         description="Bake even when the mapping lacks roles the settings need (the trunk to the head, "
         "the arms whose hands hold contacts, the legs whose feet do); off, such a bake is refused",
     )
+    ann["bake_layer"] = BoolProperty(
+        name="As Layer",
+        default=False,
+        options=set(),
+        description="Bake the secondary motion as a correction on an NLA track (Ridealong layer) combined with the "
+        "authored action, which stays the active action and editable: edits of it show through. The strip's own "
+        "influence blends the bones' rotations and moves the hands off what they hold: use Amount instead",
+    )
     ann["reduce_keys"] = BoolProperty(
         name="Reduce Keys",
         default=False,

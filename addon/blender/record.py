@@ -6,6 +6,9 @@ and reload), and the pose channels a bake takes over.
 ``ridealong_fake_user``      whether it had a fake user before the first bake
 ``ridealong_baked``          the baked action
 ``ridealong_muted``          the constraints the bake muted, "bone\\tconstraint" per line
+``ridealong_layer``          present when the bake is a layer (a correction on the NLA track
+                             LAYER_TRACK, combined with the authored action, which stays the
+                             active action): the blend mode the active action had before it
 ``ridealong_channels``       the baked bones' own pose channels (location, rotations, scale)
                              as they were before the bake: showing a bake writes the animated
                              values into them, and a bone no authored curve drives (a deform
@@ -21,7 +24,9 @@ FAKE_USER = "ridealong_fake_user"
 BAKED = "ridealong_baked"
 MUTED = "ridealong_muted"
 CHANNELS = "ridealong_channels"
-KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS)
+LAYER = "ridealong_layer"
+KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS, LAYER)
+LAYER_TRACK = "Ridealong layer"  # the NLA track of a layer bake
 BAKED_TAG = "ridealong_bake"  # on the baked action itself: made by Ridealong
 
 # The live preview's (preview.py): on a rider while it shows the preview, what to put back; while

@@ -29,7 +29,9 @@ class Rider:
     (role -> bone names) that replaces the automatic mapping; colliders: objects the body is
     kept out of (see colliders.py for what each becomes); allow_partial: bake a mapping that
     lacks roles the settings need (see rig_mapping.required_roles) instead of refusing it;
-    reduce: the keys' tolerance in degrees (channels.reduced_frames), None for a key per frame."""
+    reduce: the keys' tolerance in degrees (channels.reduced_frames), None for a key per frame;
+    layer: bake a correction on an NLA track combined with the authored action, which stays the
+    active action (edit.py), instead of an action that replaces it."""
 
     armature: object
     vehicle: object = None
@@ -39,6 +41,7 @@ class Rider:
     colliders: tuple = ()
     allow_partial: bool = False
     reduce: float | None = None
+    layer: bool = False
 
 
 def default_vehicle(armature):
@@ -126,10 +129,19 @@ def reduce_of(props):
 
 
 def rider_request(
-    arm, vehicle=None, vehicle_bone=None, settings=None, manual=None, colliders=None, partial=False, reduce=None
+    arm,
+    vehicle=None,
+    vehicle_bone=None,
+    settings=None,
+    manual=None,
+    colliders=None,
+    partial=False,
+    reduce=None,
+    layer=None,
 ):
     """The Rider of an armature: what is given, the rest from its saved properties (reduce: 0
-    for a key per frame whatever the rider's saved choice, None for that choice)."""
+    for a key per frame whatever the rider's saved choice, None for that choice; layer: None for
+    the saved choice)."""
     props = _props(arm)
     veh, bone = vehicle_of(arm, vehicle, vehicle_bone)
     if settings is None:
@@ -141,7 +153,9 @@ def rider_request(
     partial = bool(partial or (props is not None and props.allow_partial))
     if reduce is None:
         reduce = reduce_of(props)
-    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None)
+    if layer is None:
+        layer = bool(props is not None and props.bake_layer)
+    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None, bool(layer))
 
 
 def request_of(arm):

@@ -249,14 +249,25 @@ def _bake_file(args, start, end, path, out, report, found, manual=None):
             veh = bpy.data.objects.get(args.vehicle)
             if veh is None:
                 raise CliError(f"no object named {args.vehicle!r} in {os.path.basename(path)}")
+        sets = list(args.sets) + ([f"amount={args.amount!r}"] if args.amount is not None else [])
         try:
-            settings = build_settings(args.preset, args.sets, to_settings(props) if props else None)
+            settings = build_settings(args.preset, sets, to_settings(props) if props else None)
         except RidealongError as e:
             raise CliError(str(e)) from None
         colliders = _colliders(args.colliders, props, arm)
         if args.reduce is not None and not (0.0 <= args.reduce <= 45.0):
             raise CliError(f"--reduce takes an angle from 0 to 45 degrees, not {args.reduce:g}")
-        rider = rider_request(arm, veh, args.vehicle_bone, settings, manual, colliders, args.allow_partial, args.reduce)
+        rider = rider_request(
+            arm,
+            veh,
+            args.vehicle_bone,
+            settings,
+            manual,
+            colliders,
+            args.allow_partial,
+            args.reduce,
+            True if args.layer else None,
+        )
         if rider.vehicle is None:
             raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented to nothing")
         found.setdefault("vehicle", rider.vehicle.name)

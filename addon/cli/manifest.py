@@ -18,6 +18,8 @@ tables. Paths in it are relative to the manifest's folder. A shot is a table of:
     map_file       a role map as JSON
     allow_partial  true to bake a mapping that lacks roles the settings need
     reduce         the keys' tolerance in degrees (as --reduce): Bezier keys only where needed
+    layer          true to bake a layer (as --layer) over the authored action
+    amount         how much of the secondary motion to bake, 0 to 1 (as --amount)
 
 A key not in this list is refused with its name (a misspelt "preset" would otherwise bake
 with the rider's saved settings and exit 0).
@@ -53,6 +55,8 @@ class Shot:
     map_file: str | None = None
     allow_partial: bool = False
     reduce: float | None = None
+    layer: bool = False
+    amount: float | None = None
 
     @classmethod
     def of(cls, table, base, report=None):
@@ -87,7 +91,9 @@ class Shot:
             map=dict(table.get("map") or {}),
             map_file=here(str(table["map_file"])) if table.get("map_file") else None,
             allow_partial=bool(table.get("allow_partial")),
-            reduce=_degrees(table.get("reduce")),
+            reduce=_number(table.get("reduce"), "reduce", "a number of degrees"),
+            layer=bool(table.get("layer")),
+            amount=_number(table.get("amount"), "amount", "a number from 0 to 1"),
         )
 
     def options(self) -> dict:
@@ -107,6 +113,8 @@ class Shot:
             "map_file": self.map_file,
             "allow_partial": self.allow_partial,
             "reduce": self.reduce,
+            "layer": self.layer,
+            "amount": self.amount,
         }
 
     def argv(self) -> list:
@@ -134,15 +142,19 @@ class Shot:
             args += ["--allow-partial"]
         if o["reduce"] is not None:
             args += ["--reduce", repr(o["reduce"])]
+        if o["layer"]:
+            args += ["--layer"]
+        if o["amount"] is not None:
+            args += ["--amount", repr(o["amount"])]
         return args
 
 
-def _degrees(value):
-    """A shot's `reduce`: None when absent, else a number of degrees (a CliError otherwise)."""
+def _number(value, key, what):
+    """A shot's number: None when absent, else a float (a CliError naming the key otherwise)."""
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise CliError(f"the shot's reduce must be a number of degrees, not {value!r}")
+        raise CliError(f"the shot's {key} must be {what}, not {value!r}")
     return float(value)
 
 

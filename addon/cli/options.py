@@ -95,6 +95,23 @@ OPTIONS = (
     ),
     (("--map-file",), dict(metavar="FILE.json", help="a role map as JSON: {role: bone or [bones]}")),
     (
+        ("--layer",),
+        dict(
+            action="store_true",
+            help="bake a correction on an NLA track ('Ridealong layer') combined with the authored action, which "
+            "stays the active action and editable, instead of an action that replaces it",
+        ),
+    ),
+    (
+        ("--amount",),
+        dict(
+            metavar="X",
+            type=float,
+            help="how much of the secondary motion to bake, 0 to 1 (the setting amount; the contacts hold at any "
+            "amount; default: the rider's saved amount or the preset's)",
+        ),
+    ),
+    (
         ("--reduce",),
         dict(
             metavar="DEG",
@@ -162,6 +179,8 @@ _BAKE += (
     "--map-file",
     "--allow-partial",
     "--reduce",
+    "--layer",
+    "--amount",
 )
 
 # The subcommands of `ridealong SUBCOMMAND` (and of scripts/bake.py SUBCOMMAND): what each does,

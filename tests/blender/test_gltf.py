@@ -1,0 +1,57 @@
+"""What an engine gets: a bake exported with Blender's own glTF exporter and imported again plays
+Blender's evaluated pose within 1 mm at every frame. A plain bake at the exporter's default
+options; a layer in its Scene animation mode (at the default, Actions, the exporter writes the
+authored action and the layer's correction as separate clips, which no engine combines)."""
+
+import addon_utils
+import bpy
+import numpy as np
+import pytest
+
+from addon.blender import bake as bk
+from addon.solver import Settings
+
+
+@pytest.fixture(scope="module", autouse=True)
+def gltf():
+    addon_utils.enable("io_scene_gltf2", default_set=False)
+    yield
+
+
+def _heads(arm, frames):
+    """(F, B, 3) every pose bone's head in armature space per frame, by name order."""
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(f)
+        out.append([np.array(arm.pose.bones[n].head) for n in sorted(b.name for b in arm.pose.bones)])
+    return np.array(out)
+
+
+def _round_trip(arm, path, clip, **options):
+    """Export the armature alone to glTF, import it into an empty scene, play the clip whose name
+    contains `clip`; (F, B, 3) its heads per frame."""
+    frames = list(range(bpy.context.scene.frame_start, bpy.context.scene.frame_end + 1))
+    for o in bpy.data.objects:
+        o.select_set(o == arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.export_scene.gltf(filepath=path, use_selection=True, **options)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.import_scene.gltf(filepath=path)
+    imp = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    imp.animation_data.action = next(a for a in bpy.data.actions if clip in a.name)
+    return _heads(imp, frames), sorted(a.name for a in bpy.data.actions)
+
+
+@pytest.mark.parametrize("layer", [False, True])
+def test_a_glb_of_the_bake_plays_the_evaluated_pose(demo_file, tmp_path, layer):
+    bpy.ops.wm.open_mainfile(filepath=demo_file)
+    rider, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 60
+    bk.bake(scene, [bk.Rider(rider, car, Settings(), layer=layer)], 1, 60)
+    want = _heads(rider, list(range(1, 61)))
+    if layer:
+        got, clips = _round_trip(rider, str(tmp_path / "layer.glb"), "", export_animation_mode="SCENE")
+    else:
+        got, clips = _round_trip(rider, str(tmp_path / "plain.glb"), "rider_ridealong")
+    off = np.linalg.norm(got - want, axis=-1).max()
+    assert off < 1e-3, f"the glb's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated pose"
