@@ -21,11 +21,18 @@ import numpy as np
 from . import pose as posemod
 
 
-def slopes(frames: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """(F, C) the dense curves' slopes per frame (units per frame), second-order differences."""
+def slopes(frames: np.ndarray, values: np.ndarray, periodic=False) -> np.ndarray:
+    """(F, C) the dense curves' slopes per frame (units per frame), second-order differences;
+    periodic: the curves are one cycle closed by their last frame (equal to the first), so the
+    first and last slopes are the central difference across the seam."""
     if len(frames) < 2:
         return np.zeros_like(values, dtype=np.float64)
-    return np.gradient(np.asarray(values, dtype=np.float64), np.asarray(frames, dtype=np.float64), axis=0)
+    v = np.asarray(values, dtype=np.float64)
+    t = np.asarray(frames, dtype=np.float64)
+    out = np.gradient(v, t, axis=0)
+    if periodic and len(t) > 2:
+        out[0] = out[-1] = (v[1] - v[-2]) / ((t[1] - t[0]) + (t[-1] - t[-2]))
+    return out
 
 
 def rebuild(frames: np.ndarray, values: np.ndarray, kept: np.ndarray, slope: np.ndarray) -> np.ndarray:
@@ -76,14 +83,14 @@ def add_worst(kept: np.ndarray, err: np.ndarray, bad: np.ndarray) -> np.ndarray:
     return np.union1d(kept, cand[first])
 
 
-def keep_frames(frames, values, error, kept=None) -> np.ndarray:
+def keep_frames(frames, values, error, kept=None, periodic=False) -> np.ndarray:
     """The frame indices to key so that `error(rebuilt) -> (F,)` is at most 1 on every frame:
     starting from the first and last (and `kept`), the worst frame of every span still off is
     added until none is. `values` (F, C)."""
     n = len(frames)
     start = np.array([0, n - 1]) if n > 1 else np.array([0])
     kept = np.union1d(start, np.asarray(kept if kept is not None else [], dtype=np.int64)).astype(np.int64)
-    slope = slopes(frames, values)
+    slope = slopes(frames, values, periodic)
     while True:
         err = error(rebuild(frames, values, kept, slope))
         bad = err > 1.0
