@@ -266,3 +266,25 @@ def build_braking_scene(fps=24, duration=5.0, v0=14.0, decel=8.0, t_brake=1.0, r
     scene.frame_set(1)
     bpy.context.view_layer.update()
     return car, rider
+
+
+def rough_road_cycle(
+    car, fps, start, frames, speed=6.0, hz=1.5, roll_hz=0.5, surge=0.5, heave=0.04, pitch=0.03, roll=0.03, past=8
+):
+    """Key the car (its previous motion cleared) to drive forward (-Y) over a repeating rough road
+    for `frames` frames from `start`, one cycle: a surge of speed, heave and pitch at `hz`, roll at
+    `roll_hz` (whole cycles in the range, so frame start + frames starts the next cycle); keyed
+    on every frame up to `past` frames after the range, as Blender plays the road on."""
+    import math
+
+    if car.animation_data is not None:
+        car.animation_data_clear()
+    car.rotation_mode = "XYZ"
+    w, wr = 2 * math.pi * hz, 2 * math.pi * roll_hz
+    for f in range(start, start + frames + past):
+        t = (f - start) / fps
+        car.location = (0.0, -(speed * t + surge / w * math.sin(w * t)), heave * math.sin(w * t + 0.7))
+        car.rotation_euler = (pitch * math.sin(w * t), roll * math.sin(wr * t), 0.0)
+        car.keyframe_insert("location", frame=f)
+        car.keyframe_insert("rotation_euler", frame=f)
+    car.animation_data.action.name = "car_rough_road"

@@ -23,10 +23,13 @@ error, or a cancelled modal bake, the scene is left as it was.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
+from ..solver import loop as loop_mod
 from ..solver.steps import drain
+from ..solver.timeline import FrameInputs
 from . import channels as channels_mod
 from . import preview, record
 from . import report as report_mod
@@ -61,6 +64,26 @@ def bake_steps(scene, riders, frame_start=None, frame_end=None):
         return (yield from _bake_steps(scene, riders, frame_start, frame_end, preview.solution))
 
 
+LOOP_PAST = 3  # frames a loop samples past the range's end (solver.loop.check_repeats)
+
+
+def trimmed(sampled, frames):
+    """A job's Sampled without its last `frames` frames (those a loop's check sampled)."""
+    if not frames:
+        return sampled
+    i = sampled.inputs
+    cut = slice(0, -frames)
+    inputs = FrameInputs(
+        i.vehicle[cut],
+        i.armature[cut],
+        i.pose[cut],
+        None if i.user_force is None else i.user_force[cut],
+        tuple(replace(c, matrices=c.matrices[cut]) for c in i.colliders),
+    )
+    basis = None if sampled.authored_basis is None else sampled.authored_basis[cut]
+    return replace(sampled, inputs=inputs, authored_pose=sampled.authored_pose[cut], authored_basis=basis)
+
+
 def _bake_steps(scene, riders, frame_start, frame_end, cached):
     """The bake: the request's jobs, each rider's edit begun and its job analysed, the kept
     solutions taken (`cached(job, start, end, fps)`: the live preview's), the others sampled in
@@ -79,37 +102,49 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
             started.append(e)
             j.analyse()
         for n, j in enumerate(jobs):
-            solutions[n] = cached(j, start, end, fps)
+            solutions[n] = None if j.loop else cached(j, start, end, fps)  # the preview does not loop
             from_cache[n] = solutions[n] is not None
         todo = [n for n in range(len(jobs)) if solutions[n] is None]
+        # A loop samples the next cycle's first frames too, to check that the shot repeats.
+        past = LOOP_PAST if any(jobs[n].loop for n in todo) else 0
         yield 0.0, "sampling"
         t1 = time.perf_counter()
         if todo:
-            sweep = sample_jobs(scene, [jobs[n] for n in todo], frames, start, view_layer)
+            swept = np.arange(frames[0], end + 1 + past)
+            sweep = sample_jobs(scene, [jobs[n] for n in todo], swept, start, view_layer)
             sampled = yield from scaled(sweep, 0.0, 0.7)
         t2 = time.perf_counter()
         for i, n in enumerate(todo):
             yield 0.7 + 0.2 * i / len(todo), "simulating"
             s = sampled[i]  # the baked frames, every sampled bone
-            result, seconds = jobs[n].solve(s.inputs, fps, start)
-            solutions[n] = jobs[n].solution(result, s, seconds)
+            if jobs[n].loop:
+                got, seconds = jobs[n].solve_loop(s.inputs, end - start + 1, fps, start)
+                solutions[n] = jobs[n].solution(got.result, trimmed(s, past), seconds)
+                solutions[n].loop = got
+            else:
+                result, seconds = jobs[n].solve(trimmed(s, past).inputs, fps, start)
+                solutions[n] = jobs[n].solution(result, trimmed(s, past), seconds)
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
         for j, e, solution in zip(jobs, edits, solutions):
             constrained = record.active_constraints(j.armature, j.keyed_names())
             channels = drain(j.channel_steps(solution))
             out = np.arange(start, end + 1)
+            result, basis = solution.result, solution.authored_basis
+            if j.loop:  # the cycle closed: a key at end + 1 equal to the first, the curves cyclic
+                out, channels = np.arange(start, end + 2), channels_mod.closed(channels)
+                result, basis = loop_mod.closed(result), np.concatenate([basis, basis[:1]])
             keep = None
             if j.reduce is not None:
-                keep = channels_mod.reduced_frames(j.armature, j.body, solution.result, channels, j.reduce)
+                keep = channels_mod.reduced_frames(j.armature, j.body, result, channels, j.reduce, j.loop)
             if j.layer:
-                bases = {c[0]: solution.authored_basis[:, j.sampled_index[c[0]]] for c in channels}
+                bases = {c[0]: basis[:, j.sampled_index[c[0]]] for c in channels}
                 e.new_action, keyed = channels_mod.write_layer(
-                    j.armature, out, e.authored, e.authored_slot, channels, bases, keep=keep
+                    j.armature, out, e.authored, e.authored_slot, channels, bases, keep=keep, cyclic=j.loop
                 )
             else:
                 e.new_action, keyed = channels_mod.write_action(
-                    j.armature, out, e.authored, e.authored_slot, channels, keep=keep
+                    j.armature, out, e.authored, e.authored_slot, channels, keep=keep, cyclic=j.loop
                 )
             written.append((e.new_action, keyed, constrained))
         t4 = time.perf_counter()

@@ -57,13 +57,28 @@ def keyed_values(armature, name, loc, quat, scale):
 CONTACT_TOLERANCE = 0.0005
 
 
-def reduced_frames(armature, body, result, channels, degrees) -> dict:
+def closed(channels):
+    """bone_channels of a loop's cycle with the first frame again after the last (the next
+    cycle's first), the quaternions kept sign-continuous across the seam."""
+    return [
+        (
+            name,
+            np.concatenate([loc, loc[:1]]),
+            posemod.make_continuous(np.concatenate([quat, quat[:1]]), axis=0),
+            np.concatenate([scale, scale[:1]]),
+        )
+        for name, loc, quat, scale in channels
+    ]
+
+
+def reduced_frames(armature, body, result, channels, degrees, periodic=False) -> dict:
     """{bone: kept frame indices} for keys reduced to a tolerance of `degrees`: each keyed bone's
     rotation within it, its location within the arc of that angle at a quarter of the rider's
     size (0.5 degrees on a 1.8 m body: 3.9 mm), its scale within that share; then the contacts
     (hands, feet, pelvis) within CONTACT_TOLERANCE of the dense keys' by forward kinematics of the
     simulated bones, keys added along a contact's chain where it is not. channels as
-    bone_channels gives them (the simulated bones first)."""
+    bone_channels gives them (the simulated bones first); periodic: a loop's closed cycle (its
+    slopes across the seam)."""
     tol = math.radians(degrees)
     unit = float(np.linalg.norm(result.armature[0, :3, 0]))  # metres per armature unit
     loc_tol = tol * body.size / 4.0
@@ -79,8 +94,8 @@ def reduced_frames(armature, body, result, channels, degrees) -> dict:
             at += vals.shape[1]
         values = np.concatenate(cols, axis=1)
         bones[name] = (mode, parts, values, _bone_error(mode, parts, values, tol, loc_tol, unit))
-    kept = {name: reduce_mod.keep_frames(frames, b[2], b[3]) for name, b in bones.items()}
-    _hold_contacts(body, result, bones, kept, frames, unit)
+    kept = {name: reduce_mod.keep_frames(frames, b[2], b[3], periodic=periodic) for name, b in bones.items()}
+    _hold_contacts(body, result, bones, kept, frames, unit, periodic)
     return kept
 
 
@@ -104,7 +119,7 @@ def _bone_error(mode, parts, dense, tol, loc_tol, unit):
     return error
 
 
-def _rebuilt_bases(body, dense_basis, bones, kept, frames):
+def _rebuilt_bases(body, dense_basis, bones, kept, frames, periodic=False):
     """(F, B, 4, 4) the local bases as the reduced keys play them: each keyed simulated bone's
     rebuilt channels, the dense basis where a channel is not keyed."""
     basis = dense_basis.copy()
@@ -113,7 +128,7 @@ def _rebuilt_bases(body, dense_basis, bones, kept, frames):
         if name not in bones:
             continue
         mode, parts, values, _err = bones[name]
-        rebuilt = reduce_mod.rebuild(frames, values, kept[name], reduce_mod.slopes(frames, values))
+        rebuilt = reduce_mod.rebuild(frames, values, kept[name], reduce_mod.slopes(frames, values, periodic))
         rot, scale = None, None
         loc = basis[:, b, :3, 3].copy()
         for path, sl in parts:
@@ -130,7 +145,7 @@ def _rebuilt_bases(body, dense_basis, bones, kept, frames):
     return basis
 
 
-def _hold_contacts(body, result, bones, kept, frames, unit):
+def _hold_contacts(body, result, bones, kept, frames, unit, periodic=False):
     """Add keys along the chain of every contact that the reduced keys move more than
     CONTACT_TOLERANCE from where the dense keys put it, until none does (or every frame it is
     off at is keyed on its whole chain)."""
@@ -146,7 +161,7 @@ def _hold_contacts(body, result, bones, kept, frames, unit):
             b = int(body.parents[b])
         chains.append((list(particles), chain))
     for _ in range(len(frames)):
-        basis = _rebuilt_bases(body, dense_basis, bones, kept, frames)
+        basis = _rebuilt_bases(body, dense_basis, bones, kept, frames, periodic)
         now = posemod.joint_points(body, posemod.forward_kinematics(body, basis))
         added = False
         for particles, chain in chains:
@@ -219,7 +234,7 @@ def _quat_mul(a, b):
     )
 
 
-def write_layer(armature, frames, authored, authored_slot, channels, bases, keep=None):
+def write_layer(armature, frames, authored, authored_slot, channels, bases, keep=None, cyclic=False):
     """A layer's action: the correction (layer_values) of every keyed bone, against `bases`
     ({bone: (F, 4, 4) authored local bases}) where the `authored` action animates a channel,
     and nothing else (the authored action gives the rest); keep as for write_action; returns
@@ -237,19 +252,22 @@ def write_layer(armature, frames, authored, authored_slot, channels, bases, keep
         base = keys.bone_path(bone)
         mine = {(p[len(base) :], i) for p, i in animated if p.startswith(base)}
         values = layer_values(armature, bone, loc, quat, scale, bases[bone], mine)
-        _write_values(bag, bone, ff, values, None if keep is None else keep.get(bone))
+        _write_values(bag, bone, ff, values, None if keep is None else keep.get(bone), cyclic)
     return action, len(channels)
 
 
-def write_action(armature, frames, authored, authored_slot, channels, keep=None):
+def write_action(armature, frames, authored, authored_slot, channels, keep=None, cyclic=False):
     """The baked action: the keyed bones' channels ((name, loc, quat, scale), bone_channels),
     the rest copied from `authored`; keep: {bone: kept frame indices} for reduced keys
-    (reduced_frames), else a key per frame; returns (action, bones keyed)."""
-    action = drain(write_action_steps(armature, frames, authored, authored_slot, channels, keep=keep))
+    (reduced_frames), else a key per frame; cyclic: a loop's closed cycle, its curves made
+    cyclic; returns (action, bones keyed)."""
+    action = drain(write_action_steps(armature, frames, authored, authored_slot, channels, keep=keep, cyclic=cyclic))
     return action, len(channels)
 
 
-def write_action_steps(armature, frames, authored, authored_slot, channels, name=None, tag=record.BAKED_TAG, keep=None):
+def write_action_steps(
+    armature, frames, authored, authored_slot, channels, name=None, tag=record.BAKED_TAG, keep=None, cyclic=False
+):
     """write_action as a generator that yields after each bone and every 20 copied curves;
     its value is the action (named `name`, tagged `tag`)."""
     action, bag = keys.new_action(armature, name or f"{armature.name}_ridealong")
@@ -258,7 +276,7 @@ def write_action_steps(armature, frames, authored, authored_slot, channels, name
     ff = frames.astype(np.float32)
     for bone, loc, quat, scale in channels:
         kept = None if keep is None else keep.get(bone)
-        done_paths |= _write_bone(armature, bag, bone, ff, loc, quat, scale, kept)
+        done_paths |= _write_bone(armature, bag, bone, ff, loc, quat, scale, kept, cyclic)
         yield
     slot = None
     if authored is not None and keys.SLOTTED:
@@ -271,27 +289,28 @@ def write_action_steps(armature, frames, authored, authored_slot, channels, name
     return action
 
 
-def _write_bone(armature, bag, name, frames, loc, quat, scale, kept=None) -> set:
+def _write_bone(armature, bag, name, frames, loc, quat, scale, kept=None, cyclic=False) -> set:
     """The keys of keyed_values, a key per frame or (kept: frame indices) Bezier keys at the
     kept frames with the handles that rebuild the dense curve; returns the data paths written
     (and the other rotation modes', which the baked action must not copy from the authored one)."""
     base = keys.bone_path(name)
     done = {base + p for p in ("rotation_quaternion", "rotation_euler", "rotation_axis_angle")}
     values = keyed_values(armature, name, loc, quat, scale)
-    _write_values(bag, name, frames, values, kept)
+    _write_values(bag, name, frames, values, kept, cyclic)
     return done | {base + path for path, _v in values}
 
 
-def _write_values(bag, name, frames, values, kept=None):
+def _write_values(bag, name, frames, values, kept=None, cyclic=False):
     """One bone's curves ([(channel, (F, n))]): a key per frame, or Bezier keys at the kept
-    frames with the handles that rebuild the dense curve."""
+    frames with the handles that rebuild the dense curve; cyclic: a loop's closed cycle (the
+    slopes across its seam, a Cycles modifier on each curve)."""
     base = keys.bone_path(name)
     for path, vals in values:
         if kept is None:
             for i in range(vals.shape[1]):
-                keys.write_curve(bag, base + path, i, name, frames, vals[:, i])
+                keys.write_curve(bag, base + path, i, name, frames, vals[:, i], cyclic=cyclic)
             continue
         dense = vals.astype(np.float64)
-        left, right = reduce_mod.handles(frames, dense, kept, reduce_mod.slopes(frames, dense))
+        left, right = reduce_mod.handles(frames, dense, kept, reduce_mod.slopes(frames, dense, cyclic))
         for i in range(vals.shape[1]):
-            keys.write_curve(bag, base + path, i, name, frames[kept], dense[kept, i], (left[:, i], right[:, i]))
+            keys.write_curve(bag, base + path, i, name, frames[kept], dense[kept, i], (left[:, i], right[:, i]), cyclic)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..rig import followers as followers_mod
 from ..solver import Settings, simulate
+from ..solver import loop as loop_mod
 from ..solver.timeline import FrameInputs, armature_scale
 from . import channels as channels_mod
 from . import colliders as colliders_mod
@@ -237,6 +238,7 @@ class Solution:
     solver_seconds: float
     structure: tuple
     authored_basis: np.ndarray | None = None
+    loop: object = None  # solver.loop.Loop of a loop bake: the cycles it took
 
 
 # The wrong-vehicle check: a rider that travels this far (m) over the shot while its vehicle
@@ -296,6 +298,7 @@ class Job:
             raise BakeError(f"the keys' tolerance must be more than 0 and at most 45 degrees, not {rider.reduce:g}")
         self.reduce = rider.reduce
         self.layer = rider.layer
+        self.loop = rider.loop
         self.mapping = rig_mapping.detect(armature, manual_map)
         if not rider.allow_partial:
             rig_mapping.check_complete(armature, self.mapping, settings)
@@ -372,6 +375,19 @@ class Job:
         t = time.perf_counter()
         result = simulate(self.body, self.settings, inputs, fps, first_frame)
         return result, time.perf_counter() - t
+
+    def solve_loop(self, inputs, frames, fps, first_frame):
+        """(solver.loop.Loop, seconds): the periodic solution of the `frames` frames from
+        first_frame, one cycle; `inputs` hold the job's preroll before them and three frames
+        after them (the next cycle's start, for the check that the shot repeats)."""
+        t = time.perf_counter()
+        try:
+            got = loop_mod.solve(
+                self.body, self.settings, inputs, self.settings.preroll_frames, frames, fps, first_frame
+            )
+        except loop_mod.LoopError as e:
+            raise BakeError(f"{self.armature.name!r}: {e}") from None
+        return got, time.perf_counter() - t
 
     def structure(self) -> tuple:
         """What a kept Solution must share with this job to be written for it: the bones

@@ -107,9 +107,10 @@ def _ensure_channelbag(action, slot):
     return strip.channelbag(slot, ensure=True)
 
 
-def write_curve(bag, data_path, index, group, frames, values, handles=None):
+def write_curve(bag, data_path, index, group, frames, values, handles=None, cyclic=False):
     """One F-curve written in bulk: a linear key per frame (frames, values: (F,)), or with
-    `handles` ((K, 2) left, (K, 2) right: frame and value) Bezier keys with those free handles."""
+    `handles` ((K, 2) left, (K, 2) right: frame and value) Bezier keys with those free handles;
+    cyclic: a Cycles modifier repeats it (its last key closes the cycle)."""
     fc = new_curve(bag, data_path, index, group)
     n = len(frames)
     fc.keyframe_points.add(n)
@@ -127,6 +128,8 @@ def write_curve(bag, data_path, index, group, frames, values, handles=None):
         points.foreach_set("handle_left", np.asarray(handles[0], dtype=np.float32).ravel())
         points.foreach_set("handle_right", np.asarray(handles[1], dtype=np.float32).ravel())
     points.foreach_set("co", co)
+    if cyclic:
+        fc.modifiers.new("CYCLES")
     fc.update()
     return fc
 

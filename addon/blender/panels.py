@@ -54,6 +54,8 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.operator("ridealong.preset_add", text="", icon="REMOVE").remove_active = True
         row = layout.row(align=True)
         row.prop(props, "bake_layer")
+        row.prop(props, "bake_loop")
+        row = layout.row(align=True)
         row.prop(props, "amount", slider=True)
         row = layout.row(align=True)
         row.prop(props, "reduce_keys")

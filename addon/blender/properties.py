@@ -156,6 +156,14 @@ def _build_settings_group():
         "authored action, which stays the active action and editable: edits of it show through. The strip's own "
         "influence blends the bones' rotations and moves the hands off what they hold: use Amount instead",
     )
+    ann["bake_loop"] = BoolProperty(
+        name="Loop",
+        default=False,
+        options=set(),
+        description="The frame range is one cycle of a repeating ride (the frame after its end starts the next): "
+        "bake its periodic solution, simulated cycle after cycle until one repeats the one before, with cyclic "
+        "keys that play seamlessly; a shot that does not repeat is refused, saying what differs",
+    )
     ann["reduce_keys"] = BoolProperty(
         name="Reduce Keys",
         default=False,

@@ -28,6 +28,7 @@ class BakeReport:
     followers: list = field(default_factory=list)
     muted: list = field(default_factory=list)
     colliders: list = field(default_factory=list)  # "name: kind" of every collider
+    loop: dict | None = None  # a loop's cycles simulated, the one that settled, the seam (mm)
 
     def to_dict(self) -> dict:
         """The report as JSON-ready data, with the version of Ridealong that baked it."""
@@ -83,6 +84,13 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
         followers=list(job.followers),
         muted=[c.replace("\t", ": ") for c in constrained],
         colliders=[f"{o.name}: {shape}" for o, shape, _lo, _hi in job.fitted],
+        loop=None
+        if solution.loop is None
+        else {
+            "cycles": solution.loop.cycles,
+            "settled_after": solution.loop.settled_after,
+            "seam_mm": round(1000 * solution.loop.seam, 4),
+        },
     )
 
 

@@ -31,7 +31,8 @@ class Rider:
     lacks roles the settings need (see rig_mapping.required_roles) instead of refusing it;
     reduce: the keys' tolerance in degrees (channels.reduced_frames), None for a key per frame;
     layer: bake a correction on an NLA track combined with the authored action, which stays the
-    active action (edit.py), instead of an action that replaces it."""
+    active action (edit.py), instead of an action that replaces it; loop: the range is one cycle
+    of a repeating ride, baked as its periodic solution with cyclic keys (solver/loop.py)."""
 
     armature: object
     vehicle: object = None
@@ -42,6 +43,7 @@ class Rider:
     allow_partial: bool = False
     reduce: float | None = None
     layer: bool = False
+    loop: bool = False
 
 
 def default_vehicle(armature):
@@ -138,10 +140,11 @@ def rider_request(
     partial=False,
     reduce=None,
     layer=None,
+    loop=None,
 ):
     """The Rider of an armature: what is given, the rest from its saved properties (reduce: 0
     for a key per frame whatever the rider's saved choice, None for that choice; layer: None for
-    the saved choice)."""
+    the saved choice; loop likewise)."""
     props = _props(arm)
     veh, bone = vehicle_of(arm, vehicle, vehicle_bone)
     if settings is None:
@@ -155,7 +158,9 @@ def rider_request(
         reduce = reduce_of(props)
     if layer is None:
         layer = bool(props is not None and props.bake_layer)
-    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None, bool(layer))
+    if loop is None:
+        loop = bool(props is not None and props.bake_loop)
+    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None, bool(layer), bool(loop))
 
 
 def request_of(arm):

@@ -19,6 +19,7 @@ tables. Paths in it are relative to the manifest's folder. A shot is a table of:
     allow_partial  true to bake a mapping that lacks roles the settings need
     reduce         the keys' tolerance in degrees (as --reduce): Bezier keys only where needed
     layer          true to bake a layer (as --layer) over the authored action
+    loop           true when the frames are one cycle of a repeating ride (as --loop)
     amount         how much of the secondary motion to bake, 0 to 1 (as --amount)
 
 A key not in this list is refused with its name (a misspelt "preset" would otherwise bake
@@ -56,6 +57,7 @@ class Shot:
     allow_partial: bool = False
     reduce: float | None = None
     layer: bool = False
+    loop: bool = False
     amount: float | None = None
 
     @classmethod
@@ -93,6 +95,7 @@ class Shot:
             allow_partial=bool(table.get("allow_partial")),
             reduce=_number(table.get("reduce"), "reduce", "a number of degrees"),
             layer=bool(table.get("layer")),
+            loop=bool(table.get("loop")),
             amount=_number(table.get("amount"), "amount", "a number from 0 to 1"),
         )
 
@@ -114,6 +117,7 @@ class Shot:
             "allow_partial": self.allow_partial,
             "reduce": self.reduce,
             "layer": self.layer,
+            "loop": self.loop,
             "amount": self.amount,
         }
 
@@ -144,6 +148,8 @@ class Shot:
             args += ["--reduce", repr(o["reduce"])]
         if o["layer"]:
             args += ["--layer"]
+        if o["loop"]:
+            args += ["--loop"]
         if o["amount"] is not None:
             args += ["--amount", repr(o["amount"])]
         return args

@@ -103,6 +103,14 @@ OPTIONS = (
         ),
     ),
     (
+        ("--loop",),
+        dict(
+            action="store_true",
+            help="the frame range is one cycle of a repeating ride: bake its periodic solution with cyclic keys "
+            "(refused, saying what differs, when the shot does not repeat)",
+        ),
+    ),
+    (
         ("--amount",),
         dict(
             metavar="X",
@@ -180,6 +188,7 @@ _BAKE += (
     "--allow-partial",
     "--reduce",
     "--layer",
+    "--loop",
     "--amount",
 )
 
