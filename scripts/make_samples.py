@@ -1,5 +1,5 @@
-"""Build blend_samples/ from code: seven shots, six reproducing a case of the talk, one a
-generated Rigify rig animated through its controls.
+"""Build blend_samples/ from code: nine samples, six reproducing a case of the talk, one a
+generated Rigify rig animated through its controls, one a driving loop.
 
     .venv/bin/python scripts/make_samples.py [--out blend_samples] [--only NAME]
 
@@ -435,6 +435,34 @@ def sample_rigify_driver():
     }
 
 
+def sample_rough_road_loop():
+    """A car on a rough road that repeats every 2 s (surge, heave and pitch at 1.5 Hz, roll at
+    0.5 Hz), the range one cycle: a driving loop for an engine, baked with --loop."""
+    scene, t, frames = new_scene(2.0)
+    cycle = len(frames) - 1  # frames 1-48; frame 49 starts the next cycle
+    scene.frame_end = cycle
+    past = 8  # the road keyed on past the range's end, as Blender plays it on
+    t = np.arange(cycle + past) / FPS
+    frames = np.arange(1, cycle + past + 1)
+    ground()
+    veh = car()
+    rider, tails = seated_rider(veh, SEATED, 0.45)
+    wheel_and_pedals(veh, tails, "car")
+    colliders(rider, "car_colliders", ("car_wheel", "car_dashboard", "car_seat", "car_seat_back"))
+    from devkit.demo_scene import add_camera_and_light
+
+    w, wr = 2 * math.pi * 1.5, 2 * math.pi * 0.5
+    d = 8.0 * t + 0.5 / w * np.sin(w * t)
+    z = 0.04 * np.sin(w * t + 0.7)
+    loc = np.stack([0 * t, -d, z], -1)
+    key_transform(veh, frames, loc, np.stack([0.03 * np.sin(w * t), 0.03 * np.sin(wr * t), 0 * t], -1))
+    add_camera_and_light(veh)
+    return {
+        "shots": [{"armature": "rider", "vehicle": "car", "preset": "car_driver", "loop": True}],
+        "check_frames": [1, 12, 24, 36, 48, 49],
+    }
+
+
 SAMPLES = {
     "car_crash": sample_car_crash,
     "rough_terrain": sample_rough_terrain,
@@ -444,6 +472,7 @@ SAMPLES = {
     "city_braking": sample_city_braking,
     "real_drive": sample_real_drive,
     "rigify_driver": sample_rigify_driver,
+    "rough_road_loop": sample_rough_road_loop,
 }
 
 

@@ -51,7 +51,9 @@ def bake_sample(name, info, sets=(), colliders=True):
             settings = bake_cli.build_settings(shot["preset"], list(shot.get("set", [])) + list(sets))
             arm = bpy.data.objects[shot["armature"]]
             shapes = request.colliders_of(arm) if colliders else ()
-            rider = Rider(arm, bpy.data.objects[shot["vehicle"]], settings, colliders=shapes)
+            rider = Rider(
+                arm, bpy.data.objects[shot["vehicle"]], settings, colliders=shapes, loop=bool(shot.get("loop"))
+            )
             reports.append(bake(bpy.context.scene, rider)[0])
     finally:
         if own:
