@@ -8,6 +8,12 @@ plain bake, the head's peak displacement from the authored pose (in the vehicle'
 against the plain bake's, how far the hands get from where the authored pose holds them in the
 vehicle at 0.5, and the largest joint deviation from the authored pose at amount 0.
 
+Loop: rough_road_loop baked plainly and with --loop; each played over one cycle and its wrap (the
+plain bake back to its first frame, as an engine loops a clip; the loop on into the next cycle,
+as Blender plays its cyclic keys); printed for the head and every joint: the step across the seam
+against the largest step inside, the same of the second difference, the cycles the loop
+simulated, and its time against the plain bake's.
+
 Reduce: the sample baked with a key per frame and with `--reduce DEG`, both through the command
 line; each file opened and played frame by frame in Blender; printed: the keys the bake wrote in
 each (on the curves of the bones it keys), the worst distance between the two of any joint (every
@@ -102,6 +108,53 @@ def layer_rows(sample_name, vehicle="car"):
     print(f"  hands from the wheel with the strip's influence at 0.5   {1000 * hand:.1f} mm (not the amount)")
 
 
+def _cycle_points(path, armature, wrap):
+    """(N + 2, 2B, 3) every bone's head and tail in armature space over one cycle as it loops:
+    frames 1..N, then the wrap (frame `wrap` and the one after it), and the bone names."""
+    bpy.ops.wm.open_mainfile(filepath=path)
+    arm, scene = bpy.data.objects[armature], bpy.context.scene
+    n = scene.frame_end - scene.frame_start + 1
+    out = []
+    for f in [*range(scene.frame_start, scene.frame_end + 1), wrap(n), wrap(n) + 1]:
+        scene.frame_set(f)
+        out.append([np.array(v) for pb in arm.pose.bones for v in (pb.head, pb.tail)])
+    return np.array(out), [pb.name for pb in arm.pose.bones], n
+
+
+def loop_rows(sample_name="rough_road_loop"):
+    import json
+
+    sample = os.path.join(ROOT, "blend_samples", sample_name + ".blend")
+    with tempfile.TemporaryDirectory() as tmp:
+        plain, looped = os.path.join(tmp, "plain.blend"), os.path.join(tmp, "loop.blend")
+        report = os.path.join(tmp, "loop.json")
+        t_plain = bake(sample, "rider", plain, ["--preset", "car_driver"])
+        t_loop = bake(sample, "rider", looped, ["--preset", "car_driver", "--loop", "--report", report])
+        with open(report) as fh:
+            info = json.load(fh)["loop"]
+        # The plain bake's keys end with the range: an engine looping it wraps to the first frame.
+        # The loop's keys are cyclic: Blender plays the frame after the range as the next cycle's first.
+        rows = {
+            "plain": _cycle_points(plain, "rider", lambda n: 1),
+            "loop": _cycle_points(looped, "rider", lambda n: n + 1),
+        }
+    print(f"Loop, {sample_name} (command line bakes with car_driver; one cycle and its wrap, armature space)")
+    for label, (pts, names, n) in rows.items():
+        head = 2 * names.index("spine.006") + 1
+        for what, cols in (("head", [head]), ("every joint", slice(None))):
+            p = pts[:, cols]
+            step = np.linalg.norm(np.diff(p, axis=0), axis=-1).max(axis=1)  # step[n-1]: frame N to the wrap
+            second = np.linalg.norm(np.diff(p, 2, axis=0), axis=-1).max(axis=1)
+            seam, inside = step[n - 1], step[: n - 1].max()
+            s_seam, s_inside = max(second[n - 2], second[n - 1]), second[: n - 2].max()
+            print(
+                f"  {label:5} {what:11}  seam step {1000 * seam:6.2f} mm, largest step inside {1000 * inside:6.2f} mm;"
+                f"  second difference across the seam {1000 * s_seam:6.2f} mm, inside {1000 * s_inside:6.2f} mm"
+            )
+    print(f"  cycles simulated {info['cycles']}, settled after {info['settled_after']}, seam {info['seam_mm']} mm")
+    print(f"  bake time {t_loop:.2f} s, a plain bake of the range {t_plain:.2f} s ({t_loop / t_plain:.2f} times)")
+
+
 def played(path, armature):
     """(joints (F, 2B, 3) world heads and tails per frame, {bone: role}, keys on the baked
     bones' curves) of a baked file, as Blender plays it."""
@@ -161,6 +214,7 @@ def main(argv=None):
     ap.add_argument("--layer-sample", default="car_crash")
     args = ap.parse_args(argv)
     layer_rows(args.layer_sample)
+    loop_rows()
     reduce_rows(args.sample, args.reduce)
 
 
