@@ -20,6 +20,7 @@ class BakeReport:
     frames: int
     bones_keyed: int
     family: str
+    mapping_decided: str
     roles: dict
     missing_roles: list
     warnings: list = field(default_factory=list)
@@ -76,6 +77,7 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
         frames=end - start + 1,
         bones_keyed=bones_keyed,
         family=mapping.family,
+        mapping_decided=mapping.decided,
         roles={r: list(b) for r, b in mapping.found.items()},
         missing_roles=list(mapping.missing),
         warnings=warnings,

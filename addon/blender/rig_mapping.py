@@ -107,16 +107,20 @@ EXPECTED = ("pelvis", "spine", "neck", "head") + tuple(r + s for r in SIDED_ROLE
 @dataclass
 class Mapping:
     """roles: one role string per bone ('' = not simulated). family: where it came from.
-    found: role -> bone names. missing: expected roles with no bone."""
+    found: role -> bone names. missing: expected roles with no bone. decided: which mapper
+    decided and why (a family's exact names, or the general mapper, and the roles each found)."""
 
     roles: list
     family: str
     found: dict = field(default_factory=dict)
     missing: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    decided: str = ""
 
     def summary(self) -> str:
         parts = [f"mapping: {self.family}, {sum(1 for r in self.roles if r)} bones simulated"]
+        if self.decided:
+            parts.append("decided by " + self.decided)
         if self.missing:
             parts.append("missing roles: " + ", ".join(self.missing))
         return "; ".join(parts)
@@ -224,7 +228,9 @@ def detect(arm_obj, manual=None) -> Mapping:
         if manual is not None:
             manual = {k: (list(v) if not isinstance(v, str) else v) for k, v in dict(manual).items()}
     if manual:
-        return _finish(names, parse_manual(manual, names, f"the manual role map of {arm_obj.name!r}"), "manual")
+        done = _finish(names, parse_manual(manual, names, f"the manual role map of {arm_obj.name!r}"), "manual")
+        done.decided = "the manual role map"
+        return done
 
     best, best_family = {}, ""
     for family, fam in FAMILIES.items():
@@ -245,6 +251,7 @@ def detect(arm_obj, manual=None) -> Mapping:
                         family_roles[names.index(n)] = role + side
         done = _finish(names, family_roles, best_family)
         if not done.missing:
+            done.decided = f"the {best_family} names: every role"
             return done  # the family explains everything
     # The mapper reads the rest pose with Z up and +X the character's left, as the character
     # stands in the world: an importer's armature may hold its bones Y-up under a turned object.
@@ -253,15 +260,32 @@ def detect(arm_obj, manual=None) -> Mapping:
     try:
         # The skin is read only if the shape must decide (it costs a pass over every vertex).
         g = humanoid.guess(names, parents, heads @ turn.T, tails @ turn.T, deform, lambda: weighted_bones(arm_obj))
-    except MappingError:
+    except MappingError as e:
         if family_roles is not None:
-            return _finish(names, family_roles, best_family)
+            done = _finish(names, family_roles, best_family)
+            done.decided = (
+                f"the {best_family} names: {_mapped(done)} of {len(EXPECTED)} roles; the general mapper "
+                f"found none it could stand by ({e})"
+            )
+            return done
         raise
     found = _finish(names, g.roles, "names and tree" if g.how == "names" else "bone tree")
-    if family_roles is not None and len(_finish(names, family_roles, best_family).missing) <= len(found.missing):
-        return _finish(names, family_roles, best_family)
     found.notes = list(g.notes)
+    general = f"the general mapper ({found.family}): {_mapped(found)} of {len(EXPECTED)} roles"
+    if family_roles is not None:
+        fam_done = _finish(names, family_roles, best_family)
+        if _mapped(fam_done) >= _mapped(found):  # a family decides only when it maps at least as many
+            fam_done.decided = f"the {best_family} names: {_mapped(fam_done)} of {len(EXPECTED)} roles, {general}"
+            return fam_done
+        found.decided = f"{general}, the {best_family} names only {_mapped(fam_done)}"
+        return found
+    found.decided = general
     return found
+
+
+def _mapped(m) -> int:
+    """How many of the expected roles a mapping found."""
+    return len(EXPECTED) - len(m.missing)
 
 
 def _finish(names, roles, family) -> Mapping:

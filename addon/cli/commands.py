@@ -71,6 +71,8 @@ def detect(args) -> int:
     except RidealongError as e:
         raise CliError(str(e)) from None
     print(f"mapping of {arm.name!r}: {m.family}, {sum(1 for r in m.roles if r)} bones simulated")
+    if m.decided:
+        print(f"decided by {m.decided}")
     for role in ROLES:
         if role in m.found:
             print(f"  {role}: {', '.join(m.found[role])}")

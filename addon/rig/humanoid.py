@@ -174,6 +174,12 @@ class Guess:
     notes: list = field(default_factory=list)
 
 
+def _is_palm(ws) -> bool:
+    """A bone named for the palm alone: no number, no finger ('Palm.L', not 'palm.01.L')."""
+    s = set(ws)
+    return "palm" in s and not s & _FINGER and not any(w.isdigit() for w in ws)
+
+
 def name_role(ws):
     """(role or None, side or None, helper) from a bone's words."""
     s = set(ws)
@@ -271,6 +277,15 @@ def guess(names, parents, heads, tails, deform=None, weighted=None) -> Guess:
     notes = []
     ws = [words(n) for n in names]
     parsed = [name_role(w) for w in ws]
+    # A side with no hand or wrist by name: its palm is the hand (game packs name the hand Palm;
+    # Rigify's numbered palms, the metacarpals under a hand, stay out).
+    palms = set()
+    for side in "LR":
+        if not any(r == "hand" and s == side for r, s, _h in parsed):
+            for i, w in enumerate(ws):
+                if _is_palm(w) and parsed[i][1] == side:
+                    parsed[i] = ("hand", side, parsed[i][2])
+                    palms.add(i)
     usable = np.ones(B, dtype=bool)
     if deform is not None:
         deform = np.asarray(deform, dtype=bool)
@@ -278,7 +293,7 @@ def guess(names, parents, heads, tails, deform=None, weighted=None) -> Guess:
             usable &= deform
     for i, w in enumerate(ws):
         s = set(w)
-        if s & _NEVER or (s & _FINGER and not s & _CENTRAL):
+        if i not in palms and (s & _NEVER or (s & _FINGER and not s & _CENTRAL)):
             usable[i] = False
     named = {}
     for i, (role, side, helper) in enumerate(parsed):

@@ -370,6 +370,93 @@ SCHEMES = {
         hand="{Left}Hand",
         fingers=["{Left}FingerBase", "{L}Thumb"],
     ),
+    # A well-known CC0 game-asset pack's knight (glTF, as imported), and its other spellings.
+    "game_pack": dict(
+        pelvis="Hips",
+        spine=["Abdomen", "Torso"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="Shoulder.{L}",
+        upper_arm="UpperArm.{L}",
+        forearm="LowerArm.{L}",
+        hand="Palm.{L}",
+        thigh="UpperLeg.{L}",
+        shin="LowerLeg.{L}",
+        foot="Foot.{L}",
+    ),
+    "game_pack_spelled": dict(
+        pelvis="Hips",
+        spine=["Abdomen", "Torso"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="Shoulder_{L}",
+        upper_arm="Upper_Arm_{L}",
+        forearm="Lower_Arm_{L}",
+        hand="Hand_{L}",
+        thigh="Upper_Leg_{L}",
+        shin="Lower_Leg_{L}",
+        foot="Ankle_{L}",
+        toe="Toes_{L}",
+    ),
+    "biped_3dsmax": dict(
+        root="Bip01",
+        pelvis="Bip01 Pelvis",
+        spine=["Bip01 Spine", "Bip01 Spine1", "Bip01 Spine2"],
+        neck=["Bip01 Neck"],
+        head="Bip01 Head",
+        clavicle="Bip01 {L} Clavicle",
+        upper_arm="Bip01 {L} UpperArm",
+        forearm="Bip01 {L} Forearm",
+        hand="Bip01 {L} Hand",
+        thigh="Bip01 {L} Thigh",
+        shin="Bip01 {L} Calf",
+        foot="Bip01 {L} Foot",
+        toe="Bip01 {L} Toe0",
+        fingers=["Bip01 {L} Finger0"],
+    ),
+    "auto_rig_pro_deform": dict(
+        pelvis="root.x",
+        spine=["spine_01.x", "spine_02.x", "spine_03.x"],
+        neck=["neck.x"],
+        head="head.x",
+        clavicle="shoulder.{l}",
+        upper_arm="arm.{l}",
+        forearm="forearm.{l}",
+        hand="hand.{l}",
+        thigh="thigh.{l}",
+        shin="leg.{l}",
+        foot="foot.{l}",
+        toe="toes_01.{l}",
+    ),
+    "sketchfab_export": dict(
+        pelvis="Armature_Hips_01",
+        spine=["Armature_Spine_02", "Armature_Spine1_03", "Armature_Spine2_04"],
+        neck=["Armature_Neck_05"],
+        head="Armature_Head_06",
+        clavicle="Armature_{Left}Shoulder_07",
+        upper_arm="Armature_{Left}Arm_08",
+        forearm="Armature_{Left}ForeArm_09",
+        hand="Armature_{Left}Hand_010",
+        thigh="Armature_{Left}UpLeg_023",
+        shin="Armature_{Left}Leg_024",
+        foot="Armature_{Left}Foot_025",
+        toe="Armature_{Left}ToeBase_026",
+    ),
+    # A family's names for the trunk (Mixamo's, unprefixed) with a game pack's limbs.
+    "mixamo_trunk_game_limbs": dict(
+        pelvis="Hips",
+        spine=["Spine", "Spine1", "Spine2"],
+        neck=["Neck"],
+        head="Head",
+        clavicle="Shoulder.{L}",
+        upper_arm="UpperArm.{L}",
+        forearm="LowerArm.{L}",
+        hand="Palm.{L}",
+        thigh="UpperLeg.{L}",
+        shin="LowerLeg.{L}",
+        foot="Foot.{L}",
+        toe="Toes.{L}",
+    ),
 }
 
 
@@ -750,3 +837,29 @@ def test_shape_alone_takes_the_head_not_a_face_bone_at_its_pivot(fresh):
     got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
     wrong = {n: (got[n], r) for n, _p, _h, _t, r in rows if got[n] != r}
     assert not wrong, f"bone -> (got, wanted) {wrong}"
+
+
+def test_a_family_that_matches_three_names_does_not_hide_the_general_mapper(fresh):
+    """The knight of a game-asset pack: Mixamo's Hips, Neck and Head among names no family has."""
+    arm, expected = _build("knight", SCHEMES["game_pack"])
+    m = rig_mapping.detect(arm)
+    assert m.family == "names and tree", m.family
+    assert m.decided.startswith("the general mapper (names and tree): 18 of 20 roles"), m.decided  # no toes
+    assert "the mixamo names only 3" in m.decided, m.decided
+    got = {b.name: r for b, r in zip(arm.data.bones, m.roles)}
+    assert all(got[b] == r for b, r in expected.items()), {b: (got[b], r) for b, r in expected.items() if got[b] != r}
+    full = rig_mapping.detect(_build("mixamo", SCHEMES["mixamo_prefix"])[0])
+    assert full.family == "mixamo" and full.decided == "the mixamo names: every role", full.decided
+
+
+def test_detect_on_the_knight_names_every_role(fresh, tmp_path):
+    arm, expected = _build("knight", SCHEMES["game_pack"])
+    path = str(tmp_path / "knight.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    code, out, err = run_cli("--detect", path, "--armature", "knight")
+    assert code == 0, err
+    assert "decided by the general mapper" in out, out
+    for role in sorted(set(expected.values()) - {""}):
+        bones = sorted(b for b, r in expected.items() if r == role)
+        line = next((ln for ln in out.splitlines() if ln.strip().startswith(f"{role}:")), None)
+        assert line is not None and sorted(x.strip() for x in line.split(":", 1)[1].split(",")) == bones, (role, line)
