@@ -2,7 +2,9 @@
 # AWS Deadline Cloud runs it). One task per shot, each running scripts/bake.py on its shot alone
 # (independent, retried alone, spread over workers); then one task gathers the shots' reports
 # into ReportDir/summary.json and fails if a shot failed. scripts/farm_submit.py fills in the
-# parameters from a manifest and checks the template.
+# parameters from a manifest and checks the template. What each shot writes is the manifest's:
+# a shot's layer, loop, amount and reduce keys (as --layer, --loop, --amount, --reduce) bake it as a
+# layer over the authored action, a seamless loop, a share of the motion, or with fewer keys.
 specificationVersion: jobtemplate-2023-09
 name: "Ridealong bake: {{Param.ShotCount}} shots"
 parameterDefinitions:

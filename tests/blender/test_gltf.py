@@ -1,7 +1,7 @@
 """What an engine gets: a bake exported with Blender's own glTF exporter and imported again plays
-Blender's evaluated pose within 1 mm at every frame. A plain bake at the exporter's default
-options; a layer in its Scene animation mode (at the default, Actions, the exporter writes the
-authored action and the layer's correction as separate clips, which no engine combines)."""
+Blender's evaluated pose within 1 mm at every frame. A plain bake and a loop at the exporter's
+default options; a layer in its Scene animation mode (at the default, Actions, the exporter writes
+the authored action and the layer's correction as separate clips, which no engine combines)."""
 
 import addon_utils
 import bpy
@@ -10,6 +10,9 @@ import pytest
 
 from addon.blender import bake as bk
 from addon.solver import Settings
+from devkit import demo_scene
+
+from .conftest import fresh_scene
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -55,3 +58,19 @@ def test_a_glb_of_the_bake_plays_the_evaluated_pose(demo_file, tmp_path, layer):
         got, clips = _round_trip(rider, str(tmp_path / "plain.glb"), "rider_ridealong")
     off = np.linalg.norm(got - want, axis=-1).max()
     assert off < 1e-3, f"the glb's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated pose"
+
+
+def test_a_glb_of_a_loop_plays_the_cycle_and_closes_it(tmp_path):
+    fresh_scene()
+    car, rider = demo_scene.build_braking_scene(fps=24, duration=3.0)
+    demo_scene.rough_road_cycle(car, 24, 1, 48)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 48
+    bk.bake(scene, [bk.Rider(rider, car, Settings(), loop=True)], 1, 48)
+    scene.frame_end = 49  # the closing key: the next cycle's first frame
+    want = _heads(rider, list(range(1, 50)))
+    assert np.abs(want[-1] - want[0]).max() < 1e-5, "the cycle does not close in Blender"
+    got, clips = _round_trip(rider, str(tmp_path / "loop.glb"), "rider_ridealong")
+    off = np.linalg.norm(got - want, axis=-1).max()
+    assert off < 1e-3, f"the loop's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated pose"
+    assert np.abs(got[-1] - got[0]).max() < 1e-3, "the glb's clip does not close its cycle"

@@ -182,3 +182,19 @@ def test_a_reduced_layer_keeps_the_hands_and_feet_of_the_plain_bake(demo_file):
     assert n < 0.5 * dense, f"{n} keys of {dense}"
     off = np.linalg.norm(world_joints(rider, frames, names) - plain, axis=-1).max()
     assert off < 1e-3, f"a hand or foot of the reduced layer is {1000 * off:.3f} mm off the plain bake"
+
+
+def test_the_preview_shows_a_new_amount(registered, demo_file):
+    rider, car, scene = _open(demo_file)
+    frames = list(range(1, 41))
+    rider.ridealong.vehicle = car
+    scene.frame_start, scene.frame_end = frames[0], frames[-1]
+    preview.enable(rider, scene)
+    preview.work()
+    rider.ridealong.amount = 0.5  # the slider: the preview simulates again
+    preview.work()
+    assert preview.get(rider).phase == "showing", preview.get(rider).status()
+    shown = world_joints(rider, frames, ["spine.006", "hand.L"])
+    preview.disable(rider)
+    _bake(scene, rider, car, frames, layer=True, amount=0.5)
+    assert np.abs(world_joints(rider, frames, ["spine.006", "hand.L"]) - shown).max() < 1e-3
