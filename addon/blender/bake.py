@@ -23,18 +23,16 @@ error, or a cancelled modal bake, the scene is left as it was.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 
 from ..solver import loop as loop_mod
 from ..solver.steps import drain
-from ..solver.timeline import FrameInputs
 from . import channels as channels_mod
 from . import preview, record
 from . import report as report_mod
 from .edit import RiderEdit, authored_of, clear, has_bake, is_baked, revert, show_bake  # noqa: F401
-from .job import prepare, run_steps, sample_jobs, scaled
+from .job import LOOP_PAST, prepare, run_steps, sample_jobs, scaled, trimmed
 from .report import BakeReport  # noqa: F401
 from .request import BakeError, Rider, default_vehicle  # noqa: F401
 
@@ -62,26 +60,6 @@ def bake_steps(scene, riders, frame_start=None, frame_end=None):
         raise BakeError("bake() takes a Rider or a list of Riders")
     with preview.suspended([r.armature for r in riders]):
         return (yield from _bake_steps(scene, riders, frame_start, frame_end, preview.solution))
-
-
-LOOP_PAST = 3  # frames a loop samples past the range's end (solver.loop.check_repeats)
-
-
-def trimmed(sampled, frames):
-    """A job's Sampled without its last `frames` frames (those a loop's check sampled)."""
-    if not frames:
-        return sampled
-    i = sampled.inputs
-    cut = slice(0, -frames)
-    inputs = FrameInputs(
-        i.vehicle[cut],
-        i.armature[cut],
-        i.pose[cut],
-        None if i.user_force is None else i.user_force[cut],
-        tuple(replace(c, matrices=c.matrices[cut]) for c in i.colliders),
-    )
-    basis = None if sampled.authored_basis is None else sampled.authored_basis[cut]
-    return replace(sampled, inputs=inputs, authored_pose=sampled.authored_pose[cut], authored_basis=basis)
 
 
 def _bake_steps(scene, riders, frame_start, frame_end, cached):

@@ -11,7 +11,7 @@ bake keys. Nothing here changes the scene (edit.py does).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import bpy
 import numpy as np
@@ -209,6 +209,26 @@ def inputs_of(job, raw, frames, start) -> Sampled:
     return Sampled(inputs, pose_m[pre:], warning, basis_m[pre:])
 
 
+LOOP_PAST = 3  # frames a loop samples past the range's end (solver.loop.check_repeats)
+
+
+def trimmed(sampled, frames):
+    """A job's Sampled without its last `frames` frames (those a loop's check sampled)."""
+    if not frames:
+        return sampled
+    i = sampled.inputs
+    cut = slice(0, -frames)
+    inputs = FrameInputs(
+        i.vehicle[cut],
+        i.armature[cut],
+        i.pose[cut],
+        None if i.user_force is None else i.user_force[cut],
+        tuple(replace(c, matrices=c.matrices[cut]) for c in i.colliders),
+    )
+    basis = None if sampled.authored_basis is None else sampled.authored_basis[cut]
+    return replace(sampled, inputs=inputs, authored_pose=sampled.authored_pose[cut], authored_basis=basis)
+
+
 def sweep_part(scene, job, frames, view_layer):
     """One rider's raw sweep arrays over some frames (the current frame restored after)."""
     steps = sampling.sample_steps(
@@ -376,14 +396,15 @@ class Job:
         result = simulate(self.body, self.settings, inputs, fps, first_frame)
         return result, time.perf_counter() - t
 
-    def solve_loop(self, inputs, frames, fps, first_frame):
+    def solve_loop(self, inputs, frames, fps, first_frame, settings=None):
         """(solver.loop.Loop, seconds): the periodic solution of the `frames` frames from
         first_frame, one cycle; `inputs` hold the job's preroll before them and three frames
-        after them (the next cycle's start, for the check that the shot repeats)."""
+        after them (the next cycle's start, for the check that the shot repeats); settings: the
+        job's unless given (the live preview's new ones)."""
         t = time.perf_counter()
         try:
             got = loop_mod.solve(
-                self.body, self.settings, inputs, self.settings.preroll_frames, frames, fps, first_frame
+                self.body, settings or self.settings, inputs, self.settings.preroll_frames, frames, fps, first_frame
             )
         except loop_mod.LoopError as e:
             raise BakeError(f"{self.armature.name!r}: {e}") from None

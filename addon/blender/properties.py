@@ -160,6 +160,7 @@ def _build_settings_group():
         name="Loop",
         default=False,
         options=set(),
+        update=_changed,
         description="The frame range is one cycle of a repeating ride (the frame after its end starts the next): "
         "bake its periodic solution, simulated cycle after cycle until one repeats the one before, with cyclic "
         "keys that play seamlessly; a shot that does not repeat is refused, saying what differs",

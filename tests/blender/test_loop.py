@@ -86,3 +86,41 @@ def test_a_shot_that_does_not_repeat_is_refused_and_nothing_is_written(demo_file
     with pytest.raises(bk.BakeError, match="does not loop: the vehicle's (velocity|acceleration) differs by"):
         bk.bake(scene, [bk.Rider(rider, car, Settings(), loop=True)], 1, 48)
     assert {a.name for a in bpy.data.actions} == before and keys.assigned(rider)[0].name == "rider_seated"
+
+
+@pytest.fixture
+def registered():
+    import addon
+
+    fresh_scene()
+    addon.register()
+    yield
+    addon.unregister()
+    fresh_scene()
+
+
+def test_the_preview_shows_the_loop_and_refuses_a_shot_that_does_not_repeat(registered, road, demo_file):
+    from addon.blender import preview
+
+    bpy.ops.wm.open_mainfile(filepath=road)
+    rider, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
+    rider.ridealong.vehicle = car
+    rider.ridealong.bake_loop = True
+    preview.enable(rider, scene)
+    preview.work()
+    assert preview.get(rider).phase == "showing", preview.get(rider).status()
+    frames = list(range(1, N + 1))
+    shown = world_joints(rider, frames, ["spine.006", "hand.L"])
+    preview.disable(rider)
+    bk.bake(scene, [bk.Rider(rider, car, Settings(), loop=True)], 1, N)
+    assert np.abs(world_joints(rider, frames, ["spine.006", "hand.L"]) - shown).max() < 1e-3, "not the loop"
+    bpy.ops.wm.open_mainfile(filepath=demo_file)
+    rider, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
+    rider.ridealong.vehicle = car
+    rider.ridealong.bake_loop = True
+    scene.frame_end = 48
+    preview.enable(rider, scene)
+    preview.work()
+    p = preview.get(rider)
+    assert p.error and "does not loop" in p.error, (p.phase, p.error)
+    preview.disable(rider)

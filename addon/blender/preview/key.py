@@ -28,10 +28,11 @@ class CacheKey:
     settings: object  # solver.Settings
 
 
-def make(scene, armature, vehicle, vehicle_bone, colliders, manual_map, settings, start, end):
-    """(CacheKey, the objects whose motion reaches the rider: {session_uid: object})."""
+def make(scene, armature, vehicle, vehicle_bone, colliders, manual_map, settings, start, end, loop=False):
+    """(CacheKey, the objects whose motion reaches the rider: {session_uid: object}); loop: the
+    range is a loop's cycle (sampled past its end and solved as a loop)."""
     objects = closure([armature, vehicle, *colliders])
-    spec = _spec(scene, armature, vehicle, vehicle_bone, colliders, manual_map, settings, start, end)
+    spec = _spec(scene, armature, vehicle, vehicle_bone, colliders, manual_map, settings, start, end) + (bool(loop),)
     return CacheKey((spec, digest(objects)), settings), objects
 
 
@@ -47,6 +48,7 @@ def of_request(scene, rider, start, end):
         rider.settings,
         start,
         end,
+        rider.loop,
     )
 
 

@@ -36,6 +36,8 @@ def sweep(p, scene, rider, start, end, made_from, objects):
         show.give_back(arm)
         jobs, start, end, frames, view_layer = job.prepare(scene, [rider], start, end)
         the_job = jobs[0]
+        if the_job.loop:  # a loop's check reads the next cycle's first frames
+            frames = np.arange(frames[0], end + 1 + job.LOOP_PAST)
         parts = []
         whole = _unbaked_rigid_body(scene)  # its frames must be stepped in one sweep
         yield 0.0, SAMPLING
@@ -84,16 +86,23 @@ def resimulate(p, settings, offset=0.0, in_place=False):
     action shown, when `in_place` and it has their curves: see _same_curves)."""
     arm = p.rider()
     sampled = p.inputs
-    start, _end, fps = p.frames
+    start, end, fps = p.frames
     t = time.perf_counter()
-    steps = simulate_steps(p.job.body, settings, sampled.inputs, fps, start, pose_block=POSE_BLOCK)
-    while True:
-        try:
-            fraction, stage = next(steps)
-        except StopIteration as done:
-            result = done.value
-            break
-        yield offset + (1 - offset) * 0.95 * fraction, stage
+    if p.job.loop:
+        # A loop's cycles in one step (they are a few plain solves of the range), shown over the
+        # range; the frames sampled past it were for the check that the shot repeats.
+        yield offset, "simulating the loop"
+        got, _seconds = p.job.solve_loop(sampled.inputs, end - start + 1, fps, start, settings)
+        result, sampled = got.result, job.trimmed(sampled, job.LOOP_PAST)
+    else:
+        steps = simulate_steps(p.job.body, settings, sampled.inputs, fps, start, pose_block=POSE_BLOCK)
+        while True:
+            try:
+                fraction, stage = next(steps)
+            except StopIteration as done:
+                result = done.value
+                break
+            yield offset + (1 - offset) * 0.95 * fraction, stage
     solution = p.job.solution(result, sampled, time.perf_counter() - t)
     made = yield from stages(p.job.channel_steps(solution), 0.96, "pose out")
     plan = None
