@@ -120,6 +120,20 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
                 e.new_action, keyed = channels_mod.write_layer(
                     j.armature, out, e.authored, e.authored_slot, channels, bases, keep=keep, cyclic=j.loop
                 )
+                # The whole result as one action too, for exporters that write each action as a
+                # clip (glTF's default) and so would miss the layer.
+                e.whole_action = drain(
+                    channels_mod.write_action_steps(
+                        j.armature,
+                        out,
+                        e.authored,
+                        e.authored_slot,
+                        channels,
+                        tag=record.WHOLE_TAG,
+                        keep=keep,
+                        cyclic=j.loop,
+                    )
+                )
             else:
                 e.new_action, keyed = channels_mod.write_action(
                     j.armature, out, e.authored, e.authored_slot, channels, keep=keep, cyclic=j.loop

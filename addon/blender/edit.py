@@ -46,6 +46,15 @@ def _show_layer(armature, on):
         ad.action_blend_type = "COMBINE" if on else str(armature.get(record.LAYER, "REPLACE"))
 
 
+def _remove_whole(armature):
+    """A layer's whole-result action gone (a new bake, Clear)."""
+    whole = armature.get(record.WHOLE)
+    if whole is not None and whole.name in bpy.data.actions:
+        bpy.data.actions.remove(whole)
+    if record.WHOLE in armature:
+        del armature[record.WHOLE]
+
+
 def _remove_layer(armature):
     """The layer's track gone and the active action's blend mode as it was before it."""
     ad = armature.animation_data
@@ -99,6 +108,7 @@ class RiderEdit:
     def __init__(self, armature):
         self.armature = armature
         self.new_action = None  # the action written for it (removed by rollback)
+        self.whole_action = None  # a layer's whole result as one action (removed by rollback)
 
     def begin(self):
         """Put the authored animation on for sampling (the authored action, constraints on)."""
@@ -121,9 +131,10 @@ class RiderEdit:
         record.restore_channels(arm)  # a shown bake left its values in the channels
 
     def rollback(self):
-        if self.new_action is not None:
-            bpy.data.actions.remove(self.new_action)
-            self.new_action = None
+        for attr in ("new_action", "whole_action"):
+            if getattr(self, attr) is not None:
+                bpy.data.actions.remove(getattr(self, attr))
+                setattr(self, attr, None)
         keys.assign(self.armature, self.prev_action, self.prev_slot_id)
         if self.layer_shown:
             _show_layer(self.armature, True)
@@ -161,6 +172,11 @@ class RiderEdit:
         old = self.baked_before
         if old is not None and old != self.new_action and old.name in bpy.data.actions:
             bpy.data.actions.remove(old)
+        _remove_whole(arm)
+        if self.whole_action is not None:
+            self.whole_action.use_fake_user = True
+            arm[record.WHOLE] = self.whole_action
+            self.whole_action.name = f"{arm.name}_ridealong"  # free now that the old bake is gone
 
 
 def revert(armature) -> bool:
@@ -204,6 +220,7 @@ def clear(armature) -> bool:
         authored.use_fake_user = bool(armature.get(record.FAKE_USER, False))
     baked = armature.get(record.BAKED)
     _remove_layer(armature)
+    _remove_whole(armature)
     for key in record.KEYS:
         if key in armature:
             del armature[key]

@@ -9,6 +9,9 @@ and reload), and the pose channels a bake takes over.
 ``ridealong_layer``          present when the bake is a layer (a correction on the NLA track
                              LAYER_TRACK, combined with the authored action, which stays the
                              active action): the blend mode the active action had before it
+``ridealong_whole``          a layer's whole result as one action (the plain bake's), with a fake
+                             user and never assigned: what an exporter that writes each action as
+                             a clip (glTF's default) takes for the baked motion
 ``ridealong_channels``       the baked bones' own pose channels (location, rotations, scale)
                              as they were before the bake: showing a bake writes the animated
                              values into them, and a bone no authored curve drives (a deform
@@ -25,7 +28,9 @@ BAKED = "ridealong_baked"
 MUTED = "ridealong_muted"
 CHANNELS = "ridealong_channels"
 LAYER = "ridealong_layer"
-KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS, LAYER)
+WHOLE = "ridealong_whole"
+WHOLE_TAG = "ridealong_whole"  # on that action
+KEYS = (AUTHORED, AUTHORED_SLOT, BAKED, MUTED, FAKE_USER, CHANNELS, LAYER, WHOLE)
 LAYER_TRACK = "Ridealong layer"  # the NLA track of a layer bake
 BAKED_TAG = "ridealong_bake"  # on the baked action itself: made by Ridealong
 

@@ -1,7 +1,7 @@
-"""What an engine gets: a bake exported with Blender's own glTF exporter and imported again plays
-Blender's evaluated pose within 1 mm at every frame. A plain bake and a loop at the exporter's
-default options; a layer in its Scene animation mode (at the default, Actions, the exporter writes
-the authored action and the layer's correction as separate clips, which no engine combines)."""
+"""What an engine gets: a bake exported with Blender's own glTF exporter at its default options and
+imported again plays Blender's evaluated pose within 1 mm at every frame: a plain bake, a loop,
+and a layer (the exporter writes each action as a clip, so a layer keeps its whole result as the
+action RIDER_ridealong too; in the exporter's Scene mode the layer itself is baked)."""
 
 import addon_utils
 import bpy
@@ -41,7 +41,7 @@ def _round_trip(arm, path, clip, **options):
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     bpy.ops.import_scene.gltf(filepath=path)
     imp = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    imp.animation_data.action = next(a for a in bpy.data.actions if clip in a.name)
+    imp.animation_data.action = next(a for a in bpy.data.actions if a.name == clip or clip == "")
     return _heads(imp, frames), sorted(a.name for a in bpy.data.actions)
 
 
@@ -52,10 +52,20 @@ def test_a_glb_of_the_bake_plays_the_evaluated_pose(demo_file, tmp_path, layer):
     scene.frame_start, scene.frame_end = 1, 60
     bk.bake(scene, [bk.Rider(rider, car, Settings(), layer=layer)], 1, 60)
     want = _heads(rider, list(range(1, 61)))
+    got, clips = _round_trip(rider, str(tmp_path / "bake.glb"), "rider_ridealong")
+    off = np.linalg.norm(got - want, axis=-1).max()
+    assert off < 1e-3, f"the glb's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated pose"
     if layer:
-        got, clips = _round_trip(rider, str(tmp_path / "layer.glb"), "", export_animation_mode="SCENE")
-    else:
-        got, clips = _round_trip(rider, str(tmp_path / "plain.glb"), "rider_ridealong")
+        assert "rider_ridealong_layer" in clips, clips
+
+
+def test_a_layer_in_the_exporters_scene_mode(demo_file, tmp_path):
+    bpy.ops.wm.open_mainfile(filepath=demo_file)
+    rider, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 60
+    bk.bake(scene, [bk.Rider(rider, car, Settings(), layer=True)], 1, 60)
+    want = _heads(rider, list(range(1, 61)))
+    got, clips = _round_trip(rider, str(tmp_path / "scene.glb"), "", export_animation_mode="SCENE")
     off = np.linalg.norm(got - want, axis=-1).max()
     assert off < 1e-3, f"the glb's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated pose"
 

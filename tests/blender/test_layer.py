@@ -128,17 +128,25 @@ def test_revert_show_clear_and_a_plain_bake_after_a_layer(registered, demo_file)
     assert track.mute and rider.animation_data.action_blend_type == "ADD" and not edit.is_baked(rider)
     assert edit.show_bake(rider) and not track.mute and edit.is_baked(rider)
     assert np.array_equal(world_joints(rider, frames, ["spine.006"]), layered)
+    whole = [a for a in bpy.data.actions if a.get(record.WHOLE_TAG)]
+    assert [a.name for a in whole] == ["rider_ridealong"] and whole[0].use_fake_user
+    assert whole[0] != rider.animation_data.action and all(
+        s.action != whole[0] for t in rider.animation_data.nla_tracks for s in t.strips
+    ), "the whole action plays"
     _bake(scene, rider, car, frames, layer=True)  # a second layer replaces the first
     assert len(rider.animation_data.nla_tracks) == 1
     assert len([a for a in bpy.data.actions if a.get(record.BAKED_TAG)]) == 1
+    assert [a.name for a in bpy.data.actions if a.get(record.WHOLE_TAG)] == ["rider_ridealong"]
     assert edit.clear(rider)
     ad = rider.animation_data
     assert "Ridealong layer" not in ad.nla_tracks and ad.action == authored and ad.action_blend_type == "ADD"
-    assert not [a for a in bpy.data.actions if a.get(record.BAKED_TAG)] and record.LAYER not in rider
+    assert not [a for a in bpy.data.actions if a.get(record.BAKED_TAG) or a.get(record.WHOLE_TAG)]
+    assert record.LAYER not in rider and record.WHOLE not in rider
     _bake(scene, rider, car, frames, layer=True)
     _bake(scene, rider, car, frames, layer=False)  # a plain bake after a layer: no track left
     assert "Ridealong layer" not in rider.animation_data.nla_tracks
     assert rider.animation_data.action.get(record.BAKED_TAG) and rider.animation_data.action_blend_type == "ADD"
+    assert not [a for a in bpy.data.actions if a.get(record.WHOLE_TAG)], "the layer's whole action is left"
 
 
 def test_the_preview_over_a_layer_gives_it_back(registered, demo_file):
