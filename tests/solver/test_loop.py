@@ -67,3 +67,12 @@ def test_a_shot_that_does_not_repeat_is_refused_saying_what_differs():
     half = _rough_road(N + 3, hz=1.25)  # 2.5 cycles of the road in the range
     with pytest.raises(loop_mod.LoopError, match="does not loop"):
         loop_mod.solve(body, Settings(), syn.static_inputs(body, half), 0, N, FPS)
+
+
+def test_a_ride_that_does_not_settle_stops_at_the_cap_with_a_clear_error(monkeypatch):
+    body, _h, _c = body_and_bones("metarig")
+    vehicle = _rough_road(N + 3)
+    monkeypatch.setattr(loop_mod, "SETTLED", -1.0)  # no cycle can repeat within it: the cap must end it
+    monkeypatch.setattr(loop_mod, "MAX_CYCLES", 6)
+    with pytest.raises(loop_mod.LoopError, match="did not settle into a loop in 6 cycles"):
+        loop_mod.solve(body, Settings(), syn.static_inputs(body, vehicle), 0, N, FPS)
