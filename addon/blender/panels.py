@@ -68,10 +68,11 @@ class RIDEALONG_PT_main(_Base, bpy.types.Panel):
         row.operator("ridealong.preview", text="Preview", icon="PLAY", depress=on)
         if on:
             _draw_preview(layout, preview.get(arm))
+        # Short words: at the default sidebar width the operators' full names are cut.
         row = layout.row(align=True)
-        row.operator("ridealong.revert", icon="LOOP_BACK")
-        row.operator("ridealong.show_bake", icon="HIDE_OFF")
-        row.operator("ridealong.clear", icon="TRASH")
+        row.operator("ridealong.revert", text="Revert", icon="LOOP_BACK")
+        row.operator("ridealong.show_bake", text="Show", icon="HIDE_OFF")
+        row.operator("ridealong.clear", text="Clear", icon="TRASH")
         if bake_mod.is_baked(arm):
             layout.label(text=f"Showing the bake: {keys.assigned(arm)[0].name}", icon="CHECKMARK")
         elif bake_mod.has_bake(arm):

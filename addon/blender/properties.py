@@ -40,9 +40,13 @@ def _tooltip(f):
     return f["doc"] + unit
 
 
+# Labels where the field's name does not read well as one.
+_LABELS = {"com_weight": "COM weight", "balance_reference": "Reference"}
+
+
 def _setting_property(f):
     doc = _tooltip(f)
-    label = f["name"].replace("_", " ").capitalize()
+    label = _LABELS.get(f["name"]) or f["name"].replace("_", " ").capitalize()
     common = {"name": label, "description": doc, "default": f["default"], "options": set(), "update": _changed}
     if f["type"] == "bool":
         return BoolProperty(**common)
@@ -51,10 +55,24 @@ def _setting_property(f):
     if f["type"] == "int":
         return IntProperty(min=f["min"], max=f["max"], **common)
     kw = {}
-    if f["unit"] == "m":
+    # Shown with Blender's units: "0.25 s", "1 m/s²", "75 kg", "60 Hz", a factor as a slider.
+    # (Angles stay in degrees, named so: Blender's angle subtype stores radians, and the files and
+    # presets saved so far hold these settings in degrees.)
+    unit = f["unit"]
+    if unit == "m":
         kw["subtype"], kw["unit"] = "DISTANCE", "LENGTH"
-    elif f["unit"] == "deg":
-        common["name"] = label.replace(" deg", "")
+    elif unit == "s":
+        kw["subtype"], kw["unit"] = "TIME_ABSOLUTE", "TIME_ABSOLUTE"
+    elif unit == "m/s^2":
+        kw["unit"] = "ACCELERATION"
+    elif unit == "kg":
+        kw["unit"] = "MASS"
+    elif unit == "Hz":
+        kw["subtype"], kw["unit"] = "FREQUENCY", "FREQUENCY"
+    elif unit == "fraction":
+        kw["subtype"] = "FACTOR"
+    elif unit == "deg":
+        common["name"] = label.replace(" deg", "") + " (°)"
     return FloatProperty(
         min=f["min"],
         max=f["max"],
