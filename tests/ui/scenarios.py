@@ -409,7 +409,57 @@ def extension_toggle(r):
     r["baked_after"] = baked_state()
 
 
-SCENARIOS = {f.__name__: f for f in (panels, bake, esc, undo, preview, playback_fps, extension_toggle)}
+def autokey_while_playing(r, bone="upper_arm.L"):
+    """Preview on, auto-keying on; in Pose Mode a bone is turned (R 15 Enter) while the shot plays
+    (Space), then playback stops (Space): where the key went."""
+    arm = rider_active()
+    yield from start_preview(r, arm)
+    scene = bpy.context.scene
+    scene.tool_settings.use_keyframe_insert_auto = True
+    authored = arm.animation_data.action
+    path = f'pose.bones["{bone}"].rotation_quaternion'
+    ext_keys = ext("blender.keys")
+
+    def keyed_frames():
+        return sorted(
+            {float(k.co[0]) for fc in ext_keys.fcurves_of(authored) if fc.data_path == path for k in fc.keyframe_points}
+        )
+
+    r["before"] = keyed_frames()
+    w.hover("VIEW_3D")
+    yield
+    w.key("TAB", ctrl=True)  # Pose Mode
+    yield w.until(lambda: bpy.context.mode == "POSE", 10, "Pose Mode")
+    pb = arm.pose.bones[bone]
+    for other in arm.pose.bones:
+        if hasattr(other, "select"):
+            other.select = other == pb
+        else:
+            other.bone.select = other == pb
+    arm.data.bones.active = pb.bone
+    yield 0.2
+    w.key("SPACE")
+    yield w.until(lambda: bpy.context.screen.is_animation_playing, 10, "playback")
+    yield 0.6
+    w.key("R")
+    yield 0.2
+    w.type_text("15")
+    yield 0.1
+    w.key("RET")
+    yield 0.3
+    r["keyed_at"] = scene.frame_current
+    w.key("SPACE")
+    yield w.until(lambda: not bpy.context.screen.is_animation_playing, 10, "playback to stop")
+    yield 0.5
+    r["after"] = keyed_frames()
+    r["preview"] = preview_state(arm)
+    r["note"] = ext("blender.preview").get(arm).note
+    r["active_is_authored"] = arm.animation_data.action == authored
+
+
+SCENARIOS = {
+    f.__name__: f for f in (panels, bake, esc, undo, preview, playback_fps, extension_toggle, autokey_while_playing)
+}
 
 if __name__ == "__main__":
     argv = sys.argv[sys.argv.index("--") + 1 :]

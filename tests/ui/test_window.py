@@ -100,3 +100,12 @@ def test_disabling_the_extension_turns_the_preview_off_and_enabling_brings_it_ba
     assert gone["influence"] == 1.0, gone
     assert "RIDEALONG_PT_main" in run["enabled_classes"], run["enabled_classes"]
     assert run["baked_after"]["keys"] > 0 and run["baked_after"]["action"] != gone["action"], run["baked_after"]
+
+
+def test_auto_keying_while_the_preview_plays_keeps_the_key_in_the_authored_action(scenario):
+    run = scenario("autokey_while_playing", blend=sample("car_crash"))
+    new = sorted(set(run["after"]) - set(run["before"]))
+    assert new, f"no key was added to the authored action (keyed at frame {run['keyed_at']}): {run['after']}"
+    assert run["active_is_authored"], "the authored action is not the active action after playback"
+    assert run["preview"]["on"], run["preview"]
+    assert run["note"] and "moved into its authored action" in run["note"], run["note"]
