@@ -150,7 +150,9 @@ class RIDEALONG_PT_balance(_Toggled, bpy.types.Panel):
         col.prop(props, "balance_max_lean")
         col.prop(props, "head_level", slider=True)
         col.prop(props, "head_level_reaction_time")
-        col.prop(props, "balance_reference")
+        split = col.split(factor=0.4)  # an enum's label and menu share a row: the label was cut
+        split.label(text="Reference")
+        split.prop(props, "balance_reference", text="")
         col.prop(props, "com_weight", slider=True)
 
 
