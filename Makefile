@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 PYTHON45 ?= $(shell sh scripts/find_python.sh 3.11)
 VENV45   ?= .venv-45
 
-.PHONY: venv test test-solver test-45 test-ui real-blender lint demo extension clean
+.PHONY: venv test test-solver test-45 test-ui pictures real-blender lint demo extension clean
 
 venv: $(VENV)/.installed
 
@@ -43,6 +43,10 @@ real-blender:
 
 test-ui: real-blender
 	bash scripts/real_blender.sh run python3 -m pytest -q -p no:cacheprovider tests/ui
+
+# The README's pictures of the UI (docs/images), taken in the real Blender.
+pictures: real-blender
+	bash scripts/real_blender.sh run python3 scripts/ui_pictures.py
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -11,14 +11,15 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 
 import pytest
+
+from . import install
+from .install import BLENDER, blender_env  # noqa: F401
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 HERE = os.path.dirname(os.path.abspath(__file__))
 SAMPLES = os.path.join(ROOT, "blend_samples")
-BLENDER = shutil.which("blender")
 MODULE = "bl_ext.user_default.ridealong"
 
 if BLENDER is None or not os.environ.get("DISPLAY"):
@@ -27,58 +28,12 @@ if BLENDER is None or not os.environ.get("DISPLAY"):
         allow_module_level=True,
     )
 
-INSTALL = r"""
-import json, sys
-import bpy
-zip_path, out = sys.argv[sys.argv.index("--") + 1:]
-res = {"install": sorted(bpy.ops.extensions.package_install_files(
-    filepath=zip_path, repo="user_default", enable_on_install=True))}
-prefs = bpy.context.preferences
-res["enabled"] = sorted(m for m in prefs.addons.keys() if m.endswith("ridealong"))
-prefs.view.show_splash = False
-prefs.view.use_save_prompt = False
-prefs.filepaths.use_auto_save_temporary_files = False
-bpy.ops.wm.save_userpref()
-import addon_utils
-res["version"] = ".".join(map(str, addon_utils.module_bl_info(sys.modules[res["enabled"][0]])["version"])) \
-    if res["enabled"] else None
-json.dump(res, open(out, "w"))
-"""
-
-
-def blender_env(home):
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("XDG_", "BLENDER_USER"))}
-    env["HOME"] = str(home)
-    return env
-
 
 @pytest.fixture(scope="session")
 def installed(tmp_path_factory):
     """(HOME with the extension installed from its zip and enabled in saved preferences, what the
     install reported, the zip's path)."""
-    base = tmp_path_factory.mktemp("installed")
-    home, dist = base / "home", base / "dist"
-    home.mkdir()
-    env = dict(blender_env(home), BLENDER=BLENDER)
-    built = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "scripts", "build_extension.py"), "--output-dir", str(dist)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert built.returncode == 0, f"the extension did not build:\n{built.stdout}\n{built.stderr}"
-    zip_path = built.stdout.strip().splitlines()[-1]
-    out = base / "install.json"
-    p = subprocess.run(
-        [BLENDER, "-b", "--factory-startup", "--python-expr", INSTALL, "--", zip_path, str(out)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert out.exists(), f"the install script wrote nothing:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
-    return home, json.loads(out.read_text()), zip_path
+    return install.installed_home(str(tmp_path_factory.mktemp("installed")))
 
 
 @pytest.fixture

@@ -457,8 +457,74 @@ def autokey_while_playing(r, bone="upper_arm.L"):
     r["active_is_authored"] = arm.animation_data.action == authored
 
 
+def _shot(path, region=None, scale=None):
+    """A screenshot of the virtual display, cropped to a region of the window (x, y, w, h in the
+    window's own coordinates, y up) when given, scaled by `scale` percent when given."""
+    full = path + ".full.png"
+    os.system(f"import -window root {full}")
+    if region is None:
+        os.system(f"convert {full} -resize {scale or 100}% {path}")
+        os.remove(full)
+        return
+    x, y, wd, ht = region
+    top = w.window().height - (y + ht)
+    os.system(f"convert {full} -crop {wd}x{ht}+{x}+{top} +repage {path}")
+    os.remove(full)
+
+
+def pictures(r, out_dir, frame="32"):
+    """The README's pictures: the panel, a bake in progress, the preview on, the authored and the
+    baked pose at one frame side by side (each a PNG in out_dir)."""
+    os.makedirs(out_dir, exist_ok=True)
+    arm = rider_active()
+    yield from sidebar()
+    w.hover("VIEW_3D")
+    yield
+    w.key("NUMPAD_0")  # through the sample's camera, which rides with the car
+    yield 0.3
+    scene = bpy.context.scene
+    scene.frame_set(int(frame))
+    yield 0.5
+    ui = w.region("VIEW_3D", "UI")
+    view = w.area("VIEW_3D")
+    _shot(os.path.join(out_dir, "panel.png"), (ui.x, ui.y + ui.height - 720, ui.width, 720))
+    seen = watch_bake()
+    yield from menu_search("bake ride")
+
+    def halfway():
+        if seen and 0.15 < seen[-1][1] < 0.9 and not getattr(halfway, "done", False):
+            _shot(os.path.join(out_dir, "bake_in_progress.png"), scale=60)
+            halfway.done = True
+        return bool(seen) and seen[-1][1] >= 1.0
+
+    yield w.until(halfway, 120, "the bake")
+    yield 1.0
+    scene.frame_set(int(frame))
+    yield 0.5
+    box = (view.x, view.y, view.width - ui.width, view.height)
+    _shot(os.path.join(out_dir, "after.png"), box)
+    with bpy.context.temp_override(window=w.window(), area=view):
+        bpy.ops.ridealong.revert()
+    scene.frame_set(int(frame))
+    yield 0.5
+    _shot(os.path.join(out_dir, "before.png"), box)
+    a, b = (os.path.join(out_dir, n) for n in ("before.png", "after.png"))
+    os.system(f"convert {a} {b} +append -resize 50% {os.path.join(out_dir, 'before_after.png')}")
+    os.remove(a)
+    os.remove(b)
+    with bpy.context.temp_override(window=w.window(), area=view):
+        bpy.ops.ridealong.show_bake()
+        bpy.ops.ridealong.clear()
+    yield from start_preview(r, arm)
+    scene.frame_set(int(frame))
+    yield 0.5
+    _shot(os.path.join(out_dir, "preview.png"), scale=60)
+    r["pictures"] = sorted(f for f in os.listdir(out_dir) if f.endswith(".png"))
+
+
 SCENARIOS = {
-    f.__name__: f for f in (panels, bake, esc, undo, preview, playback_fps, extension_toggle, autokey_while_playing)
+    f.__name__: f
+    for f in (panels, bake, esc, undo, preview, playback_fps, extension_toggle, autokey_while_playing, pictures)
 }
 
 if __name__ == "__main__":
