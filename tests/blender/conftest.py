@@ -24,6 +24,17 @@ def fresh():
     fresh_scene()
 
 
+@pytest.fixture
+def registered(fresh):
+    """A fresh scene with the add-on registered (the riders' properties, the operators, the
+    preview's handlers), unregistered afterwards."""
+    import addon
+
+    addon.register()
+    yield
+    addon.unregister()
+
+
 @pytest.fixture(scope="session")
 def demo_file(tmp_path_factory):
     """The braking demo shot (121 frames at 24 fps), saved as a .blend file."""

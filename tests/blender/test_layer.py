@@ -7,24 +7,14 @@ import bpy
 import numpy as np
 import pytest
 
-import addon
 from addon.blender import bake as bk
 from addon.blender import edit, keys, preview, record
 from addon.solver import Settings
 
-from .conftest import ROOT, fresh_scene
+from .conftest import ROOT
 from .helpers import relative_to, world_joints
 
 HANDS = ("hand.L", "hand.R")
-
-
-@pytest.fixture
-def registered():
-    fresh_scene()
-    addon.register()
-    yield
-    addon.unregister()
-    fresh_scene()
 
 
 def _open(path):

@@ -88,17 +88,6 @@ def test_a_shot_that_does_not_repeat_is_refused_and_nothing_is_written(demo_file
     assert {a.name for a in bpy.data.actions} == before and keys.assigned(rider)[0].name == "rider_seated"
 
 
-@pytest.fixture
-def registered():
-    import addon
-
-    fresh_scene()
-    addon.register()
-    yield
-    addon.unregister()
-    fresh_scene()
-
-
 def test_the_preview_shows_the_loop_and_refuses_a_shot_that_does_not_repeat(registered, road, demo_file):
     from addon.blender import preview
 

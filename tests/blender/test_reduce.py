@@ -112,15 +112,6 @@ def test_city_braking_at_half_a_degree_keeps_at_most_a_third_of_the_keys(tmp_pat
     assert counts[1] <= counts[0] / 3, f"{counts[1]} of {counts[0]} keys remain"
 
 
-@pytest.fixture
-def registered(fresh):
-    import addon
-
-    addon.register()
-    yield
-    addon.unregister()
-
-
 def test_the_riders_saved_choice_the_command_line_and_the_manifest(registered, demo_file, tmp_path):
     rider, _car, _scene = _open(demo_file)
     props = rider.ridealong

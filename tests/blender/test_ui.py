@@ -11,13 +11,6 @@ from devkit import demo_scene
 from .helpers import baked_actions, build_armature
 
 
-@pytest.fixture
-def registered(fresh):
-    addon.register()
-    yield
-    addon.unregister()
-
-
 def _leftovers():
     """What registration leaves in Blender: classes, the property, the menu entries."""
     from addon.blender import panels
