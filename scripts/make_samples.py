@@ -476,14 +476,61 @@ SAMPLES = {
 }
 
 
+def _carry_settings(shots):
+    """Each shot's rider saved with the settings the shot bakes with (its preset, its `set`, a
+    loop), so that Bake in the opened file bakes what the sample's shot bakes."""
+    import bpy
+
+    from addon.blender import properties
+    from addon.cli.options import build_settings
+
+    for shot in shots:
+        props = bpy.data.objects[shot["armature"]].ridealong
+        properties.set_from_settings(props, build_settings(shot["preset"], list(shot.get("set", []))))
+        props.preset_name = shot["preset"]
+        props.bake_loop = bool(shot.get("loop"))
+
+
+def _settings_only(out, names) -> int:
+    """The samples as built, their riders saved with their shots' settings (a rebuild is not
+    bit for bit: Rigify's metarig gives its face bones' rests to within 1e-17)."""
+    import bpy
+
+    from addon.blender import properties
+
+    own = not hasattr(bpy.types.Object, "ridealong")
+    if own:
+        properties.register()
+    try:
+        manifest = json.load(open(os.path.join(out, "samples.json")))
+        for name in names:
+            path = os.path.join(out, manifest[name]["file"])
+            bpy.ops.wm.open_mainfile(filepath=path)
+            _carry_settings(manifest[name]["shots"])
+            bpy.ops.wm.save_as_mainfile(filepath=path, compress=True)
+            print(f"{name}: the riders' settings saved")
+    finally:
+        if own:
+            properties.unregister()
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "blend_samples"))
     ap.add_argument("--only", action="append", choices=sorted(SAMPLES))
+    ap.add_argument(
+        "--settings-only",
+        action="store_true",
+        help="open the built samples and save their riders with their shots' settings, nothing else changed",
+    )
     args = ap.parse_args(argv)
     import bpy
 
     from addon.blender import properties
+
+    if args.settings_only:
+        return _settings_only(args.out, args.only or list(SAMPLES))
 
     # The riders' saved settings (their colliders); unregistered at the end, since the Blender
     # 4.5 module hangs at exit with classes left registered.
@@ -495,6 +542,7 @@ def main(argv=None) -> int:
     try:
         for name in args.only or SAMPLES:
             info = SAMPLES[name]()
+            _carry_settings(info["shots"])
             info["file"] = f"{name}.blend"
             info["doc"] = inspect.cleandoc(SAMPLES[name].__doc__)  # the same text on every Python
             bpy.context.scene.frame_set(1)
