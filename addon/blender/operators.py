@@ -461,7 +461,13 @@ def _preset_values():
             "frame_end",
             "use_manual_map",
             "preset_name",
+            # what a bake writes, not how the rider moves (and a loop is the shot's range)
+            "bake_layer",
+            "bake_loop",
+            "reduce_keys",
+            "reduce_tolerance",
         )
+        and not n.endswith("_angle")  # the angle proxies: their settings are saved in degrees
     ]
     return ["props." + n for n in names]
 

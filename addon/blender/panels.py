@@ -147,7 +147,7 @@ class RIDEALONG_PT_balance(_Toggled, bpy.types.Panel):
         col.row().prop(props, "balance_mode", expand=True)
         col.prop(props, "lean_into_acceleration", slider=True)
         col.prop(props, "balance_reaction_time")
-        col.prop(props, "balance_max_lean")
+        col.prop(props, properties.angle_name("balance_max_lean"))
         col.prop(props, "head_level", slider=True)
         col.prop(props, "head_level_reaction_time")
         split = col.split(factor=0.4)  # an enum's label and menu share a row: the label was cut
@@ -290,7 +290,7 @@ class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):
             "cut_distance",
             "cut_angle",
         ):
-            col.prop(props, name)
+            col.prop(props, properties.angle_name(name))
         col = layout.column(heading="Forces")
         for name in ("gravity_scale", "body_mass", "user_force"):
             col.prop(props, name)
@@ -299,7 +299,7 @@ class RIDEALONG_PT_advanced(_Base, bpy.types.Panel):
         sub = col.column()
         sub.active = props.joint_limits
         for name in ("cone_spine", "cone_neck", "cone_limb", "cone_extremity", "hinge_max", "hinge_twist"):
-            sub.prop(props, name)
+            sub.prop(props, properties.angle_name(name))
         col = layout.column(heading="Balance solve")
         for name in ("balance_damping", "balance_iterations", "posture_weight", "balance_max_shift"):
             col.prop(props, name)

@@ -56,8 +56,8 @@ def _setting_property(f):
         return IntProperty(min=f["min"], max=f["max"], **common)
     kw = {}
     # Shown with Blender's units: "0.25 s", "1 m/s²", "75 kg", "60 Hz", a factor as a slider.
-    # (Angles stay in degrees, named so: Blender's angle subtype stores radians, and the files and
-    # presets saved so far hold these settings in degrees.)
+    # Angles are stored in degrees, as files and presets hold them; the panel shows each through
+    # its ANGLE_PROXY (Blender's angle subtype stores radians).
     unit = f["unit"]
     if unit == "m":
         kw["subtype"], kw["unit"] = "DISTANCE", "LENGTH"
@@ -72,7 +72,7 @@ def _setting_property(f):
     elif unit == "fraction":
         kw["subtype"] = "FACTOR"
     elif unit == "deg":
-        common["name"] = label.replace(" deg", "") + " (°)"
+        common["name"] = label.replace(" deg", "")
     return FloatProperty(
         min=f["min"],
         max=f["max"],
@@ -104,11 +104,49 @@ def _vehicle_update(self, context):
     _changed(self, context)
 
 
+ANGLE = "{}_angle"  # the proxy of a setting in degrees, shown in the panel with Blender's angle unit
+
+
+def _angle_proxy(f):
+    """A property shown as an angle that reads and writes the setting `f` (in degrees): not
+    saved itself, so files and presets keep the degrees."""
+    name = f["name"]
+
+    def get(self):
+        return math.radians(getattr(self, name))
+
+    def set_(self, value):
+        setattr(self, name, math.degrees(value))
+
+    return FloatProperty(
+        name=name.replace("_", " ").capitalize(),
+        description=_tooltip(f),
+        subtype="ANGLE",
+        unit="ROTATION",
+        min=math.radians(f["min"]) if f["min"] is not None else -math.inf,
+        max=math.radians(f["max"]) if f["max"] is not None else math.inf,
+        precision=1,
+        get=get,
+        set=set_,
+        options={"SKIP_SAVE"},
+    )
+
+
+def angle_name(name):
+    """The property the panel draws for a setting: its angle proxy when it is in degrees."""
+    return ANGLE.format(name) if name in _DEGREES else name
+
+
+_DEGREES = {f["name"] for f in describe_fields() if f["unit"] == "deg"}
+
+
 def _build_settings_group():
     ann = {}
     for f in describe_fields():
         if f["name"] not in FORCE:
             ann[f["name"]] = _setting_property(f)
+        if f["unit"] == "deg":
+            ann[ANGLE.format(f["name"])] = _angle_proxy(f)
     ann["user_force"] = FloatVectorProperty(
         name="User force",
         size=3,

@@ -212,3 +212,25 @@ def test_every_panel_draws_with_the_properties_it_names(registered):
             cls.draw(ns, bpy.context)
     for name in ("colliders", "collision_friction", "collision_neck_head", "vehicle", "stiffness_spine"):
         assert name in _Layout.drawn, name
+
+
+def test_a_setting_in_degrees_is_shown_as_an_angle_and_saved_in_degrees(registered, tmp_path):
+    import math
+
+    from addon.blender import properties, request
+
+    car, rider = demo_scene.build_braking_scene(duration=0.5)
+    props = rider.ridealong
+    name = properties.angle_name("balance_max_lean")
+    prop = props.bl_rna.properties[name]
+    assert prop.subtype == "ANGLE" and prop.unit == "ROTATION", (prop.subtype, prop.unit)
+    assert math.isclose(getattr(props, name), math.radians(props.balance_max_lean), rel_tol=1e-6)
+    setattr(props, name, math.radians(25.0))  # what the panel's field sets when 25° is typed
+    assert math.isclose(props.balance_max_lean, 25.0, rel_tol=1e-6)
+    assert request.to_settings(props).balance_max_lean == 25.0
+    path, rider_name = str(tmp_path / "deg.blend"), rider.name
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    props = bpy.data.objects[rider_name].ridealong
+    stored = list(props.keys())  # the ID properties saved (`in props` would ask the RNA, the proxy included)
+    assert props.balance_max_lean == 25.0 and "balance_max_lean_angle" not in stored, stored
