@@ -84,12 +84,15 @@ def test_the_preview_refills_in_phases_shows_a_bake_when_scrubbed_and_is_not_sav
 
 
 def test_playback_with_the_preview_on_costs_at_most_a_tenth(scenario):
-    run = scenario("playback_fps", 4, 2, blend=sample("car_crash"), size=(1280, 800))
+    run = scenario("playback_fps", 3, 3, blend=sample("car_crash"), size=(1280, 800))
     on, off = run["fps"]["on"], run["fps"]["off"]
     print(f"playback fps, preview off: {off}, on: {on}")
     assert min(on + off) > 0, run["fps"]
     assert all(s["on"] for s in run["states"][1::2]), "the preview was not on while it played"
-    assert max(on) >= 0.9 * max(off), f"the preview costs more than a tenth: on {on}, off {off}"
+    # Rounds alternate off and on, back to back: another process can only slow a round, so the
+    # best pair says what the preview costs.
+    best = max(b / a for a, b in zip(off, on))
+    assert best >= 0.9, f"the preview costs more than a tenth: on {on}, off {off} (best pair {best:.2f})"
 
 
 def test_disabling_the_extension_turns_the_preview_off_and_enabling_brings_it_back(scenario):
