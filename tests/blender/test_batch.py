@@ -30,6 +30,8 @@ def _manifest(tmp_path, out_dir):
                 "output": f"{out_dir}/{name}.blend",
             }
         )
+        if shot.get("loop"):  # its rider bakes a loop: its range is one cycle, so it is baked whole
+            del shots[-1]["frames"]
     shots[2]["vehicle"] = "no_such_truck"  # broken on purpose
     path = tmp_path / f"{out_dir}.json"
     path.write_text(json.dumps({"shots": shots}))
