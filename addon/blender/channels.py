@@ -210,28 +210,13 @@ def layer_values(armature, name, loc, quat, scale, basis, animated=frozenset()):
             vals = scale / np.where(np.abs(below) > 1e-12, below, 1.0)
         elif mode == "QUATERNION":
             below = a_quat if all((path, i) in animated for i in range(4)) else np.array([[1.0, 0.0, 0.0, 0.0]])
-            vals = posemod.make_continuous(_quat_mul(quat, below * [1.0, -1.0, -1.0, -1.0]), axis=0)
+            vals = posemod.make_continuous(posemod.quat_multiply(quat, below * [1.0, -1.0, -1.0, -1.0]), axis=0)
         else:
             baked = keys.rotation_channels(mode, quat)[1]
             authored = keys.rotation_channels(mode, posemod.make_continuous(a_quat, axis=0))[1]
             vals = baked - under(path, authored)
         out.append((path, np.asarray(vals, dtype=np.float32)))
     return out
-
-
-def _quat_mul(a, b):
-    """(F, 4) Hamilton products a b of (w, x, y, z) quaternions."""
-    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ],
-        axis=-1,
-    )
 
 
 def write_layer(armature, frames, authored, authored_slot, channels, bases, keep=None, cyclic=False):

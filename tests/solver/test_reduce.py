@@ -74,3 +74,12 @@ def test_rotation_matrices_of_each_mode_match_the_pose_module_and_the_angle_betw
     assert np.allclose(red.rotation_matrices("AXIS_ANGLE", np.concatenate([angle[:, None], axis], axis=1)), m)
     turn = posemod.matrix_from_quat(np.tile([np.cos(0.1), np.sin(0.1), 0.0, 0.0], (20, 1)))
     assert np.allclose(red.angle_between(m, m @ turn), 0.2), "the angle between two rotations"
+
+
+def test_the_quaternion_product_is_the_product_of_the_rotations():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(2, 30, 4))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    got = posemod.matrix_from_quat(posemod.quat_multiply(a, b))
+    assert np.allclose(got, posemod.matrix_from_quat(a) @ posemod.matrix_from_quat(b), atol=1e-12)
