@@ -2,11 +2,15 @@
 run it, with openjd-cli on this machine (as a Deadline Cloud worker would) or, with --bundle,
 as an AWS Deadline Cloud job bundle.
 
-    .venv/bin/python scripts/farm_submit.py shots.json --reports out/reports [--python PY] [--bundle DIR]
+    .venv/bin/python scripts/farm_submit.py shots.json --reports out/reports [--python PY | --blender BIN]
+        [--bundle DIR]
 
 The manifest is the one bake.py --batch reads. Every shot is checked as the batch checks it (its
-input, armature and output given; no output over an input or another shot's files) and the
-template farm/ridealong-bake.yaml is validated with openjd-model against the job's parameters.
+input, armature and output given; no output over an input or another shot's files) and the job
+template is validated with openjd-model against the job's parameters: farm/ridealong-bake.yaml,
+whose workers run scripts/bake.py with a Python that has bpy, or with --blender
+farm/ridealong-bake-extension.yaml, whose workers run `BIN -b --command ridealong` with the
+extension installed.
 Prints the `openjd run` line; with --bundle DIR writes DIR/template.yaml and
 DIR/parameter_values.yaml and prints the `deadline bundle submit` line (the Deadline Cloud CLI
 must be configured where it runs). Exit 2 with one line on bad input.
@@ -25,9 +29,10 @@ import bake as bake_cli
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TEMPLATE = os.path.join(ROOT, "farm", "ridealong-bake.yaml")
+EXTENSION_TEMPLATE = os.path.join(ROOT, "farm", "ridealong-bake-extension.yaml")
 
 
-def job_parameters(manifest, reports, python) -> dict:
+def job_parameters(manifest, reports, python=None, blender=None) -> dict:
     """The template's parameters for the manifest (checked as --batch checks it)."""
     shots = bake_cli.Manifest.load(manifest)
     shots.check_outputs()
@@ -36,13 +41,18 @@ def job_parameters(manifest, reports, python) -> dict:
             shots.shot(i)
         except bake_cli.CliError as e:
             raise bake_cli.CliError(f"shot {i + 1}: {e}") from None
-    return {
+    params = {
         "Manifest": os.path.abspath(manifest),
         "ShotCount": str(len(shots)),
         "ReportDir": os.path.abspath(reports),
-        "Python": python,
-        "BakeScript": os.path.join(ROOT, "scripts", "bake.py"),
     }
+    if blender is not None:
+        return dict(params, Blender=blender)
+    return dict(params, Python=python or sys.executable, BakeScript=os.path.join(ROOT, "scripts", "bake.py"))
+
+
+def template_for(params) -> str:
+    return EXTENSION_TEMPLATE if "Blender" in params else TEMPLATE
 
 
 def validate(params) -> None:
@@ -52,12 +62,13 @@ def validate(params) -> None:
     import yaml
     from openjd.model import create_job, decode_job_template, preprocess_job_parameters
 
-    with open(TEMPLATE) as fh:
+    path = template_for(params)
+    with open(path) as fh:
         template = decode_job_template(template=yaml.safe_load(fh))
     values = preprocess_job_parameters(
         job_template=template,
         job_parameter_values=params,
-        job_template_dir=pathlib.Path(TEMPLATE).parent,
+        job_template_dir=pathlib.Path(path).parent,
         current_working_dir=pathlib.Path.cwd(),
     )
     job = create_job(job_template=template, job_parameter_values=values)
@@ -69,11 +80,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("manifest")
     ap.add_argument("--reports", required=True, help="the folder for the shots' reports and the summary")
-    ap.add_argument("--python", default=sys.executable, help="the Python with bpy on the workers (default: this one)")
+    runner = ap.add_mutually_exclusive_group()
+    runner.add_argument("--python", help="the Python with bpy on the workers (default: this one)")
+    runner.add_argument(
+        "--blender",
+        metavar="BIN",
+        help="the Blender binary on the workers, with the extension enabled: bake with its --command",
+    )
     ap.add_argument("--bundle", help="write a Deadline Cloud job bundle into this folder")
     args = ap.parse_args(argv)
     try:
-        params = job_parameters(args.manifest, args.reports, args.python)
+        params = job_parameters(args.manifest, args.reports, args.python, args.blender)
         validate(params)
     except bake_cli.CliError as e:
         print(f"farm_submit.py: error: {e}", file=sys.stderr)
@@ -81,14 +98,15 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001 - openjd-model's validation errors, as one line
         print(f"farm_submit.py: error: the job does not validate: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
-    line = ["openjd", "run", TEMPLATE] + [a for k, v in params.items() for a in ("-p", f"{k}={v}")]
-    print("checked: " + json.dumps({"shots": int(params["ShotCount"]), "template": TEMPLATE}))
+    template = template_for(params)
+    line = ["openjd", "run", template] + [a for k, v in params.items() for a in ("-p", f"{k}={v}")]
+    print("checked: " + json.dumps({"shots": int(params["ShotCount"]), "template": template}))
     print(" ".join(shlex.quote(a) for a in line + ["--step", "Gather", "--run-dependencies"]))
     if args.bundle:
         import yaml
 
         os.makedirs(args.bundle, exist_ok=True)
-        shutil.copyfile(TEMPLATE, os.path.join(args.bundle, "template.yaml"))
+        shutil.copyfile(template, os.path.join(args.bundle, "template.yaml"))
         values = {"parameterValues": [{"name": k, "value": v} for k, v in params.items()]}
         with open(os.path.join(args.bundle, "parameter_values.yaml"), "w") as fh:
             yaml.safe_dump(values, fh, sort_keys=False)

@@ -23,8 +23,14 @@ suite="${RIDEALONG_BLENDER_SUITE:-sid}"
 # What the root holds: Blender, the Python packages its bundled add-ons and our tests import, the
 # display and the screenshot tools. A change to this list builds the root again.
 packages="blender python3-numpy python3-cattr python3-requests python3-pytest xvfb xauth xdotool
-imagemagick libgl1-mesa-dri mesa-utils fonts-dejavu-core"
-stamp_text="suite=$suite packages=$(echo $packages)"
+imagemagick libgl1-mesa-dri mesa-utils fonts-dejavu-core python3-pip python3-pydantic python3-yaml"
+# openjd-cli, to run the farm templates with the real binary as a Deadline Cloud worker would. The
+# root's pip has no package index, so the host's pip fetches the wheels (pure Python, and one
+# abi3 extension) for the root's Python and the root installs them from that folder; pydantic and
+# PyYAML come from the archive above.
+openjd="openjd-cli==0.8.0 openjd-model==0.13.0 openjd-sessions==0.13.0"
+root_python="3.14"
+stamp_text="suite=$suite packages=$(echo $packages) openjd=$(echo $openjd) python=$root_python"
 
 die() {
 	echo "real_blender.sh: $*" >&2
@@ -91,6 +97,28 @@ setup() {
 		tail -n 5 "$log" >&2
 		die "installing Blender in the root failed (log: $log)"
 	fi
+	local have
+	have="$(in_root "$work" python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
+	[ "$have" = "$root_python" ] || die "the root's Python is $have, not $root_python: update root_python in $0"
+	echo "real_blender.sh: installing $(echo $openjd)"
+	local host_python
+	host_python="$(command -v python3 || true)"
+	[ -n "$host_python" ] || die "needs python3 with pip on this machine to fetch openjd-cli for the root"
+	mkdir -p "$work/opt/ridealong-wheels"
+	# shellcheck disable=SC2086
+	if ! "$host_python" -m pip download --quiet --no-deps --only-binary=:all: --implementation cp \
+		--python-version "$root_python" --platform "manylinux_2_17_$(uname -m)" -d "$work/opt/ridealong-wheels" \
+		$openjd >>"$log" 2>&1; then
+		tail -n 3 "$log" >&2
+		die "could not fetch $(echo $openjd) with pip (log: $log)"
+	fi
+	# shellcheck disable=SC2086
+	if ! in_root "$work" python3 -m pip install --quiet --no-index --no-deps --break-system-packages \
+		--find-links /opt/ridealong-wheels $openjd >>"$log" 2>&1; then
+		tail -n 3 "$log" >&2
+		die "installing openjd-cli in the root failed (log: $log)"
+	fi
+	in_root "$work" openjd --help >/dev/null 2>&1 || die "openjd does not run in the root (log: $log)"
 	echo "$stamp_text" >"$work/.ridealong-ready"
 	rm -rf "$root"
 	mv "$work" "$root"

@@ -69,6 +69,42 @@ def test_the_template_validates_and_the_submitter_checks_the_manifest(tmp_path):
     assert p.returncode == 2 and "input of shot 1" in p.stderr and p.stderr.count("\n") == 1, p.stderr
 
 
+def test_the_extension_template_validates_and_the_submitter_picks_it_for_a_blender_binary(tmp_path):
+    """farm/ridealong-bake-extension.yaml (the workers run `blender -b --command ridealong`; the
+    UI tests run it with the real binary) validates, and farm_submit.py --blender checks the job
+    with it: its tasks are the binary's shot and gather subcommands."""
+    ext = os.path.join(ROOT, "farm", "ridealong-bake-extension.yaml")
+    p = _openjd("check", ext)
+    assert p.returncode == 0 and "passes validation" in p.stdout, p.stdout + p.stderr
+    good = _manifest(tmp_path / "good.json", [{"input": "a.blend", "armature": "r", "output": "a_out.blend"}])
+    submit = [sys.executable, os.path.join(ROOT, "scripts", "farm_submit.py")]
+    p = subprocess.run(
+        [
+            *submit,
+            good,
+            "--reports",
+            str(tmp_path / "r"),
+            "--blender",
+            "/opt/blender/blender",
+            "--bundle",
+            str(tmp_path / "b"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "ridealong-bake-extension.yaml" in p.stdout and "Blender=/opt/blender/blender" in p.stdout, p.stdout
+    assert "BakeScript" not in p.stdout, p.stdout
+    with open(tmp_path / "b" / "template.yaml") as fh:
+        assert "--command" in fh.read()
+    p = subprocess.run(
+        [*submit, good, "--reports", str(tmp_path / "r"), "--blender", "blender", "--python", "python3"],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2 and "not allowed with" in p.stderr, p.stderr
+
+
 def test_openjd_bakes_the_samples_with_the_keys_of_the_batch(tmp_path):
     info = json.load(open(os.path.join(SAMPLES, "samples.json")))
     shots = []
