@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 PYTHON45 ?= $(shell sh scripts/find_python.sh 3.11)
 VENV45   ?= .venv-45
 
-.PHONY: venv test test-solver test-45 test-ui pictures real-blender lint demo extension clean
+.PHONY: venv test test-solver test-45 test-ui pictures docs real-blender lint demo extension clean
 
 venv: $(VENV)/.installed
 
@@ -47,6 +47,11 @@ test-ui: real-blender
 # The README's pictures of the UI (docs/images), taken in the real Blender.
 pictures: real-blender
 	bash scripts/real_blender.sh run python3 scripts/ui_pictures.py
+
+# The generated references: docs/settings.md (from Settings) and docs/cli.md (from the option
+# table). The tests fail when they are out of date.
+docs: venv
+	$(PY) scripts/make_docs.py
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -44,10 +44,16 @@ def _tooltip(f):
 _LABELS = {"com_weight": "COM weight", "balance_reference": "Reference"}
 
 
+def label(f) -> str:
+    """The panel's label of a settings field (a dict of describe_fields)."""
+    text = _LABELS.get(f["name"]) or f["name"].replace("_", " ").capitalize()
+    return text.replace(" deg", "") if f["unit"] == "deg" else text
+
+
 def _setting_property(f):
     doc = _tooltip(f)
-    label = _LABELS.get(f["name"]) or f["name"].replace("_", " ").capitalize()
-    common = {"name": label, "description": doc, "default": f["default"], "options": set(), "update": _changed}
+    label_text = label(f)
+    common = {"name": label_text, "description": doc, "default": f["default"], "options": set(), "update": _changed}
     if f["type"] == "bool":
         return BoolProperty(**common)
     if f["choices"]:
@@ -71,8 +77,6 @@ def _setting_property(f):
         kw["subtype"], kw["unit"] = "FREQUENCY", "FREQUENCY"
     elif unit == "fraction":
         kw["subtype"] = "FACTOR"
-    elif unit == "deg":
-        common["name"] = label.replace(" deg", "")
     return FloatProperty(
         min=f["min"],
         max=f["max"],
@@ -119,7 +123,7 @@ def _angle_proxy(f):
         setattr(self, name, math.degrees(value))
 
     return FloatProperty(
-        name=name.replace("_", " ").capitalize(),
+        name=label(f),
         description=_tooltip(f),
         subtype="ANGLE",
         unit="ROTATION",
