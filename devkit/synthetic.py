@@ -101,7 +101,12 @@ def standing_rider() -> Body:
 
     Feet flat at z = 0 and pointing forward (-Y), arms hanging; the hands hold nothing.
     """
-    L = [
+    return _build(_mirror(_standing_bones()))
+
+
+def _standing_bones():
+    """The left half and the middle of standing_rider."""
+    return [
         ("spine", None, (0, 0.02, 1.00), (0, 0.01, 1.12), "pelvis", False),
         ("spine.001", "spine", (0, 0.01, 1.12), (0, 0.015, 1.24), "spine", True),
         ("spine.002", "spine.001", (0, 0.015, 1.24), (0, 0.02, 1.36), "spine", True),
@@ -118,7 +123,6 @@ def standing_rider() -> Body:
         ("foot.L", "shin.L", (0.115, 0.03, 0.09), (0.12, -0.12, 0.02), "foot.L", True),
         ("toe.L", "foot.L", (0.12, -0.12, 0.02), (0.12, -0.19, 0.02), "toe.L", True),
     ]
-    return _build(_mirror(L))
 
 
 def rotation_x(angle: float) -> np.ndarray:
@@ -273,3 +277,16 @@ def suspension(target: np.ndarray, dt: float, hz: float = 1.3, zeta: float = 0.3
         z += dt * v
         out[i] = z
     return out
+
+
+def standing_holding_rider() -> Body:
+    """standing_rider with both hands on a rail in front of it at the height of its elbows'
+    rest (y = -0.43, z = 1.17), the arms reaching forward and down: a passenger holding a bed's
+    front rail or a bus's grab bar. The hands are its contacts."""
+    L = [b for b in _standing_bones() if not b[0].startswith(("upper_arm", "forearm", "hand"))]
+    L += [
+        ("upper_arm.L", "shoulder.L", (0.19, 0.03, 1.45), (0.23, -0.15, 1.25), "upper_arm.L", False),
+        ("forearm.L", "upper_arm.L", (0.23, -0.15, 1.25), (0.22, -0.37, 1.17), "forearm.L", True),
+        ("hand.L", "forearm.L", (0.22, -0.37, 1.17), (0.22, -0.45, 1.16), "hand.L", True),
+    ]
+    return _build(_mirror(L))

@@ -148,6 +148,12 @@ class RIDEALONG_PT_balance(_Toggled, bpy.types.Panel):
         col.prop(props, "lean_into_acceleration", slider=True)
         col.prop(props, "balance_reaction_time")
         col.prop(props, properties.angle_name("balance_max_lean"))
+        if props.balance_mode == "STANDING":
+            # What the feet can hold, and what happens to the rest of the pull.
+            sub = col.column(align=True)
+            sub.prop(props, "balance_limit")
+            sub.prop(props, "unbalanced_response")
+            sub.prop(props, "unbalanced_recovery_time")
         col.prop(props, "head_level", slider=True)
         col.prop(props, "head_level_reaction_time")
         split = col.split(factor=0.4)  # an enum's label and menu share a row: the label was cut

@@ -41,7 +41,12 @@ def _tooltip(f):
 
 
 # Labels where the field's name does not read well as one.
-_LABELS = {"com_weight": "COM weight", "balance_reference": "Reference"}
+_LABELS = {
+    "com_weight": "COM weight",
+    "balance_reference": "Reference",
+    "unbalanced_response": "Thrown",
+    "unbalanced_recovery_time": "Thrown recovery",
+}
 
 
 def label(f) -> str:

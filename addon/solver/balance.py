@@ -248,11 +248,12 @@ class BalanceModel:
 
     # -- the solve ---------------------------------------------------------------------------------
 
-    def solve(self, world, vehicle, accel, fps=None, starts=(0,)) -> BalanceResult:
+    def solve(self, world, vehicle, accel, fps=None, starts=(0,), across=None) -> BalanceResult:
         """Balance every frame. world: (F, B, 4, 4) authored bone world matrices. vehicle:
         (F, 4, 4) vehicle world matrices. accel: (F, 3) vehicle acceleration at the seat, m/s^2.
         fps, starts: the frame rate and the frames where continuous segments start, for the
-        reaction time (see felt_force; without fps the rider reacts at once)."""
+        reaction time (see felt_force; without fps the rider reacts at once). across: the
+        rider's left-right axis in the vehicle's frame, for the feet-in-place limit."""
         s = self.settings
         F = len(world)
         none = np.zeros(F, dtype=bool)
@@ -266,7 +267,7 @@ class BalanceModel:
                 0,
             )
         warnings = []
-        g = felt_force(vehicle, accel, s, fps, starts)
+        g, pull = felt_forces(vehicle, accel, s, fps, starts, across)
         gnorm = np.linalg.norm(g, axis=-1)
         down = g / np.maximum(gnorm, 1e-12)[:, None]
         plane = _plane_axes(down)  # (F, 2, 3)
@@ -276,6 +277,8 @@ class BalanceModel:
         ref, bad_support = self._reference(points0, com0, vehicle, plane)
         here = _mv(plane, com0)
         ref = here + (s.com_weight * s.amount) * (ref - here)
+        if pull.any():
+            ref = ref + s.amount * self._carried(points0, com0, vehicle, plane, pull, gnorm, fps, starts)
         want = ref - here
         shift = np.linalg.norm(want, axis=-1)
         active = ~bad_support & (gnorm > 1e-6) & (shift > 1e-12)
@@ -357,6 +360,23 @@ class BalanceModel:
         balanced[keep] = True
         return BalanceResult(out, balanced, tuple(warnings), it)
 
+    def _carried(self, points, com, vehicle, plane, pull, gnorm, fps, starts):
+        """(F, 2) how far the unbalanced pull carries the centre of mass with it, in plane
+        coordinates: `unbalanced_response` times the shift that would balance the pull (the COM's
+        height h over its support times pull / g), in the pull's direction, moving with it as a
+        pendulum of that height falls (rising over sqrt(h / g)) and coming back over
+        `unbalanced_recovery_time`."""
+        s = self.settings
+        up = vehicle[:, :3, 2] / np.linalg.norm(vehicle[:, :3, 2], axis=-1, keepdims=True)
+        height = np.maximum(np.sum((com - points[:, self.base].mean(axis=1)) * up, axis=-1), 0.0)
+        g = float(np.linalg.norm(GRAVITY))
+        rise = math.sqrt(float(np.median(height)) / g)
+        pull = _carried_over_time(
+            pull, rotation_part(vehicle), list(starts) + [len(pull)], fps, rise, s.unbalanced_recovery_time
+        )
+        scale = s.unbalanced_response * height / np.maximum(gnorm, 1e-12)
+        return _mv(plane, pull) * scale[:, None]
+
     def _hinge_axes(self, world, pts) -> np.ndarray:
         """(F, U, 3) hinge axes of the current pose (zeros where a unit is no hinge)."""
         out = np.zeros(pts.shape[:1] + (self.n_units, 3))
@@ -406,8 +426,15 @@ class BalanceModel:
         return out, bad
 
 
-def felt_force(vehicle, accel, settings, fps=None, starts=(0,)) -> np.ndarray:
-    """(F, 3) world, m/s^2: the force per unit mass the rider balances against, frame by frame.
+def felt_force(vehicle, accel, settings, fps=None, starts=(0,), across=None) -> np.ndarray:
+    """(F, 3) world, m/s^2: the force per unit mass the rider balances against, frame by frame
+    (the first of felt_forces)."""
+    return felt_forces(vehicle, accel, settings, fps, starts, across)[0]
+
+
+def felt_forces(vehicle, accel, settings, fps=None, starts=(0,), across=None):
+    """((F, 3), (F, 3)) world, m/s^2: the force per unit mass the rider balances against, and
+    the part of what it feels that it cannot balance, frame by frame.
 
     What a body feels is the specific force, gravity minus the vehicle's acceleration (an
     accelerometer's reading, negated); a rider balances against a share k of it
@@ -422,22 +449,37 @@ def felt_force(vehicle, accel, settings, fps=None, starts=(0,)) -> np.ndarray:
     (`balance_reaction_time`: delayed by half of it, then two first-order lags of half),
     causally, from its value at the start of each continuous segment (a shot starts settled),
     and tilted from the upright by at most `balance_max_lean`. Without fps (or with no
-    reaction time) the rider reacts at once."""
+    reaction time) the rider reacts at once.
+
+    A standing rider balances with its feet in place only up to `balance_limit` fore and aft
+    (along its facing; `across` (3,) is its left-right axis in the vehicle's frame, and without
+    it the limit holds every way): its feet are a foot long that way, and side by side they
+    hold it sideways up to the lean's cap. The part of f across its upright that its balance
+    does not answer (the second array) is beyond that limit
+    and the lean's cap, or not answered yet (a pull's first tenths of a second, before the
+    reaction, and its end, when the rider still leans against it). How the body moves with
+    it is the balance model's (BalanceModel._carried). Seated riders give zeros there."""
     s = settings
     vehicle = np.asarray(vehicle, float)
     rot = rotation_part(vehicle)  # (F, 3, 3)
     k = s.lean_into_acceleration
     g = np.broadcast_to(GRAVITY, (len(vehicle), 3))
-    if s.balance_mode == "STANDING":
+    standing = s.balance_mode == "STANDING"
+    if standing:
         rest = g
     else:
         rest = -float(np.linalg.norm(GRAVITY)) * (rot @ upright_axis(vehicle))
     felt = rest if k == 0 else k * (g - np.asarray(accel, float)) + (1.0 - k) * rest
+    raw = felt
+    if standing and k != 0:
+        side = None if across is None else _across(rot @ np.asarray(across, float), rest)
+        felt = _fore_aft_at_most(felt, rest, side, s.balance_limit)
     if k != 0:
         felt = _tilted_at_most(felt, rest, math.radians(s.balance_max_lean))
+    bounds = list(starts) + [len(vehicle)]
     tau = s.balance_reaction_time
     if fps is None or tau <= 0 or k == 0 and s.balance_mode != "STANDING":
-        return np.array(felt)
+        return np.array(felt), _unbalanced(raw, felt, rest, standing and k != 0)
     local = np.einsum("fji,fj->fi", rot, felt)  # R^T f: in the vehicle's frame
     # Nothing for half the reaction time (a body first lurches with the load: a postural
     # answer starts a tenth of a second or so late), then two first-order lags of half of it
@@ -446,11 +488,56 @@ def felt_force(vehicle, accel, settings, fps=None, starts=(0,)) -> np.ndarray:
     delay = 0.5 * tau * fps  # frames
     c = 1.0 - math.exp(-2.0 / (fps * tau))
     out = np.empty_like(local)
-    bounds = list(starts) + [len(local)]
     for a, b in zip(bounds[:-1], bounds[1:]):
         at = np.clip(np.arange(b - a) - delay, 0.0, None)
         late = np.stack([np.interp(at, np.arange(b - a), local[a:b, k]) for k in range(3)], -1)
         out[a:b] = lagged(lagged(late, c), c)
+    answered = np.einsum("fij,fj->fi", rot, out)
+    return answered, _unbalanced(raw, answered, rest, standing and k != 0)
+
+
+def _across(v, upright):
+    u = upright / np.maximum(np.linalg.norm(upright, axis=-1, keepdims=True), 1e-12)
+    return v - np.sum(v * u, axis=-1, keepdims=True) * u
+
+
+def _fore_aft_at_most(v, upright, side, limit):
+    """v (F, 3) with its part across `upright` and across `side` (F, 3; None: every way across
+    the upright) at most `limit` long."""
+    part = _across(v, upright)
+    if side is not None:
+        side = side / np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
+        part = part - np.sum(part * side, axis=-1, keepdims=True) * side
+    n = np.linalg.norm(part, axis=-1, keepdims=True)
+    return v - part * np.clip(1.0 - limit / np.maximum(n, 1e-12), 0.0, None)
+
+
+def _unbalanced(felt, answered, upright, standing):
+    """(F, 3) the part of what a standing rider feels across its upright that its balance does
+    not answer: beyond what it can hold, and all of it before it has reacted."""
+    if not standing:
+        return np.zeros(np.shape(felt))
+    return _across(felt, upright) - _across(answered, upright)
+
+
+def _carried_over_time(pull, rot, bounds, fps, rise, recover):
+    """The unbalanced pull (F, 3) as the body moves with it, in the vehicle's frame: two
+    first-order lags of half of `rise` each while it grows (the body's inertia: it falls with
+    the pull as a pendulum does, not at once) and of half of `recover` while it shrinks (a person
+    regains its posture over a fraction of a second, not in a snap)."""
+    if fps is None:
+        return pull
+    local = np.einsum("fji,fj->fi", rot, pull)
+    up = 1.0 - math.exp(-2.0 / (fps * rise)) if rise > 0 else 1.0
+    down = 1.0 - math.exp(-2.0 / (fps * recover)) if recover > 0 else 1.0
+    out = np.empty_like(local)
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        y1, y2 = local[a].copy(), local[a].copy()
+        for f in range(a, b):
+            x = local[f]
+            y1 = y1 + (up if x @ x >= y1 @ y1 else down) * (x - y1)
+            y2 = y2 + (up if y1 @ y1 >= y2 @ y2 else down) * (y1 - y2)
+            out[f] = y2
     return np.einsum("fij,fj->fi", rot, out)
 
 

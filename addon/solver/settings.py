@@ -280,6 +280,35 @@ class Settings:
         "farther steps or holds on",
         group="balance",
     )
+    balance_limit: float = _f(
+        1.5,
+        "m/s^2",
+        0.0,
+        50.0,
+        "Standing: the largest acceleration the rider can balance against with its feet in place (people keep "
+        "their balance under 1 m/s^2 of braking and must step or grab at 2.5); the part of what it feels beyond "
+        "this is not balanced and pitches the body with the pull instead. Set it high for a rider who would step",
+        group="balance",
+    )
+    unbalanced_response: float = _f(
+        0.5,
+        "x",
+        0.0,
+        2.0,
+        "Standing: how far the force beyond balance_limit carries the body with the pull, as a share of how far "
+        "the centre of mass would lean against it to balance it; the body folds at the ankles, knees and hips and "
+        "comes back when the pull ends. 0 leaves the body to its stiffness alone",
+        group="balance",
+    )
+    unbalanced_recovery_time: float = _f(
+        0.7,
+        "s",
+        0.0,
+        5.0,
+        "Standing: how long the body takes to come back once the unbalanced pull ends (a first-order lag; the "
+        "pull itself acts at once)",
+        group="balance",
+    )
     balance_reaction_time: float = _f(
         0.25,
         "s",
@@ -449,6 +478,17 @@ PRESETS: dict[str, dict] = {
         "stiffness_pelvis": 0.1,
         "stiffness_legs": 0.3,
     },
+    # Standing and holding a rail, a strap or a pole: the hands are contacts on the vehicle, and
+    # the arms carry most of the pull the feet cannot hold.
+    "standing_holding_on": {
+        "balance_mode": "STANDING",
+        "lean_into_acceleration": 1.0,
+        "contact_hands": True,
+        "contact_pelvis": False,
+        "stiffness_pelvis": 0.1,
+        "stiffness_legs": 0.3,
+        "unbalanced_response": 0.25,
+    },
     "rigid": {
         "stiffness_pelvis": 1.0,
         "stiffness_spine": 1.0,
@@ -467,7 +507,9 @@ PRESET_DOCS = {
     "motorbike_rider": "Hands on the bars, feet on the pegs, leaning into turns",
     "tractor_driver": "Seated on rough ground: the hips move on the seat",
     "speedboat_passenger": "Seated, hands free, over waves",
-    "truck_bed_standing": "Standing on a truck bed or deck: feet hold, the body balances",
+    "truck_bed_standing": "Standing on a truck bed or deck: feet hold, the body balances, and a pull it cannot "
+    "balance throws it",
+    "standing_holding_on": "Standing, the hands holding a rail, a strap or a pole: the arms hold the body",
     "rigid": "Stiffness 1, balance off: the authored animation exactly",
 }
 

@@ -618,7 +618,7 @@ def simulate_steps(
 
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
-    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames, fps, starts)
+    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames, fps, starts, across)
     t_bal = time.perf_counter() - t_bal
     yield 0.04, "balancing"
     goal_world = balanced.world

@@ -1,0 +1,156 @@
+"""Standing riders in a hard stop, against what people do (issue 37): a rider standing on a level
+flatbed that brakes from 14 m/s at 1, 2.5 and 8 m/s^2 (0.3 s ramps in and out), feet held, with
+nothing to hold, and holding a rail in front of it. The envelopes come from sled tests with
+standing volunteers (Krasna et al. 2021: feet in place under 1.0 m/s^2, a step needed at 2.5) and
+from what a person can hold (Palacio et al. 2009: about 1.5 m/s^2 with a handgrip).
+
+    .venv/bin/python scripts/standing.py [--preset truck_bed_standing] [--set FIELD=VALUE ...]
+        [--scale S]
+
+Prints a row per case: the head's peak forward excursion in the bed's frame (its centre, the
+midpoint of the head bone), the most it goes behind its place in the first 0.25 s and while the
+bed decelerates, the body's lean (ankles to neck, degrees back) over the hold and its worst, the
+lean 1.5 s after the stop, how far the feet and the held hands move, with each envelope; exit 1
+if one misses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from addon.solver import preset, simulate
+from addon.solver.settings import parse_value
+from devkit import synthetic as syn
+
+V0, T_BRAKE, RAMP, FPS = 14.0, 1.0, 0.3, 60
+AFTER = 3.0  # s simulated after the stop
+
+
+def bed_motion(decel, fps=FPS, v0=V0, t_brake=T_BRAKE, ramp=RAMP, after=AFTER):
+    """(t, (F, 4, 4) bed matrices, acceleration (F,), stop time): forward (-Y) at v0, then a
+    braking ramp of `ramp` s up to `decel`, held, and a ramp down to the stop."""
+    t_end = t_brake + v0 / decel  # ramps of equal length: the speed lost is decel * (t_end - t_brake)
+    fine = 1000.0
+    tf = np.arange(int(round((t_end + ramp + after) * fine)) + 1) / fine
+    up = np.clip((tf - t_brake) / ramp, 0.0, 1.0)
+    down = np.clip((tf - t_end) / ramp, 0.0, 1.0)
+    a = decel * (up - down)
+    v = v0 - np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) / fine)])
+    d = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / fine)])
+    t = np.arange(int(round(tf[-1] * fps)) + 1) / fps
+    dist = np.interp(t, tf, d)
+    return t, syn.translation_track(dist[:, None] * syn.FORWARD), np.interp(t, tf, a), t_end + ramp
+
+
+def _lean_back(points, ankle, neck):
+    """Degrees the line ankle -> neck leans back (+Y, the rider faces -Y) from the vertical."""
+    d = points[:, neck] - points[:, ankle]
+    return np.degrees(np.arctan2(d[:, 1], d[:, 2]))
+
+
+def run(settings, decel, body=None, scale=1.0):
+    """The figures of one case (a dict), lengths in metres."""
+    body = body if body is not None else syn.standing_rider()
+    t, bed, _acc, stop = bed_motion(decel)
+    # The armature object scaled by `scale`, as a child's or a giant's rig is.
+    offset = np.diag([scale, scale, scale, 1.0])
+    res = simulate(body, settings, syn.static_inputs(body, bed, offset), FPS)
+    t = t[settings.preroll_frames :]
+    bed = bed[settings.preroll_frames :]
+    pos = syn.relative_to_vehicle(res.positions, bed)
+    # Before the bed brakes the rider stands in its authored pose (the bed cruises level).
+    rest = np.broadcast_to(pos[:1], pos.shape)
+    names = body.names
+    hb = names.index("spine.006")
+    head = 0.5 * (pos[:, body.head_particle[hb]] + pos[:, body.tail_particle[hb]])
+    head0 = 0.5 * (rest[:, body.head_particle[hb]] + rest[:, body.tail_particle[hb]])
+    fwd = (head - head0) @ syn.FORWARD
+    ank = [body.head_particle[names.index(n)] for n in ("foot.L", "foot.R")]
+    neck = body.head_particle[names.index("spine.004")]
+    mid = pos[:, ank].mean(axis=1, keepdims=True)
+    mid0 = rest[:, ank].mean(axis=1, keepdims=True)
+    lean = _lean_back(np.concatenate([mid, pos[:, [neck]]], 1), 0, 1)
+    lean -= _lean_back(np.concatenate([mid0, rest[:, [neck]]], 1), 0, 1)
+    feet = [p for g, parts in body.contacts.items() if g.startswith("foot") for p in parts]
+    hands = [p for g, parts in body.contacts.items() if g.startswith("hand") for p in parts]
+    onset = T_BRAKE
+    braking = (t >= onset) & (t <= stop)
+    hold = (t >= onset + RAMP) & (t <= stop - RAMP)
+    first = (t >= onset) & (t <= onset + 0.25)
+    return {
+        "peak": float(fwd.max()),
+        "t_peak": float(t[int(np.argmax(fwd))] - onset),
+        "behind_first": float(max(0.0, -fwd[first].min())),
+        "behind_braking": float(max(0.0, -fwd[braking].min())),
+        "lean_hold": float(lean[hold].mean()) if hold.any() else 0.0,
+        "lean_back_max": float(lean[t >= onset].max()),
+        "lean_after": float(np.abs(lean[np.argmin(np.abs(t - (stop + 1.5)))])),
+        "feet": float(np.linalg.norm(pos[:, feet] - rest[:, feet], axis=-1).max()),
+        "hands": float(np.linalg.norm(pos[:, hands] - rest[:, hands], axis=-1).max()) if hands else 0.0,
+        "contacts_held": bool(settings.contact_hands and hands),
+    }
+
+
+# (case, decel, holding on): the envelope of each figure, (low, high), None for unbounded.
+ENVELOPES = {
+    ("free", 1.0): {
+        "behind_first": (None, 0.01),
+        "feet": (None, 0.001),
+        "peak": (None, 0.06),
+        "lean_hold": (1.0, 9.0),
+        "lean_after": (None, 1.0),
+    },
+    ("free", 2.5): {
+        "behind_first": (None, 0.01),
+        "feet": (None, 0.001),
+        "peak": (None, 0.25),
+        "lean_back_max": (None, 12.0),
+    },
+    ("free", 8.0): {
+        "behind_first": (None, 0.01),
+        "feet": (None, 0.001),
+        "peak": (0.15, 0.70),
+        "behind_braking": (None, 0.05),
+    },
+    ("holding", 8.0): {"feet": (None, 0.001), "peak": (None, 0.15), "hands": (None, 0.001)},
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="truck_bed_standing")
+    ap.add_argument("--holding-preset", default="standing_holding_on")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE")
+    ap.add_argument("--scale", type=float, default=1.0, help="scale the rider by this (its size)")
+    args = ap.parse_args(argv)
+    changes = {}
+    for item in args.sets:
+        k, v = item.split("=", 1)
+        changes[k] = parse_value(k, v)
+    ok = True
+    print(f"{'case':<16} {'figure':<15} {'measured':>10}   envelope")
+    for (case, decel), env in ENVELOPES.items():
+        name = args.preset if case == "free" else args.holding_preset
+        body = syn.standing_rider() if case == "free" else syn.standing_holding_rider()
+        f = run(preset(name, **changes), decel, body, args.scale)
+        for key, (lo, hi) in env.items():
+            v = f[key]
+            good = (lo is None or v >= lo) and (hi is None or v <= hi)
+            ok &= good
+            cm = key not in ("lean_hold", "lean_back_max", "lean_after")
+            show = f"{v * 100:.1f} cm" if cm and key not in ("feet", "hands") else f"{v:.1f} deg"
+            if key in ("feet", "hands"):
+                show = f"{v * 1000:.2f} mm"
+            rng = " to ".join("-" if b is None else (f"{b * 100:g} cm" if cm else f"{b:g} deg") for b in (lo, hi))
+            if key in ("feet", "hands"):
+                rng = f"at most {hi * 1000:g} mm"
+            print(f"{case + ' ' + f'{decel:g}':<16} {key:<15} {show:>10}   {rng}{'' if good else '   MISSES'}")
+        print(f"{'':<16} {'(t_peak)':<15} {f['t_peak']:>8.2f} s")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
