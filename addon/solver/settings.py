@@ -51,6 +51,15 @@ class Settings:
         "and slides on the cushion and the trunk sways out of a turn. 1 sways as fore and aft",
         group="stiffness",
     )
+    sized_tone: bool = _f(
+        True,
+        "bool",
+        doc="Muscle tone sized to the body, as if it held its own weight: a rider s times an adult's size (1.75 m) "
+        "moves like a scaled copy of the adult, s times as far, its stiffness and the lengths of its tether and "
+        "belt sized with it; off, every size gets the adult's tone and lengths (a child moves as many centimetres "
+        "as an adult, so turns farther)",
+        group="stiffness",
+    )
     recovery_damping: float = _f(
         0.6,
         "ratio",
@@ -345,6 +354,21 @@ class Settings:
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
 
+    def sized(self, size: float) -> Settings:
+        """These settings for a body `size` times the reference adult's (Body.size over its
+        size), when sized_tone is on: a spring of stiffness alpha per tick has omega^2 =
+        alpha / h^2, and a body scaled by s holding its own weight (its tone ~ m g d ~ s^4, its
+        inertia ~ m d^2 ~ s^5) has omega^2 / s, so each stiffness becomes 1 - (1 - alpha)^(1/s)
+        (alpha / s where alpha is small; 0 and 1 stay), and the tether's and the belt's slack and
+        the balance's largest shift are s times as long."""
+        if not self.sized_tone or size <= 0 or abs(size - 1.0) < 1e-12:
+            return self
+        changes = {name: 1.0 - (1.0 - getattr(self, name)) ** (1.0 / size) for name in _STIFFNESSES}
+        for name in ("tether_radius", "shoulder_belt", "balance_max_shift"):
+            hi = _FIELDS[name].metadata["max"]
+            changes[name] = min(getattr(self, name) * size, hi) if hi is not None else getattr(self, name) * size
+        return dataclasses.replace(self, **changes)
+
     def replace(self, **changes) -> Settings:
         """A copy with some fields changed, validated; unknown names raise SettingsError."""
         unknown = sorted(set(changes) - set(field_names()))
@@ -390,6 +414,11 @@ def _check(f: dataclasses.Field, value) -> None:
 
 def field_names() -> list[str]:
     return [f.name for f in dataclasses.fields(Settings)]
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(Settings)}
+# The stiffnesses per tick that sized() sizes with the body.
+_STIFFNESSES = tuple(n for n in _FIELDS if n.startswith("stiffness_")) + ("calm_stiffness",)
 
 
 def describe_fields() -> list[dict]:

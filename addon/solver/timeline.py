@@ -603,6 +603,8 @@ def simulate_steps(
             inputs.armature,
             s,
         )
+    # The body's tone and lengths sized to it (Settings.sized; the body is in metres here).
+    settings = settings.sized(body.size / collide.REFERENCE_SIZE)
     pre = settings.preroll_frames
     if pre >= F:
         raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
