@@ -1,5 +1,6 @@
-"""Build blend_samples/ from code: nine samples, six reproducing a case of the talk, one a
-generated Rigify rig animated through its controls, one a driving loop.
+"""Build blend_samples/ from code: ten samples, six reproducing a case of the talk, one a
+generated Rigify rig animated through its controls, one a driving loop, one an emergency stop
+with standing passengers.
 
     .venv/bin/python scripts/make_samples.py [--out blend_samples] [--only NAME]
 
@@ -44,6 +45,8 @@ MOTORBIKE = {
     "hand": (0.0, -1.0, 0.0),
 }
 STANDING = {"upper_arm": (0.15, 0.02, -1.0), "forearm": (0.08, -0.25, -1.0), "hand": (0.02, -0.2, -1.0)}
+# Standing, both hands on a rail in front at the height of the lower chest.
+HOLDING = dict(STANDING, upper_arm=(0.1, -0.55, -0.83), forearm=(0.0, -0.97, 0.1), hand=(0.0, -1.0, 0.0))
 
 
 def smoothstep(t, a, b):
@@ -463,6 +466,56 @@ def sample_rough_road_loop():
     }
 
 
+def sample_bus_stop():
+    """An emergency stop on a bus floor: 14 m/s to a standstill at 8 m/s^2 (0.3 s ramps), two
+    standing passengers, one holding a rail in front of it and one with nothing to hold."""
+    scene, t, frames = new_scene(5.0)
+    ground()
+    from devkit.demo_scene import add_camera_and_light, add_mannequin, add_metarig, box, pose_by_directions
+
+    bus = box("bus", (0, -0.5, 0.35), (2.4, 6.0, 0.1))
+    bus.color = (0.55, 0.55, 0.6, 1)
+    box("bus_front", (0, -3.4, 1.4), (2.4, 0.2, 2.0), bus).color = (0.3, 0.35, 0.5, 1)
+    riders = []
+    for name, x, dirs, color in (
+        ("holding", -0.45, HOLDING, (0.35, 0.55, 0.85, 1)),
+        ("standing", 0.45, STANDING, (0.85, 0.55, 0.35, 1)),
+    ):
+        rider = add_metarig(name)
+        rider.parent = bus
+        rider.location = (x, 0.3, 0.4)
+        _pose, tails, names = pose_by_directions(rider, dirs)
+        for pb in rider.pose.bones:
+            pb.keyframe_insert("rotation_quaternion", frame=1, group=pb.name)
+        rider.animation_data.action.name = name + "_authored"
+        add_mannequin(rider).color = color
+        riders.append((rider, {n: tl + np.array(rider.location) for n, tl in zip(names, tails)}))
+    # The rail the holding passenger's hands are on (at the hands' middle), on two posts.
+    hands = riders[0][1]
+    grip = (hands["forearm.L"] + hands["forearm.R"]) / 2 + (hands["hand.L"] - hands["forearm.L"]) / 2
+    rail_x, rail_y, rail_z = float(grip[0]), float(grip[1]), float(grip[2])
+    box("bus_rail", (rail_x, rail_y, rail_z), (0.8, 0.04, 0.04), bus).color = (0.8, 0.7, 0.2, 1)
+    for side in (-1, 1):
+        post_h = rail_z - 0.4
+        box(f"bus_post_{side}", (rail_x + side * 0.4, rail_y, 0.4 + post_h / 2), (0.04, 0.04, post_h), bus)
+    v0, decel, t_brake, ramp = 14.0, 8.0, 1.0, 0.3
+    t_end = t_brake + v0 / decel
+    fine = np.arange(int(round(t[-1] * 1000)) + 1) / 1000.0
+    acc = decel * (np.clip((fine - t_brake) / ramp, 0, 1) - np.clip((fine - t_end) / ramp, 0, 1))
+    vel = v0 - np.concatenate([[0.0], np.cumsum(0.5 * (acc[1:] + acc[:-1]) / 1000.0)])
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) / 1000.0)])
+    d = np.interp(t, fine, dist)
+    key_transform(bus, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
+    add_camera_and_light(bus, offset=(3.6, -1.6, 1.6), look_at=(0.0, 0.1, 1.0))
+    return {
+        "shots": [
+            {"armature": "holding", "vehicle": "bus", "preset": "standing_holding_on"},
+            {"armature": "standing", "vehicle": "bus", "preset": "truck_bed_standing"},
+        ],
+        "check_frames": [20, 32, 44, 60, 80, 110],
+    }
+
+
 SAMPLES = {
     "car_crash": sample_car_crash,
     "rough_terrain": sample_rough_terrain,
@@ -473,6 +526,7 @@ SAMPLES = {
     "real_drive": sample_real_drive,
     "rigify_driver": sample_rigify_driver,
     "rough_road_loop": sample_rough_road_loop,
+    "bus_stop": sample_bus_stop,
 }
 
 

@@ -297,6 +297,8 @@ class Stats:
     max_penetration: float = 0.0  # m, the deepest a body capsule is in a collider at a frame (beyond the authored)
     collision_ticks: int = 0  # ticks where a capsule was pushed out of a collider
     max_contact_error: float = 0.0  # m, the farthest a held contact is from its place
+    body_size: float = 0.0  # m, Body.size in metres (toe to fingertip through the skeleton)
+    tone_scale: float = 1.0  # the size Settings.sized sized the tone to (1: the adult's, or sized_tone off)
     seconds_balance: float = 0.0
     seconds_loop: float = 0.0  # the per-tick loop: chase, bound, strain limiting
     seconds_pose_out: float = 0.0
@@ -604,7 +606,8 @@ def simulate_steps(
             s,
         )
     # The body's tone and lengths sized to it (Settings.sized; the body is in metres here).
-    settings = settings.sized(body.size / collide.REFERENCE_SIZE)
+    tone_scale = body.size / collide.REFERENCE_SIZE if settings.sized_tone else 1.0
+    settings = settings.sized(tone_scale)
     pre = settings.preroll_frames
     if pre >= F:
         raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
@@ -636,7 +639,12 @@ def simulate_steps(
     x_axes = goal_world[:, [body.units[u].bone for u in model.limiter.hinges]][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
 
-    stats = Stats(balance_iterations=balanced.iterations, balanced_frames=int(balanced.balanced[pre:].sum()))
+    stats = Stats(
+        balance_iterations=balanced.iterations,
+        balanced_frames=int(balanced.balanced[pre:].sum()),
+        body_size=float(body.size),
+        tone_scale=float(tone_scale),
+    )
     positions = np.empty_like(goals)
     iter_total = 0
     total_ticks = max(sum(c.K for c in clocks), 1)

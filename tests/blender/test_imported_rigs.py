@@ -4,6 +4,7 @@ standing on a braking truck bed and seated in the crash car with its colliders, 
 line and by the operator; an FBX in centimetres as Mixamo delivers them; scaled armature objects
 against their applied twins."""
 
+import json
 import math
 import os
 
@@ -126,7 +127,16 @@ def test_an_fbx_in_centimetres_bakes_as_the_same_rig_in_metres(tmp_path):
         bpy.ops.wm.save_as_mainfile(filepath=path)
         out = str(tmp_path / f"baked_{unit}.blend")
         name = arm.name
-        code, _o, err = run_cli(path, "--armature", name, "--vehicle", "car", "--output", out)
+        # At the default tone sized to the body, both see the same body (the size in metres).
+        report = str(tmp_path / f"report_{unit}.json")
+        code, _o, err = run_cli(path, "--armature", name, "--vehicle", "car", "--output", out, "--report", report)
+        assert code == 0, err
+        with open(report) as fh:
+            results[unit + " size"] = json.load(fh)["solver"]
+        # The motion at the adult's tone, to which the bound below was set: a tone 10 % softer
+        # (the sized tone of this 1.1-times-adult rider, or the same stiffnesses set by hand)
+        # takes the same import's rounding to 0.27 mm (issue 37's note).
+        code, _o, err = run_cli(path, "--armature", name, "--vehicle", "car", "--output", out, "--set", "sized_tone=0")
         assert code == 0, err
         bpy.ops.wm.open_mainfile(filepath=out)
         a = bpy.data.objects[name]
@@ -134,6 +144,9 @@ def test_an_fbx_in_centimetres_bakes_as_the_same_rig_in_metres(tmp_path):
         results[unit] = imported.track(a, bpy.data.objects["car"], frames, [b.name for b in a.data.bones])
         results[unit + " bone"] = a.data.bones["spine"].length
     assert results["cm bone"] == pytest.approx(100 * results["m bone"], rel=1e-4), "bones in centimetres"
+    sizes = results["cm size"], results["m size"]
+    assert sizes[0]["body_size"] == pytest.approx(sizes[1]["body_size"], rel=1e-6) and 2.0 < sizes[1]["body_size"] < 3.5
+    assert sizes[0]["tone_scale"] == pytest.approx(sizes[1]["tone_scale"], rel=1e-6) != 1.0
     cm, m = results["cm"], results["m"]
     worst = np.abs(cm - m).max()
     assert worst < 1e-4 * 2.5, f"the centimetre rig moves {worst * 1000:.3f} mm away from the metre rig"

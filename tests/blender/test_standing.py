@@ -1,0 +1,63 @@
+"""The bus_stop sample (issue 37): an emergency stop at 8 m/s^2 with two standing passengers,
+baked as its shots say and played in Blender: the one holding a rail is held by its arms (head
+forward at most 15 cm, hands within 1 mm of the rail), the one with nothing to hold is thrown
+forward 15 to 70 cm and never goes back more than 5 cm while the bus brakes; the feet of both
+stay within 1 mm."""
+
+import json
+import os
+
+import bpy
+import numpy as np
+
+from .conftest import ROOT, run_cli
+
+SAMPLE = os.path.join(ROOT, "blend_samples", "bus_stop.blend")
+BRAKING = (1.0, 1.0 + 14.0 / 8.0 + 0.3)  # s: the bus decelerates from the onset to its stop
+
+
+def _track(path, armature):
+    """(head midpoint (F, 3), hands (F, 2, 3), feet (F, 2, 3)) in the bus's frame, and times (F,)."""
+    bpy.ops.wm.open_mainfile(filepath=path)
+    arm, bus, scene = bpy.data.objects[armature], bpy.data.objects["bus"], bpy.context.scene
+    head, hands, feet, t = [], [], [], []
+    for f in range(scene.frame_start, scene.frame_end + 1):
+        scene.frame_set(f)
+        m = np.linalg.inv(np.array(bus.matrix_world)) @ np.array(arm.matrix_world)
+
+        def at(p):
+            return (m @ np.append(np.array(p), 1.0))[:3]
+
+        pb = arm.pose.bones
+        head.append(at(0.5 * (np.array(pb["spine.006"].head) + np.array(pb["spine.006"].tail))))
+        hands.append([at(pb[b].head) for b in ("hand.L", "hand.R")])
+        feet.append([at(pb[b].head) for b in ("foot.L", "foot.R")])
+        t.append((f - scene.frame_start) / scene.render.fps)
+    return np.array(head), np.array(hands), np.array(feet), np.array(t)
+
+
+def test_the_bus_stop_passengers_are_held_and_thrown(tmp_path):
+    shots = json.load(open(os.path.join(ROOT, "blend_samples", "samples.json")))["bus_stop"]["shots"]
+    baked = str(tmp_path / "bus.blend")
+    for i, shot in enumerate(shots):
+        code, _o, err = run_cli(
+            SAMPLE if i == 0 else baked,
+            "--armature",
+            shot["armature"],
+            "--preset",
+            shot["preset"],
+            *(["--output", baked] if i == 0 else ["--in-place"]),
+        )
+        assert code == 0, err
+    for name, held in (("holding", True), ("standing", False)):
+        h0, c0, f0, t = _track(SAMPLE, name)
+        h1, c1, f1, _t = _track(baked, name)
+        forward = (h1 - h0) @ np.array([0.0, -1.0, 0.0])
+        braking = (t >= BRAKING[0]) & (t <= BRAKING[1])
+        assert np.linalg.norm(f1 - f0, axis=-1).max() < 1e-3, f"{name}: the feet slid"
+        if held:
+            assert forward.max() <= 0.15, f"holding: head {forward.max() * 100:.1f} cm forward"
+            assert np.linalg.norm(c1 - c0, axis=-1).max() < 1e-3, "holding: the hands left the rail"
+        else:
+            assert 0.15 <= forward.max() <= 0.70, f"standing: head {forward.max() * 100:.1f} cm forward"
+            assert -forward[braking].min() <= 0.05, f"standing: head {-forward[braking].min() * 100:.1f} cm back"
