@@ -547,7 +547,41 @@ def _head_level(body, settings, positions, authored_points, vehicle, across, fps
             lean[a:e] = motion.lagged(lean[a:e], c)
     axis = np.cross(side_w, up)
     axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
-    return {b: rotation_vectors_to_matrices(axis * (s * lean)[:, None])}
+    return {b: axis * (s * lean)[:, None]}
+
+
+def _levelled(body, positions, level, share=None):
+    """The particles with the head levelled: each levelled bone's points turned about its head
+    particle by its rotation vectors (F, 3) (times `share` (F,), when given), as the keys turn
+    the bone."""
+    out = positions.copy()
+    for b, vec in level.items():
+        unit = body.units[body.unit_of_bone[b]]
+        rot = rotation_vectors_to_matrices(vec if share is None else vec * share[:, None])
+        head = positions[:, unit.head]
+        for p in unit.points:
+            out[:, p] = head + np.einsum("fij,fj->fi", rot, positions[:, p] - head)
+    return out
+
+
+def _level_clear(model, shapes, level, positions, frames, allow, steps=10):
+    """The head level at every frame turned back as far as it must be (a share found by
+    bisection) so that the levelled head goes no deeper into a collider than the unlevelled one:
+    the colliders see the head where the keys put it."""
+    coll = model.collisions
+    mats = collide.at_frames(shapes, frames)
+    before = coll.frame_depths(positions, allow, mats)
+    limit = np.maximum(before, 0.0) + collide.TOLERANCE
+    full = coll.frame_depths(_levelled(model.body, positions, level), allow, mats) <= limit
+    if full.all():
+        return level
+    lo = np.where(full, 1.0, 0.0)
+    hi = np.ones(len(positions))
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ok = coll.frame_depths(_levelled(model.body, positions, level, mid), allow, mats) <= limit
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    return {b: vec * lo[:, None] for b, vec in level.items()}
 
 
 def _pose_out(body, goal_world, positions, goals, armature, extra=None, block=_POSE_BLOCK):
@@ -702,9 +736,14 @@ def simulate_steps(
         fps,
         [max(c - pre, 0) for c in starts if c >= pre] or [0],
     )
+    if level and model.collisions is not None:
+        level = _level_clear(model, shapes, level, positions, np.arange(pre, F), allow[out])
+    rotations = {b: rotation_vectors_to_matrices(vec) for b, vec in level.items()}
     pose_arm, loc, quat, scale = yield from stages(
-        _pose_out(body, goal_world, positions, goals, arm_out, level, pose_block), 0.85, "pose out"
+        _pose_out(body, goal_world, positions, goals, arm_out, rotations, pose_block), 0.85, "pose out"
     )
+    if level:  # the particles where the keys put the levelled head
+        positions = _levelled(body, positions, level)
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
     collided = _collision_report(model, shapes, positions, out, allow, first_frame, stats)

@@ -36,7 +36,7 @@ def _manifest(tmp_path, out_dir):
     path = tmp_path / f"{out_dir}.json"
     path.write_text(json.dumps({"shots": shots}))
     os.makedirs(tmp_path / out_dir, exist_ok=True)
-    return str(path), [s["name"] for s in shots]
+    return str(path), {s["name"]: s["armature"] for s in shots}
 
 
 def _keys_of(path, armature):
@@ -57,11 +57,11 @@ def test_batch_goes_on_past_a_failed_shot_and_jobs_agree(tmp_path):
     assert made == sorted(f"{n}.blend" for n in names if n != "slopes"), made
     code, out, _err = run_cli("--batch", m2, "--jobs", "2")
     assert code == 1 and f"batch: {n - 1} baked, 1 failed (slopes)" in out
-    for n in names:
+    for n, armature in names.items():
         if n == "slopes":
             continue
-        a = _keys_of(str(tmp_path / "one" / f"{n}.blend"), "rider")
-        b = _keys_of(str(tmp_path / "two" / f"{n}.blend"), "rider")
+        a = _keys_of(str(tmp_path / "one" / f"{n}.blend"), armature)
+        b = _keys_of(str(tmp_path / "two" / f"{n}.blend"), armature)
         assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), f"{n}: jobs 1 and 2 differ"
 
 

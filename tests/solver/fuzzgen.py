@@ -229,6 +229,11 @@ def aliasing_settings(rng, seated, frames):
     return random_settings(rng, seated, frames).replace(solver_rate=float(rng.uniform(10.0, 24.0)))
 
 
+def pelvis_free_settings(rng, seated, frames):
+    """random_settings with the pelvis free (contact_pelvis off): nothing holds the body's root."""
+    return random_settings(rng, seated, frames).replace(contact_pelvis=False)
+
+
 def preset_settings(rng, seated, frames):
     """The preset a user would pick for the body: a car driver when seated, else standing."""
     from addon.solver import preset
@@ -303,7 +308,31 @@ class Outcome:
     length_error: float = 0.0
     contact_error: float = 0.0  # worst on frames the solver says the contacts are held
     goal_distance: float = 0.0  # worst joint distance from its goal / (0.6 body size)
+    key_error: float = 0.0  # m, the farthest a joint of the keys (the channels played by FK) is from the solver's
     lost_frames: int = 0  # frames the solver reports as letting go of a contact
+
+
+def key_error(result, body) -> float:
+    """The farthest (m, world) any simulated joint of the keys (location, rotation and scale
+    channels, played by forward kinematics as Blender plays them) is from where the solver put
+    it."""
+    from addon.solver import pose as posemod
+
+    w, x, y, z = np.moveaxis(result.rotation, -1, 0)
+    rot = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+    basis = np.zeros(result.location.shape[:-1] + (4, 4))
+    basis[..., :3, :3] = rot * result.scale[..., None, :]
+    basis[..., :3, 3] = result.location
+    basis[..., 3, 3] = 1.0
+    world = result.armature[:, None] @ posemod.forward_kinematics(body, basis)
+    return float(np.linalg.norm(posemod.joint_points(body, world) - result.positions, axis=-1).max())
 
 
 def check_case(seed, settings_maker=random_settings, vehicle_maker=None):
@@ -341,7 +370,10 @@ def check_case(seed, settings_maker=random_settings, vehicle_maker=None):
     # rest is in the armature's units, which its object's scale makes metres.
     scale = float(np.linalg.norm(np.asarray(inputs.armature)[0, :3, :3], axis=0).mean())
     out.goal_distance = float(np.linalg.norm(x - g, axis=-1).max() / (0.6 * body_size(body) * scale))
+    out.key_error = key_error(result, body)
     problems = []
+    if out.key_error > 1e-3:
+        problems.append(f"the keys put a joint {out.key_error * 1000:.2f} mm from the solver's")
     if out.length_error > 1e-6:
         problems.append(f"bone length error {out.length_error:.2e}")
     if out.contact_error > 1e-3:

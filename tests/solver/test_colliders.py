@@ -288,3 +288,60 @@ def test_friction_holds_a_part_that_slides_along_a_collider():
         slide[mu] = np.abs(rel[t <= 1.7, belly, 0]).max()
         assert res.stats.collision_ticks > 50 and res.stats.max_penetration <= 0.005
     assert slide[1.0] < 0.95 * slide[0.0], slide
+
+
+def test_a_levelled_head_stays_out_of_a_collider_beside_it():
+    """head_level turns the head toward the horizon after the simulation. In a car parked on a
+    12 degree side slope the levelled head would swing into a pillar 1 cm clear of the head as
+    the body sits: the colliders see the head where the keys put it, so the level stops short of
+    the pillar (and the particles are where the keys are)."""
+    from addon.solver import collide, preset, simulate
+    from addon.solver import pose as posemod
+    from addon.solver.collide import Collider
+
+    fps, n = 30, 60
+    body = syn.metarig_rider()
+    car = np.broadcast_to(syn.rotation_y(np.radians(12.0)), (n, 4, 4)).copy()
+    car[:, :3, 3] = np.outer(np.arange(n) / fps * 5.0, syn.FORWARD)
+    settings = preset("car_driver", head_level=1.0, head_level_reaction_time=0.0)
+    b = body.bone_index("spine.006")
+    r_head = collide.radius("head", body.size, settings)
+
+    def tails(res):
+        w = res.world[:, b]
+        return np.einsum(
+            "fij,fj->fi",
+            np.linalg.inv(car[-len(w) :]),
+            np.concatenate([w[:, :3, 3] + w[:, :3, 1] * body.lengths[b], np.ones((len(w), 1))], 1),
+        )[:, :3]
+
+    free = simulate(body, settings, syn.static_inputs(body, car), fps)
+    level0 = simulate(body, settings.replace(head_level=0.0), syn.static_inputs(body, car), fps)
+    moved = tails(free)[-1] - tails(level0)[-1]
+    side = np.sign(moved[0])
+    assert abs(moved[0]) > 0.02, f"the level moves the head's top {moved[0] * 100:.1f} cm sideways"
+    # The pillar: its face 1 cm beyond the unlevelled head's capsule, on the side the level turns it.
+    top = tails(level0)[-1]
+    face = top[0] + side * (r_head + 0.01)
+    half = np.array([0.1, 0.3, 0.3])
+    center = np.array([face + side * half[0], top[1], top[2]])
+    pillar = Collider("pillar", "box", tuple(half), car @ syn.box_frame(center))
+
+    def depth(res):
+        """The deepest the head's capsule (its keys) is in the pillar, m (negative: clear)."""
+        w = res.world[:, b]
+        worst = -np.inf
+        for f in range(len(w)):
+            inv = np.linalg.inv(car[-len(w) :][f] @ syn.box_frame(center))
+            for k in np.linspace(0.0, 1.0, 11):
+                p = w[f, :3, 3] + k * w[f, :3, 1] * body.lengths[b]
+                q = (inv @ np.append(p, 1.0))[:3]
+                worst = max(worst, r_head - collide._box_sdf(half, q)[0])
+        return worst
+
+    assert depth(free) > 0.005, "without the pillar the levelled head would be in it"
+    held = simulate(body, settings, replace(syn.static_inputs(body, car), colliders=(pillar,)), fps)
+    assert depth(held) <= collide.TOLERANCE, f"the levelled head is {depth(held) * 1000:.1f} mm in the pillar"
+    assert held.stats.max_penetration <= collide.TOLERANCE
+    keys = posemod.joint_points(body, held.world)
+    assert np.abs(keys - held.positions).max() < 1e-9, "the particles are where the keys put the head"
