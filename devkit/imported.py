@@ -340,8 +340,11 @@ def _compare(authored, baked):
     d = np.linalg.norm(baked["points"] - authored["points"], axis=-1)
     r = np.swapaxes(authored["rotations"], -1, -2) @ baked["rotations"]
     turn = np.degrees(np.arccos(np.clip((np.trace(r, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    along = -(baked["points"][:, 0, 1] - authored["points"][:, 0, 1])  # with a braking bed's pull (-Y)
     return {
         "head_peak": float(d[:, 0].max()),
+        "head_forward": float(along.max()),
+        "head_back": float(max(0.0, -along.min())),
         "hands": float(d[:, 1:3].max()),
         "feet": float(d[:, 3:].max()),
         "turn": float(turn.max()),

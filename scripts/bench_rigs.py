@@ -4,7 +4,8 @@ nothing else done to them) baked as riders, and what they show (issue 27):
     .venv/bin/python scripts/bench_rigs.py [--out out/rigs] [RIG.glb ...]
 
 Per rig: the roles mapped; the head's peak excursion standing on a truck bed braking at 8 m/s^2
-(truck_bed_standing, against the synthetic standing rider on the same bed), the same after
+(truck_bed_standing, against the synthetic standing rider on the same bed; and how far it goes
+with the braking's pull and the most it goes back), the same after
 Object > Apply > All Transforms, and the same rider not leaning back (lean_into_acceleration 0); the head's peak in the
 crash car with its colliders (car_driver) against the sample's own driver; the farthest the hands
 and feet get from where they are held; and under the rigid preset the worst turn of a mapped
@@ -36,10 +37,10 @@ def main(argv=None) -> int:
     stander = imported.synthetic_stander()
     print(f"synthetic standing rider on the same bed: head peak {stander['head_peak'] * 100:.1f} cm")
     head = (
-        "| rig | roles mapped | standing head peak (x synthetic) | after Apply | not leaning back "
+        "| rig | roles mapped | standing head peak (x synthetic) | forward, back | after Apply | not leaning back "
         "| seated crash head peak (x driver) | hands / feet held (max) | rigid: worst bone turn | rigid: mesh |"
     )
-    rows = [head, "|" + "---|" * 9]
+    rows = [head, "|" + "---|" * 10]
     for rig in args.rigs:
         m = imported.measure(rig, args.out)
         st, ap_, se = m["standing"], m["applied"], m["seated"]
@@ -49,6 +50,7 @@ def main(argv=None) -> int:
         rows.append(
             f"| {os.path.basename(rig)} | {len(m['roles'])} ({', '.join(m['missing']) or 'none'} missing) "
             f"| {st['head_peak'] * 100:.2f} cm ({st['head_peak'] / stander['head_peak']:.2f}) "
+            f"| {st['head_forward'] * 100:.1f} cm, {st['head_back'] * 100:.1f} cm "
             f"| {ap_['head_peak'] * 100:.2f} cm | {m['standing thrown']['head_peak'] * 100:.2f} cm "
             f"| {se['head_peak'] * 100:.1f} cm ({se['head_peak'] / driver['head_peak']:.2f}) "
             f"| {held * 1000:.3f} mm | {turn:.3f} deg | {mesh * 1000:.4f} mm |"
