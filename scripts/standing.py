@@ -115,6 +115,18 @@ ENVELOPES = {
         "peak": (0.15, 0.70),
         "behind_braking": (None, 0.05),
     },
+    ("holding", 1.0): {
+        "behind_first": (None, 0.01),
+        "feet": (None, 0.001),
+        "hands": (None, 0.001),
+        "peak": (None, None),
+    },
+    ("holding", 2.5): {
+        "behind_first": (None, 0.01),
+        "feet": (None, 0.001),
+        "hands": (None, 0.001),
+        "peak": (None, None),
+    },
     ("holding", 8.0): {"feet": (None, 0.001), "peak": (None, 0.15), "hands": (None, 0.001)},
 }
 
