@@ -109,6 +109,7 @@ class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):
         for region in ("pelvis", "spine", "neck_head", "arms", "legs"):
             col.prop(props, "stiffness_" + region, text=region.replace("_", " and ").title(), slider=True)
         self.layout.prop(props, "lateral_sway")
+        self.layout.prop(props, "sized_tone")
 
 
 class _Toggled(_Base):

@@ -46,6 +46,7 @@ _LABELS = {
     "balance_reference": "Reference",
     "unbalanced_response": "Thrown",
     "unbalanced_recovery_time": "Thrown recovery",
+    "sized_tone": "Tone sized to body",
 }
 
 
