@@ -18,6 +18,7 @@ import tempfile
 
 import bpy
 import numpy as np
+from output_table import relative
 
 from addon import cli
 
@@ -28,16 +29,9 @@ SCALES = (0.6, 1.0, 1.3)
 
 def head_track(path, armature, vehicle, bone):
     """(F, 3) the head bone's midpoint per frame in the vehicle's frame, as Blender plays it."""
-    bpy.ops.wm.open_mainfile(filepath=path)
-    arm, veh = bpy.data.objects[armature], bpy.data.objects[vehicle]
-    scene = bpy.context.scene
-    out = []
-    for f in range(scene.frame_start, scene.frame_end + 1):
-        scene.frame_set(f)
-        m = np.linalg.inv(np.array(veh.matrix_world)) @ np.array(arm.matrix_world)
-        pb = arm.pose.bones[bone]
-        out.append((m @ np.append(0.5 * (np.array(pb.head) + np.array(pb.tail)), 1.0))[:3])
-    return np.array(out)
+    points, names = relative(path, armature, vehicle)
+    i = names.index(bone)
+    return 0.5 * (points[:, 2 * i] + points[:, 2 * i + 1])
 
 
 def main() -> int:
