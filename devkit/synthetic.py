@@ -187,6 +187,19 @@ def braking_distance(t: np.ndarray, v0: float, decel: float, t_brake: float) -> 
     return v0 * np.minimum(t, t_brake) + v0 * tb - 0.5 * decel * tb**2
 
 
+def ramped_braking_distance(t, v0: float, decel: float, t_brake: float, ramp: float) -> np.ndarray:
+    """Distance travelled at times t: cruise at v0, then a braking that ramps up to `decel` over
+    `ramp` s from t_brake, holds, and ramps down to the stop at t_brake + v0 / decel + ramp (ramps
+    of equal length), integrated on a 1 kHz grid from t = 0."""
+    t = np.asarray(t, float)
+    t_end = t_brake + v0 / decel  # the speed lost is decel * (t_end - t_brake)
+    fine = np.arange(int(round(t.max() * 1000)) + 1) / 1000.0
+    acc = decel * (np.clip((fine - t_brake) / ramp, 0, 1) - np.clip((fine - t_end) / ramp, 0, 1))
+    vel = v0 - np.concatenate([[0.0], np.cumsum(0.5 * (acc[1:] + acc[:-1]) / 1000.0)])
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) / 1000.0)])
+    return np.interp(t, fine, dist)
+
+
 def braking_vehicle(
     fps: float, duration: float = 6.0, v0: float = 14.0, decel: float = 8.0, t_brake: float = 1.0
 ) -> np.ndarray:

@@ -498,13 +498,9 @@ def sample_bus_stop():
     for side in (-1, 1):
         post_h = rail_z - 0.4
         box(f"bus_post_{side}", (rail_x + side * 0.4, rail_y, 0.4 + post_h / 2), (0.04, 0.04, post_h), bus)
-    v0, decel, t_brake, ramp = 14.0, 8.0, 1.0, 0.3
-    t_end = t_brake + v0 / decel
-    fine = np.arange(int(round(t[-1] * 1000)) + 1) / 1000.0
-    acc = decel * (np.clip((fine - t_brake) / ramp, 0, 1) - np.clip((fine - t_end) / ramp, 0, 1))
-    vel = v0 - np.concatenate([[0.0], np.cumsum(0.5 * (acc[1:] + acc[:-1]) / 1000.0)])
-    dist = np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) / 1000.0)])
-    d = np.interp(t, fine, dist)
+    from devkit.synthetic import ramped_braking_distance
+
+    d = ramped_braking_distance(t, v0=14.0, decel=8.0, t_brake=1.0, ramp=0.3)
     key_transform(bus, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
     add_camera_and_light(bus, offset=(3.6, -1.6, 1.6), look_at=(0.0, 0.1, 1.0))
     return {

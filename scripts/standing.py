@@ -30,19 +30,12 @@ AFTER = 3.0  # s simulated after the stop
 
 
 def bed_motion(decel, fps=FPS, v0=V0, t_brake=T_BRAKE, ramp=RAMP, after=AFTER):
-    """(t, (F, 4, 4) bed matrices, acceleration (F,), stop time): forward (-Y) at v0, then a
-    braking ramp of `ramp` s up to `decel`, held, and a ramp down to the stop."""
-    t_end = t_brake + v0 / decel  # ramps of equal length: the speed lost is decel * (t_end - t_brake)
-    fine = 1000.0
-    tf = np.arange(int(round((t_end + ramp + after) * fine)) + 1) / fine
-    up = np.clip((tf - t_brake) / ramp, 0.0, 1.0)
-    down = np.clip((tf - t_end) / ramp, 0.0, 1.0)
-    a = decel * (up - down)
-    v = v0 - np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) / fine)])
-    d = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / fine)])
-    t = np.arange(int(round(tf[-1] * fps)) + 1) / fps
-    dist = np.interp(t, tf, d)
-    return t, syn.translation_track(dist[:, None] * syn.FORWARD), np.interp(t, tf, a), t_end + ramp
+    """(t, (F, 4, 4) bed matrices, stop time): forward (-Y) at v0, then a braking ramp of `ramp`
+    s up to `decel`, held, and a ramp down to the stop, `after` s simulated after it."""
+    stop = t_brake + v0 / decel + ramp
+    t = np.arange(int(round((stop + after) * fps)) + 1) / fps
+    dist = syn.ramped_braking_distance(t, v0, decel, t_brake, ramp)
+    return t, syn.translation_track(dist[:, None] * syn.FORWARD), stop
 
 
 def _lean_back(points, ankle, neck):
@@ -54,7 +47,7 @@ def _lean_back(points, ankle, neck):
 def run(settings, decel, body=None, scale=1.0):
     """The figures of one case (a dict), lengths in metres."""
     body = body if body is not None else syn.standing_rider()
-    t, bed, _acc, stop = bed_motion(decel)
+    t, bed, stop = bed_motion(decel)
     # The armature object scaled by `scale`, as a child's or a giant's rig is.
     offset = np.diag([scale, scale, scale, 1.0])
     res = simulate(body, settings, syn.static_inputs(body, bed, offset), FPS)

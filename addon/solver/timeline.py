@@ -550,14 +550,17 @@ def _head_level(body, settings, positions, authored_points, vehicle, across, fps
     return {b: axis * (s * lean)[:, None]}
 
 
-def _levelled(body, positions, level, share=None):
+def _levelled(body, positions, level, share=None, rotations=None):
     """The particles with the head levelled: each levelled bone's points turned about its head
-    particle by its rotation vectors (F, 3) (times `share` (F,), when given), as the keys turn
-    the bone."""
+    particle by its rotation vectors (F, 3) (times `share` (F,), when given, or by `rotations`,
+    their matrices, when the caller has them), as the keys turn the bone."""
     out = positions.copy()
     for b, vec in level.items():
         unit = body.units[body.unit_of_bone[b]]
-        rot = rotation_vectors_to_matrices(vec if share is None else vec * share[:, None])
+        if rotations is not None:
+            rot = rotations[b]
+        else:
+            rot = rotation_vectors_to_matrices(vec if share is None else vec * share[:, None])
         head = positions[:, unit.head]
         for p in unit.points:
             out[:, p] = head + np.einsum("fij,fj->fi", rot, positions[:, p] - head)
@@ -743,7 +746,7 @@ def simulate_steps(
         _pose_out(body, goal_world, positions, goals, arm_out, rotations, pose_block), 0.85, "pose out"
     )
     if level:  # the particles where the keys put the levelled head
-        positions = _levelled(body, positions, level)
+        positions = _levelled(body, positions, level, rotations=rotations)
     t2 = time.perf_counter()
     contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
     collided = _collision_report(model, shapes, positions, out, allow, first_frame, stats)

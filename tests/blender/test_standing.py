@@ -10,6 +10,8 @@ import os
 import bpy
 import numpy as np
 
+from devkit import imported
+
 from .conftest import ROOT, run_cli
 
 SAMPLE = os.path.join(ROOT, "blend_samples", "bus_stop.blend")
@@ -19,21 +21,12 @@ BRAKING = (1.0, 1.0 + 14.0 / 8.0 + 0.3)  # s: the bus decelerates from the onset
 def _track(path, armature):
     """(head midpoint (F, 3), hands (F, 2, 3), feet (F, 2, 3)) in the bus's frame, and times (F,)."""
     bpy.ops.wm.open_mainfile(filepath=path)
-    arm, bus, scene = bpy.data.objects[armature], bpy.data.objects["bus"], bpy.context.scene
-    head, hands, feet, t = [], [], [], []
-    for f in range(scene.frame_start, scene.frame_end + 1):
-        scene.frame_set(f)
-        m = np.linalg.inv(np.array(bus.matrix_world)) @ np.array(arm.matrix_world)
-
-        def at(p):
-            return (m @ np.append(np.array(p), 1.0))[:3]
-
-        pb = arm.pose.bones
-        head.append(at(0.5 * (np.array(pb["spine.006"].head) + np.array(pb["spine.006"].tail))))
-        hands.append([at(pb[b].head) for b in ("hand.L", "hand.R")])
-        feet.append([at(pb[b].head) for b in ("foot.L", "foot.R")])
-        t.append((f - scene.frame_start) / scene.render.fps)
-    return np.array(head), np.array(hands), np.array(feet), np.array(t)
+    arm, scene = bpy.data.objects[armature], bpy.context.scene
+    frames = range(scene.frame_start, scene.frame_end + 1)
+    bones = ["spine.006", "hand.L", "hand.R", "foot.L", "foot.R"]
+    mid = (0.0, arm.data.bones["spine.006"].length / 2, 0.0)
+    p = imported.track(arm, bpy.data.objects["bus"], frames, bones, [mid, None, None, None, None])
+    return p[:, 0], p[:, 1:3], p[:, 3:], (np.array(frames) - scene.frame_start) / scene.render.fps
 
 
 def test_the_bus_stop_passengers_are_held_and_thrown(tmp_path):

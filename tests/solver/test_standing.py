@@ -56,7 +56,7 @@ def test_a_lower_limit_balances_less_and_throws_farther():
 
 def test_the_thrown_body_comes_back_no_faster_than_a_person_and_is_upright_again():
     body = syn.standing_rider()
-    t, bed, _acc, stop = st.bed_motion(8.0)
+    t, bed, stop = st.bed_motion(8.0)
     s = preset("truck_bed_standing")
     res = simulate(body, s, syn.static_inputs(body, bed), st.FPS)
     t, bed = t[s.preroll_frames :], bed[s.preroll_frames :]
