@@ -7,9 +7,14 @@ from __future__ import annotations
 import sys
 import time
 
+# The clock a run's progress reads (seconds). A test puts a clock of its own here, so that what
+# the line says does not depend on how fast the machine happens to be.
+CLOCK = time.monotonic
+
 
 class Progress:
-    def __init__(self, label, stream=None, enabled=True, clock=time.monotonic):
+    def __init__(self, label, stream=None, enabled=True, clock=None):
+        clock = CLOCK if clock is None else clock
         self.label, self.stream, self.enabled, self.clock = label, stream, enabled, clock
         self.t0 = clock()
         self.shown = False

@@ -166,7 +166,13 @@ def test_a_manifest_shot_is_a_dataclass_and_a_misspelt_key_is_refused(tmp_path):
         m.shot(1)
 
 
-def test_a_batch_shows_its_shots_done_and_the_time_left_on_a_terminal(demo_file, tmp_path, in_process):
+def test_a_batch_shows_its_shots_done_and_the_time_left_on_a_terminal(demo_file, tmp_path, in_process, monkeypatch):
+    from addon.cli import progress
+
+    # A clock of 10 s a reading: the time left is shown from the first shot done, however fast
+    # the shots run (the estimate waits for 0.5 s of a real clock).
+    ticks = iter(range(0, 100000, 10))
+    monkeypatch.setattr(progress, "CLOCK", lambda: next(ticks))
     manifest = tmp_path / "shots.json"
     shots = [{"input": demo_file, "armature": "rider", "output": f"{n}.blend", "frames": "1:20"} for n in "ab"]
     manifest.write_text(json.dumps(shots))
@@ -183,5 +189,5 @@ def test_a_batch_shows_its_shots_done_and_the_time_left_on_a_terminal(demo_file,
     assert code == 0, term.getvalue()
     text = term.getvalue()
     assert "batch: 0 of 2 shots 0 %" in text and "batch: 1 of 2 shots 50 %" in text, text
-    assert "left" in text and text.endswith("\r\x1b[K")
+    assert "batch: 1 of 2 shots 50 %, 20 s left" in text and text.endswith("\r\x1b[K"), text
     assert "[1/2]" in out.getvalue() and "batch: 2 baked, 0 failed" in out.getvalue()
