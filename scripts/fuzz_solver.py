@@ -1,13 +1,14 @@
 """The long seeded fuzz of the solver: random riders, settings anywhere in range, violent vehicles.
 
     .venv/bin/python scripts/fuzz_solver.py [--cases 2000] [--start 0] [--jobs 2] [--presets | --aliasing |
-        --pelvis-free]
+        --pelvis-free | --lines]
 
 Each case is one seed of tests/solver/fuzzgen.py (random humanoid bodies in any bone order,
 every setting at random inside its documented range, crashes up to 30 g, 300 km/h, rollovers,
 2 rev/s spins, 30 Hz vibration, teleports, 1 to hundreds of frames, 12 to 120 fps). With
 --presets the settings are the preset a user would pick (car driver or standing) instead, with
---pelvis-free random ones with contact_pelvis off.
+--pelvis-free random ones with contact_pelvis off, with --lines random ones on bodies whose spine, neck
+and clavicle bones have children starting nearly on their line (tests/solver/fuzzgen.random_body).
 A case fails when the solver raises anything but its own errors, returns a non-finite value,
 lets a bone length drift by more than 1e-6 (METHOD.md 1.3), keys a joint more than 1 mm from where the
 solver put it, lets a held contact off by more than 1 mm on a
@@ -33,7 +34,7 @@ def _one(args):
     if kind == "aliasing":
         return seed, fuzzgen.check_case(seed, fuzzgen.aliasing_settings, fuzzgen.vibration_vehicle)
     makers = {"presets": fuzzgen.preset_settings, "pelvis_free": fuzzgen.pelvis_free_settings}
-    return seed, fuzzgen.check_case(seed, makers.get(kind, fuzzgen.random_settings))
+    return seed, fuzzgen.check_case(seed, makers.get(kind, fuzzgen.random_settings), lines=kind == "lines")
 
 
 def main(argv=None) -> int:
@@ -44,6 +45,12 @@ def main(argv=None) -> int:
     ap.add_argument("--presets", action="store_true", help="preset settings instead of random ones")
     ap.add_argument("--pelvis-free", action="store_true", help="random settings with contact_pelvis off")
     ap.add_argument(
+        "--lines",
+        action="store_true",
+        help="bodies whose spine, neck and clavicle bones have children starting nearly on their line (clusters "
+        "whose turn about it the fit cannot tell, as the metarig's shoulders)",
+    )
+    ap.add_argument(
         "--aliasing",
         action="store_true",
         help="solver rates of 10 to 24 Hz against vehicles vibrating at 15 to 60 Hz (issue 30's neighbourhood)",
@@ -51,7 +58,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     kind = (
-        "aliasing" if args.aliasing else "presets" if args.presets else "pelvis_free" if args.pelvis_free else "random"
+        "aliasing"
+        if args.aliasing
+        else "presets"
+        if args.presets
+        else "pelvis_free"
+        if args.pelvis_free
+        else "lines"
+        if args.lines
+        else "random"
     )
     seeds = [(s, kind) for s in range(args.start, args.start + args.cases)]
     worst = {"length": 0.0, "contact": 0.0, "reach": 0.0, "keys": 0.0}

@@ -184,6 +184,30 @@ class Body:
 
         return farthest(farthest(self.root_particle)[0])[1]
 
+    @cached_property
+    def line_clusters(self) -> dict:
+        """{unit index: (share, weights)} for the cluster units whose points lie near one line
+        through their head (a shoulder whose upper arm starts a few centimetres off its tail, a
+        spine bone whose children start along it): where they are placed says nothing of the
+        bone's turn about that line, and a fit of them would spin it there. share (0 to 1): how
+        much of a fitted turn about the line the bone takes (0: its goal twist, carried by the
+        shortest arc of the line). weights: one per point of the unit, such that the sum of
+        weight times the point's offset from the head lies along the line in any rigid
+        placement of the cluster (the rest offsets' principal axis). Clusters that fix a turn,
+        and those whose points are all at the head, are not in it."""
+        out = {}
+        for i, u in enumerate(self.units):
+            if len(u.points) < 2:
+                continue
+            offsets = self.rest_points[list(u.points)] - self.rest_points[u.head]
+            if np.linalg.norm(offsets, axis=1).max() <= _AT_HEAD * self.size:
+                continue
+            _u, sv, vt = np.linalg.svd(offsets, full_matrices=False)
+            share = float(np.clip((sv[1] / sv[0] - _LINE_LO) / (_LINE_HI - _LINE_LO), 0.0, 1.0))
+            if share < 1.0:
+                out[i] = (share, tuple(float(w) for w in offsets @ vt[0]))
+        return out
+
     def scaled(self, s: float) -> Body:
         """The same body with every length multiplied by s (rest positions, lengths, the rest
         matrices' translations): an armature's rest in its own units made metres of the world
@@ -292,6 +316,14 @@ def _checked(names, parents, heads, tails, roles):
 
     return names, parents, heads, tails, roles, lengths
 
+
+# A cluster's points nearer one line through its head than this (the second singular value of
+# their offsets from it against the first) leave its turn about that line to its goal pose; from
+# _LINE_HI on they fix it, and in between a share of it (Body.line_clusters). A metarig's or a
+# generated Rigify rig's shoulder is at 0.06, their chest at 0.14 to 0.15, a Mixamo chest at 0.31.
+_LINE_LO, _LINE_HI = 0.08, 0.12
+# Points within this share of the body's size from a unit's head are at its head.
+_AT_HEAD = 1e-3
 
 # A bone shorter than this share of the skeleton's extent has no length of its own.
 _NO_LENGTH = 1e-3

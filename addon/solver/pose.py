@@ -254,18 +254,18 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
         delta[:, [u.bone for u in seg]] = shortest_arc(
             g / np.linalg.norm(g, axis=-1, keepdims=True), s / np.linalg.norm(s, axis=-1, keepdims=True)
         )
-    for unit in body.units:
+    lines = body.line_clusters
+    for i, unit in enumerate(body.units):
         if len(unit.points) > 1:
             idx = (unit.head,) + unit.points
-            far = _thin_cluster_point(body, unit)
-            if far is None:
+            if _at_head(body, unit):
+                continue  # every point at the head: the bone keeps its goal rotation
+            if i in lines:
+                go = goal_points[:, unit.points] - goal_points[:, unit.head, None]
+                so = sim_points[:, unit.points] - sim_points[:, unit.head, None]
+                delta[:, unit.bone] = _line_turn(go, so, np.asarray(lines[i][1]))
+            else:
                 delta[:, unit.bone] = kabsch(goal_points[:, idx], sim_points[:, idx])
-            elif far >= 0:
-                g = goal_points[:, far] - goal_points[:, unit.head]
-                s = sim_points[:, far] - sim_points[:, unit.head]
-                delta[:, unit.bone] = shortest_arc(
-                    g / np.linalg.norm(g, axis=-1, keepdims=True), s / np.linalg.norm(s, axis=-1, keepdims=True)
-                )
     for b, rot in (extra or {}).items():
         delta[:, b] = rot @ delta[:, b]
     parents = np.asarray(body.parents)
@@ -293,26 +293,42 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     return out
 
 
-# A cluster whose points lie this close to one line through its head (the second singular
-# value of their offsets against the first) has no turn about that line of its own.
-_THIN = 1e-2
 # Points within this share of the body's size from a unit's head are at its head.
 _POINT = 1e-3
 
 
-def _thin_cluster_point(body, unit):
-    """For a cluster unit whose points all lie on (or near) one line through its head (children
-    starting at the bone's head, a tail of no length): the particle farthest from the head, whose
-    swing alone turns the bone, or -1 when every point is at the head (the bone keeps its goal
-    rotation). None for a cluster that fixes a rotation."""
+def _line_turn(goal, sim, weights):
+    """(F, 3, 3) the turn of a cluster near a line (Body.line_clusters) from its goal offsets to
+    its simulated ones, goal and sim (F, N, 3) from its head: the shortest arc of the line, then
+    the turn about the line that best lays the goal offsets' parts across it onto the simulated
+    ones (none where they have no such part). A fit over all three axes would do as well on
+    points placed exactly by one rotation, but the slightest noise turns a thin cluster about
+    its line at random; this puts the points where they are to within that noise."""
+    g = np.einsum("c,fci->fi", weights, goal)
+    s = np.einsum("c,fci->fi", weights, sim)
+    g /= np.linalg.norm(g, axis=-1, keepdims=True)
+    s /= np.linalg.norm(s, axis=-1, keepdims=True)
+    swing = shortest_arc(g, s)
+    q = np.einsum("fij,fcj->fci", swing, goal)
+    q_across = q - np.sum(q * s[:, None], axis=-1, keepdims=True) * s[:, None]
+    p_across = sim - np.sum(sim * s[:, None], axis=-1, keepdims=True) * s[:, None]
+    sin = np.einsum("fci,fi->f", np.cross(q_across, p_across), s)
+    cos = np.sum(q_across * p_across, axis=(-2, -1))
+    angle = np.where(np.hypot(sin, cos) > 1e-18, np.arctan2(sin, cos), 0.0)
+    return _about(s, angle) @ swing
+
+
+def _about(axis, angle):
+    """(F, 3, 3) rotations by angle (F,) about unit axes (F, 3) (Rodrigues)."""
+    k = _skew(axis)
+    return np.eye(3) + np.sin(angle)[:, None, None] * k + (1.0 - np.cos(angle))[:, None, None] * (k @ k)
+
+
+def _at_head(body, unit) -> bool:
+    """Whether every point of a cluster unit is at its head (children starting at the bone's
+    head, a tail of no length): nothing turns the bone."""
     offsets = body.rest_points[list(unit.points)] - body.rest_points[unit.head]
-    sv = np.linalg.svd(offsets, compute_uv=False)
-    if sv[1] > _THIN * sv[0]:
-        return None
-    dist = np.linalg.norm(offsets, axis=1)
-    if dist.max() <= _POINT * body.size:
-        return -1
-    return int(unit.points[int(np.argmax(dist))])
+    return bool(np.linalg.norm(offsets, axis=1).max() <= _POINT * body.size)
 
 
 def local_bases(body, pose: np.ndarray) -> np.ndarray:

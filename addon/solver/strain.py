@@ -212,6 +212,27 @@ def orthonormal(r):
     return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
+def _untwisted(r, offs, share, weights):
+    """A cluster's rotation r with only `share` of its turn about the cluster's line: the
+    shortest arc that takes the line where r does, then that share of r's turn about it. The
+    line: the sum of weights times the goal offsets `offs` (Body.line_clusters)."""
+    ax = ay = az = 0.0
+    for (ox, oy, oz), w in zip(offs, weights):
+        ax, ay, az = ax + w * ox, ay + w * oy, az + w * oz
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    if n < 1e-12:
+        return r
+    a = (ax / n, ay / n, az / n)
+    swing = arc(a, mat_vec(r, a))
+    if share <= 0.0:
+        return swing
+    s0, s1, s2, s3, s4, s5, s6, s7, s8 = swing
+    t = mat_mul((s0, s3, s6, s1, s4, s7, s2, s5, s8), r)  # what r turns about the line
+    sin = 0.5 * ((t[7] - t[5]) * a[0] + (t[2] - t[6]) * a[1] + (t[3] - t[1]) * a[2])
+    cos = 0.5 * (t[0] + t[4] + t[8] - 1.0)
+    return mat_mul(swing, axis_angle(a[0], a[1], a[2], share * math.atan2(sin, cos)))
+
+
 def _covariance(ph, pts, desired, offs):
     """The cross-covariance (row-major 3x3) of the desired points' offsets from the head ph
     against their goal offsets `offs`, and the sum of the desired offsets."""
@@ -396,6 +417,8 @@ class StrainLimiter:
         self.parents = [u.parent for u in units]
         self.kinds = [u.kind for u in units]
         self.clusters = [i for i, u in enumerate(units) if len(u.points) > 1]
+        # Clusters near a line: a fit leaves their turn about it free (Body.line_clusters).
+        self.line = [body.line_clusters.get(i) for i in range(len(units))]
         self.root = body.root_particle
         self.n_particles = body.n_particles
         cone = cone_limits(settings)
@@ -745,7 +768,7 @@ class StrainLimiter:
                     k = L / n
                     cand = (d[0] + k * dx, d[1] + k * dy, d[2] + k * dz)
             else:
-                cand = self._fit_cluster_head(u, ph, pts, desired, centred[u], warm[u])
+                cand = self._fit_cluster_head(u, ph, pts, desired, centred[u], warm[u], tick.offsets[u], self.line[u])
             if mode == 1:
                 desired[h] = cand
             else:
@@ -834,6 +857,8 @@ class StrainLimiter:
             else:
                 offs = offsets[u]
                 r = fit_rotation(_covariance(ph, pts, desired, offs)[0], warm[u], exact=False)
+                if self.line[u] is not None:
+                    r = _untwisted(r, offs, *self.line[u])
                 if limits and pu >= 0:
                     g = goal_dir[u]
                     cur = mat_vec(r, g)
@@ -944,13 +969,16 @@ class StrainLimiter:
         return (goal_root[0] + bx, goal_root[1] + by, goal_root[2] + bz)
 
     @staticmethod
-    def _fit_cluster_head(u, ph, pts, desired, centred, warm):
+    def _fit_cluster_head(u, ph, pts, desired, centred, warm, offsets, line):
         """Backward pass of a cluster: fit its goal shape to its current head and desired points
         and return where the fit puts the head. centred: the goal offsets of the points and of
-        the head from the goal centroid (they sum to zero, so the targets need no centring)."""
+        the head from the goal centroid (they sum to zero, so the targets need no centring);
+        offsets: those from the head; line: Body.line_clusters' entry, or None."""
         offs, head_off = centred
         a, (sx, sy, sz) = _covariance(ph, pts, desired, offs)
         r = fit_rotation(a, warm, iterations=1, exact=False)
+        if line is not None:
+            r = _untwisted(r, offsets, *line)
         n = len(pts) + 1.0
         ro = mat_vec(r, head_off)
         return (ph[0] + sx / n + ro[0], ph[1] + sy / n + ro[1], ph[2] + sz / n + ro[2])

@@ -39,8 +39,14 @@ def _jitter(rng, d, amount):
     return _unit(np.asarray(d, float) + rng.normal(scale=amount, size=3))
 
 
-def random_body(rng):
-    """A random humanoid Body (rest pose seated or standing) and its bone-table description."""
+def random_body(rng, lines=None):
+    """A random humanoid Body (rest pose seated or standing) and its bone-table description.
+
+    lines: a Generator, or None. With one, some spine and neck bones and the clavicles get a
+    child that starts off their tail, nearly on their line (a few centimetres along it, up to
+    0.15 of the bone's length across it), as the metarig's shoulders and some imported spines
+    have: clusters whose fit cannot tell their turn about that line (Body.line_clusters). It
+    draws from its own stream, so the bodies of `rng` are the same with or without it."""
     size = float(rng.uniform(0.4, 2.3)) / 1.75  # a toddler to a giant
     seated = bool(rng.random() < 0.6)
     jit = float(rng.uniform(0.0, 0.15))
@@ -50,6 +56,18 @@ def random_body(rng):
         tail = np.asarray(head, float) + size * length * _jitter(rng, direction, jit)
         bones.append((name, parent, np.asarray(head, float), tail, role))
         return tail
+
+    def off_line(tail):
+        """Where a child of the last bone added starts: its tail, or with `lines` (half the
+        time) a point near the bone's line past or short of the tail."""
+        if lines is None or lines.random() < 0.5:
+            return tail
+        h = bones[-1][2]
+        d = (tail - h) / np.linalg.norm(tail - h)
+        across = np.cross(d, _unit(lines.normal(size=3)))
+        across /= np.linalg.norm(across)
+        length = float(np.linalg.norm(tail - h))
+        return tail + d * size * lines.uniform(-0.01, 0.04) + across * length * lines.uniform(0.0, 0.15)
 
     root = None
     if rng.random() < 0.4:
@@ -63,10 +81,12 @@ def random_body(rng):
     for i in range(n_spine):
         top = add(f"spine{i}", parent, top, (0, 0.05, 1), 0.42 / n_spine, "spine")
         parent = f"spine{i}"
+        if i < n_spine - 1:
+            top = off_line(top)
     chest, chest_top = parent, top
     n_neck = int(rng.integers(0, 3))
     for i in range(n_neck):
-        top = add(f"neck{i}", parent, top, (0, -0.1, 1), 0.12 / n_neck, "neck")
+        top = add(f"neck{i}", parent, off_line(top), (0, -0.1, 1), 0.12 / n_neck, "neck")
         parent = f"neck{i}"
     add("head", parent, top, (0, -0.05, 1), 0.2, "head")
     if rng.random() < 0.5:
@@ -94,6 +114,7 @@ def random_body(rng):
             shoulder = add("clavicle" + side, chest, shoulder, (sx, 0.1, 0.02), 0.16, "clavicle" + side)
             par = "clavicle" + side
             shoulder = shoulder + size * np.array([0.01 * sx, 0.0, -0.01]) * float(rng.random() < 0.5)
+            shoulder = off_line(shoulder)
         arm_dir = (0.2 * sx, -0.7, -0.6) if hands_fwd else (0.1 * sx, 0.0, -1.0)
         fore_dir = (-0.05 * sx, -0.9, 0.3) if hands_fwd else (0.05 * sx, -0.1, -1.0)
         t, par = limb(side, sx, "upper_arm", par, shoulder, arm_dir, 0.29, "upper_arm")
@@ -241,12 +262,12 @@ def preset_settings(rng, seated, frames):
     return preset("car_driver" if seated else "truck_bed_standing")
 
 
-def random_case(seed, settings_maker=random_settings, vehicle_maker=None):
+def random_case(seed, settings_maker=random_settings, vehicle_maker=None, lines=False):
     """(body, settings, inputs, fps, description) for one seed. settings_maker(rng, seated,
     frames): random_settings (any value in range) or preset_settings; vehicle_maker(rng, fps,
-    frames): random_vehicle by default."""
+    frames): random_vehicle by default; lines: bodies with clusters near a line (random_body)."""
     rng = np.random.default_rng(seed)
-    body, seated = random_body(rng)
+    body, seated = random_body(rng, np.random.default_rng(seed + 7) if lines else None)
     fps = float(rng.choice(FPS_CHOICES))
     probe = settings_maker(np.random.default_rng(seed + 1), seated, 2)
     # Frames: from one to as many as the tick budget allows at this solver rate.
@@ -335,10 +356,10 @@ def key_error(result, body) -> float:
     return float(np.linalg.norm(posemod.joint_points(body, world) - result.positions, axis=-1).max())
 
 
-def check_case(seed, settings_maker=random_settings, vehicle_maker=None):
+def check_case(seed, settings_maker=random_settings, vehicle_maker=None, lines=False):
     """Run one case and measure it; never raises."""
     try:
-        body, settings, inputs, fps, desc = random_case(seed, settings_maker, vehicle_maker)
+        body, settings, inputs, fps, desc = random_case(seed, settings_maker, vehicle_maker, lines)
     except RidealongError as e:  # the generator made something invalid
         return Outcome(f"seed {seed}", refused=f"generator: {e}")
     out = Outcome(desc)

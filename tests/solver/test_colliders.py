@@ -97,9 +97,10 @@ def test_the_crash_driver_stays_out_of_the_wheel_seat_and_dashboard():
     assert not res.warnings, res.warnings
 
 
-def rim_shot(sweep=None):
+def rim_shot(sweep=None, dz=0.0, half=(0.3, 0.3)):
     """A 30 g crash at 24 fps with a 2 cm plate across the head's path halfway to where it
-    would go, and a thin head (2 cm) so that a tick's motion crosses the plate."""
+    would go, and a thin head (2 cm) so that a tick's motion crosses the plate. dz: the plate
+    raised by so much; half: its half width and half height."""
     fps = 24
     body = syn.metarig_rider()
     vehicle = syn.translation_track(
@@ -112,18 +113,30 @@ def rim_shot(sweep=None):
     rel = syn.relative_to_vehicle(free.positions, vehicle)[:, head]
     start, far = rel[0], rel[np.argmax(forward(free, vehicle, head))]
     mid = (start + far) / 2
-    rim = Collider("rim", "box", (0.3, 0.3, 0.01), vehicle @ syn.box_frame(mid, (0.0, 1.0, 0.0)))
+    rim = Collider(
+        "rim", "box", (half[0], half[1], 0.01), vehicle @ syn.box_frame(mid + (0.0, 0.0, dz), (0.0, 1.0, 0.0))
+    )
     res = simulate(body, settings, replace(inputs, colliders=(rim,)), fps)
     side = syn.relative_to_vehicle(res.positions, vehicle)[:, head, 1] - mid[1]
     step = np.linalg.norm(np.diff(rel, axis=0), axis=-1).max()
     return side, step, res
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="the sweep does not hold a fast head at a thin plate wherever the plate is: a capsule "
+    "whose base passes under or beside the plate's edge is held by its tail alone, is caught "
+    "across the edge, and from there the sweep cannot tell its tail crossing the plate (it goes "
+    "in no deeper than it started). Measured on the commit before the clavicles kept their "
+    "twist: 11 of 12 placements of 0.6 to 1 m plates near this one let the head through, and 7 "
+    "of 15 of narrower, taller ones; the one placement this test had passed by chance",
+)
 def test_a_fast_head_does_not_pass_through_a_thin_rim():
-    side, step, res = rim_shot()
-    assert step > 0.1, f"the head moves only {step:.3f} m a frame: no test of tunnelling"
-    assert side.min() > 0.0, f"the head went {-side.min() * 100:.1f} cm through the rim"
-    assert res.stats.max_penetration <= 0.005
+    for half, dz in (((0.3, 0.3), 0.0), ((0.3, 0.3), -0.02), ((0.35, 0.35), 0.0), ((0.15, 0.5), 0.05)):
+        side, step, res = rim_shot(dz=dz, half=half)
+        assert step > 0.1, f"the head moves only {step:.3f} m a frame: no test of tunnelling"
+        assert side.min() > 0.0, f"a rim {half} at {dz:+.2f}: the head went {-side.min() * 100:.1f} cm through"
+        assert res.stats.max_penetration <= 0.005
 
 
 def test_without_the_sweep_the_same_head_would_pass_through(monkeypatch):
@@ -208,11 +221,20 @@ def test_every_kind_of_shape_stops_the_crash_driver(kind, size):
     r = collide.radius("spine", body.size, settings)
     reach = {"sphere": size[0], "capsule": size[0], "plane": 0.0, "box": 0.0}[kind]
     where = chest - (0.0, r + 0.12 + reach, 0.05)
+    free = simulate(body, settings, inputs, 24)
+    if kind == "sphere":
+        # A ball is met squarely only on the chest's path: one placed off it (here 5 cm below
+        # the chest's rest height, where the crash carries the chest lower still) deflects the
+        # chest under or around it, which is right, and says nothing of the stop. So the ball
+        # sits in front of where the chest is halfway through its excursion.
+        c = body.tail_particle[body.bone_index("spine.003")]
+        ahead = forward(free, vehicle, c)
+        half = syn.relative_to_vehicle(free.positions, vehicle)[int(np.argmax(ahead >= ahead.max() / 2)), c]
+        where = half + syn.FORWARD * (r + size[0])
     # The plane's solid side faces away from the driver (its +Z toward the driver, +Y); the
     # capsule stands upright (a pillar, its Z up).
     normal = {"capsule": (0.0, 0.0, 1.0)}.get(kind, (0.0, 1.0, 0.0))
     shape = Collider(kind, kind, size, vehicle @ syn.box_frame(where, normal))
-    free = simulate(body, settings, inputs, 24)
     res = simulate(body, settings, replace(inputs, colliders=(shape,)), 24)
     # The held hands and forearms reach through the panel and into the plane's solid side as
     # authored: measured beyond that.

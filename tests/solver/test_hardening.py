@@ -160,17 +160,24 @@ FUZZ_PRESETS = range(10000, 10120)
 
 # Issue 30's neighbourhood: solver rates of 10 to 24 Hz against vibrations of 15 to 60 Hz.
 FUZZ_ALIASING = range(20000, 20060)
+# Issue 43's: bodies whose spine, neck and clavicles have children starting nearly on their line
+# (4 of these 200 put a joint of the keys 2.0 to 4.9 mm from the solver's before such clusters kept
+# their twist; 65 of 2000 in scripts/fuzz_solver.py --lines).
+FUZZ_LINES = range(0, 200)
 
 
 @pytest.mark.parametrize(
-    "maker, seeds", [("random", FUZZ_RANDOM), ("presets", FUZZ_PRESETS), ("aliasing", FUZZ_ALIASING)]
+    "maker, seeds",
+    [("random", FUZZ_RANDOM), ("presets", FUZZ_PRESETS), ("aliasing", FUZZ_ALIASING), ("lines", FUZZ_LINES)],
 )
 def test_seeded_fuzz(maker, seeds):
-    make = {"random": fuzzgen.random_settings, "presets": fuzzgen.preset_settings}.get(maker, fuzzgen.aliasing_settings)
+    make = {"presets": fuzzgen.preset_settings, "aliasing": fuzzgen.aliasing_settings}.get(
+        maker, fuzzgen.random_settings
+    )
     vehicle = fuzzgen.vibration_vehicle if maker == "aliasing" else None
     problems, refused = [], 0
     for seed in seeds:
-        out = fuzzgen.check_case(seed, make, vehicle)
+        out = fuzzgen.check_case(seed, make, vehicle, lines=maker == "lines")
         refused += out.refused is not None
         if out.problem:
             problems.append(f"{out.description}: {out.problem}")
