@@ -551,11 +551,18 @@ class Contact:
 
     def cluster(self, u, ph, pts, offs, r):
         """Unit u's cluster rotation r (its points at ph + r offs) turned about ph so that its
-        capsules are out of the shapes; r itself when they are clear."""
+        capsules are out of the shapes; r itself when they are clear. Each turn swings the bone
+        and does not spin it about its own axis (head to tail, offs[0]): a push on a point off
+        that axis (a chest's shoulder against the wheel) would otherwise twist the chest by tens
+        of degrees a tick. A turned point slides along the shape less by the friction, as a
+        segment's tail does."""
         cis = self.plan.unit_caps[u]
         if not any(self.near[ci] for ci in cis):
             return r
-        for _ in range(3):
+        ox, oy, oz = offs[0]
+        no = math.sqrt(ox * ox + oy * oy + oz * oz)
+        own = (ox / no, oy / no, oz / no) if no > 1e-12 else None
+        for i in range(3):
             worst = None
             for ci, k in zip(cis, self.plan.cap_points[u]):
                 if not self.near[ci]:
@@ -574,8 +581,15 @@ class Contact:
             nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
             p = _turned((0.0, 0.0, 0.0), v, nv, n, depth / max(t, 0.25))
             w = (p[0], p[1], p[2])
+            if self.origin is not None and i < 2:
+                q = self._stick(ci, sh, ph, (ph[0] + w[0], ph[1] + w[1], ph[2] + w[2]), nv, n)
+                w = (q[0] - ph[0], q[1] - ph[1], q[2] - ph[2])
             nw = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-            r = orthonormal(mat_mul(arc((v[0] / nv, v[1] / nv, v[2] / nv), (w[0] / nw, w[1] / nw, w[2] / nw)), r))
+            turn = arc((v[0] / nv, v[1] / nv, v[2] / nv), (w[0] / nw, w[1] / nw, w[2] / nw))
+            if own is not None:
+                axis = mat_vec(r, own)
+                turn = arc(axis, mat_vec(turn, axis))
+            r = orthonormal(mat_mul(turn, r))
             self.touching = True
         return r
 
