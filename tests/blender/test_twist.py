@@ -5,9 +5,7 @@ shoulders of 13 of these 14 shots were outside (up to 175 degrees, 141 in one fr
 demo's driver), and the crash driver's chest yawed 13 degrees in a frame against the wheel."""
 
 import pytest
-
 import twist_table
-
 
 SHOTS = [pytest.param(*shot, id=shot[0]) for shot in twist_table.sample_shots()]
 
