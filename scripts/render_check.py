@@ -35,11 +35,11 @@ def load_manifest():
 def bake_sample(name, info, sets=(), colliders=True):
     """Open a sample and bake all its shots in place (in memory), each rider with its saved
     colliders (colliders=False: none); returns the reports."""
-    import bake as bake_cli
     import bpy
 
     from addon.blender import properties, request
     from addon.blender.bake import Rider, bake
+    from addon.cli.options import build_settings
 
     own = not hasattr(bpy.types.Object, "ridealong")
     if own:
@@ -48,7 +48,7 @@ def bake_sample(name, info, sets=(), colliders=True):
         bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, info["file"]))
         reports = []
         for shot in info["shots"]:
-            settings = bake_cli.build_settings(shot["preset"], list(shot.get("set", [])) + list(sets))
+            settings = build_settings(shot["preset"], list(shot.get("set", [])) + list(sets))
             arm = bpy.data.objects[shot["armature"]]
             shapes = request.colliders_of(arm) if colliders else ()
             rider = Rider(

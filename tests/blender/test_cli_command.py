@@ -176,7 +176,11 @@ def test_a_batch_shows_its_shots_done_and_the_time_left_on_a_terminal(demo_file,
     manifest = tmp_path / "shots.json"
     shots = [{"input": demo_file, "armature": "rider", "output": f"{n}.blend", "frames": "1:20"} for n in "ab"]
     manifest.write_text(json.dumps(shots))
-    code, _o, err = in_process("batch", str(manifest))  # the bpy module: no Blender to run the shots
+    script, cli.NAMES.script = cli.NAMES.script, None  # not from scripts/bake.py (a test may have imported it)
+    try:
+        code, _o, err = in_process("batch", str(manifest))  # the bpy module: no Blender to run the shots
+    finally:
+        cli.NAMES.script = script
     assert code == 2 and "no Blender binary" in err and not (tmp_path / "a.blend").exists()
     term = _Terminal()
     out = io.StringIO()
