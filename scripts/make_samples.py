@@ -1,12 +1,12 @@
-"""Build blend_samples/ from code: ten samples, six reproducing a case of the talk, one a
+"""Build blend_samples/ from code: eleven samples, six reproducing a case of the talk, one a
 generated Rigify rig animated through its controls, one a driving loop, one an emergency stop
-with standing passengers.
+with standing passengers, one a skinned character from glTF in a hard stop.
 
     .venv/bin/python scripts/make_samples.py [--out blend_samples] [--only NAME]
 
 Every sample has a modelled vehicle (simple boxes with a seat and a wheel, handlebar or bed),
 a rider built from Blender's Rigify human metarig (face and fingers kept) with a box mannequin
-skinned to it so it renders, an authored pose for that vehicle, a camera riding with the vehicle,
+skinned to it so it renders (skinned_stop: a skinned character imported from glTF instead), an authored pose for that vehicle, a camera riding with the vehicle,
 a sun, and the vehicle's motion keyed on every frame. The list of shots (file, armature,
 vehicle, preset, frames to check) is written to blend_samples/samples.json.
 """
@@ -512,6 +512,60 @@ def sample_bus_stop():
     }
 
 
+SKINNED_RIG = os.path.join(ROOT, "tests", "data", "rigs", "quaternius_casual.glb")
+
+
+def sample_skinned_stop():
+    """A skinned character driving at 50 km/h and stopping as hard as the tyres allow (9 m/s^2,
+    0.2 s ramps): Quaternius' "Casual" man (CC0), imported from glTF as it is (its object scaled
+    x100 under a turned parent, bones 1 mm long), seated through its pose bones, so that the
+    render checks see a skin bend at the shoulders, neck and elbows."""
+    import bpy
+
+    from devkit import imported
+    from devkit.demo_scene import add_camera_and_light
+    from devkit.synthetic import ramped_braking_distance
+
+    scene, t, frames = new_scene(3.5)
+    ground()
+    veh = car()
+    # The wheel and dashboard where the metarig driver's hands and toes are (car_crash's), then
+    # the character seated with its pelvis where that driver has its own.
+    ref, tails = seated_rider(veh, SEATED, 0.45, name="placeholder")
+    wheel_and_pedals(veh, tails, "car")
+    bpy.context.view_layer.update()
+    pelvis = np.array(ref.matrix_world) @ np.append(np.array(ref.pose.bones["spine"].head), 1.0)
+    action = ref.animation_data.action
+    for obj in [o for o in bpy.data.objects if o == ref or o.parent == ref]:
+        data = obj.data
+        bpy.data.objects.remove(obj)
+        if data is not None and data.users == 0:
+            (bpy.data.armatures if isinstance(data, bpy.types.Armature) else bpy.data.meshes).remove(data)
+    bpy.data.actions.remove(action)
+    arm = imported.import_rig(SKINNED_RIG)
+    imported.seat(arm, veh, pelvis[:3])
+    for obj in bpy.data.objects:
+        if obj.type == "MESH" and any(m.type == "ARMATURE" for m in obj.modifiers):
+            obj.color = (0.85, 0.55, 0.35, 1)
+    # Its back is thicker than the metarig's: the seat back goes 1 cm behind its back's capsules
+    # (measured: the chest's was 58 mm into the metarig driver's seat back).
+    bpy.data.objects["car_seat_back"].location.y += 0.068
+    colliders(arm, "car_colliders", ("car_wheel", "car_dashboard", "car_seat", "car_seat_back"))
+    # It hangs from the glTF's root (under the car, not the car itself): the vehicle is saved.
+    arm.ridealong.vehicle = veh
+    d = ramped_braking_distance(t, v0=50 / 3.6, decel=9.0, t_brake=1.0, ramp=0.2)
+    key_transform(veh, frames, np.outer(d, [0, -1, 0]), np.zeros((len(t), 3)))
+    add_camera_and_light(veh)
+    # The glTF importer differs between Blender versions: the file is what this version builds.
+    return {
+        "shots": [{"armature": arm.name, "vehicle": "car", "preset": "car_driver"}],
+        "check_frames": [20, 30, 40, 50, 70],
+        "version_dependent": True,
+        "credit": 'rider: "Casual" by Quaternius (CC0 1.0), tests/data/rigs/quaternius_casual.glb',
+        "missing_roles": ["toe.L", "toe.R"],  # the character has no toe bones
+    }
+
+
 SAMPLES = {
     "car_crash": sample_car_crash,
     "rough_terrain": sample_rough_terrain,
@@ -523,6 +577,7 @@ SAMPLES = {
     "rigify_driver": sample_rigify_driver,
     "rough_road_loop": sample_rough_road_loop,
     "bus_stop": sample_bus_stop,
+    "skinned_stop": sample_skinned_stop,
 }
 
 

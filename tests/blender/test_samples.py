@@ -69,8 +69,11 @@ def test_every_sample_shot_bakes_from_the_cli_without_missing_roles_or_a_wrong_v
             )
             assert code == 0, f"{name} shot {i}: {err}"
             data = json.load(open(report))
-            assert not data["missing_roles"], f"{name}: missing {data['missing_roles']}"
-            assert not any("roles not found" in w for w in data["warnings"]), data["warnings"]
+            # A sample may name the roles its rig has no bones for (skinned_stop's character has no toes).
+            want = info.get("missing_roles", [])
+            assert sorted(data["missing_roles"]) == sorted(want), f"{name}: missing {data['missing_roles']}"
+            assert want or not any("roles not found" in w for w in data["warnings"]), data["warnings"]
+            assert not any("authored pose puts" in w for w in data["warnings"]), data["warnings"]
             assert not any("does not ride" in w for w in data["warnings"]), data["warnings"]
             bpy.ops.wm.open_mainfile(filepath=out)
             assert keys.assigned(bpy.data.objects[shot["armature"]])[0].name == shot["armature"] + "_ridealong"
