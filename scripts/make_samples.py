@@ -6,8 +6,9 @@ with standing passengers, one a skinned character from glTF in a hard stop.
 
 Every sample has a modelled vehicle (simple boxes with a seat and a wheel, handlebar or bed),
 a rider built from Blender's Rigify human metarig (face and fingers kept) with a box mannequin
-skinned to it so it renders (skinned_stop: a skinned character imported from glTF instead), an authored pose for that vehicle, a camera riding with the vehicle,
-a sun, and the vehicle's motion keyed on every frame. The list of shots (file, armature,
+skinned to it so it renders (skinned_stop: a skinned character imported from glTF instead), an
+authored pose for that vehicle, a camera riding with the vehicle, a sun, and the vehicle's motion
+keyed on every frame. The list of shots (file, armature,
 vehicle, preset, frames to check) is written to blend_samples/samples.json.
 """
 
