@@ -629,9 +629,10 @@ def simulate_steps(
     scene frame number of the first returned frame, for messages. pose_block: frames per step
     of the pose out (simulate takes bigger ones; the result does not depend on it).
 
-    The stages: the cuts and each segment's clock; the balance IK (the goal pose leaned over its
-    support); the tick loop of every segment (model.step); the deviation at the frames, with
-    exact bone lengths restored; pose out.
+    The stages: the cuts, each segment's clock and the balance IK (the goal pose leaned over its
+    support: _prepare); the tick loop of every segment (model.step) and the deviation at the
+    frames, with exact bone lengths restored (_simulate_segments); the head level, the pose out
+    and the reports (_finish).
     """
     F = _validate(body, inputs, fps)
     s = armature_scale(inputs.armature)
@@ -645,11 +646,44 @@ def simulate_steps(
     # The body's tone and lengths sized to it (Settings.sized; the body is in metres here).
     tone_scale = body.size / collide.REFERENCE_SIZE if settings.sized_tone else 1.0
     settings = settings.sized(tone_scale)
-    pre = settings.preroll_frames
-    if pre >= F:
-        raise InputError(f"preroll_frames ({pre}) leaves no frame to bake out of {F}")
+    if settings.preroll_frames >= F:
+        raise InputError(f"preroll_frames ({settings.preroll_frames}) leaves no frame to bake out of {F}")
     t_start = time.perf_counter()
     yield 0.0, "preparing"
+    run = yield from _prepare(body, settings, inputs, fps, F, tone_scale)
+    positions = yield from _simulate_segments(run, inputs, fps)
+    return (yield from _finish(run, positions, first_frame, pose_block, t_start))
+
+
+@dataclass
+class _Run:
+    """What the stages of simulate_steps hand on: the inputs made ready for the tick loop.
+    vehicle, armature: (F, 4, 4); world: (F, B, 4, 4) the authored bone world matrices;
+    goal_world: (F, B, 4, 4) the balanced goal pose, goals: (F, P, 3) its particles; x_axes: the
+    hinge units' bone X axes (F, H, 3); allow: the authored penetrations (F, N, C) or None."""
+
+    body: Body
+    settings: Settings
+    fps: float
+    model: Model
+    shapes: tuple
+    vehicle: np.ndarray
+    armature: np.ndarray
+    world: np.ndarray
+    starts: list
+    across: object
+    clocks: list
+    balanced: object
+    goal_world: np.ndarray
+    goals: np.ndarray
+    x_axes: np.ndarray
+    allow: object
+    stats: Stats
+
+
+def _prepare(body, settings, inputs, fps, F, tone_scale):
+    """The cuts, the clocks and the balanced goal pose (a generator yielding around the balance
+    solve); returns the _Run."""
     vehicle = np.asarray(inputs.vehicle, float)
     armature = np.asarray(inputs.armature, float)
     world = armature[:, None] @ np.asarray(inputs.pose, float)
@@ -675,19 +709,45 @@ def simulate_steps(
     # The bone X axes of the hinge units (their bend axis where the limb is straight).
     x_axes = goal_world[:, [body.units[u].bone for u in model.limiter.hinges]][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
-
     stats = Stats(
         balance_iterations=balanced.iterations,
-        balanced_frames=int(balanced.balanced[pre:].sum()),
+        balanced_frames=int(balanced.balanced[settings.preroll_frames :].sum()),
         body_size=float(body.size),
         tone_scale=float(tone_scale),
+        seconds_balance=t_bal,
     )
+    return _Run(
+        body=body,
+        settings=settings,
+        fps=fps,
+        model=model,
+        shapes=shapes,
+        vehicle=vehicle,
+        armature=armature,
+        world=world,
+        starts=starts,
+        across=across,
+        clocks=clocks,
+        balanced=balanced,
+        goal_world=goal_world,
+        goals=goals,
+        x_axes=x_axes,
+        allow=allow,
+        stats=stats,
+    )
+
+
+def _simulate_segments(run, inputs, fps):
+    """Every segment's tick loop (a generator yielding every _YIELD_TICKS ticks and each frame
+    strain-limited again); returns the particles at every frame (F, P, 3)."""
+    settings, model, stats, goals, x_axes = run.settings, run.model, run.stats, run.goals, run.x_axes
+    allow, shapes = run.allow, run.shapes
     positions = np.empty_like(goals)
     iter_total = 0
-    total_ticks = max(sum(c.K for c in clocks), 1)
+    total_ticks = max(sum(c.K for c in run.clocks), 1)
     done_ticks = 0
     yield 0.05, "simulating"
-    for clock in clocks:
+    for clock in run.clocks:
         t0 = time.perf_counter()
         seg = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow)
         k = 0
@@ -723,21 +783,28 @@ def simulate_steps(
             "simulating",
         )
     stats.mean_iterations = iter_total / max(stats.ticks, 1)
+    return positions
 
+
+def _finish(run, positions, first_frame, pose_block, t_start):
+    """The preroll cut off, the head levelled, the pose out and the reports (a generator
+    yielding in the pose out); returns the Result."""
+    body, settings, model, stats, shapes, allow = run.body, run.settings, run.model, run.stats, run.shapes, run.allow
+    pre, F = settings.preroll_frames, len(positions)
     out = slice(pre, F)
-    goal_world, goals, positions = goal_world[out], goals[out], positions[out]
-    arm_out = armature[out]
+    goal_world, goals, positions = run.goal_world[out], run.goals[out], positions[out]
+    arm_out = run.armature[out]
     t1 = time.perf_counter()
     yield 0.85, "pose out"
     level = _head_level(
         body,
         settings,
         positions,
-        pose.joint_points(body, world)[out],
-        vehicle[out],
-        across,
-        fps,
-        [max(c - pre, 0) for c in starts if c >= pre] or [0],
+        pose.joint_points(body, run.world)[out],
+        run.vehicle[out],
+        run.across,
+        run.fps,
+        [max(c - pre, 0) for c in run.starts if c >= pre] or [0],
     )
     if level and model.collisions is not None:
         level = _level_clear(model, shapes, level, positions, np.arange(pre, F), allow[out])
@@ -752,10 +819,9 @@ def simulate_steps(
     collided = _collision_report(model, shapes, positions, out, allow, first_frame, stats)
     stats.max_contact_error = float(contact_error.max(initial=0.0))
     stats.max_length_error = max(stats.max_length_error, _length_error(body, positions, goals))
-    stats.seconds_balance = t_bal
     stats.seconds_pose_out = t2 - t1
     stats.seconds_total = t2 - t_start
-    cuts = tuple(c - pre for c in starts if c >= pre) or (0,)
+    cuts = tuple(c - pre for c in run.starts if c >= pre) or (0,)
     return Result(
         positions=positions,
         goals=goals,
@@ -767,10 +833,10 @@ def simulate_steps(
         scale=scale,
         cuts=cuts,
         stats=stats,
-        warnings=balanced.warnings
+        warnings=run.balanced.warnings
         + ((lost,) if lost else ())
         + collided
-        + _aliasing_warning(settings, vehicle, world, body, fps, starts, F),
+        + _aliasing_warning(settings, run.vehicle, run.world, body, run.fps, run.starts, F),
         contact_error=contact_error,
         contact_lost=contact_lost,
     )
