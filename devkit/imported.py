@@ -375,6 +375,7 @@ def measure(rig_path, workdir):
             report = _bake_cli(path, arm, vehicle, p, baked_path, colliders)
             figures = _compare(authored, _evaluate(baked_path, arm, vehicle, authored["head_point"]))
             figures["contact_error"] = report["solver"]["max_contact_error"]
+            figures["body_size"] = report["solver"]["body_size"]
             figures["file"], figures["armature"], figures["source"] = baked_path, arm, path
             out[f"{shot} {p}" if p == "rigid" else shot] = figures
         if shot == "standing":
@@ -405,7 +406,7 @@ def synthetic_stander(fps=30, duration=3.0, v0=14.0, decel=8.0, t_brake=0.5):
     auth = syn.relative_to_vehicle(joint_points(body, inputs.armature[:, None] @ inputs.pose), bed)[:, parts].mean(
         axis=1
     )
-    return {"head_peak": float(np.linalg.norm(sim - auth, axis=-1).max())}
+    return {"head_peak": float(np.linalg.norm(sim - auth, axis=-1).max()), "body_size": float(body.size)}
 
 
 def sample_driver(workdir):
@@ -417,4 +418,5 @@ def sample_driver(workdir):
     authored = _evaluate(path, "rider", "car")
     figures = _compare(authored, _evaluate(baked, "rider", "car", authored["head_point"]))
     figures["contact_error"] = report["solver"]["max_contact_error"]
+    figures["body_size"] = report["solver"]["body_size"]
     return figures

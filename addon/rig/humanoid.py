@@ -27,6 +27,7 @@ Pure Python and numpy; the Blender layer hands it arrays.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 
@@ -330,18 +331,27 @@ def _from_names(tree, parsed, named, usable, notes):
     head = _pick(tree, heads)
     if not all(thighs.values()) or not all(feet.values()) or head is None:
         return None
-    pelvis = tree.lca([thighs["L"], thighs["R"], head])
-    if pelvis < 0:
+    parting = tree.lca([thighs["L"], thighs["R"], head])
+    if parting < 0:
         return None
-    # The pelvis may hang under a root (or 'Armature') bone; that root is not simulated.
+    # The pelvis may hang under a root (or 'Armature') bone; that root is not simulated. The
+    # bone the legs and the spine part at is the pelvis, unless it has no pelvis name and the
+    # first bone on its way to the head has one (a game pack's 'Body', which carries the legs,
+    # and the 'Hips' under it): that one is the pelvis, the legs join it by their role, and
+    # the parting bone rides along unsimulated.
+    pelvis = parting
+    up = tree.path(parting, head)
+    if parsed[parting][0] != "pelvis" and len(up) > 2 and parsed[up[1]][0] == "pelvis" and usable[up[1]]:
+        pelvis = up[1]
+        notes.append(f"{tree.names[pelvis]!r} is the pelvis by its name; {tree.names[parting]!r}, above it, rides along")
     roles = [""] * len(tree.names)
     roles[pelvis] = "pelvis"
-    # Legs: the path below the pelvis to each foot, then on to the toe.
+    # Legs: the path below the parting bone to each foot, then on to the toe.
     for s in "LR":
-        path = tree.path(pelvis, feet[s])
+        path = tree.path(parting, feet[s])
         if path is None:
             # An IK-style leg: the foot hangs from a root or a control, not from the shin.
-            if pelvis not in tree.ancestors(thighs[s]):
+            if parting not in tree.ancestors(thighs[s]):
                 raise MappingError(
                     f"the foot {tree.names[feet[s]]!r} does not hang from the pelvis {tree.names[pelvis]!r}; {HOW}"
                 )
@@ -427,7 +437,10 @@ def _detached_end(tree, roles, top, end, parsed, usable, side, parts, end_role, 
     chain = [b for b in chain if usable[b]]
     last = chain[-1]
     tip = _tip(tree, last)
-    if len(chain) < len(parts) or np.linalg.norm(tree.heads[end] - tip) > 0.25 * tree.reach[last]:
+    near = np.linalg.norm(tree.heads[end] - tip) <= 0.25 * tree.reach[last]
+    if not near and len(chain) >= len(parts) and len(chain) >= 2:
+        near = _ends_at_detached(tree, chain[-2], last, end)
+    if len(chain) < len(parts) or not near:
         raise MappingError(
             f"the {end_role} {tree.names[end]!r} does not hang from the {parts[-1]} {tree.names[last]!r} "
             f"and does not start where it ends; {HOW}"
@@ -435,6 +448,32 @@ def _detached_end(tree, roles, top, end, parsed, usable, side, parts, end_role, 
     _assign_chain(tree, roles, chain, parsed, usable, side, parts, notes)
     roles[end] = end_role + "." + side
     notes.append(f"{tree.names[end]!r} ({end_role}.{side}) hangs elsewhere: joined where {tree.names[last]!r} ends")
+
+
+# A leaf limb bone whose tail is this share of the limb bone above it, or less, has a guessed
+# tail (an importer's, 3 mm on a knight's shin at x100): where it ends is not where its tail is.
+_GUESSED_LEAF = 0.25
+# ... it ends where the detached hand or foot starts when that start is about a limb bone's
+# length from its head (this share of the bone above it, either way) ...
+_LIMB_LENGTH = (0.6, 1.6)
+# ... within a bend an elbow or a knee can make (degrees from straight).
+_LIMB_BEND = 150.0
+
+
+def _ends_at_detached(tree, upper, last, end):
+    """Whether the leaf limb bone `last` (a shin, a forearm), under `upper` (its thigh, its
+    upper arm), has a guessed tail and ends where the detached hand or foot `end` starts: its
+    tail far shorter than `upper`, and the start of `end` at about a limb bone's length from
+    its head, bent from `upper`'s line by no more than a knee or an elbow bends."""
+    if tree.kids[last] or tree.reach[last] > _GUESSED_LEAF * tree.reach[upper]:
+        return False
+    along = tree.heads[last] - tree.heads[upper]
+    to_end = tree.heads[end] - tree.heads[last]
+    d, u = float(np.linalg.norm(to_end)), float(np.linalg.norm(along))
+    if u <= 0.0 or not (_LIMB_LENGTH[0] * u <= d <= _LIMB_LENGTH[1] * u):
+        return False
+    bend = math.degrees(math.acos(float(np.clip(np.dot(along, to_end) / (u * d), -1.0, 1.0))))
+    return bend <= _LIMB_BEND
 
 
 def _subtree_reach(tree, b):

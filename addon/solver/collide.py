@@ -223,6 +223,8 @@ class Collisions:
                     self.reach_caps[u] = both
         self.root = body.root_particle
         self.root_radius = radius("pelvis", body.size, settings)
+        # The capsules from the pelvis: the root's sphere may be as deep as they are allowed.
+        self.root_caps = [ci for ci, (a, _b, _r) in enumerate(self.capsules) if a == self.root]
         self.shapes = [(code, size) for _n, code, size, _m in shapes]
         self.names = [n for n, _c, _s, _m in shapes]
         self.extents = np.array([_extents(code, size) for code, size in self.shapes], float)
@@ -435,18 +437,22 @@ class Contact:
         return worst
 
     def root(self, base):
-        """The pelvis (a sphere of the pelvis's radius) moved out of the shapes."""
+        """The pelvis (a sphere of the pelvis's radius) moved out of the shapes, as far as the
+        authored pose has it out: it may be as deep as the deepest capsule from it is allowed
+        (a capsule from the pelvis holds that sphere at its end)."""
         plan = self.plan
         r = plan.root_radius
         if r <= 0:
             return base
+        allow = [max((self.allow[ci][sh] for ci in plan.root_caps), default=0.0) for sh in range(len(plan.shapes))]
         for _ in range(3):
             worst = None
             for sh in range(len(plan.shapes)):
                 lp = self.local(base, sh)
                 phi, _t, nl = _distance(plan.shapes[sh], lp, lp, r)
-                if phi < -0.5 * TOLERANCE and (worst is None or -phi > worst[0]):
-                    worst = (-phi, self.world_normal(nl, sh), sh)
+                deep = -phi - allow[sh]
+                if deep > 0.5 * TOLERANCE and (worst is None or deep > worst[0]):
+                    worst = (deep, self.world_normal(nl, sh), sh)
             if worst is None:
                 return base
             d, n, sh = worst

@@ -1,4 +1,4 @@
-"""Rigs as importers leave them (issue 27): three real characters by other people
+"""Rigs as importers leave them (issue 27): four real characters by other people
 (tests/data/rigs, imported with Blender's glTF importer and nothing else done to them) baked
 standing on a braking truck bed and seated in the crash car with its colliders, by the command
 line and by the operator; an FBX in centimetres as Mixamo delivers them; scaled armature objects
@@ -20,7 +20,7 @@ from .conftest import ROOT, fresh_scene, run_cli
 from .helpers import action_keys
 
 RIGS = os.path.join(ROOT, "tests", "data", "rigs")
-NAMES = ["quaternius_casual", "mannequiny-0.3.0", "makehuman_godot_anim"]
+NAMES = ["quaternius_casual", "mannequiny-0.3.0", "makehuman_godot_anim", "quaternius_knight"]
 
 
 @pytest.fixture(scope="module")
@@ -57,22 +57,76 @@ def test_a_real_rig_bakes_standing_and_seated_like_a_rig_made_in_blender(rig, dr
     }
     assert main <= set(m["roles"]), f"{name}: main roles not mapped: {sorted(main - set(m['roles']))}"
     st, ap, se = m["standing"], m["applied"], m["seated"]
+    # Distances are compared as shares of each body's size (a body s times another moves like a
+    # scaled copy of it, sized_tone; the knight is 4.1 m tall as imported, the others adults).
+    size = st["body_size"]
     # Standing, the rider leans back against the braking (by balance_max_lean at most): the
     # head goes as far as the synthetic standing rider's does on the same bed, within half to twice.
-    ratio = st["head_peak"] / stander["head_peak"]
+    ratio = (st["head_peak"] / size) / (stander["head_peak"] / stander["body_size"])
     assert 0.5 <= ratio <= 2.0, f"{name}: standing head peak {st['head_peak'] * 100:.1f} cm, {ratio:.2f} times"
-    # Not leaning back (lean_into_acceleration 0), the head lurches forward as far as a person's.
-    thrown = m["standing thrown"]["head_peak"]
-    assert 0.03 <= thrown <= 0.20, f"{name}: standing head lurch {thrown * 100:.1f} cm"
+    # Not leaning back (lean_into_acceleration 0), the head lurches forward as far as a person's
+    # (3 to 20 cm for the 2.5 m of an adult's size).
+    thrown = m["standing thrown"]["head_peak"] * 2.5 / size
+    assert 0.03 <= thrown <= 0.20, f"{name}: standing head lurch {thrown * 100:.1f} cm at an adult's size"
     assert abs(st["head_peak"] / ap["head_peak"] - 1) <= 0.10, (
         f"{name}: {st['head_peak'] * 100:.2f} cm as imported, {ap['head_peak'] * 100:.2f} cm after Apply"
     )
-    ratio = se["head_peak"] / driver["head_peak"]
+    ratio = (se["head_peak"] / se["body_size"]) / (driver["head_peak"] / driver["body_size"])
     assert 0.5 <= ratio <= 2.0, f"{name}: seated crash head peak {ratio:.2f} times the sample driver's"
     assert max(st["feet"], se["feet"], se["hands"]) < 1e-3, f"{name}: a held hand or foot moved"
     for shot in ("standing rigid", "seated rigid"):
         assert m[shot]["turn"] < 0.05, f"{name}, {shot}: a bone turned {m[shot]['turn']:.3f} degrees"
         assert m[shot]["mesh"] < 1e-4, f"{name}, {shot}: the mesh moved {m[shot]['mesh'] * 1000:.3f} mm"
+
+
+KNIGHT = {
+    "pelvis": ["Hips"],
+    "spine": ["Abdomen", "Torso"],
+    "neck": ["Neck"],
+    "head": ["Head"],
+    **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("clavicle", "Shoulder"), ("upper_arm", "UpperArm")) for s in "LR"},
+    **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("forearm", "LowerArm"), ("hand", "Palm")) for s in "LR"},
+    **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("thigh", "UpperLeg"), ("shin", "LowerLeg"), ("foot", "Foot")) for s in "LR"},
+}
+
+
+def test_detect_maps_every_role_of_the_knight_as_imported(tmp_path):
+    """Issue 46: the knight's feet hang from a root bone (IK style), so each shin is a leaf whose
+    guessed tail (3 mm at the object's x100) says nothing of where the ankle is; the foot starts
+    where such a shin could end, about a shin's length below the knee. Its legs hang from 'Body',
+    its spine from the 'Hips' under it. Every main role maps, from the file as imported."""
+    fresh_scene()
+    arm = imported.import_rig(os.path.join(RIGS, "quaternius_knight.glb"))
+    path = str(tmp_path / "knight.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    code, out, err = run_cli("detect", path, "--armature", arm.name)
+    assert code == 0, err
+    for role, bones in KNIGHT.items():
+        line = next((ln for ln in out.splitlines() if ln.strip().startswith(f"{role}:")), None)
+        assert line is not None and sorted(x.strip() for x in line.split(":", 1)[1].split(",")) == bones, (role, line)
+    assert "'Foot.L' (foot.L) hangs elsewhere: joined where 'LowerLeg.L' ends" in out, out
+
+
+def test_a_detached_foot_where_no_shin_could_end_is_still_refused(tmp_path):
+    """The knight with its left foot moved to twice a shin's length below the knee: no leaf
+    shin ends there, so the mapping by names is refused with the foot and the shin named (and
+    the command line says so in one line, exit 2)."""
+    fresh_scene()
+    arm = imported.import_rig(os.path.join(RIGS, "quaternius_knight.glb"))
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = arm.data.edit_bones
+    knee, foot = eb["LowerLeg.L"].head.copy(), eb["Foot.L"]
+    offset = (foot.head - knee) * 1.2  # the foot 2.2 times as far from the knee
+    foot.head += offset
+    foot.tail += offset
+    bpy.ops.object.mode_set(mode="OBJECT")
+    path = str(tmp_path / "knight_far_foot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    code, out, err = run_cli("detect", path, "--armature", arm.name)
+    text = out + err
+    assert "'Foot.L' does not hang from the shin 'LowerLeg.L' and does not start where it ends" in text, text
+    assert "foot.L: Foot.L" not in text, text
 
 
 @pytest.mark.parametrize("rig", ["quaternius_casual"], indirect=True)
@@ -219,7 +273,9 @@ def test_the_panel_and_a_manifest_opt_in_to_a_partial_map(demo_file, tmp_path):
 # -- numbered names: the tree and the rest pose alone -------------------------------------------
 
 
-@pytest.mark.parametrize("name", NAMES)
+# The knight renamed so is not mapped by its shape alone (its IK feet and 1 mm bones at x100:
+# a known limit, see the guide), only by its names.
+@pytest.mark.parametrize("name", [n for n in NAMES if n != "quaternius_knight"])
 def test_a_real_rig_with_numbered_names_maps_by_its_tree_and_rest_pose_as_by_its_names(fresh, name):
     """The rig's bones renamed j000, j001 ...: the mapper has only the tree and the rest pose as
     the importer leaves them (a Y-up armature under a turned object, bones of 9 mm, a rest pose
