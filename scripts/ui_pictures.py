@@ -34,8 +34,9 @@ def main(argv=None) -> int:
         shots, result = os.path.join(tmp, "shots"), os.path.join(tmp, "result.json")
         cmd = [install.BLENDER, "--enable-event-simulate", "--window-geometry", "0", "0", "1600", "1000"]
         cmd += [os.path.join(ROOT, "blend_samples", "car_crash.blend")]
-        cmd += ["--python", os.path.join(ROOT, "tests", "ui", "scenarios.py"), "--", "pictures", result, shots]
-        p = subprocess.run(cmd, env=install.blender_env(home), capture_output=True, text=True, timeout=300)
+        cmd += ["--python-use-system-env", "--python", os.path.join(ROOT, "tests", "ui", "scenarios.py")]
+        cmd += ["--", "pictures", result, shots]
+        p = subprocess.run(cmd, env=install.scenario_env(home), capture_output=True, text=True, timeout=300)
         res = json.load(open(result)) if os.path.exists(result) else {"ok": False, "error": p.stderr[-3000:]}
         if not res.get("ok"):
             sys.exit(f"ui_pictures.py: Blender failed:\n{res.get('error')}")

@@ -15,7 +15,7 @@ import subprocess
 import pytest
 
 from . import install
-from .install import BLENDER, blender_env  # noqa: F401
+from .install import BLENDER, blender_env, scenario_env  # noqa: F401
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -67,9 +67,10 @@ def scenario(home, tmp_path):
         out = tmp_path / f"{name}.json"
         cmd = [BLENDER, "--enable-event-simulate", "--window-geometry", "0", "0", str(size[0]), str(size[1])]
         cmd += [blend] if blend else []
-        cmd += ["--python", os.path.join(HERE, "scenarios.py"), "--", name, str(out), *map(str, args)]
+        cmd += ["--python-use-system-env", "--python", os.path.join(HERE, "scenarios.py"), "--", name, str(out)]
+        cmd += [str(a) for a in args]
         try:
-            p = subprocess.run(cmd, env=blender_env(home), capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+            p = subprocess.run(cmd, env=scenario_env(home), capture_output=True, text=True, timeout=timeout, cwd=ROOT)
         except subprocess.TimeoutExpired as e:
             pytest.fail(f"{name}: Blender did not finish in {timeout} s\n{(e.stderr or b'')[-4000:]}")
         if not out.exists():

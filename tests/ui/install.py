@@ -36,6 +36,16 @@ def blender_env(home):
     return env
 
 
+def scenario_env(home):
+    """blender_env, with tests/ui on Python's path for scenarios.py (which imports window.py
+    beside it): Blender reads it when started with --python-use-system-env."""
+    env = blender_env(home)
+    env["PYTHONPATH"] = os.pathsep.join(
+        p for p in (os.path.dirname(os.path.abspath(__file__)), env.get("PYTHONPATH")) if p
+    )
+    return env
+
+
 def installed_home(base):
     """Build the zip into BASE/dist and install it into BASE/home (saved preferences: the
     extension enabled, no splash); returns (home, what the install reported, the zip's path).

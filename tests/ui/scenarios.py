@@ -12,9 +12,7 @@ import sys
 import time
 
 import bpy
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import window as w  # noqa: E402
+import window as w  # tests/ui is on Blender's path: see conftest.scenario and scripts/ui_pictures.py
 
 MODULE = "bl_ext.user_default.ridealong"
 
@@ -457,11 +455,34 @@ def autokey_while_playing(r, bone="upper_arm.L"):
     r["active_is_authored"] = arm.animation_data.action == authored
 
 
-def _shot(path, region=None, scale=None):
+def _drawn():
+    """The window drawn now, as it is (a status bar's new text is otherwise drawn only once the
+    events in hand are handled)."""
+    with bpy.context.temp_override(window=w.window()):
+        bpy.ops.wm.redraw_timer(type="DRAW_WIN_SWAP", iterations=1)
+
+
+def _status_strip(path):
+    """The status bar's left half (its text) of a full screenshot, as raw RGB bytes."""
+    win = w.window()
+    height = round(20 * bpy.context.preferences.system.ui_scale)  # the status bar: one widget unit
+    raw = path + ".strip.rgb"
+    os.system(f"convert {path} -crop {win.width // 2}x{height}+0+{win.height - height} +repage rgb:{raw}")
+    with open(raw, "rb") as fh:
+        data = fh.read()
+    os.remove(raw)
+    return data
+
+
+def _shot(path, region=None, scale=None, keep_full=False):
     """A screenshot of the virtual display, cropped to a region of the window (x, y, w, h in the
-    window's own coordinates, y up) when given, scaled by `scale` percent when given."""
+    window's own coordinates, y up) when given, scaled by `scale` percent when given; keep_full:
+    the uncropped screenshot is left at PATH.full.png."""
     full = path + ".full.png"
+    _drawn()
     os.system(f"import -window root {full}")
+    if keep_full:
+        os.system(f"cp {full} {full}.kept.png")
     if region is None:
         os.system(f"convert {full} -resize {scale or 100}% {path}")
         os.remove(full)
@@ -487,17 +508,30 @@ def pictures(r, out_dir, frame="32"):
     yield 0.5
     ui = w.region("VIEW_3D", "UI")
     view = w.area("VIEW_3D")
-    _shot(os.path.join(out_dir, "panel.png"), (ui.x, ui.y + ui.height - 720, ui.width, 720))
+    panel = os.path.join(out_dir, "panel.png")
+    _shot(panel, (ui.x, ui.y + ui.height - 720, ui.width, 720), keep_full=True)
+    idle = _status_strip(panel + ".full.png.kept.png")
+    os.remove(panel + ".full.png.kept.png")
     seen = watch_bake()
     yield from menu_search("bake ride")
 
     def halfway():
-        if seen and 0.15 < seen[-1][1] < 0.9 and not getattr(halfway, "done", False):
-            _shot(os.path.join(out_dir, "bake_in_progress.png"), scale=60)
-            halfway.done = True
+        """A shot while the bake is under way, kept once its status bar shows the progress: the
+        status bar's text differs from its idle one (the keymap's hints). Tried again at every
+        poll while the bake runs (a redraw may not have come yet)."""
+        if seen and 0.15 < seen[-1][1] < 0.95 and not getattr(halfway, "done", False):
+            path = os.path.join(out_dir, "bake_in_progress.png")
+            _shot(path, scale=60, keep_full=True)
+            kept = path + ".full.png.kept.png"
+            halfway.done = _status_strip(kept) != idle
+            os.remove(kept)
         return bool(seen) and seen[-1][1] >= 1.0
 
     yield w.until(halfway, 120, "the bake")
+    # The picture must show what its caption says.
+    if not getattr(halfway, "done", False):
+        raise AssertionError("bake_in_progress.png shows no progress in the status bar")
+    r["progress_shown"] = True
     yield 1.0
     scene.frame_set(int(frame))
     yield 0.5
