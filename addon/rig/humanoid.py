@@ -343,7 +343,7 @@ def _from_names(tree, parsed, named, usable, notes):
     up = tree.path(parting, head)
     if parsed[parting][0] != "pelvis" and len(up) > 2 and parsed[up[1]][0] == "pelvis" and usable[up[1]]:
         pelvis = up[1]
-        notes.append(f"{tree.names[pelvis]!r} is the pelvis by its name; {tree.names[parting]!r}, above it, rides along")
+        notes.append(f"{tree.names[pelvis]!r} is the pelvis by its name; {tree.names[parting]!r} above it rides along")
     roles = [""] * len(tree.names)
     roles[pelvis] = "pelvis"
     # Legs: the path below the parting bone to each foot, then on to the toe.

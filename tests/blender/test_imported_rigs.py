@@ -86,7 +86,8 @@ KNIGHT = {
     "head": ["Head"],
     **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("clavicle", "Shoulder"), ("upper_arm", "UpperArm")) for s in "LR"},
     **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("forearm", "LowerArm"), ("hand", "Palm")) for s in "LR"},
-    **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("thigh", "UpperLeg"), ("shin", "LowerLeg"), ("foot", "Foot")) for s in "LR"},
+    **{f"{r}.{s}": [f"{b}.{s}"] for r, b in (("thigh", "UpperLeg"), ("shin", "LowerLeg")) for s in "LR"},
+    **{f"foot.{s}": [f"Foot.{s}"] for s in "LR"},
 }
 
 
