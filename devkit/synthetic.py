@@ -200,6 +200,26 @@ def ramped_braking_distance(t, v0: float, decel: float, t_brake: float, ramp: fl
     return np.interp(t, fine, dist)
 
 
+def climbing_bed(fps: float, degrees: float = 8.0, ramp: float = 0.3, hold: float = 3.0, speed: float = 3.0):
+    """(t, (F, 4, 4) bed matrices, hold) a flatbed driving forward (-Y) at `speed` m/s that
+    pitches nose up onto a climb of `degrees` over `ramp` s from t = 1 s (a smoothstep), holds it
+    for `hold` s and pitches back as fast, then drives on level for 2 s; hold: (F,) the frames
+    from a quarter second after it reaches the slope to when it starts to leave it."""
+    t = np.arange(int(round((1.0 + 2 * ramp + hold + 2.0) * fps)) + 1) / fps
+
+    def step(a, b):
+        x = np.clip((t - a) / (b - a), 0.0, 1.0)
+        return x * x * (3 - 2 * x)
+
+    top = 1.0 + ramp
+    pitch = -np.radians(degrees) * (step(1.0, top) - step(top + hold, top + hold + ramp))
+    dt = np.diff(t, prepend=t[0])
+    heading = np.stack([0.0 * t, -np.cos(pitch), -np.sin(pitch)], -1)
+    path = np.cumsum(heading * (speed * dt)[:, None], axis=0)
+    bed = np.stack([translation_track(path[i : i + 1])[0] @ rotation_x(pitch[i]) for i in range(len(t))])
+    return t, bed, (t >= top + 0.25) & (t <= top + hold)
+
+
 def braking_vehicle(
     fps: float, duration: float = 6.0, v0: float = 14.0, decel: float = 8.0, t_brake: float = 1.0
 ) -> np.ndarray:

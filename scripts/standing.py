@@ -124,6 +124,33 @@ ENVELOPES = {
 }
 
 
+CLIMB = (4.0, 12.0)  # degrees forward through the hold of an 8 degree climb
+
+
+def climb(settings, fps=60, ramp=0.3, degrees=8.0, body=None):
+    """The lean forward (degrees, ankles to neck, against the authored stance in the bed's frame)
+    of a rider standing on a bed that pitches onto a climb (synthetic.climbing_bed): its mean,
+    least and most through the hold."""
+    from addon.solver.pose import joint_points
+
+    body = body if body is not None else syn.standing_rider()
+    _t, bed, hold = syn.climbing_bed(fps, degrees, ramp)
+    inputs = syn.static_inputs(body, bed)
+    res = simulate(body, settings, inputs, fps)
+    names = body.names
+    feet = [body.head_particle[names.index(f)] for f in ("foot.L", "foot.R")]
+    neck = body.head_particle[names.index("spine.004")]
+
+    def forward(points):
+        d = points[:, neck] - points[:, feet].mean(axis=1)
+        return np.degrees(np.arctan2(-d[:, 1], d[:, 2]))  # the rider faces -Y
+
+    auth = joint_points(body, inputs.armature[:, None] @ inputs.pose)
+    lean = forward(syn.relative_to_vehicle(res.positions, bed)) - forward(syn.relative_to_vehicle(auth, bed))
+    h = hold[settings.preroll_frames :]
+    return {"mean": float(lean[h].mean()), "least": float(lean[h].min()), "most": float(lean[h].max())}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="truck_bed_standing")
@@ -154,6 +181,17 @@ def main(argv=None) -> int:
                 rng = f"at most {hi * 1000:g} mm"
             print(f"{case + ' ' + f'{decel:g}':<16} {key:<15} {show:>10}   {rng}{'' if good else '   MISSES'}")
         print(f"{'':<16} {'(t_peak)':<15} {f['t_peak']:>8.2f} s")
+    lo, hi = CLIMB
+    for ramp in (0.3, 0.6):
+        for fps in (24, 60):
+            c = climb(preset(args.preset, **changes), fps, ramp)
+            good = lo <= c["least"] and c["most"] <= hi
+            ok &= good
+            label = f"climb 8 deg {ramp:g} s"
+            print(
+                f"{label:<16} {f'lean {fps} fps':<15} {c['mean']:>6.1f} deg   {lo:g} to {hi:g} deg through the hold "
+                f"(least {c['least']:.1f}, most {c['most']:.1f}){'' if good else '   MISSES'}"
+            )
     return 0 if ok else 1
 
 

@@ -480,11 +480,23 @@ def felt_forces(vehicle, accel, settings, fps=None, starts=(0,), across=None):
     tau = s.balance_reaction_time
     if fps is None or tau <= 0 or k == 0 and s.balance_mode != "STANDING":
         return np.array(felt), _unbalanced(raw, felt, rest, standing and k != 0)
+    answered = _answered(felt, rot, bounds, fps, tau)
+    unbalanced = _unbalanced(raw, answered, rest, standing and k != 0)
+    if standing and k != 0:
+        # Gravity turning in the vehicle's frame (a bed tilting onto a slope) is answered as late,
+        # but it is no pull that throws the body: the feet tilt under it and the late answer is
+        # the whole of the lag. Only what the vehicle's acceleration adds is unbalanced.
+        unbalanced = unbalanced - _unbalanced(g, _answered(g, rot, bounds, fps, tau), rest, True)
+    return answered, unbalanced
+
+
+def _answered(felt, rot, bounds, fps, tau):
+    """(F, 3) world: `felt` (F, 3, world) as the rider answers it, in the vehicle's frame (rot,
+    (F, 3, 3)) a reaction time `tau` late: nothing for half of it (a body first lurches with
+    the load: a postural answer starts a tenth of a second or so late), then two first-order
+    lags of half of it each (an S-shaped rise to leaning against it, most of the way there
+    within half a second more), from its value at the start of each segment of `bounds`."""
     local = np.einsum("fji,fj->fi", rot, felt)  # R^T f: in the vehicle's frame
-    # Nothing for half the reaction time (a body first lurches with the load: a postural
-    # answer starts a tenth of a second or so late), then two first-order lags of half of it
-    # each (an S-shaped rise to leaning against it, most of the way there within half a second
-    # more).
     delay = 0.5 * tau * fps  # frames
     c = 1.0 - math.exp(-2.0 / (fps * tau))
     out = np.empty_like(local)
@@ -492,8 +504,7 @@ def felt_forces(vehicle, accel, settings, fps=None, starts=(0,), across=None):
         at = np.clip(np.arange(b - a) - delay, 0.0, None)
         late = np.stack([np.interp(at, np.arange(b - a), local[a:b, k]) for k in range(3)], -1)
         out[a:b] = lagged(lagged(late, c), c)
-    answered = np.einsum("fij,fj->fi", rot, out)
-    return answered, _unbalanced(raw, answered, rest, standing and k != 0)
+    return np.einsum("fij,fj->fi", rot, out)
 
 
 def _across(v, upright):

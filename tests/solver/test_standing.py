@@ -94,3 +94,15 @@ def test_seated_riders_are_not_limited():
     a = simulate(body, s, syn.static_inputs(body, veh), 60)
     b = simulate(body, s.replace(balance_limit=0.1, unbalanced_response=2.0), syn.static_inputs(body, veh), 60)
     assert np.array_equal(a.positions, b.positions)
+
+
+@pytest.mark.parametrize("ramp, fps", [(0.3, 24), (0.3, 60), (0.6, 24), (0.6, 60)])
+def test_on_a_climb_the_rider_leans_forward_through_the_hold(ramp, fps):
+    """Issue 46: on a bed that pitches onto an 8 degree climb the rider leans 4 to 12 degrees
+    forward through the hold (from a quarter second after the bed is on the slope). Gravity
+    turning in the bed's frame was taken for a pull that throws the body, and the lean dipped to
+    2.9 degrees (0.3 s ramp at 60 fps) and crept back over two seconds."""
+    c = st.climb(preset("truck_bed_standing"), fps, ramp)
+    lo, hi = st.CLIMB
+    assert lo <= c["least"] and c["most"] <= hi, c
+
