@@ -105,4 +105,3 @@ def test_on_a_climb_the_rider_leans_forward_through_the_hold(ramp, fps):
     c = st.climb(preset("truck_bed_standing"), fps, ramp)
     lo, hi = st.CLIMB
     assert lo <= c["least"] and c["most"] <= hi, c
-
