@@ -30,6 +30,7 @@ TOLERANCE = {
     "tilt": 0.5,  # degrees, the vehicle's up axis against the world's
     "seat": 0.001,  # m, where the armature is in the vehicle
     "pose": 0.001,  # m, the authored pose's joints in the armature
+    "setting": 1e-6,  # a setting's value (FrameInputs.curves)
 }
 # A cycle repeats the one before it when every particle, in the vehicle's frame, is this close
 # to where it was a cycle earlier (m), at every frame.
@@ -128,6 +129,14 @@ def check_repeats(body, inputs: FrameInputs, start: int, n: int, fps: float, fir
             f"the shot does not loop: the authored pose differs by {1000 * diff:.3g} mm between {there}, more than "
             f"{1000 * TOLERANCE['pose']:g} mm; key the authored animation as a cycle of the range"
         )
+    # A setting keyed over the shot is tiled with the cycle: it must meet itself at the seam.
+    for name, values in sorted((inputs.curves or {}).items()):
+        diff = abs(float(values[s]) - float(values[e]))
+        if diff > TOLERANCE["setting"]:
+            raise LoopError(
+                f"the shot does not loop: the setting {name!r} differs by {diff:.3g} between {there}; key it to "
+                "end the cycle where it starts, or keep it constant"
+            )
     d = v[e] @ np.linalg.inv(v[s])
     tilt = _angle(d[:3, 2], np.array([0.0, 0.0, 1.0]))
     if tilt > TOLERANCE["tilt"]:
@@ -155,7 +164,8 @@ def _tiled(inputs: FrameInputs, start: int, n: int, d: np.ndarray, cycles: int, 
 
     force = None if inputs.user_force is None else tiled(inputs.user_force)
     colliders = tuple(replace(c, matrices=carried(c.matrices)) for c in inputs.colliders)
-    return FrameInputs(carried(inputs.vehicle), carried(inputs.armature), tiled(inputs.pose), force, colliders)
+    curves = {k: tiled(v) for k, v in inputs.curves.items()} if inputs.curves else None
+    return FrameInputs(carried(inputs.vehicle), carried(inputs.armature), tiled(inputs.pose), force, colliders, curves)
 
 
 def _in_vehicle(points, vehicle):

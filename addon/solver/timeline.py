@@ -36,6 +36,9 @@ class FrameInputs:
     constant user force when given (it is keyframable in Blender).
     colliders: collide.Collider shapes (their matrices over the same frames) the body is kept
     out of; none by default.
+    curves: {settings field: (F,) its value at every frame} for the settings of CURVES that
+    change over the shot (keyed in Blender); between frames the solver's ticks read them linearly
+    interpolated. A field not given keeps the Settings' value (a flat curve, the same numbers).
     """
 
     vehicle: np.ndarray
@@ -43,6 +46,11 @@ class FrameInputs:
     pose: np.ndarray
     user_force: np.ndarray | None = None
     colliders: tuple = ()
+    curves: dict | None = None
+
+
+# The settings a shot may change over time (FrameInputs.curves): what the per-tick step reads.
+CURVES = ("stiffness_pelvis", "stiffness_spine", "stiffness_neck_head", "stiffness_arms", "stiffness_legs")
 
 
 @dataclass(frozen=True)
@@ -121,7 +129,28 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
         uf = np.asarray(inputs.user_force)
         if uf.shape != (F, 3) or not np.isfinite(uf).all():
             raise InputError(f"user_force must be finite with shape ({F}, 3)")
+    _validate_curves(inputs.curves or {}, F)
     return F
+
+
+def _validate_curves(curves, F):
+    """A curve of an unknown setting, of another length than the shot, not finite or outside
+    its setting's range is refused, naming it and the first frame that is wrong."""
+    from .settings import _FIELDS
+
+    for name, values in curves.items():
+        if name not in CURVES:
+            raise InputError(f"the setting {name!r} cannot change over a shot; these can: {', '.join(CURVES)}")
+        v = np.asarray(values, float)
+        if v.shape != (F,):
+            raise InputError(f"the curve of {name!r} must have one value a frame ({F}), got shape {v.shape}")
+        meta = _FIELDS[name].metadata
+        lo, hi = meta["min"], meta["max"]
+        bad = np.flatnonzero(~np.isfinite(v) | (v < lo) | (v > hi))
+        if len(bad):
+            raise InputError(
+                f"the curve of {name!r} is {v[bad[0]]:g} at frame {bad[0]}, outside its range {lo:g} to {hi:g}"
+            )
 
 
 # An armature object's scale within this of 1 is taken as 1 (the rig is simulated as it is).
@@ -419,11 +448,34 @@ def _aliasing_warning(settings, vehicle, world, body, fps, starts, F):
     )
 
 
-def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None):
+def _stiffness_at_ticks(model, curves, clock, fps, tone_scale):
+    """(K, P) every particle's stiffness at the segment's ticks: its region's setting, or its
+    curve read linearly between the frames, sized to the body as Settings.sized sizes it."""
+    body, settings = model.body, model.settings
+    frames = clock.tk * fps  # the ticks in frames from the segment's start
+    by_region = []
+    for r in REGIONS:
+        name = "stiffness_" + r
+        if name in curves:
+            v = np.interp(frames, np.arange(clock.e - clock.s), np.asarray(curves[name], float)[clock.s : clock.e])
+            if settings.sized_tone and abs(tone_scale - 1.0) >= 1e-12 and tone_scale > 0:
+                # Python's float power, as Settings.sized takes it: a flat curve gives its numbers.
+                v = np.array([1.0 - (1.0 - x) ** (1.0 / tone_scale) for x in v.tolist()])
+        else:
+            v = np.full(len(frames), getattr(settings, name))
+        by_region.append(v)
+    return np.stack(by_region, -1)[:, body.particle_region]
+
+
+def _run_segment(
+    model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None, curves=None,
+    tone_scale=1.0,
+):  # fmt: skip
     """Simulate one continuous segment tick by tick; a generator that yields after each tick and
     returns the particles' deviation from their goals at every tick, (K, P, 3), and the FABRIK
     iterations. shapes, allow: the colliders (collide.checked) and how deep
-    the authored pose puts each capsule in each of them at every frame (F, N, C)."""
+    the authored pose puts each capsule in each of them at every frame (F, N, C). curves: the
+    settings that change over the shot (FrameInputs.curves), with the tone's size."""
     body, settings, limiter = model.body, model.settings, model.limiter
     h, K, tk = settings.tick, clock.K, clock.tk
     seg_goals, seg_axes = goals[clock.s : clock.e], x_axes[clock.s : clock.e]
@@ -434,7 +486,8 @@ def _run_segment(model: Model, clock: _Clock, goals, x_axes, user_force, fps, st
         g = motion.catmull_rom(seg_goals, fps, tk[ticks])
         return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]), limiter.hinges)
 
-    alpha_k = effective_stiffness(model.alpha, np.linalg.norm(clock.acc, axis=-1), settings)
+    alpha = model.alpha if not curves else _stiffness_at_ticks(model, curves, clock, fps, tone_scale)
+    alpha_k = effective_stiffness(alpha, np.linalg.norm(clock.acc, axis=-1), settings)
     beta_k = damping(alpha_k, settings)
     if user_force is not None:
         force = motion.catmull_rom(np.asarray(user_force, float)[clock.s : clock.e], fps, tk)
@@ -665,6 +718,7 @@ class _Run:
     body: Body
     settings: Settings
     fps: float
+    tone_scale: float
     model: Model
     shapes: tuple
     vehicle: np.ndarray
@@ -720,6 +774,7 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
         body=body,
         settings=settings,
         fps=fps,
+        tone_scale=tone_scale,
         model=model,
         shapes=shapes,
         vehicle=vehicle,
@@ -749,7 +804,9 @@ def _simulate_segments(run, inputs, fps):
     yield 0.05, "simulating"
     for clock in run.clocks:
         t0 = time.perf_counter()
-        seg = _run_segment(model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow)
+        seg = _run_segment(
+            model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow, inputs.curves, run.tone_scale
+        )
         k = 0
         while True:
             try:

@@ -1,0 +1,90 @@
+"""A setting is a curve (DESIGN rule 17, issue 45, in part): the stiffnesses may change over a shot,
+given per frame in FrameInputs.curves and read by the ticks between frames. A flat curve is the
+constant setting, bit for bit; a change acts from its frame on, and does not pop."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from addon.solver import InputError, Settings, preset, simulate
+from addon.solver.loop import LoopError
+from addon.solver.loop import solve as solve_loop
+from devkit import synthetic as syn
+
+from .helpers import crash_vehicle
+
+FPS = 24
+
+
+def _crash():
+    body = syn.metarig_rider()
+    return body, syn.static_inputs(body, crash_vehicle(FPS))
+
+
+@pytest.mark.parametrize("sized", [True, False])
+def test_a_flat_curve_is_the_constant_setting_bit_for_bit(sized):
+    body, inputs = _crash()
+    settings = preset("car_passenger", sized_tone=sized, stiffness_arms=0.3, stiffness_spine=0.07)
+    F = len(inputs.pose)
+    flat = {"stiffness_arms": np.full(F, 0.3), "stiffness_spine": np.full(F, 0.07)}
+    a = simulate(body, settings, inputs, FPS)
+    b = simulate(body, settings, replace(inputs, curves=flat), FPS)
+    for name in ("positions", "pose", "rotation", "location"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_a_stiffness_change_acts_from_its_frame_on_and_does_not_pop():
+    """A passenger's arms (hands free) stiffening from 0.08 to 0.6 at frame 25 of the crash:
+    every frame before stays within 0.05 mm of the bake without the change, the arms move less
+    after it, and no frame-to-frame step of any joint is over 1.5 times the largest without it."""
+    body, inputs = _crash()
+    settings = preset("car_passenger")
+    F = len(inputs.pose)
+    curve = np.where(np.arange(F) < 25, 0.08, 0.6)
+    base = simulate(body, settings.replace(stiffness_arms=0.08), inputs, FPS)
+    got = simulate(body, settings.replace(stiffness_arms=0.08), replace(inputs, curves={"stiffness_arms": curve}), FPS)
+    before = np.linalg.norm(got.positions[:24] - base.positions[:24], axis=-1).max()
+    assert before <= 5e-5, f"frames before the change moved {before * 1000:.3f} mm"
+    hand = body.tail_particle[body.bone_index("hand.L")]
+
+    def off(r):
+        rel = syn.relative_to_vehicle(r.positions, inputs.vehicle) - syn.relative_to_vehicle(r.goals, inputs.vehicle)
+        return np.linalg.norm(rel[:, hand], axis=-1)
+
+    assert off(got)[30:].max() < 0.8 * off(base)[30:].max(), "the stiffer arms swing as far"
+    step = np.linalg.norm(np.diff(got.positions, axis=0), axis=-1).max()
+    step0 = np.linalg.norm(np.diff(base.positions, axis=0), axis=-1).max()
+    assert step <= 1.5 * step0, f"a step of {step * 1000:.1f} mm against {step0 * 1000:.1f} mm without the change"
+
+
+@pytest.mark.parametrize(
+    "curves, words",
+    [
+        ({"amount": 0.5}, "cannot change over a shot"),
+        ({"stiffness_arms": np.full(3, 0.1)}, "one value a frame"),
+        ({"stiffness_arms": 1.5}, "outside its range"),
+        ({"stiffness_legs": np.nan}, "outside its range"),
+    ],
+)
+def test_a_bad_curve_is_refused_naming_the_setting(curves, words):
+    body, inputs = _crash()
+    F = len(inputs.pose)
+    curves = {k: (v if isinstance(v, np.ndarray) else np.full(F, v)) for k, v in curves.items()}
+    with pytest.raises(InputError, match=words) as e:
+        simulate(body, Settings(), replace(inputs, curves=curves), FPS)
+    assert next(iter(curves)) in str(e.value)
+
+
+def test_a_loop_whose_curve_does_not_meet_itself_is_refused():
+    """A repeating ride (the vehicle cruising) with the arms' stiffness rising over the range:
+    the cycle's seam would jump, so the loop is refused naming the setting; a flat one loops."""
+    body = syn.metarig_rider()
+    n = 48
+    veh = syn.translation_track(np.outer(np.arange(n + 3) / FPS * 10.0, syn.FORWARD))
+    inputs = syn.static_inputs(body, veh)
+    rising = {"stiffness_arms": np.linspace(0.08, 0.3, n + 3)}
+    with pytest.raises(LoopError, match="'stiffness_arms'"):
+        solve_loop(body, Settings(), replace(inputs, curves=rising), 0, n, FPS)
+    flat = {"stiffness_arms": np.full(n + 3, 0.2)}
+    assert solve_loop(body, Settings(), replace(inputs, curves=flat), 0, n, FPS) is not None
