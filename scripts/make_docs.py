@@ -86,6 +86,11 @@ def settings_reference(label=None) -> str:
         "The tooltip in the panel is the text of the last column. Settings live on the rider",
         "(`object.ridealong`) and are saved with the file.",
         "",
+        "Keyable: the settings marked so can be keyed over the shot (I over the field, or",
+        "`keyframe_insert`): the bake reads them at every frame from their F-curves on the rider, and",
+        "the solver's ticks between frames read them linearly; the keys stay in the baked action. The",
+        "others shape the solve itself and are one number for the shot: they take no keyframe.",
+        "",
     ]
     order = list(GROUPS) + sorted({f["group"] for f in fields} - set(GROUPS))
     for group in order:
@@ -93,12 +98,15 @@ def settings_reference(label=None) -> str:
         if not members:
             continue
         title, about = GROUPS.get(group, (group.capitalize(), ""))
-        lines += [f"## {title}", "", about, "", "| field | in the panel | unit | range | default | what it does |"]
-        lines += ["| --- | --- | --- | --- | --- | --- |"]
+        head = "| field | in the panel | unit | range | default | keyable | what it does |"
+        lines += [f"## {title}", "", about, "", head]
+        lines += ["| --- | --- | --- | --- | --- | --- | --- |"]
         for f in members:
             name = label(f) if label else f["name"]
             unit = UNITS.get(f["unit"], f["unit"]) if f["unit"] else "-"
-            row = (f"`{f['name']}`", name, unit, _range(f), _value(f["default"]), _cell(f["doc"]))
+            # the user force is keyed as one vector (the panel's User force), sampled like the others
+            keyable = "keyable" if f["keyable"] or f["name"].startswith("user_force_") else "-"
+            row = (f"`{f['name']}`", name, unit, _range(f), _value(f["default"]), keyable, _cell(f["doc"]))
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
     lines += [

@@ -195,7 +195,7 @@ class Sampled:
 def inputs_of(job, raw, frames, start) -> Sampled:
     """An analysed job's inputs (its own preroll cut) from its part of a sweep (vehicle,
     armature, pose, force, colliders arrays over `frames`)."""
-    veh_m, arm_m, pose_m, force, coll_m, basis_m = raw
+    veh_m, arm_m, pose_m, force, coll_m, basis_m, curve_m, keyed = raw
     pre = int(start) - int(frames[0])
     cut = slice(pre - job.settings.preroll_frames, None)  # each rider's own preroll
     warning = job.check_vehicle(veh_m[pre:], arm_m[pre:])
@@ -205,6 +205,7 @@ def inputs_of(job, raw, frames, start) -> Sampled:
         pose_m[cut][:, job.solver_cols],
         None if force is None else force[cut],
         colliders_mod.tracks(job.fitted, coll_m[cut]) if job.fitted else (),
+        None if curve_m is None else {n: curve_m[cut, k] for k, n in enumerate(keyed)},
     )
     return Sampled(inputs, pose_m[pre:], warning, basis_m[pre:])
 
@@ -224,6 +225,7 @@ def trimmed(sampled, frames):
         i.pose[cut],
         None if i.user_force is None else i.user_force[cut],
         tuple(replace(c, matrices=c.matrices[cut]) for c in i.colliders),
+        None if not i.curves else {n: v[cut] for n, v in i.curves.items()},
     )
     basis = None if sampled.authored_basis is None else sampled.authored_basis[cut]
     return replace(sampled, inputs=inputs, authored_pose=sampled.authored_pose[cut], authored_basis=basis)
@@ -242,8 +244,16 @@ def sweep_part(scene, job, frames, view_layer):
 
 
 def joined(parts):
-    """Raw sweep arrays of consecutive frames joined into one."""
-    return tuple(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]) for k in range(len(parts[0])))
+    """Raw sweep arrays of consecutive frames joined into one (the keyed settings' names, a
+    tuple, are the same in every part)."""
+    return tuple(
+        None
+        if parts[0][k] is None
+        else parts[0][k]
+        if isinstance(parts[0][k], tuple)
+        else np.concatenate([p[k] for p in parts])
+        for k in range(len(parts[0]))
+    )
 
 
 @dataclass

@@ -59,7 +59,9 @@ def label(f) -> str:
 def _setting_property(f):
     doc = _tooltip(f)
     label_text = label(f)
-    common = {"name": label_text, "description": doc, "default": f["default"], "options": set(), "update": _changed}
+    # Only the settings the solver reads per tick can be keyed (a keyframe dot in the panel).
+    options = {"ANIMATABLE"} if f.get("keyable") else set()
+    common = {"name": label_text, "description": doc, "default": f["default"], "options": options, "update": _changed}
     if f["type"] == "bool":
         return BoolProperty(**common)
     if f["choices"]:

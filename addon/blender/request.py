@@ -86,16 +86,44 @@ def vehicle_of(arm, vehicle=None, vehicle_bone=None):
 
 
 def to_settings(props) -> Settings:
-    """The solver's Settings from a rider's properties (the user force at the current frame)."""
+    """The solver's Settings from a rider's properties (the user force at the current frame).
+    A keyed setting (KEYABLE, with an F-curve on the rider) is sampled at every frame by the
+    bake (sampling.sample_steps) and given to the solver as a curve; here it takes its first
+    key's value, so that the Settings do not change as the animation plays (the live preview
+    compares them)."""
+    keyed = _keyed_values(props)
     values = {}
     for f in describe_fields():
         name = f["name"]
         if name in FORCE:
             values[name] = _decimal(props.user_force[FORCE.index(name)])
+        elif name in keyed:
+            values[name] = keyed[name]
         else:
             v = getattr(props, name)
             values[name] = _decimal(v) if f["type"] == "float" else v
     return Settings(**values)
+
+
+def _keyed_values(props) -> dict:
+    """{keyable setting: its first key's value} of the settings keyed on the rider's action."""
+    from . import keys
+
+    obj = getattr(props, "id_data", None)
+    if obj is None or obj.animation_data is None:
+        return {}
+    action, slot = keys.assigned(obj)
+    curves = keys.fcurves_of(action, slot) if action is not None else []
+    if not len(curves):
+        return {}
+    out = {}
+    for f in describe_fields():
+        if not f["keyable"]:
+            continue
+        fc = curves.find("ridealong." + f["name"])
+        if fc is not None and len(fc.keyframe_points):
+            out[f["name"]] = min(max(_decimal(fc.keyframe_points[0].co.y), f["min"]), f["max"])
+    return out
 
 
 def _decimal(v) -> float:

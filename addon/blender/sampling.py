@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..solver.body import Body
+from ..solver.settings import KEYABLE
 from . import keys
 
 
@@ -87,8 +88,10 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
     vehicle bone name or None, bone indices to read[, collider objects]). Every frame is
     evaluated once however many riders read it; returns one (vehicle (F, 4, 4), armature
     (F, 4, 4), pose (F, n, 4, 4), user_force (F, 3) or None, colliders (F, C, 4, 4) world
-    matrices) per rider, the pose being PoseBone.matrix (armature space, after
-    constraints) of the bones asked for. Yields (share of frames done, "sampling") every `every` frames,
+    matrices, authored local bases, keyed settings (F, K) or None and their names) per rider,
+    the pose being PoseBone.matrix (armature space, after constraints) of the bones asked for;
+    the keyed settings are those of KEYABLE with an F-curve or a driver on the rider, read at
+    every frame as the animation sets them. Yields (share of frames done, "sampling") every `every` frames,
     so a modal operator can show progress and cancel; closing it restores the current frame.
 
     A rigid-body simulation is only right when its frames are stepped in order from its start,
@@ -103,6 +106,7 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
         keep = np.arange(B) if subset is None else np.asarray(subset)
         props = getattr(arm_obj, "ridealong", None)
         animated = props is not None and _is_animated(arm_obj, "ridealong.user_force")
+        keyed = [n for n in KEYABLE if props is not None and _is_animated(arm_obj, "ridealong." + n)]
         out.append(
             {
                 "arm": arm_obj,
@@ -115,6 +119,8 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 "pose": np.empty((F, len(keep), 4, 4)),
                 "basis": np.empty((F, len(keep), 4, 4)),
                 "force": np.zeros((F, 3)) if animated else None,
+                "keyed": tuple(keyed),
+                "curves": np.zeros((F, len(keyed))) if keyed else None,
                 "colliders": colliders,
                 "collider_m": np.empty((F, len(colliders), 4, 4)),
             }
@@ -137,13 +143,20 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
                 r["basis"][i] = r["buf"][r["keep"]].reshape(-1, 4, 4).transpose(0, 2, 1)
                 if r["force"] is not None:
                     r["force"][i] = tuple(r["arm"].ridealong.user_force)
+                if r["curves"] is not None:
+                    props = r["arm"].ridealong
+                    # as request.to_settings reads a property: a flat curve is the constant setting
+                    r["curves"][i] = [float(f"{float(getattr(props, n)):.7g}") for n in r["keyed"]]
                 for c, obj in enumerate(r["colliders"]):
                     r["collider_m"][i, c] = np.array(obj.evaluated_get(dg).matrix_world)
             if i % every == every - 1:
                 yield (i + 1) / F, "sampling"
     finally:
         scene.frame_set(frame0, subframe=sub0)
-    return [(r["vehicle"], r["armature"], r["pose"], r["force"], r["collider_m"], r["basis"]) for r in out]
+    return [
+        (r["vehicle"], r["armature"], r["pose"], r["force"], r["collider_m"], r["basis"], r["curves"], r["keyed"])
+        for r in out
+    ]
 
 
 def _is_animated(obj, path) -> bool:

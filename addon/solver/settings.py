@@ -421,8 +421,13 @@ _FIELDS = {f.name: f for f in dataclasses.fields(Settings)}
 _STIFFNESSES = tuple(n for n in _FIELDS if n.startswith("stiffness_")) + ("calm_stiffness",)
 
 
+# The settings that may be keyed over a shot (a keyframe in Blender, FrameInputs.curves in the
+# solver): what the per-tick step reads. The rest shape the solve itself and are one number.
+KEYABLE = ("stiffness_pelvis", "stiffness_spine", "stiffness_neck_head", "stiffness_arms", "stiffness_legs")
+
+
 def describe_fields() -> list[dict]:
-    """One dict per field: name, type, unit, default, min, max, choices, group, doc."""
+    """One dict per field: name, type, unit, default, min, max, choices, group, doc, keyable."""
     out = []
     for f in dataclasses.fields(Settings):
         m = f.metadata
@@ -437,6 +442,7 @@ def describe_fields() -> list[dict]:
                 "choices": m["choices"],
                 "group": m["group"],
                 "doc": m["doc"],
+                "keyable": f.name in KEYABLE,
             }
         )
     return out

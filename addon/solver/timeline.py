@@ -21,7 +21,7 @@ from .body import REGIONS, Body, base_role
 from .errors import InputError
 from .integrate import damping, effective_stiffness, held_back, terms
 from .model import Model, State, step
-from .settings import Settings
+from .settings import KEYABLE, Settings
 from .steps import drain, stages
 
 
@@ -50,7 +50,7 @@ class FrameInputs:
 
 
 # The settings a shot may change over time (FrameInputs.curves): what the per-tick step reads.
-CURVES = ("stiffness_pelvis", "stiffness_spine", "stiffness_neck_head", "stiffness_arms", "stiffness_legs")
+CURVES = KEYABLE
 
 
 @dataclass(frozen=True)

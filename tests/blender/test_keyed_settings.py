@@ -1,0 +1,137 @@
+"""Settings keyed over a shot (issue 45, in part): the stiffnesses can be keyed on the rider, the
+bake reads them at every frame from their F-curves (the solver's ticks between frames linearly),
+a change acts from its frame on, and the keys keep playing after a plain bake and after Revert.
+The settings that shape the solve itself refuse a keyframe."""
+
+import bpy
+import numpy as np
+import pytest
+
+from addon.blender import bake as bk
+from addon.blender import keys, properties, request
+from addon.solver import preset
+
+from .conftest import ROOT, run_cli
+
+SAMPLE = f"{ROOT}/blend_samples/car_crash.blend"
+
+
+def _passenger(arm):
+    """The crash's rider as a passenger (hands free), its arms at 0.08."""
+    properties.set_from_settings(arm.ridealong, preset("car_passenger", stiffness_arms=0.08))
+
+
+def _joints(arm, car, frames):
+    scene = bpy.context.scene
+    out = []
+    for f in frames:
+        scene.frame_set(f)
+        m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
+        out.append([(m @ np.append(np.array(pb.head), 1.0))[:3] for pb in arm.pose.bones])
+    return np.array(out)
+
+
+def _bake(keyed):
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    arm, car = bpy.data.objects["rider"], bpy.data.objects["car"]
+    _passenger(arm)
+    if keyed:
+        arm.ridealong.keyframe_insert("stiffness_arms", frame=24)
+        arm.ridealong.stiffness_arms = 0.6
+        arm.ridealong.keyframe_insert("stiffness_arms", frame=25)
+    rider, _s, _e = request.request_of(arm)
+    bk.bake(bpy.context.scene, rider)
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    return arm, car, frames, _joints(arm, car, frames)
+
+
+def test_only_the_settings_the_ticks_read_take_a_keyframe(registered):
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    props = bpy.data.objects["rider"].ridealong
+    assert props.keyframe_insert("stiffness_arms", frame=1)
+    for name in ("solver_rate", "fabrik_iterations", "body_mass"):
+        with pytest.raises(TypeError, match="not animatable"):
+            props.keyframe_insert(name, frame=1)
+
+
+def test_a_keyed_stiffness_acts_from_its_frame_and_keeps_playing_after_the_bake(registered):
+    arm, car, frames, got = _bake(keyed=True)
+    _arm, _car, _frames, base = _bake(keyed=False)
+    i25 = frames.index(25)
+    before = np.linalg.norm(got[:i25] - base[:i25], axis=-1).max()
+    after = np.linalg.norm(got[i25 + 5 :] - base[i25 + 5 :], axis=-1).max()
+    assert before <= 5e-5, f"the frames before the key moved {before * 1000:.3f} mm"
+    assert after > 1e-3, f"the stiffer arms change nothing ({after * 1000:.3f} mm)"
+    # The keys are in the baked action too, and play there; and again after Revert.
+    arm, car, frames, _ = _bake(keyed=True)
+    action, slot = keys.assigned(arm)
+    assert action.name == "rider_ridealong"
+    assert [fc.data_path for fc in keys.fcurves_of(action, slot) if fc.data_path.startswith("ridealong.")] == [
+        "ridealong.stiffness_arms"
+    ]
+    bpy.context.scene.frame_set(30)
+    assert abs(arm.ridealong.stiffness_arms - 0.6) < 1e-6
+    assert bk.revert(arm)
+    bpy.context.scene.frame_set(20)
+    assert abs(arm.ridealong.stiffness_arms - 0.08) < 1e-6
+
+
+def test_the_command_line_bakes_the_keyed_setting_as_the_panel_does(registered, tmp_path):
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    arm = bpy.data.objects["rider"]
+    _passenger(arm)
+    arm.ridealong.keyframe_insert("stiffness_arms", frame=24)
+    arm.ridealong.stiffness_arms = 0.6
+    arm.ridealong.keyframe_insert("stiffness_arms", frame=25)
+    src = str(tmp_path / "keyed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=src)
+    rider, _s, _e = request.request_of(arm)
+    bk.bake(bpy.context.scene, rider)
+    ui = {(fc.data_path, fc.array_index): keys.curve_keys(fc) for fc in keys.fcurves_of(*keys.assigned(arm))}
+    out = str(tmp_path / "cli.blend")
+    code, _o, err = run_cli(src, "--armature", "rider", "--output", out)
+    assert code == 0, err
+    bpy.ops.wm.open_mainfile(filepath=out)
+    arm = bpy.data.objects["rider"]
+    cli = {(fc.data_path, fc.array_index): keys.curve_keys(fc) for fc in keys.fcurves_of(*keys.assigned(arm))}
+    assert ui.keys() == cli.keys()
+    assert all(np.array_equal(ui[k], cli[k]) for k in ui), "the command line's keys differ from the panel's"
+
+
+def test_the_preview_shows_a_keyed_setting_as_the_bake_does(registered):
+    """A rider with a keyed stiffness: the settings the preview compares do not change as the
+    frame does (a keyed setting is read from its curve, not from the frame on screen), so
+    scrubbing over the key solves nothing again; the preview shows what the bake writes, and
+    not what the same rider without the key gives."""
+    from addon.blender import preview
+    from addon.blender.operators import _rider_job
+
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    scene, arm = bpy.context.scene, bpy.data.objects["rider"]
+    bpy.context.view_layer.objects.active = arm
+    _passenger(arm)
+    frames = list(range(scene.frame_start, scene.frame_end + 1, 4))
+    assert bpy.ops.ridealong.preview() == {"FINISHED"}
+    while preview.work():
+        pass
+    plain = _joints(arm, bpy.data.objects["car"], frames)
+    preview.disable(arm)
+    arm.ridealong.keyframe_insert("stiffness_arms", frame=24)
+    arm.ridealong.stiffness_arms = 0.6
+    arm.ridealong.keyframe_insert("stiffness_arms", frame=25)
+    seen = set()
+    for f in (10, 30, 50):
+        scene.frame_set(f)
+        seen.add(request.to_settings(arm.ridealong))
+    assert len(seen) == 1, f"the settings change with the frame on screen: {sorted(s.stiffness_arms for s in seen)}"
+    assert bpy.ops.ridealong.preview() == {"FINISHED"}
+    p = preview.get(arm)
+    while preview.work():
+        pass
+    assert p.valid()
+    shown = _joints(arm, bpy.data.objects["car"], frames)
+    assert np.abs(shown - plain).max() > 1e-3, "the preview does not show the keyed stiffness"
+    preview.disable(arm)
+    bk.bake(scene, [_rider_job(arm)])
+    assert np.abs(shown - _joints(arm, bpy.data.objects["car"], frames)).max() <= 1e-5
