@@ -248,12 +248,13 @@ class BalanceModel:
 
     # -- the solve ---------------------------------------------------------------------------------
 
-    def solve(self, world, vehicle, accel, fps=None, starts=(0,), across=None) -> BalanceResult:
+    def solve(self, world, vehicle, accel, fps=None, starts=(0,), across=None, amount=None) -> BalanceResult:
         """Balance every frame. world: (F, B, 4, 4) authored bone world matrices. vehicle:
         (F, 4, 4) vehicle world matrices. accel: (F, 3) vehicle acceleration at the seat, m/s^2.
         fps, starts: the frame rate and the frames where continuous segments start, for the
         reaction time (see felt_force; without fps the rider reacts at once). across: the
-        rider's left-right axis in the vehicle's frame, for the feet-in-place limit."""
+        rider's left-right axis in the vehicle's frame, for the feet-in-place limit. amount:
+        (F,) the settings' amount at every frame, when it is keyed (else the settings')."""
         s = self.settings
         F = len(world)
         none = np.zeros(F, dtype=bool)
@@ -276,9 +277,10 @@ class BalanceModel:
         com0 = self.com(world)
         ref, bad_support = self._reference(points0, com0, vehicle, plane)
         here = _mv(plane, com0)
-        ref = here + (s.com_weight * s.amount) * (ref - here)
+        a = s.amount if amount is None else np.asarray(amount, float)[:, None]
+        ref = here + (s.com_weight * a) * (ref - here)
         if pull.any():
-            ref = ref + s.amount * self._carried(points0, com0, vehicle, plane, pull, gnorm, fps, starts)
+            ref = ref + a * self._carried(points0, com0, vehicle, plane, pull, gnorm, fps, starts)
         want = ref - here
         shift = np.linalg.norm(want, axis=-1)
         active = ~bad_support & (gnorm > 1e-6) & (shift > 1e-12)

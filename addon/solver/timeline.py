@@ -566,17 +566,18 @@ def _at_frames(goals, dev, n, fps, h):
     return goals + (1 - w) * dev[k0] + w * dev[k1]
 
 
-def _head_level(body, settings, positions, authored_points, vehicle, across, fps, starts):
+def _head_level(body, settings, amount, positions, authored_points, vehicle, across, fps, starts):
     """{head bone: (F, 3, 3) world rotations} that take `head_level` of the head's roll away
     from the horizon, a first-order lag of `head_level_reaction_time` late; {} when off.
 
     The roll is the lean of the head bone (from its head to its tail particle) toward the
     rider's left, about the horizontal forward axis, in the world, less the lean the authored
     pose gives it in the vehicle: a head authored upright in its seat is kept toward the
-    world's upright, whatever the car's roll and the body's sway."""
-    s = settings.head_level * settings.amount
+    world's upright, whatever the car's roll and the body's sway. amount: (F,) the amount at
+    the frames when it is keyed, else None (the settings')."""
+    s = settings.head_level * (settings.amount if amount is None else amount)
     heads = [b for b in body.sim_bones if base_role(body.roles[b]) == "head"]
-    if s <= 0 or across is None or not heads:
+    if np.all(s <= 0) or across is None or not heads:
         return {}
     b = heads[0]
     ph, pt = body.head_particle[b], body.tail_particle[b]
@@ -733,6 +734,7 @@ class _Run:
     x_axes: np.ndarray
     allow: object
     stats: Stats
+    curves: dict | None = None
 
 
 def _prepare(body, settings, inputs, fps, F, tone_scale):
@@ -748,7 +750,8 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
 
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
-    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames, fps, starts, across)
+    amount = (inputs.curves or {}).get("amount")
+    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames, fps, starts, across, amount)
     t_bal = time.perf_counter() - t_bal
     yield 0.04, "balancing"
     goal_world = balanced.world
@@ -789,6 +792,7 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
         x_axes=x_axes,
         allow=allow,
         stats=stats,
+        curves=inputs.curves,
     )
 
 
@@ -823,7 +827,11 @@ def _simulate_segments(run, inputs, fps):
         stats.seconds_loop += time.perf_counter() - t0
         iter_total += iterations
         s, e = clock.s, clock.e
-        if settings.amount != 1.0:  # before the lengths and contacts are restored, so they hold
+        # The amount before the lengths and contacts are restored, so they hold at any amount.
+        if inputs.curves and "amount" in inputs.curves:
+            a = np.interp(clock.tk * fps, np.arange(e - s), np.asarray(inputs.curves["amount"], float)[s:e])
+            dev = a[:, None, None] * dev
+        elif settings.amount != 1.0:
             dev = settings.amount * dev
         positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
         shapes_at = collide.at_frames(shapes, np.arange(s, e)) if shapes else None
@@ -853,9 +861,11 @@ def _finish(run, positions, first_frame, pose_block, t_start):
     arm_out = run.armature[out]
     t1 = time.perf_counter()
     yield 0.85, "pose out"
+    amount = (run.curves or {}).get("amount")
     level = _head_level(
         body,
         settings,
+        None if amount is None else np.asarray(amount, float)[out],
         positions,
         pose.joint_points(body, run.world)[out],
         run.vehicle[out],

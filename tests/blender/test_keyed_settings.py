@@ -135,3 +135,23 @@ def test_the_preview_shows_a_keyed_setting_as_the_bake_does(registered):
     preview.disable(arm)
     bk.bake(scene, [_rider_job(arm)])
     assert np.abs(shown - _joints(arm, bpy.data.objects["car"], frames)).max() <= 1e-5
+
+
+def test_a_keyed_amount_fades_the_bake_out_to_the_authored_pose(registered):
+    """The amount keyed from 1 at frame 35 to 0 at frame 41 of the crash: from frame 41 on, the
+    baked rider plays its authored pose (within 0.01 mm), and the keys play after the bake."""
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    scene, arm, car = bpy.context.scene, bpy.data.objects["rider"], bpy.data.objects["car"]
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    authored = _joints(arm, car, frames)
+    arm.ridealong.amount = 1.0
+    arm.ridealong.keyframe_insert("amount", frame=35)
+    arm.ridealong.amount = 0.0
+    arm.ridealong.keyframe_insert("amount", frame=41)
+    rider, _s, _e = request.request_of(arm)
+    bk.bake(scene, rider)
+    got = _joints(arm, car, frames)
+    i = frames.index(41)
+    off = np.linalg.norm(got[i:] - authored[i:], axis=-1).max()
+    assert off <= 1e-5, f"at amount 0 a joint is {off * 1000:.3f} mm from the authored pose"
+    assert np.linalg.norm(got[: i - 10] - authored[: i - 10], axis=-1).max() > 0.01, "nothing was simulated"

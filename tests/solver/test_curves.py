@@ -61,7 +61,7 @@ def test_a_stiffness_change_acts_from_its_frame_on_and_does_not_pop():
 @pytest.mark.parametrize(
     "curves, words",
     [
-        ({"amount": 0.5}, "cannot change over a shot"),
+        ({"solver_rate": 60.0}, "cannot change over a shot"),
         ({"stiffness_arms": np.full(3, 0.1)}, "one value a frame"),
         ({"stiffness_arms": 1.5}, "outside its range"),
         ({"stiffness_legs": np.nan}, "outside its range"),
@@ -88,3 +88,37 @@ def test_a_loop_whose_curve_does_not_meet_itself_is_refused():
         solve_loop(body, Settings(), replace(inputs, curves=rising), 0, n, FPS)
     flat = {"stiffness_arms": np.full(n + 3, 0.2)}
     assert solve_loop(body, Settings(), replace(inputs, curves=flat), 0, n, FPS) is not None
+
+
+def test_a_flat_amount_curve_is_the_constant_amount_bit_for_bit():
+    body, inputs = _crash()
+    F = len(inputs.pose)
+    for amount in (1.0, 0.4):
+        settings = preset("car_driver", amount=amount, head_level=0.5)
+        a = simulate(body, settings, inputs, FPS)
+        b = simulate(body, settings, replace(inputs, curves={"amount": np.full(F, amount)}), FPS)
+        for name in ("positions", "pose", "rotation", "location"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (amount, name)
+
+
+def test_fading_the_amount_out_in_a_crash_does_not_snap_and_ends_on_the_authored_pose():
+    """The amount from 1 to 0 over frames 35 to 41 of the crash (the head thrown forward, on its
+    way back): the frames before are the bake's, no frame-to-frame step is over 1.5 times the
+    shot's largest, and from frame 41 on every joint is where the authored pose has it (within
+    0.01 mm)."""
+    from addon.solver.pose import joint_points
+
+    body, inputs = _crash()
+    F = len(inputs.pose)
+    settings = preset("car_driver", head_level=0.5)
+    fade = np.interp(np.arange(F), [35, 41], [1.0, 0.0])
+    base = simulate(body, settings, inputs, FPS)
+    got = simulate(body, settings, replace(inputs, curves={"amount": fade}), FPS)
+    before = np.linalg.norm(got.positions[:34] - base.positions[:34], axis=-1).max()
+    assert before <= 5e-5, f"the frames before the fade moved {before * 1000:.3f} mm"
+    step = np.linalg.norm(np.diff(got.positions, axis=0), axis=-1).max()
+    step0 = np.linalg.norm(np.diff(base.positions, axis=0), axis=-1).max()
+    assert step <= 1.5 * step0, f"a step of {step * 1000:.1f} mm against {step0 * 1000:.1f} mm without the fade"
+    authored = joint_points(body, inputs.armature[:, None] @ inputs.pose)
+    off = np.linalg.norm(got.positions[41:] - authored[41:], axis=-1).max()
+    assert off <= 1e-5, f"at amount 0 a joint is {off * 1000:.3f} mm from the authored pose"
