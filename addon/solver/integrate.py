@@ -13,16 +13,17 @@ def particle_stiffness(body, settings) -> np.ndarray:
     return by_region[body.particle_region]
 
 
-def effective_stiffness(alpha: np.ndarray, accel_norm: np.ndarray, settings) -> np.ndarray:
-    """(K, P) alpha per tick and particle.
+def effective_stiffness(alpha: np.ndarray, accel_norm: np.ndarray, settings, calm=None) -> np.ndarray:
+    """(K, P) alpha per tick and particle; alpha: (P,), or (K, P) when a stiffness is keyed.
 
     alpha_eff = alpha + (alpha_calm - alpha) exp(-|a|^2 / (2 sigma^2)), where a is the smoothed
     vehicle acceleration at the seat. Stiffening never softens: a particle already stiffer than
-    alpha_calm keeps its own alpha (so the rigid preset stays rigid).
+    alpha_calm keeps its own alpha (so the rigid preset stays rigid). calm: (K,) alpha_calm at
+    the ticks when it is keyed, else the settings'.
     """
     alpha = np.asarray(alpha, float)
     if not settings.calm_enabled:
-        return np.broadcast_to(alpha, (len(accel_norm), len(alpha))).copy()
+        return np.broadcast_to(alpha, (len(accel_norm), alpha.shape[-1])).copy()
     gauss = np.exp(-np.square(accel_norm) / (2.0 * settings.calm_sigma**2))
     if settings.calm_rise_time > 0 and len(gauss) > 1:
         # Rising by at most h / rise_time a tick, falling at once: w_k = min(gauss_k, w_(k-1) + c),
@@ -30,7 +31,8 @@ def effective_stiffness(alpha: np.ndarray, accel_norm: np.ndarray, settings) -> 
         c = settings.tick / settings.calm_rise_time
         ramp = c * np.arange(len(gauss))
         gauss = np.minimum.accumulate(gauss - ramp) + ramp
-    return alpha + np.maximum(settings.calm_stiffness - alpha, 0.0) * gauss[:, None]
+    level = settings.calm_stiffness if calm is None else np.asarray(calm, float)[:, None]
+    return alpha + np.maximum(level - alpha, 0.0) * gauss[:, None]
 
 
 def damping(alpha: np.ndarray, settings) -> np.ndarray | None:

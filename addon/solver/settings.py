@@ -423,7 +423,18 @@ _STIFFNESSES = tuple(n for n in _FIELDS if n.startswith("stiffness_")) + ("calm_
 
 # The settings that may be keyed over a shot (a keyframe in Blender, FrameInputs.curves in the
 # solver): what the per-tick step reads. The rest shape the solve itself and are one number.
-KEYABLE = ("amount", "stiffness_pelvis", "stiffness_spine", "stiffness_neck_head", "stiffness_arms", "stiffness_legs")
+KEYABLE = (
+    "amount",
+    "stiffness_pelvis",
+    "stiffness_spine",
+    "stiffness_neck_head",
+    "stiffness_arms",
+    "stiffness_legs",
+    "calm_stiffness",
+    "head_level",
+    "gravity_scale",
+    "lateral_sway",
+)
 
 
 def describe_fields() -> list[dict]:

@@ -387,7 +387,7 @@ def _across(body, world, vehicle, up_local):
     return None
 
 
-def _clocks(body, settings, vehicle, world, fps, starts, F, across=None):
+def _clocks(body, settings, vehicle, world, fps, starts, F, across=None, curves=None):
     """The solver clock of each continuous segment, and the vehicle's smoothed acceleration at
     the seat (the authored pelvis, fixed in the vehicle's frame) at its ticks and at the frames.
     across: the rider's left-right axis in the vehicle's frame (`_across`), for the sway."""
@@ -395,7 +395,11 @@ def _clocks(body, settings, vehicle, world, fps, starts, F, across=None):
     authored_root = world[:, body.sim_bones[0], :3, 3]
     up_local = motion.upright_axis(vehicle)
     up_frames = motion.rotation_part(vehicle) @ up_local
-    across = across if settings.lateral_sway != 1.0 else None
+    sway = (curves or {}).get("lateral_sway")
+    if sway is None:
+        across = across if settings.lateral_sway != 1.0 else None
+    else:
+        across = across if np.any(np.asarray(sway, float) != 1.0) else None
     across_frames = None if across is None else motion.rotation_part(vehicle) @ across
     bounds = starts + [F]
     clocks = []
@@ -448,6 +452,22 @@ def _aliasing_warning(settings, vehicle, world, body, fps, starts, F):
     )
 
 
+def _at_ticks(curves, name, clock, fps):
+    """(K,) a keyed setting's curve read linearly at a segment's ticks, or None when it is not
+    keyed."""
+    if not curves or name not in curves:
+        return None
+    return np.interp(clock.tk * fps, np.arange(clock.e - clock.s), np.asarray(curves[name], float)[clock.s : clock.e])
+
+
+def _sized_values(v, tone_scale, settings):
+    """A stiffness's values sized to the body as Settings.sized sizes it (Python's float power,
+    so a flat curve gives the constant's numbers)."""
+    if settings.sized_tone and abs(tone_scale - 1.0) >= 1e-12 and tone_scale > 0:
+        return np.array([1.0 - (1.0 - x) ** (1.0 / tone_scale) for x in v.tolist()])
+    return v
+
+
 def _stiffness_at_ticks(model, curves, clock, fps, tone_scale):
     """(K, P) every particle's stiffness at the segment's ticks: its region's setting, or its
     curve read linearly between the frames, sized to the body as Settings.sized sizes it."""
@@ -457,10 +477,7 @@ def _stiffness_at_ticks(model, curves, clock, fps, tone_scale):
     for r in REGIONS:
         name = "stiffness_" + r
         if name in curves:
-            v = np.interp(frames, np.arange(clock.e - clock.s), np.asarray(curves[name], float)[clock.s : clock.e])
-            if settings.sized_tone and abs(tone_scale - 1.0) >= 1e-12 and tone_scale > 0:
-                # Python's float power, as Settings.sized takes it: a flat curve gives its numbers.
-                v = np.array([1.0 - (1.0 - x) ** (1.0 / tone_scale) for x in v.tolist()])
+            v = _sized_values(_at_ticks(curves, name, clock, fps), tone_scale, settings)
         else:
             v = np.full(len(frames), getattr(settings, name))
         by_region.append(v)
@@ -486,14 +503,18 @@ def _run_segment(
         g = motion.catmull_rom(seg_goals, fps, tk[ticks])
         return (g,) + pose.unit_geometry(body, g, motion.catmull_rom(seg_axes, fps, tk[ticks]), limiter.hinges)
 
-    alpha = model.alpha if not curves else _stiffness_at_ticks(model, curves, clock, fps, tone_scale)
-    alpha_k = effective_stiffness(alpha, np.linalg.norm(clock.acc, axis=-1), settings)
+    stiff = curves and any(n.startswith("stiffness_") for n in curves)
+    alpha = model.alpha if not stiff else _stiffness_at_ticks(model, curves, clock, fps, tone_scale)
+    calm = _at_ticks(curves, "calm_stiffness", clock, fps)
+    calm = None if calm is None else _sized_values(calm, tone_scale, settings)
+    alpha_k = effective_stiffness(alpha, np.linalg.norm(clock.acc, axis=-1), settings, calm)
     beta_k = damping(alpha_k, settings)
     if user_force is not None:
         force = motion.catmull_rom(np.asarray(user_force, float)[clock.s : clock.e], fps, tk)
     else:
         force = np.broadcast_to(np.array(settings.user_force, float), (K, 3))
-    felt = motion.felt_gravity(clock.up, settings.gravity_scale)
+    gravity = _at_ticks(curves, "gravity_scale", clock, fps)
+    felt = motion.felt_gravity(clock.up, settings.gravity_scale if gravity is None else gravity[:, None])
     ext = felt + force / settings.body_mass
     sway = None
     if clock.across is not None:
@@ -503,7 +524,9 @@ def _run_segment(
         # limbs, held at the wheel and the pedals or hanging from them, take it once.
         trunk = np.isin(body.particle_region, [REGIONS.index(r) for r in ("pelvis", "spine", "neck_head")])
         side = np.einsum("kj,kj->k", felt - clock.acc, clock.across)
-        sway = (trunk[:, None].astype(float), (settings.lateral_sway - 1.0) * side[:, None] * clock.across)
+        ls = _at_ticks(curves, "lateral_sway", clock, fps)
+        ls = settings.lateral_sway if ls is None else ls[:, None]
+        sway = (trunk[:, None].astype(float), (ls - 1.0) * side[:, None] * clock.across)
 
     dev = np.zeros((K,) + goals.shape[1:])
     g01 = block(slice(0, 2))[0]
@@ -566,16 +589,16 @@ def _at_frames(goals, dev, n, fps, h):
     return goals + (1 - w) * dev[k0] + w * dev[k1]
 
 
-def _head_level(body, settings, amount, positions, authored_points, vehicle, across, fps, starts):
+def _head_level(body, settings, amount, positions, authored_points, vehicle, across, fps, starts, head_level=None):
     """{head bone: (F, 3, 3) world rotations} that take `head_level` of the head's roll away
     from the horizon, a first-order lag of `head_level_reaction_time` late; {} when off.
 
     The roll is the lean of the head bone (from its head to its tail particle) toward the
     rider's left, about the horizontal forward axis, in the world, less the lean the authored
     pose gives it in the vehicle: a head authored upright in its seat is kept toward the
-    world's upright, whatever the car's roll and the body's sway. amount: (F,) the amount at
-    the frames when it is keyed, else None (the settings')."""
-    s = settings.head_level * (settings.amount if amount is None else amount)
+    world's upright, whatever the car's roll and the body's sway. amount, head_level: (F,) their
+    values at the frames when they are keyed, else None (the settings')."""
+    s = (settings.head_level if head_level is None else head_level) * (settings.amount if amount is None else amount)
     heads = [b for b in body.sim_bones if base_role(body.roles[b]) == "head"]
     if np.all(s <= 0) or across is None or not heads:
         return {}
@@ -746,7 +769,7 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
     starts = motion.segment_starts(vehicle, settings.cut_distance, settings.cut_angle, fps, settings.cut_acceleration)
     # The rider's left-right axis in the vehicle's frame: the sway's and the head level's.
     across = _across(body, world, vehicle, motion.upright_axis(vehicle))
-    clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F, across)
+    clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F, across, inputs.curves)
 
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
@@ -872,6 +895,7 @@ def _finish(run, positions, first_frame, pose_block, t_start):
         run.across,
         run.fps,
         [max(c - pre, 0) for c in run.starts if c >= pre] or [0],
+        None if "head_level" not in (run.curves or {}) else np.asarray(run.curves["head_level"], float)[out],
     )
     if level and model.collisions is not None:
         level = _level_clear(model, shapes, level, positions, np.arange(pre, F), allow[out])

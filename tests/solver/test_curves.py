@@ -90,6 +90,56 @@ def test_a_loop_whose_curve_does_not_meet_itself_is_refused():
     assert solve_loop(body, Settings(), replace(inputs, curves=flat), 0, n, FPS) is not None
 
 
+# A value off each keyable setting's default, and a shot where it matters: the crash for the
+# seated driver (a rolled car for the head level and the sway, a tilted one for gravity).
+FLAT = {
+    "amount": 0.6,
+    "stiffness_pelvis": 0.4,
+    "stiffness_spine": 0.07,
+    "stiffness_neck_head": 0.06,
+    "stiffness_arms": 0.3,
+    "stiffness_legs": 0.25,
+    "calm_stiffness": 0.5,
+    "head_level": 0.7,
+    "gravity_scale": 1.5,
+    "lateral_sway": 2.0,
+}
+
+
+@pytest.mark.parametrize("name", sorted(FLAT))
+def test_every_keyable_setting_as_a_flat_curve_is_the_constant_bit_for_bit(name):
+    from addon.solver.settings import KEYABLE
+
+    assert set(FLAT) == set(KEYABLE)
+    body, inputs = _crash()
+    roll = syn.rotation_y(0.15)  # the car rolled 8.6 degrees: the head level and the sway act
+    inputs = replace(inputs, vehicle=inputs.vehicle @ roll, armature=inputs.armature @ roll)
+    F = len(inputs.pose)
+    settings = preset("car_driver", **{name: FLAT[name]})
+    a = simulate(body, settings, inputs, FPS)
+    b = simulate(body, settings, replace(inputs, curves={name: np.full(F, FLAT[name])}), FPS)
+    for field in ("positions", "pose", "rotation", "location"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    other = simulate(body, preset("car_driver"), inputs, FPS)
+    assert not np.array_equal(a.positions, other.positions), f"{name} at {FLAT[name]} changes nothing here"
+
+
+@pytest.mark.parametrize("name, start, end", [("head_level", 0.0, 1.0), ("gravity_scale", 1.0, 3.0)])
+def test_a_keyed_change_of_the_head_level_or_gravity_acts_from_its_frame(name, start, end):
+    body, inputs = _crash()
+    roll = syn.rotation_y(0.15)
+    inputs = replace(inputs, vehicle=inputs.vehicle @ roll, armature=inputs.armature @ roll)
+    F = len(inputs.pose)
+    curve = np.where(np.arange(F) < 30, start, end)
+    settings = preset("car_driver", **{name: start})
+    base = simulate(body, settings, inputs, FPS)
+    got = simulate(body, settings, replace(inputs, curves={name: curve}), FPS)
+    w0, w1 = base.world, got.world
+    before = np.abs(w1[:29] - w0[:29]).max()
+    assert before <= 5e-5, f"{name}: the frames before the change differ by {before}"
+    assert np.abs(w1[32:] - w0[32:]).max() > 1e-3, f"{name}: the change does nothing"
+
+
 def test_a_flat_amount_curve_is_the_constant_amount_bit_for_bit():
     body, inputs = _crash()
     F = len(inputs.pose)
