@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from ..solver import RidealongError
 from ..solver.settings import Settings, describe_fields
+from . import keys
 from .colliders import collection_objects
 
 FORCE = ("user_force_x", "user_force_y", "user_force_z")  # one animatable vector property
@@ -107,8 +108,6 @@ def to_settings(props) -> Settings:
 
 def _keyed_values(props) -> dict:
     """{keyable setting: its first key's value} of the settings keyed on the rider's action."""
-    from . import keys
-
     obj = getattr(props, "id_data", None)
     if obj is None or obj.animation_data is None:
         return {}

@@ -185,6 +185,18 @@ class Body:
         return farthest(farthest(self.root_particle)[0])[1]
 
     @cached_property
+    def clusters_at_head(self) -> frozenset:
+        """The cluster units whose points are all at their head (children starting at the bone's
+        head, a tail of no length): nothing turns the bone, which keeps its goal rotation."""
+        out = set()
+        for i, u in enumerate(self.units):
+            if len(u.points) > 1:
+                offsets = self.rest_points[list(u.points)] - self.rest_points[u.head]
+                if np.linalg.norm(offsets, axis=1).max() <= _AT_HEAD * self.size:
+                    out.add(i)
+        return frozenset(out)
+
+    @cached_property
     def line_clusters(self) -> dict:
         """{unit index: (share, weights)} for the cluster units whose points lie near one line
         through their head (a shoulder whose upper arm starts a few centimetres off its tail, a
@@ -197,11 +209,9 @@ class Body:
         and those whose points are all at the head, are not in it."""
         out = {}
         for i, u in enumerate(self.units):
-            if len(u.points) < 2:
+            if len(u.points) < 2 or i in self.clusters_at_head:
                 continue
             offsets = self.rest_points[list(u.points)] - self.rest_points[u.head]
-            if np.linalg.norm(offsets, axis=1).max() <= _AT_HEAD * self.size:
-                continue
             _u, sv, vt = np.linalg.svd(offsets, full_matrices=False)
             share = float(np.clip((sv[1] / sv[0] - _LINE_LO) / (_LINE_HI - _LINE_LO), 0.0, 1.0))
             if share < 1.0:

@@ -258,8 +258,8 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     for i, unit in enumerate(body.units):
         if len(unit.points) > 1:
             idx = (unit.head,) + unit.points
-            if _at_head(body, unit):
-                continue  # every point at the head: the bone keeps its goal rotation
+            if i in body.clusters_at_head:
+                continue  # the bone keeps its goal rotation
             if i in lines:
                 go = goal_points[:, unit.points] - goal_points[:, unit.head, None]
                 so = sim_points[:, unit.points] - sim_points[:, unit.head, None]
@@ -293,10 +293,6 @@ def pose_from_particles(body, goal_world: np.ndarray, sim_points: np.ndarray, go
     return out
 
 
-# Points within this share of the body's size from a unit's head are at its head.
-_POINT = 1e-3
-
-
 def _line_turn(goal, sim, weights):
     """(F, 3, 3) the turn of a cluster near a line (Body.line_clusters) from its goal offsets to
     its simulated ones, goal and sim (F, N, 3) from its head: the shortest arc of the line, then
@@ -322,13 +318,6 @@ def _about(axis, angle):
     """(F, 3, 3) rotations by angle (F,) about unit axes (F, 3) (Rodrigues)."""
     k = _skew(axis)
     return np.eye(3) + np.sin(angle)[:, None, None] * k + (1.0 - np.cos(angle))[:, None, None] * (k @ k)
-
-
-def _at_head(body, unit) -> bool:
-    """Whether every point of a cluster unit is at its head (children starting at the bone's
-    head, a tail of no length): nothing turns the bone."""
-    offsets = body.rest_points[list(unit.points)] - body.rest_points[unit.head]
-    return bool(np.linalg.norm(offsets, axis=1).max() <= _POINT * body.size)
 
 
 def local_bases(body, pose: np.ndarray) -> np.ndarray:
