@@ -437,6 +437,11 @@ KEYABLE = (
 )
 
 
+def field_metadata(name: str) -> dict:
+    """A settings field's unit, range, doc and group."""
+    return dict(_FIELDS[name].metadata)
+
+
 def describe_fields() -> list[dict]:
     """One dict per field: name, type, unit, default, min, max, choices, group, doc, keyable."""
     out = []

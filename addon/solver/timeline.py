@@ -21,7 +21,7 @@ from .body import REGIONS, Body, base_role
 from .errors import InputError
 from .integrate import damping, effective_stiffness, held_back, terms
 from .model import Model, State, step
-from .settings import KEYABLE, Settings
+from .settings import KEYABLE, Settings, field_metadata
 from .steps import drain, stages
 
 
@@ -36,7 +36,7 @@ class FrameInputs:
     constant user force when given (it is keyframable in Blender).
     colliders: collide.Collider shapes (their matrices over the same frames) the body is kept
     out of; none by default.
-    curves: {settings field: (F,) its value at every frame} for the settings of CURVES that
+    curves: {settings field: (F,) its value at every frame} for the settings of settings.KEYABLE that
     change over the shot (keyed in Blender); between frames the solver's ticks read them linearly
     interpolated. A field not given keeps the Settings' value (a flat curve, the same numbers).
     """
@@ -47,10 +47,6 @@ class FrameInputs:
     user_force: np.ndarray | None = None
     colliders: tuple = ()
     curves: dict | None = None
-
-
-# The settings a shot may change over time (FrameInputs.curves): what the per-tick step reads.
-CURVES = KEYABLE
 
 
 @dataclass(frozen=True)
@@ -136,15 +132,13 @@ def _validate(body: Body, inputs: FrameInputs, fps) -> int:
 def _validate_curves(curves, F):
     """A curve of an unknown setting, of another length than the shot, not finite or outside
     its setting's range is refused, naming it and the first frame that is wrong."""
-    from .settings import _FIELDS
-
     for name, values in curves.items():
-        if name not in CURVES:
-            raise InputError(f"the setting {name!r} cannot change over a shot; these can: {', '.join(CURVES)}")
+        if name not in KEYABLE:
+            raise InputError(f"the setting {name!r} cannot change over a shot; these can: {', '.join(KEYABLE)}")
         v = np.asarray(values, float)
         if v.shape != (F,):
             raise InputError(f"the curve of {name!r} must have one value a frame ({F}), got shape {v.shape}")
-        meta = _FIELDS[name].metadata
+        meta = field_metadata(name)
         lo, hi = meta["min"], meta["max"]
         bad = np.flatnonzero(~np.isfinite(v) | (v < lo) | (v > hi))
         if len(bad):
