@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import motion
+from . import holds, motion
 from . import pose as posemod
 from .errors import InputError
 from .timeline import FrameInputs, simulate
@@ -223,6 +223,7 @@ def _cycle(result, k, n, d, inputs, start):
         cuts=(0,),
         contact_error=None if result.contact_error is None else result.contact_error[sl],
         contact_lost=None if result.contact_lost is None else result.contact_lost[sl],
+        held=holds.window(result.held, k * n, (k + 1) * n),
     )
 
 

@@ -11,7 +11,7 @@ corrections part of the motion.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import chain
 
 import numpy as np
@@ -35,11 +35,15 @@ class Model:
     radii: np.ndarray  # (P,) m: how far each particle may be from its goal after the chase
     reach: float  # m: the farthest any joint may end a tick from its goal
     collisions: Collisions | None = None  # the body's capsules against the shot's colliders
+    shapes: tuple = ()
+    # The same model with other contact groups held (holds.py), made when a tick first needs them.
+    variants: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
-    def build(cls, body: Body, settings: Settings, shapes=()) -> Model:
-        """shapes: the shot's colliders as collide.checked gives them (none: no collisions)."""
-        limiter = StrainLimiter(body, settings)
+    def build(cls, body: Body, settings: Settings, shapes=(), groups=None) -> Model:
+        """shapes: the shot's colliders as collide.checked gives them (none: no collisions).
+        groups: the contact groups held (the settings' by default, holds.constant_groups)."""
+        limiter = StrainLimiter(body, settings, groups=groups)
         collisions = Collisions(body, settings, shapes, limiter) if shapes else None
         return cls(
             body=body,
@@ -49,7 +53,19 @@ class Model:
             radii=_belted(integrate.reach_radii(body), body, settings),
             reach=integrate.MAX_REACH * body.size,
             collisions=collisions,
+            shapes=tuple(shapes),
         )
+
+    def variant(self, groups: tuple) -> Model:
+        """This model with the contact groups `groups` held (itself when they are its own)."""
+        if tuple(groups) == self.limiter.groups:
+            return self
+        got = self.variants.get(tuple(groups))
+        if got is None:
+            limiter = StrainLimiter(self.body, self.settings, groups=groups)
+            coll = Collisions(self.body, self.settings, self.shapes, limiter) if self.shapes else None
+            got = self.variants[tuple(groups)] = replace(self, limiter=limiter, collisions=coll, variants={})
+        return got
 
 
 def _belted(radii, body, settings):
@@ -92,6 +108,7 @@ def step(
     goals_before: np.ndarray | None = None,
     shapes=None,
     terms_k=None,
+    strength=None,
 ):
     """Advance the state by one tick of h seconds toward `goals` (P, 3) at its end; returns the
     strain limiting's iterations.
@@ -104,7 +121,8 @@ def step(
     the authored pose puts each capsule in each of them): the body is kept out of them inside
     the strain limiting, checked along its motion from the start of the tick, with friction
     where it touches them; state.touching says whether it did. terms_k: the tick's
-    integrate.terms, when the caller made them for many ticks at once.
+    integrate.terms, when the caller made them for many ticks at once. strength: the contacts'
+    pin strengths this tick (holds.Schedule.at), when they change over the shot.
     """
     before = integrate.step(state, goals, alpha, ext, h, beta, goals_before, terms_k)
     integrate.bound(state, goals, model.radii)
@@ -113,7 +131,9 @@ def step(
     if shapes is not None:
         now, then, allow = shapes
         contact = model.collisions.tick(now, then, before, state.positions, allow, state.near)
-    solved, iterations, _err = model.limiter.solve_row(state.positions.tolist(), row, state.warm, collide=contact)
+    solved, iterations, _err = model.limiter.solve_row(
+        state.positions.tolist(), row, state.warm, collide=contact, strength=strength
+    )
     x_new = np.fromiter(chain.from_iterable(solved), float, 3 * P).reshape(P, 3)
     x_new = integrate.held_back(x_new, goals, model.body.root_particle, model.reach)
     state.velocities = (x_new - before) / h  # the corrections become motion

@@ -35,6 +35,43 @@ class Settings:
         "are restored, so the contacts hold at any amount; 0 gives the authored pose",
         group="output",
     )
+    # How much of each body part's own motion is baked, on top of `amount`.
+    amount_spine: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How much of the spine's and clavicles' own motion is baked (times amount): at 0 they keep their "
+        "authored turn on the pelvis and ride along with it while the rest is simulated",
+        group="output",
+    )
+    amount_neck_head: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How much of the neck's and head's own motion (and the head's levelling) is baked (times amount): at 0 "
+        "they keep their authored turn on the chest and ride along with it",
+        group="output",
+    )
+    amount_arms: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How much of the arms' own motion is baked (times amount): at 0 they keep their authored turn on the "
+        "chest and ride along with it; held hands still hold",
+        group="output",
+    )
+    amount_legs: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "How much of the legs' own motion is baked (times amount): at 0 they keep their authored turn on the "
+        "pelvis and ride along with it (simulate the upper body only); held feet still hold",
+        group="output",
+    )
     # Per-region stiffness: 1 follows the authored pose exactly, 0 has no restoring force.
     stiffness_pelvis: float = _f(0.3, "1/tick", 0.0, 1.0, "Stiffness of the pelvis particle", group="stiffness")
     stiffness_spine: float = _f(0.05, "1/tick", 0.0, 1.0, "Stiffness of the spine and clavicles", group="stiffness")
@@ -162,6 +199,39 @@ class Settings:
         0.0,
         1.0,
         "How strongly the feet are drawn to their contact (1 = held exactly)",
+        group="contacts",
+    )
+    hold_hand_l: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "The left hand's hold on its contact (with contact_hands on): 1 holds it, 0 lets go and the arm swings "
+        "free; keyed back up, the hand returns to its grip as the value rises, in hold_blend_time at the "
+        "quickest, and is held again at 1",
+        group="contacts",
+    )
+    hold_hand_r: float = _f(
+        1.0, "fraction", 0.0, 1.0, "The right hand's hold on its contact: as hold_hand_l", group="contacts"
+    )
+    hold_foot_l: float = _f(
+        1.0,
+        "fraction",
+        0.0,
+        1.0,
+        "The left foot's hold on its contact (with contact_feet on): as hold_hand_l, for the foot",
+        group="contacts",
+    )
+    hold_foot_r: float = _f(
+        1.0, "fraction", 0.0, 1.0, "The right foot's hold on its contact: as hold_hand_l", group="contacts"
+    )
+    hold_blend_time: float = _f(
+        0.25,
+        "s",
+        0.01,
+        5.0,
+        "The quickest a hand or foot let go returns to its grip when its hold is keyed back to 1 (eased in and "
+        "out, without a jump)",
         group="contacts",
     )
     pin_pelvis: float = _f(
@@ -434,7 +504,22 @@ KEYABLE = (
     "head_level",
     "gravity_scale",
     "lateral_sway",
+    "amount_spine",
+    "amount_neck_head",
+    "amount_arms",
+    "amount_legs",
+    "hold_hand_l",
+    "hold_hand_r",
+    "hold_foot_l",
+    "hold_foot_r",
+    "pin_hands",
+    "pin_feet",
+    "pin_pelvis",
 )
+# The amount of each body part (the settings region it scales).
+PART_AMOUNTS = {"spine": "amount_spine", "neck_head": "amount_neck_head", "arms": "amount_arms", "legs": "amount_legs"}
+# The hold of each contact group (Body.contacts' keys).
+HOLDS = {"hand.L": "hold_hand_l", "hand.R": "hold_hand_r", "foot.L": "hold_foot_l", "foot.R": "hold_foot_r"}
 
 
 def field_metadata(name: str) -> dict:

@@ -40,8 +40,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .holds import constant_groups, pin_of
 from .integrate import ROOT_REACH
-from .limits import chest_particle, cone_limits, contact_groups
+from .limits import chest_particle, cone_limits
 
 _IDENT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 # Below this sine of the angle between a limb's first segment and the line to its contact, the
@@ -408,8 +409,10 @@ class StrainLimiter:
     """Multi-chain FABRIK for one body: the static plan of the passes (units, pins, limits,
     reaches), built once; what changes from tick to tick is in the WarmStarts handed to it."""
 
-    def __init__(self, body, settings, reach=True):
-        """reach=False: plain FABRIK without the two-bone reach (for comparison)."""
+    def __init__(self, body, settings, reach=True, groups=None):
+        """reach=False: plain FABRIK without the two-bone reach (for comparison). groups: the
+        contact groups held (holds.constant_groups by default: the settings'); solve_row's
+        `strength` then gives their pin strengths tick by tick."""
         units = body.units
         self.n_units = len(units)
         self.heads = [u.head for u in units]
@@ -431,8 +434,13 @@ class StrainLimiter:
         self.cos_twist = math.cos(self.hinge_twist)
         self.cos_hinge_max = math.cos(self.hinge_max)
         self.hinges = [i for i, u in enumerate(units) if u.kind == "hinge" and u.parent >= 0]
-        # Contacts: (particle, pin strength) for enabled groups with a non-zero pin.
-        self.pins = sorted({(p, pin) for parts, pin in contact_groups(body, settings) if pin > 0 for p in parts})
+        # Contacts: (particle, pin strength) of the held groups, and each entry's group.
+        if groups is None:
+            groups = constant_groups(body, settings)
+        held = sorted((p, pin_of(settings, g), g) for g in groups for p in body.contacts[g])
+        self.pins = [(p, pin) for p, pin, _g in held]
+        self.pin_groups = [g for _p, _pin, g in held]
+        self.groups = tuple(groups)
         # The contacts held exactly (pin strength 1): what the bake reports as held or let go.
         self.held = sorted({p for p, pin in self.pins if pin >= 1.0})
         # Two-bone reaches: an upper limb bone (upper arm, thigh) whose tail, not a contact itself,
@@ -603,7 +611,7 @@ class StrainLimiter:
         assert rows.shape[1] == self.layout.size, "prepare and RowLayout disagree"
         return rows
 
-    def solve_row(self, x, row, warm_starts: WarmStarts, hold=False, collide=None):
+    def solve_row(self, x, row, warm_starts: WarmStarts, hold=False, collide=None, strength=None):
         """`solve` for one tick of `prepare`'s output (a flat list of floats), starting from and
         updating `warm_starts`: read the row, then iterate backward and forward passes until
         the held contacts are reached (limits dropped after a third of the iterations, the root
@@ -611,8 +619,10 @@ class StrainLimiter:
 
         collide: the tick's collide.Contact, or None: the forward pass then turns every unit it
         places out of the colliders about its head (the pelvis is moved out first), so the
-        lengths stay exact and each joint is clear when its children are placed from it."""
-        tick = self._read_row(x, row, hold)
+        lengths stay exact and each joint is clear when its children are placed from it.
+        strength: (per pin entry its strength this tick, the pelvis pin or None), from
+        holds.Schedule.at, in place of the settings' pins; None: the settings'."""
+        tick = self._read_row(x, row, hold, strength)
         base = tick.base
         if collide is not None and collide.active:
             base = collide.root(base)
@@ -657,9 +667,10 @@ class StrainLimiter:
                 break
         return pos, iteration, err
 
-    def _read_row(self, x, row, hold):
+    def _read_row(self, x, row, hold, strength=None):
         """The tick's inputs out of its flat row (see RowLayout), with the contact targets and
-        the root's place made from the integrated positions x."""
+        the root's place made from the integrated positions x (and the pins' strengths of this
+        tick, when given)."""
         points = self.points
         U, P = self.n_units, self.n_particles
         goal_dir = [row[i : i + 3] for i in range(0, 3 * U, 3)]
@@ -668,7 +679,8 @@ class StrainLimiter:
         o = lay.pins
         targets = [None] * P
         pinned = []
-        for j, pin in self.pins:
+        pins = self.pins if strength is None else zip((j for j, _pin in self.pins), strength[0])
+        for j, pin in pins:
             xj = x[j]
             gx, gy, gz = row[o : o + 3]
             o += 3
@@ -676,7 +688,10 @@ class StrainLimiter:
             targets[j] = (xj[0] + pin * (gx - xj[0]), xj[1] + pin * (gy - xj[1]), xj[2] + pin * (gz - xj[2]))
             pinned.append(j)
         o = lay.root
-        xr, gr, pp = x[self.root], row[o : o + 3], 0.0 if hold else self.pin_pelvis
+        pp = self.pin_pelvis
+        if strength is not None and strength[1] is not None and self.tether is not None:
+            pp = strength[1]
+        xr, gr, pp = x[self.root], row[o : o + 3], 0.0 if hold else pp
         base = (xr[0] + pp * (gr[0] - xr[0]), xr[1] + pp * (gr[1] - xr[1]), xr[2] + pp * (gr[2] - xr[2]))
         if self.tether is not None:
             dx, dy, dz = base[0] - gr[0], base[1] - gr[1], base[2] - gr[2]

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from . import collide, motion, pose
+from . import collide, holds, motion, parts, pose
 from .balance import BalanceModel, rotation_vectors_to_matrices
 from .body import REGIONS, Body, base_role
 from .errors import InputError
@@ -66,6 +66,7 @@ class Result:
     contact_error: (F,) per output frame, the farthest a held contact (hand or foot with its
     contact on and pin strength 1) is from where it is held, metres (zeros when none is held).
     contact_lost: (F,) frames where that is more than CONTACT_TOLERANCE; warnings say so.
+    held: where each hand and foot is held, when keyed holds let them go.
     """
 
     positions: np.ndarray
@@ -80,6 +81,9 @@ class Result:
     warnings: tuple = ()
     contact_error: np.ndarray | None = None
     contact_lost: np.ndarray | None = None
+    # {contact group: [(first, last) output frame of each stretch it is held]}, when the holds or
+    # pins are keyed (empty otherwise: the contacts on are held throughout).
+    held: dict = field(default_factory=dict)
 
     body: Body | None = None
 
@@ -210,13 +214,15 @@ _POSE_BLOCK_WHOLE = _BLOCK
 CONTACT_TOLERANCE = 1e-3
 
 
-def _contact_report(positions, goals, held, first_frame):
+def _contact_report(positions, goals, held, first_frame, mask=None):
     """(F,) worst held-contact error per frame, (F,) frames beyond CONTACT_TOLERANCE, and the
-    warning naming them (or None)."""
+    warning naming them (or None). mask: (F, len(held)) where each is held, when that changes
+    over the shot (holds.py)."""
     F = len(positions)
     if not held:
         return np.zeros(F), np.zeros(F, dtype=bool), None
-    err = np.linalg.norm(positions[:, held] - goals[:, held], axis=-1).max(axis=1)
+    err = np.linalg.norm(positions[:, held] - goals[:, held], axis=-1)
+    err = (err if mask is None else np.where(mask, err, 0.0)).max(axis=1)
     lost = err > CONTACT_TOLERANCE
     if not lost.any():
         return err, lost, None
@@ -454,6 +460,27 @@ def _at_ticks(curves, name, clock, fps):
     return np.interp(clock.tk * fps, np.arange(clock.e - clock.s), np.asarray(curves[name], float)[clock.s : clock.e])
 
 
+def _held_at_ticks(curves, name, clock, fps):
+    """(K,) a keyed setting at a segment's ticks, each tick reading the frame at or before it,
+    or None when it is not keyed."""
+    if not curves or name not in curves:
+        return None
+    n = clock.e - clock.s
+    f = np.minimum(np.floor(clock.tk * fps + 1e-9).astype(np.int64), n - 1)
+    return np.asarray(curves[name], float)[clock.s : clock.e][f]
+
+
+def _schedule(curves, body, settings, clock, fps):
+    """holds.schedule for one segment's clock."""
+    return holds.schedule(
+        body,
+        settings,
+        lambda name: _at_ticks(curves, name, clock, fps),
+        settings.tick,
+        lambda name: _held_at_ticks(curves, name, clock, fps),
+    )
+
+
 def _sized_values(v, tone_scale, settings):
     """A stiffness's values sized to the body as Settings.sized sizes it (Python's float power,
     so a flat curve gives the constant's numbers)."""
@@ -480,13 +507,14 @@ def _stiffness_at_ticks(model, curves, clock, fps, tone_scale):
 
 def _run_segment(
     model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None, curves=None,
-    tone_scale=1.0,
+    tone_scale=1.0, allow_of=None,
 ):  # fmt: skip
     """Simulate one continuous segment tick by tick; a generator that yields after each tick and
     returns the particles' deviation from their goals at every tick, (K, P, 3), and the FABRIK
     iterations. shapes, allow: the colliders (collide.checked) and how deep
     the authored pose puts each capsule in each of them at every frame (F, N, C). curves: the
-    settings that change over the shot (FrameInputs.curves), with the tone's size."""
+    settings that change over the shot (FrameInputs.curves), with the tone's size. allow_of: a
+    Model variant's `allow` (its own capsules), when holds or pins are keyed."""
     body, settings, limiter = model.body, model.settings, model.limiter
     h, K, tk = settings.tick, clock.K, clock.tk
     seg_goals, seg_axes = goals[clock.s : clock.e], x_axes[clock.s : clock.e]
@@ -522,9 +550,14 @@ def _run_segment(
         ls = settings.lateral_sway if ls is None else ls[:, None]
         sway = (trunk[:, None].astype(float), (ls - 1.0) * side[:, None] * clock.across)
 
+    # The contacts' strengths tick by tick, when a hold or a pin is keyed (holds.py).
+    sched = None
+    if holds.varies(curves):
+        sched = _schedule(curves, body, settings, clock, fps)
     dev = np.zeros((K,) + goals.shape[1:])
     g01 = block(slice(0, 2))[0]
     state = State.start(model, g01[0], g01[1] if K > 1 else None, h)
+    held_now = model.limiter.groups
     goal_before = g01[0]
     iterations = 0
     coll = model.collisions
@@ -538,7 +571,16 @@ def _run_segment(
             b = slice(k, min(k + _BLOCK, K))
             gk, gdir, glen, hinge = block(b)
             # The loop reads plain lists (see strain.py).
-            rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
+            if sched is None:
+                rows = limiter.prepare(gk, gdir, glen, hinge).tolist()
+            else:
+                # Each tick's row from the plan of the groups it holds.
+                rows, models = [None] * len(gk), [None] * len(gk)
+                for key in dict.fromkeys(sched.held[b]):
+                    mv = model.variant(key)
+                    idx = [i for i, kk in enumerate(sched.held[b]) if kk == key]
+                    for i, r in zip(idx, mv.limiter.prepare(gk[idx], gdir[idx], glen[idx], hinge[idx]).tolist()):
+                        rows[i], models[i] = r, mv
             # What the step reads that does not depend on the positions, for the block.
             ext_b = ext[b][:, None] if sway is None else ext[b][:, None] + sway[0][None] * sway[1][b][:, None]
             if beta_k is None:
@@ -550,16 +592,35 @@ def _run_segment(
                 shapes_now = collide.interpolated(seg_shapes, fps, tk[b])
                 # A tick may go as deep as the authored pose does at the frames either side.
                 f0 = np.minimum(np.floor(tk[b] * fps + 1e-9).astype(np.int64), clock.e - clock.s - 1) + clock.s
-                allow_k = np.maximum(allow[f0], allow[np.minimum(f0 + 1, clock.e - 1)]).tolist()
+                f1 = np.minimum(f0 + 1, clock.e - 1)
+                if sched is None:
+                    allow_k = np.maximum(allow[f0], allow[f1]).tolist()
+                else:  # each plan has its own capsules (a held hand's is not measured)
+                    allow_b = {}
+                    for key in dict.fromkeys(sched.held[b]):
+                        a = allow_of(model.variant(key))
+                        allow_b[key] = np.maximum(a[f0], a[f1]).tolist()
+        mk, strength = model, None
+        if sched is not None:
+            mk = models[j]
+            strength = sched.at(k, mk.limiter.pin_groups)
+            if sched.held[k] != held_now:
+                held_now = sched.held[k]
+                if state.near is not None:
+                    state.near = collide.NearCache()  # the pairs of the other plan's capsules
         if coll is not None:
             now = shapes_now[j]
-            at = (now, shapes_before, allow_k[j])
+            at = (now, shapes_before, allow_k[j] if sched is None else allow_b[held_now][j])
             shapes_before = now
         terms_k = (keep[j], None if vg is None else vg[j], push[j])
         if beta_k is None:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_b[j], h, shapes=at, terms_k=terms_k)
+            iters = step(
+                mk, state, gk[j], rows[j], alpha_k[k], ext_b[j], h, shapes=at, terms_k=terms_k, strength=strength
+            )
         else:
-            iters = step(model, state, gk[j], rows[j], alpha_k[k], ext_b[j], h, beta_k[k], goal_before, at, terms_k)
+            iters = step(
+                mk, state, gk[j], rows[j], alpha_k[k], ext_b[j], h, beta_k[k], goal_before, at, terms_k, strength
+            )
             goal_before = gk[j]
         stats.collision_ticks += state.touching
         dev[k] = state.positions - gk[j]
@@ -752,6 +813,22 @@ class _Run:
     allow: object
     stats: Stats
     curves: dict | None = None
+    authored: np.ndarray | None = None  # (F, P, 3) the authored joints (before the balance)
+    _allow: dict = field(default_factory=dict)
+    holds: dict = field(default_factory=dict)  # _held_frames' stretches, for the Result
+    parts: bool = False  # whether a body part's amount is below 1 somewhere (parts.py)
+    frame_holds: list | None = None  # _frame_holds, once made
+
+    def allow_of(self, model: Model) -> np.ndarray:
+        """How deep the authored pose puts each of a Model variant's capsules in each collider,
+        (F, N, C): the base model's `allow`, or made for the variant's own capsules."""
+        if model is self.model:
+            return self.allow
+        key = model.limiter.groups
+        if key not in self._allow:
+            F = len(self.authored)
+            self._allow[key] = model.collisions.allowances(self.authored, collide.at_frames(self.shapes, np.arange(F)))
+        return self._allow[key]
 
 
 def _prepare(body, settings, inputs, fps, F, tone_scale):
@@ -776,10 +853,11 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
     shapes = collide.checked(inputs.colliders, F)
     model = Model.build(body, settings, shapes)
     allow = None
+    authored = pose.joint_points(body, world)
     if shapes:
         # How deep the authored pose (before the balance leans it) puts each capsule in each
         # collider: kept there, never deeper.
-        allow = model.collisions.allowances(pose.joint_points(body, world), collide.at_frames(shapes, np.arange(F)))
+        allow = model.collisions.allowances(authored, collide.at_frames(shapes, np.arange(F)))
     # The bone X axes of the hinge units (their bend axis where the limb is straight).
     x_axes = goal_world[:, [body.units[u].bone for u in model.limiter.hinges]][..., :3, 0]
     x_axes = x_axes / np.linalg.norm(x_axes, axis=-1, keepdims=True)
@@ -810,6 +888,8 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
         allow=allow,
         stats=stats,
         curves=inputs.curves,
+        authored=authored,
+        parts=parts.active(settings, inputs.curves),
     )
 
 
@@ -826,8 +906,9 @@ def _simulate_segments(run, inputs, fps):
     for clock in run.clocks:
         t0 = time.perf_counter()
         seg = _run_segment(
-            model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow, inputs.curves, run.tone_scale
-        )
+            model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow, inputs.curves, run.tone_scale,
+            run.allow_of,
+        )  # fmt: skip
         k = 0
         while True:
             try:
@@ -852,20 +933,91 @@ def _simulate_segments(run, inputs, fps):
             dev = settings.amount * dev
         positions[s:e] = _at_frames(goals[s:e], dev, e - s, fps, settings.tick)
         shapes_at = collide.at_frames(shapes, np.arange(s, e)) if shapes else None
-        stats.frames_restored += yield from stages(
-            _restore_frames(
+
+        def restore(s=s, e=e, shapes_at=shapes_at):
+            return _restore_frames(
                 model,
                 positions[s:e],
                 goals[s:e],
                 x_axes[s:e],
                 shapes_at=shapes_at,
                 allow=None if allow is None else allow[s:e],
-            ),
-            0.05 + 0.8 * done_ticks / total_ticks,
-            "simulating",
-        )
+            )
+
+        at = 0.05 + 0.8 * done_ticks / total_ticks
+        stats.frames_restored += yield from stages(restore(), at, "simulating")
+        if run.parts:
+            # Each body part's amount on the restored frames, then the held contacts and the
+            # lengths of what it moved restored again (parts.py).
+            ever = [p for g in holds.enabled_groups(run.body, settings) for p in run.body.contacts[g]]
+            positions[s:e], moved = parts.apply(
+                run.body, settings, inputs.curves, positions[s:e], goals[s:e], run.authored[s:e], np.arange(s, e), ever
+            )
+            yield from stages(_hold_contacts(run, positions, np.flatnonzero(moved) + s), at, "simulating")
+            stats.frames_restored += yield from stages(restore(), at, "simulating")
     stats.mean_iterations = iter_total / max(stats.ticks, 1)
     return positions
+
+
+def _frame_holds(run):
+    """(F,) per frame of the shot the contact groups held exactly there (a tuple), or None when
+    the holds and pins do not change."""
+    if not holds.varies(run.curves):
+        return None
+    if run.frame_holds is not None:
+        return run.frame_holds
+    settings = run.settings
+    groups = holds.enabled_groups(run.body, settings)
+    out = [()] * len(run.goals)
+    for clock in run.clocks:
+        sched = _schedule(run.curves, run.body, settings, clock, run.fps)
+        ticks = np.minimum(np.floor(np.arange(clock.e - clock.s) / run.fps / settings.tick + 1e-9), clock.K - 1)
+        mask = holds.frame_mask(sched, groups, ticks.astype(np.int64))
+        for i, row in enumerate(mask.tolist()):
+            out[clock.s + i] = tuple(g for g, on in zip(groups, row) if on)
+    run.frame_holds = out
+    return out
+
+
+def _hold_contacts(run, positions, frames):
+    """The held hands and feet taken back to their contacts at `frames` (in place), the lengths
+    restored with them: after the parts' amounts moved a limb rigidly (a generator yielding a
+    frame at a time)."""
+    if not len(frames):
+        return 0
+    model, body = run.model, run.body
+    keys = _frame_holds(run)
+    for f in frames.tolist():
+        mv = model if keys is None else model.variant(keys[f])
+        lim = mv.limiter
+        exact = [j for j, p in lim.pins if p >= 1.0]
+        if not exact or np.abs(positions[f][exact] - run.goals[f][exact]).max() <= 1e-7:
+            continue  # nothing held was moved: the lengths are restored with the rest
+        gdir, glen, hinge = pose.unit_geometry(body, run.goals[f : f + 1], run.x_axes[f : f + 1], lim.hinges)
+        row = lim.prepare(run.goals[f : f + 1], gdir, glen, hinge).tolist()[0]
+        strength = ([1.0 if p >= 1.0 else 0.0 for _j, p in lim.pins], 0.0)
+        solved, _it, _err = lim.solve_row(positions[f].tolist(), row, lim.warm_starts(), strength=strength)
+        positions[f] = held_back(np.array(solved), run.goals[f], body.root_particle, model.reach)
+        yield
+    return len(frames)
+
+
+def _held_frames(run):
+    """The particles held exactly, where each is held at every output frame ((F, N) or None when
+    it does not change), and {contact group: [(first, last) output frame of each stretch held]}
+    (empty when the holds and pins are constant)."""
+    keys = _frame_holds(run)
+    if keys is None:
+        return run.model.limiter.held, None, {}
+    groups = holds.enabled_groups(run.body, run.settings)
+    held = np.array([[g in k for g in groups] for k in keys[run.settings.preroll_frames :]], bool)
+    held = held.reshape(-1, len(groups))
+    stretches = {}
+    for i, g in enumerate(groups):
+        on = np.flatnonzero(np.diff(np.concatenate([[0], held[:, i].astype(np.int8), [0]])))
+        stretches[g] = [(int(a), int(b) - 1) for a, b in zip(on[::2], on[1::2])]
+    parts_ = [(p, i) for i, g in enumerate(groups) for p in run.body.contacts[g]]
+    return [p for p, _i in parts_], held[:, [i for _p, i in parts_]], stretches
 
 
 def _finish(run, positions, first_frame, pose_block, t_start):
@@ -879,12 +1031,16 @@ def _finish(run, positions, first_frame, pose_block, t_start):
     t1 = time.perf_counter()
     yield 0.85, "pose out"
     amount = (run.curves or {}).get("amount")
+    neck = (run.curves or {}).get("amount_neck_head")
+    if neck is not None or settings.amount_neck_head != 1.0:  # the head's levelling is the head's own motion
+        a = np.full(F, settings.amount) if amount is None else np.asarray(amount, float)
+        amount = a * (np.full(F, settings.amount_neck_head) if neck is None else np.asarray(neck, float))
     level = _head_level(
         body,
         settings,
         None if amount is None else np.asarray(amount, float)[out],
         positions,
-        pose.joint_points(body, run.world)[out],
+        run.authored[out],
         run.vehicle[out],
         run.across,
         run.fps,
@@ -900,7 +1056,8 @@ def _finish(run, positions, first_frame, pose_block, t_start):
     if level:  # the particles where the keys put the levelled head
         positions = _levelled(body, positions, level, rotations=rotations)
     t2 = time.perf_counter()
-    contact_error, contact_lost, lost = _contact_report(positions, goals, model.limiter.held, first_frame)
+    held, mask, run.holds = _held_frames(run)
+    contact_error, contact_lost, lost = _contact_report(positions, goals, held, first_frame, mask)
     collided = _collision_report(model, shapes, positions, out, allow, first_frame, stats)
     stats.max_contact_error = float(contact_error.max(initial=0.0))
     stats.max_length_error = max(stats.max_length_error, _length_error(body, positions, goals))
@@ -924,4 +1081,5 @@ def _finish(run, positions, first_frame, pose_block, t_start):
         + _aliasing_warning(settings, run.vehicle, run.world, body, run.fps, run.starts, F),
         contact_error=contact_error,
         contact_lost=contact_lost,
+        held=run.holds,
     )

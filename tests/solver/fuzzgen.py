@@ -167,6 +167,9 @@ def random_settings(rng, seated, frames):
             lo, hi = f["min"], f["max"]
             if name == "preroll_frames":
                 hi = max(0, min(frames - 1, 30))
+            if name.startswith("hold_") and name != "hold_blend_time":
+                changes[name] = float(rng.random() < 0.7)  # held or let go (between is let go too)
+                continue
             if lo > 0 and hi / lo > 100 and rng.random() < 0.7:
                 v = math.exp(rng.uniform(math.log(lo), math.log(hi)))
             elif rng.random() < 0.15:
@@ -312,8 +315,10 @@ def held_contacts(body, settings):
     out = []
     for group, parts in body.contacts.items():
         role = base_role(group)
-        if (role == "hand" and settings.contact_hands and settings.pin_hands == 1.0) or (
-            role == "foot" and settings.contact_feet and settings.pin_feet == 1.0
+        hold = getattr(settings, f"hold_{role}_{group[-1].lower()}", 1.0)  # a hold below 1 lets go
+        if hold == 1.0 and (
+            (role == "hand" and settings.contact_hands and settings.pin_hands == 1.0)
+            or (role == "foot" and settings.contact_feet and settings.pin_feet == 1.0)
         ):
             out += list(parts)
     return sorted(set(out))

@@ -103,6 +103,17 @@ FLAT = {
     "head_level": 0.7,
     "gravity_scale": 1.5,
     "lateral_sway": 2.0,
+    "amount_spine": 0.5,
+    "amount_neck_head": 0.5,
+    "amount_arms": 0.5,
+    "amount_legs": 0.5,
+    "hold_hand_l": 0.5,
+    "hold_hand_r": 0.0,
+    "hold_foot_l": 0.5,
+    "hold_foot_r": 0.0,
+    "pin_hands": 0.5,
+    "pin_feet": 0.5,
+    "pin_pelvis": 0.5,
 }
 
 
