@@ -7,7 +7,8 @@ files: the largest joint distance before the key (every bone's head in the car's
 largest frame-to-frame step of any joint against the shot's largest without the key, and where
 the setting asks for it the distance from the authored pose. The cases: the driver's amount fading
 from 1 to 0 over frames 35 to 41; a passenger's arms (hands free) stiffened from 0.08 to 0.6 at
-frame 25.
+frame 25; the driver's left hand letting go at frame 16 and grabbing the wheel again at frame 31;
+the driver's legs at amount_legs 0 (the upper body only) for the whole shot.
 """
 
 from __future__ import annotations
@@ -70,27 +71,51 @@ def main() -> int:
         fade = [("amount", 35, 1.0), ("amount", 41, 0.0)]
         stiffer = [("stiffness_arms", 24, 0.08), ("stiffness_arms", 25, 0.6)]
         passenger = preset("car_passenger", stiffness_arms=0.08)
+        grab = [("hold_hand_l", 15, 1.0), ("hold_hand_l", 16, 0.0), ("hold_hand_l", 30, 0.0), ("hold_hand_l", 31, 1.0)]
         cases = (
             ("amount 1 to 0 over frames 35-41 (driver)", preset("car_driver"), fade, 35, "authored"),
             ("stiffness_arms 0.08 to 0.6 at frame 25 (passenger)", passenger, stiffer, 25, "hands"),
+            ("hold_hand_l 0 at frame 16, 1 again at 31 (driver)", preset("car_driver"), grab, 16, "grab"),
+            ("amount_legs 0, the whole shot (driver)", preset("car_driver", amount_legs=0.0), [], 1, "legs"),
         )
         for label, settings, keyed, at, ask in cases:
             frames, authored, got = _baked(settings, keyed)
-            _f, _a, base = _baked(settings, [])
+            _f, _a, base = _baked(settings if ask != "legs" else preset("car_driver"), [])
             i = frames.index(at)
-            before = float(np.linalg.norm(got[:i] - base[:i], axis=-1).max())
+            before = float(np.linalg.norm(got[:i] - base[:i], axis=-1).max(initial=0.0))
             step, step0 = _step(got), _step(base)
             if ask == "authored":
                 j = frames.index(41)
                 asked = f"{float(np.linalg.norm(got[j:] - authored[j:], axis=-1).max()) * 1000:.4f} mm from authored"
+            elif ask == "grab":
+                hand = HANDS.index("hand.L")
+                off = np.linalg.norm(got[:, hand] - authored[:, hand], axis=-1)
+                i31, blend = frames.index(31), 6  # hold_blend_time 0.25 s at 24 fps
+                ret = float(np.linalg.norm(np.diff(got[i31 - 1 : i31 + blend + 1, hand], axis=0), axis=-1).max())
+                asked = (
+                    f"the wrist free on frames 17-30 up to {off[i + 1 : i31].max() * 1000:.1f} mm off its grip; "
+                    f"its largest step coming back {ret * 1000:.1f} mm; held again from frame {31 + blend} within "
+                    f"{off[i31 + blend :].max() * 1000:.3f} mm"
+                )
+            elif ask == "legs":
+                knees = [HANDS.index(n) for n in ("shin.L", "shin.R")]
+                feet = [HANDS.index(n) for n in ("toe.L", "toe.R")]
+                k = float(np.linalg.norm(got[:, knees] - authored[:, knees], axis=-1).max())
+                k0 = float(np.linalg.norm(base[:, knees] - authored[:, knees], axis=-1).max())
+                ft = float(np.linalg.norm(got[:, feet] - authored[:, feet], axis=-1).max())
+                asked = (
+                    f"the knees up to {k * 1000:.1f} mm off authored (whole body: {k0 * 1000:.1f}); "
+                    f"the feet {ft * 1000:.3f} mm"
+                )
+                before = float("nan")
             else:
                 j, hands = frames.index(30), [HANDS.index(n) for n in ("hand.L", "hand.R")]
                 swing = float(np.linalg.norm(got[j:, hands] - authored[j:, hands], axis=-1).max())
                 swing0 = float(np.linalg.norm(base[j:, hands] - authored[j:, hands], axis=-1).max())
                 asked = f"the hands from frame 30 {swing * 100:.1f} cm off authored (without: {swing0 * 100:.1f})"
+            first = "(from the first frame)" if before != before else f"{before * 1000:.4f} mm"
             rows.append(
-                f"| {label} | {before * 1000:.4f} mm | {step * 1000:.1f} mm / {step0 * 1000:.1f} mm "
-                f"({step / step0:.2f}) | {asked} |"
+                f"| {label} | {first} | {step * 1000:.1f} mm / {step0 * 1000:.1f} mm ({step / step0:.2f}) | {asked} |"
             )
     finally:
         addon.unregister()

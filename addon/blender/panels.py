@@ -112,6 +112,18 @@ class RIDEALONG_PT_stiffness(_Base, bpy.types.Panel):
         self.layout.prop(props, "sized_tone")
 
 
+class RIDEALONG_PT_parts(_Base, bpy.types.Panel):
+    bl_label = "Amount per Part"
+    bl_parent_id = "RIDEALONG_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        props = properties.rider(context).ridealong
+        col = self.layout.column(align=True)
+        for part in ("spine", "neck_head", "arms", "legs"):
+            col.prop(props, "amount_" + part, text=part.replace("_", " and ").title(), slider=True)
+
+
 class _Toggled(_Base):
     """A section switched on and off by a checkbox in its header (the `toggle` setting)."""
 
@@ -177,6 +189,14 @@ class RIDEALONG_PT_contacts(_Base, bpy.types.Panel):
             sub = row.row(align=True)
             sub.active = getattr(props, "contact_" + part)
             sub.prop(props, pin, text="Pin", slider=True)
+        # Each hand's and foot's hold (keyable: let go and grab again over the shot).
+        col = layout.column(align=True)
+        for part, names in (("hands", ("hold_hand_l", "hold_hand_r")), ("feet", ("hold_foot_l", "hold_foot_r"))):
+            row = col.row(align=True)
+            row.active = getattr(props, "contact_" + part)
+            for name, side in zip(names, ("Left", "Right")):
+                row.prop(props, name, text=f"Hold {side} {part[:-1].title()}", slider=True)
+        col.prop(props, "hold_blend_time")
         layout.prop(props, "tether_radius")
         m = properties.mapping_status(arm)
         if isinstance(m, Exception):
@@ -331,6 +351,7 @@ CLASSES = (
     RIDEALONG_PT_stiffness,
     RIDEALONG_PT_calm,
     RIDEALONG_PT_balance,
+    RIDEALONG_PT_parts,
     RIDEALONG_PT_contacts,
     RIDEALONG_PT_colliders,
     RIDEALONG_UL_roles,

@@ -30,6 +30,8 @@ class BakeReport:
     muted: list = field(default_factory=list)
     colliders: list = field(default_factory=list)  # "name: kind" of every collider
     loop: dict | None = None  # a loop's cycles simulated, the one that settled, the seam (mm)
+    # Keyed holds: per hand and foot, the frame ranges [first, last] where it is held.
+    holds: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The report as JSON-ready data, with the version of Ridealong that baked it."""
@@ -64,6 +66,7 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
             "these deform bones follow the authored pose, not the simulated one, because they do "
             "not inherit their parent's rotation or scale: " + ", ".join(job.unfollowed[:8])
         )
+    held = {g: [[start + a, start + b] for a, b in r] for g, r in (getattr(result, "held", None) or {}).items()}
     drivers = transform_drivers(job.armature, job.keyed_names())
     if drivers:
         warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
@@ -86,6 +89,7 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
         followers=list(job.followers),
         muted=[c.replace("\t", ": ") for c in constrained],
         colliders=[f"{o.name}: {shape}" for o, shape, _lo, _hi in job.fitted],
+        holds=held,
         loop=None
         if solution.loop is None
         else {

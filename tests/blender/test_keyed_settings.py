@@ -155,3 +155,95 @@ def test_a_keyed_amount_fades_the_bake_out_to_the_authored_pose(registered):
     off = np.linalg.norm(got[i:] - authored[i:], axis=-1).max()
     assert off <= 1e-5, f"at amount 0 a joint is {off * 1000:.3f} mm from the authored pose"
     assert np.linalg.norm(got[: i - 10] - authored[: i - 10], axis=-1).max() > 0.01, "nothing was simulated"
+
+
+def _contact_off(arm, car, frames, bone):
+    """(F,) how far a bone's tail is from where the authored pose puts it in the car's frame."""
+    return np.linalg.norm(_tails(arm, car, frames, bone) - _AUTHORED[bone], axis=-1)
+
+
+def _tails(arm, car, frames, bone):
+    scene = bpy.context.scene
+    out = []
+    for f in frames:
+        scene.frame_set(f)
+        m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
+        out.append((m @ np.append(np.array(arm.pose.bones[bone].tail), 1.0))[:3])
+    return np.array(out)
+
+
+_AUTHORED = {}
+
+
+def test_a_keyed_hold_lets_the_hand_go_and_grab_the_wheel_again(registered):
+    """The crash's driver lets go with the left hand at frame 16 and grabs the wheel again at 31
+    (hold_hand_l keyed 1, 0, 0, 1, constant between): before 16 the hand is held, from 31 plus
+    hold_blend_time it is held again within 1 mm, the right hand is held throughout, and the
+    report says where each hand was held."""
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    scene, arm, car = bpy.context.scene, bpy.data.objects["rider"], bpy.data.objects["car"]
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    hand = "hand.L"
+    _AUTHORED[hand] = _tails(arm, car, frames, hand)
+    props = arm.ridealong
+    for f, v in ((15, 1.0), (16, 0.0), (30, 0.0), (31, 1.0)):
+        props.hold_hand_l = v
+        props.keyframe_insert("hold_hand_l", frame=f)
+    for fc in keys.fcurves_of(*keys.assigned(arm)):
+        if fc.data_path == "ridealong.hold_hand_l":
+            for k in fc.keyframe_points:
+                k.interpolation = "CONSTANT"
+    rider, _s, _e = request.request_of(arm)
+    (rep,) = bk.bake(scene, rider)
+    off = _contact_off(arm, car, frames, hand)
+    i16, i31 = frames.index(16), frames.index(31)
+    blend = int(np.ceil(props.hold_blend_time * scene.render.fps))
+    assert off[:i16].max() <= 1e-3
+    assert off[i31 + blend :].max() <= 1e-3, f"not held again: {off[i31 + blend :].max() * 1000:.2f} mm"
+    assert off[i16 + 1 : i31].max() > 1e-3, "the free hand stays on the wheel"
+    held = rep.holds["hand.L"]
+    assert held[0] == [frames[0], 15] and 31 <= held[1][0] <= 31 + blend and held[1][1] == frames[-1]
+    assert rep.holds["hand.R"] == [[frames[0], frames[-1]]]
+    assert not [w for w in rep.warnings if "let go" in w], rep.warnings
+
+
+@pytest.mark.parametrize("sample", ["car_crash", "city_braking", "rigify_driver"])
+def test_the_upper_body_only_on_the_samples(registered, sample):
+    """amount_legs 0 (simulate the upper body only) on the seated samples: no hand or foot lets
+    go, the knees stay nearer their authored place than with the whole body simulated, and the
+    head still moves."""
+    import json
+
+    with open(f"{ROOT}/blend_samples/samples.json") as fh:
+        shot = json.load(fh)[sample]["shots"][0]
+
+    def bake(amount_legs):
+        bpy.ops.wm.open_mainfile(filepath=f"{ROOT}/blend_samples/{sample}.blend")
+        scene, arm = bpy.context.scene, bpy.data.objects[shot["armature"]]
+        car = bpy.data.objects[shot["vehicle"]]
+        frames = list(range(scene.frame_start, scene.frame_end + 1, 2))
+        properties.set_from_settings(arm.ridealong, preset(shot["preset"], amount_legs=amount_legs))
+        rider, _s, _e = request.request_of(arm)
+        (rep,) = bk.bake(scene, rider)
+        bones = {r: rep.roles[r][0] for r in ("shin.L", "shin.R", "head")}
+        got = {r: _heads(arm, car, frames, b) for r, b in bones.items()}
+        assert bk.revert(arm)
+        before = {r: _heads(arm, car, frames, b) for r, b in bones.items()}
+        return rep, {r: np.linalg.norm(got[r] - before[r], axis=-1).max() for r in bones}
+
+    full_rep, full = bake(1.0)
+    rep, upper = bake(0.0)
+    assert not [w for w in rep.warnings if "let go" in w], rep.warnings
+    for knee in ("shin.L", "shin.R"):
+        assert upper[knee] < full[knee], f"{knee}: {upper[knee] * 1000:.2f} mm against {full[knee] * 1000:.2f} mm"
+    assert upper["head"] > 0.5 * full["head"] > 1e-3, "the upper body does not move"
+
+
+def _heads(arm, car, frames, bone):
+    scene = bpy.context.scene
+    out = []
+    for f in frames:
+        scene.frame_set(f)
+        m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
+        out.append((m @ np.append(np.array(arm.pose.bones[bone].head), 1.0))[:3])
+    return np.array(out)
