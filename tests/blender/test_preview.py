@@ -247,14 +247,38 @@ def _evaluated(arm):
 
 def _shown_way(arm, p):
     """How the rider shows the preview: 'active' (its action is the active action), 'strip'
-    (on its NLA track, the authored action active at influence 0), or None."""
+    (on its NLA track, under the authored action, whose curves of the bones shown are muted),
+    or None."""
     ad = arm.animation_data
     track = ad.nla_tracks.get(preview.TRACK)
     if ad.action == p.action and track is None and ad.action_influence == 1.0:
         return "active"
-    if track is not None and track.strips[0].action == p.action and ad.action_influence == 0.0:
-        return "strip"
+    if track is not None and track.strips[0].action == p.action and ad.action != p.action:
+        return "strip" if ad.action_influence == 1.0 else None
     return None
+
+
+def test_a_setting_and_a_bone_can_be_keyed_while_the_preview_shows(registered):
+    """Blender refuses keys in an action at influence 0 ("Due to the NLA stack setup"): the
+    preview keeps the authored action at full influence above its strip, with the curves of the
+    bones it shows muted, so a keyed setting and a new key of a bone go in, and turning the
+    preview off unmutes every curve it muted (and only those), their keys untouched."""
+    scene, arm = _open("car_crash")
+    authored = arm.animation_data.action
+    mutes = {(fc.data_path, fc.array_index): fc.mute for fc in keys.fcurves_of(*keys.assigned(arm))}
+    bpy.ops.ridealong.preview()
+    while preview.work():
+        pass
+    assert arm.animation_data.nla_tracks.get(preview.TRACK) is not None
+    arm.ridealong.stiffness_arms = 0.5
+    assert arm.ridealong.keyframe_insert("stiffness_arms", frame=10)
+    pb = arm.pose.bones["spine.004"]
+    assert pb.keyframe_insert("rotation_quaternion", frame=12)
+    preview.disable(arm)
+    assert arm.animation_data.action == authored
+    got = {(fc.data_path, fc.array_index): fc.mute for fc in keys.fcurves_of(*keys.assigned(arm))}
+    assert {k: v for k, v in got.items() if k in mutes} == mutes
+    assert ("ridealong.stiffness_arms", 0) in got
 
 
 def test_playback_shows_the_action_as_the_active_one_and_stopping_puts_the_strip_back(registered, tmp_path):

@@ -348,6 +348,85 @@ def preview(r, saved_path):
     }
 
 
+def _field_under(prop, x_share=0.7, step=6):
+    """The pointer moved down the sidebar until it is over a field of the rider's settings, as a
+    user looks for it: at each place Ctrl+Shift+C (Copy Data Path) says what is under it."""
+    wm = bpy.context.window_manager
+    reg = w.region("VIEW_3D", "UI")
+    x = reg.x + int(reg.width * x_share)
+    for y in range(reg.y + reg.height - 40, reg.y + 10, -step):
+        w.window().event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+        w.hover.at = (x, y)
+        yield
+        wm.clipboard = ""
+        w.key("C", ctrl=True, shift=True)
+        yield
+        if wm.clipboard.endswith("ridealong." + prop):
+            return (x, y)
+    raise RuntimeError(f"no field of {prop!r} in the sidebar")
+
+
+def key_setting(r, prop="stiffness_arms", first=1, at=20, value=0.6):
+    """The live preview on; a setting keyed in the panel as a user keys it (I over the field at
+    frame `first`, the value changed and I again at frame `at`); the frames stepped with the arrow
+    keys: the preview sweeps again and shows the keyed setting, as a bake of it does."""
+    arm = rider_active()
+    scene = bpy.context.scene
+    scene.frame_set(first)
+    yield from sidebar()
+    yield from start_preview(r, arm)
+    p = ext("blender.preview").get(arm)
+    n = len(p.history)
+    frames = list(range(at - 3, at + 9, 2))
+    plain = {}
+    for f in frames:
+        scene.frame_set(f)
+        plain[f] = bone_matrices(arm)
+    scene.frame_set(first)
+    yield 0.2
+    r["field"] = yield from _field_under(prop)
+    w.key("I")
+    yield 0.3
+    scene.frame_set(at)
+    yield 0.2
+    setattr(arm.ridealong, prop, value)
+    yield 0.2
+    w.key("I")
+    yield 0.3
+    keys = ext("blender.keys")
+    r["keyed"] = [
+        [float(k.co[0]), float(k.co[1])]
+        for fc in keys.fcurves_of(*keys.assigned(arm))
+        if fc.data_path == "ridealong." + prop
+        for k in fc.keyframe_points
+    ]
+    r["reports"] = w.reports()
+    # Scrubbing back over the key with the arrow keys.
+    scene.frame_set(frames[0] - 1)
+    w.hover("VIEW_3D")
+    shown = {}
+    for _ in range(frames[-1] - frames[0] + 1):
+        w.key("RIGHT_ARROW")
+        yield 0.1
+        yield w.until(lambda: preview_state(arm)["phase"] == "showing", 120, "the preview after the key")
+        if scene.frame_current in plain:
+            shown[scene.frame_current] = bone_matrices(arm)
+    r["phases_after_key"] = [h for h in list(p.history)[n:]]
+    r["preview"] = preview_state(arm)
+    r["shown_frames"] = sorted(shown)
+    r["before_key"] = max(abs(a - b) for f in shown if f < at for a, b in zip(shown[f], plain[f]))
+    r["after_key"] = max(abs(a - b) for f in shown if f > at + 2 for a, b in zip(shown[f], plain[f]))
+    bpy.ops.ridealong.preview(mode="OFF")
+    yield 0.2
+    with bpy.context.temp_override(window=w.window(), area=w.area("VIEW_3D")):
+        r["bake"] = sorted(bpy.ops.ridealong.bake("EXEC_DEFAULT"))
+    baked = {}
+    for f in shown:
+        scene.frame_set(f)
+        baked[f] = bone_matrices(arm)
+    r["largest_difference"] = max(abs(a - b) for f in shown for a, b in zip(shown[f], baked[f]))
+
+
 def playback_fps(r, seconds, rounds):
     """Frames per second of playback (Space, as the user plays) with the preview off and on,
     alternated `rounds` times, each for `seconds`."""

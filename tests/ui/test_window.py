@@ -3,6 +3,8 @@ undo and redo. Each test starts Blender with the extension installed from its zi
 
 import os
 
+import pytest
+
 from .conftest import MODULE, data_blocks, sample, samples
 
 
@@ -81,6 +83,23 @@ def test_the_preview_refills_in_phases_shows_a_bake_when_scrubbed_and_is_not_sav
     assert reopened["action"] == run["authored"] and reopened["influence"] == 1.0, reopened
     assert "Ridealong preview" not in reopened["tracks"] and not reopened["preview_actions"], reopened
     assert not reopened["preview"]["on"], reopened
+
+
+def test_a_setting_keyed_in_the_panel_refills_the_preview(scenario):
+    """Issue 45: with the live preview on, a setting keyed with I over its field at frames 1 and
+    20 (the arms' stiffness 0.08, then 0.6) goes in (Blender refused keys while the preview showed:
+    "Due to the NLA stack setup"); scrubbing over the key, the preview has swept again and shows
+    it: the frames before the key as before, the frames after it changed, each as the bake of the
+    keyed setting gives it."""
+    run = scenario("key_setting", blend=sample("car_crash"))
+    assert run["keyed"] == [[1.0, pytest.approx(0.08)], [20.0, pytest.approx(0.6)]], run["keyed"]
+    assert not [m for m in run["reports"] if "NLA" in m], run["reports"]
+    assert "sampling" in run["phases_after_key"], run["phases_after_key"]
+    assert run["preview"]["on"] and run["preview"]["phase"] == "showing", run["preview"]
+    assert run["before_key"] < 1e-4, f"frames before the key changed by {run['before_key']}"
+    assert run["after_key"] > 1e-3, "the preview does not show the keyed setting"
+    assert run["bake"] == ["FINISHED"]
+    assert run["largest_difference"] < 1e-5, f"the preview showed {run['largest_difference']} off the bake"
 
 
 def test_playback_with_the_preview_on_costs_at_most_a_tenth(scenario):

@@ -14,7 +14,9 @@ What is shown: the channels a bake would key, as a temporary action (tagged
 
 - stopped (the "strip" way): the action on an NLA strip of its own at the top of the rider's
   stack, with the rider's active action (the authored one, still assigned and editable: the
-  editors show it and the animator's keys go into it) at influence 0;
+  editors show it and the animator's keys go into it) above it at full influence, its curves of
+  the bones shown muted so the strip shows through (at influence 0 Blender would refuse every
+  key: "Due to the NLA stack setup"), and unmuted when the preview is taken away;
 - playing (the "active" way, between the animation_playback_pre and _post handlers): the action
   is the rider's active action, as a bake's is, so a frame costs what a bake's frame costs; the
   action it replaced is kept in the ``ridealong_preview_authored`` property (a user, so an

@@ -133,6 +133,9 @@ def digest(objects) -> str:
                 h.update(f"{strip.name}{strip.frame_start}{strip.frame_end}{strip.influence}{strip.mute}".encode())
                 if strip.action is not None:
                     actions.append((strip.action, None))
+        mark = obj.get(record.PREVIEW)
+        # The curves the preview mutes while it shows (show.install) count as they were.
+        quiet = {tuple(q.split("\t")) for q in str(mark.get("quiet", "")).split("\n") if q} if mark else set()
         for act, sl in actions:
             h.update(act.name.encode())
             for fc in keys.fcurves_of(act, sl):
@@ -144,7 +147,8 @@ def digest(objects) -> str:
                     buf[2 * n * i : 2 * n * (i + 1)] = part
                 interp = np.empty(n, dtype=np.int32)
                 fc.keyframe_points.foreach_get("interpolation", interp)
-                h.update(f"{fc.data_path}[{fc.array_index}]{fc.mute}{len(fc.modifiers)}".encode())
+                mute = fc.mute and (fc.data_path, str(fc.array_index)) not in quiet
+                h.update(f"{fc.data_path}[{fc.array_index}]{mute}{len(fc.modifiers)}".encode())
                 h.update(buf.tobytes())
                 h.update(interp.tobytes())
         for d in ad.drivers:

@@ -1,8 +1,9 @@
 """What the preview changes on a rider to show its action, and how it is given back.
 
 Two ways (see the package's docstring): "strip" (the preview's action on an NLA track of its
-own, the authored action active at influence 0) and "active" (the preview's action is the
-active action; the authored one is kept in record.PREVIEW_AUTHORED). What is changed is
+own, the authored action active above it with its curves of the shown bones muted) and
+"active" (the preview's action is the active action; the authored one is kept in
+record.PREVIEW_AUTHORED). What is changed is
 recorded on the rider (record.PREVIEW), so whatever takes the preview away puts it back.
 
 Keys the animator sets while the preview's action is the active one (auto-keying during
@@ -45,7 +46,7 @@ def action_ok(action) -> bool:
 def install(arm, action, first_frame, keyed_names, way):
     """Show `action` on the rider the given way: record what is changed (MARK), mute the
     constraints a bake mutes, then either put it on a track of its own at the top of the NLA
-    stack with the active action at influence 0 ("strip"), or make it the active action
+    stack, under the active action whose curves of the shown bones are muted ("strip"), or make it the active action
     ("active"). Returns the snapshot of its keys when installed the active way (see
     `give_back`), else None. Nothing is changed when it is shown that way already."""
     if shown(arm) and way_of(arm) != way:
@@ -88,8 +89,37 @@ def install(arm, action, first_frame, keyed_names, way):
     strip.extrapolation = "HOLD"
     if slot is not None:
         strip.action_slot = slot
-    ad.action_influence = 0.0
+    # The authored action stays on top at full influence (so the animator can key in it: Blender
+    # refuses keys in an action at influence 0), with its curves of the bones the preview shows
+    # muted, so the strip's show through; give_back unmutes them.
+    authored, aslot = keys.assigned(arm)
+    mark = arm[MARK]
+    if authored is not None and not mark.get("quiet"):
+        quiet = _bone_curves(authored, aslot, keyed_names)
+        for fc in quiet:
+            fc.mute = True
+        mark["quiet"] = "\n".join(f"{fc.data_path}\t{fc.array_index}" for fc in quiet)
+    ad.action_influence = 1.0
     return None
+
+
+def _bone_curves(action, slot, names):
+    """The unmuted F-curves of an action that key the pose channels of the named bones."""
+    paths = {f'pose.bones["{n}"].{attr}' for n in names for attr, _n in record.CHANNEL_LAYOUT}
+    return [fc for fc in keys.fcurves_of(action, slot) if fc.data_path in paths and not fc.mute]
+
+
+def _unquiet(arm, mark):
+    """Unmute the authored curves `install` muted."""
+    quiet = [line.split("\t") for line in str(mark.get("quiet", "")).split("\n") if line]
+    authored = arm.get(record.PREVIEW_AUTHORED) if mark.get("way") == "active" else None
+    action, slot = (authored, None) if authored is not None else keys.assigned(arm)
+    if action is None or not quiet:
+        return
+    want = {(p, int(i)) for p, i in quiet}
+    for fc in keys.fcurves_of(action, slot):
+        if (fc.data_path, fc.array_index) in want:
+            fc.mute = False
 
 
 def remove_track(arm):
@@ -108,6 +138,7 @@ def give_back(arm, written=None) -> int | None:
     mark = arm.get(MARK)
     if mark is None:
         return None
+    _unquiet(arm, mark)
     remove_track(arm)
     ad = arm.animation_data
     moved = 0
