@@ -389,8 +389,17 @@ def key_setting(r, prop="stiffness_arms", first=1, at=20, value=0.6):
     yield 0.3
     scene.frame_set(at)
     yield 0.2
-    setattr(arm.ridealong, prop, value)
-    yield 0.2
+    # The key made the preview sweep again; an edit of a keyed setting that is not keyed yet is
+    # lost when the frame changes (the sweep steps through frames): a user waits for it to show.
+    yield w.until(lambda: preview_state(arm)["phase"] == "showing", 120, "the preview after the first key")
+    # The new value typed into the field (Enter edits it as text), then I over it again.
+    w.key("RET")
+    yield 0.1
+    w.key("A", ctrl=True)
+    w.type_text(str(value))
+    w.key("RET")
+    yield 0.1
+    r["typed"] = getattr(arm.ridealong, prop)
     w.key("I")
     yield 0.3
     keys = ext("blender.keys")
@@ -637,7 +646,18 @@ def pictures(r, out_dir, frame="32"):
 
 SCENARIOS = {
     f.__name__: f
-    for f in (panels, bake, esc, undo, preview, playback_fps, extension_toggle, autokey_while_playing, pictures)
+    for f in (
+        panels,
+        bake,
+        esc,
+        undo,
+        preview,
+        playback_fps,
+        extension_toggle,
+        autokey_while_playing,
+        key_setting,
+        pictures,
+    )
 }
 
 if __name__ == "__main__":

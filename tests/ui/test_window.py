@@ -92,7 +92,7 @@ def test_a_setting_keyed_in_the_panel_refills_the_preview(scenario):
     it: the frames before the key as before, the frames after it changed, each as the bake of the
     keyed setting gives it."""
     run = scenario("key_setting", blend=sample("car_crash"))
-    assert run["keyed"] == [[1.0, pytest.approx(0.08)], [20.0, pytest.approx(0.6)]], run["keyed"]
+    assert run["keyed"] == [[1.0, pytest.approx(0.08)], [20.0, pytest.approx(0.6)]], (run["keyed"], run["typed"])
     assert not [m for m in run["reports"] if "NLA" in m], run["reports"]
     assert "sampling" in run["phases_after_key"], run["phases_after_key"]
     assert run["preview"]["on"] and run["preview"]["phase"] == "showing", run["preview"]
