@@ -248,13 +248,16 @@ class BalanceModel:
 
     # -- the solve ---------------------------------------------------------------------------------
 
-    def solve(self, world, vehicle, accel, fps=None, starts=(0,), across=None, amount=None) -> BalanceResult:
+    def solve(
+        self, world, vehicle, accel, fps=None, starts=(0,), across=None, amount=None, curves=None
+    ) -> BalanceResult:
         """Balance every frame. world: (F, B, 4, 4) authored bone world matrices. vehicle:
         (F, 4, 4) vehicle world matrices. accel: (F, 3) vehicle acceleration at the seat, m/s^2.
         fps, starts: the frame rate and the frames where continuous segments start, for the
         reaction time (see felt_force; without fps the rider reacts at once). across: the
         rider's left-right axis in the vehicle's frame, for the feet-in-place limit. amount:
-        (F,) the settings' amount at every frame, when it is keyed (else the settings')."""
+        (F,) the settings' amount at every frame, when it is keyed (else the settings'). curves:
+        the keyed settings, for the balance's own (felt_forces)."""
         s = self.settings
         F = len(world)
         none = np.zeros(F, dtype=bool)
@@ -268,7 +271,7 @@ class BalanceModel:
                 0,
             )
         warnings = []
-        g, pull = felt_forces(vehicle, accel, s, fps, starts, across)
+        g, pull = felt_forces(vehicle, accel, s, fps, starts, across, curves)
         gnorm = np.linalg.norm(g, axis=-1)
         down = g / np.maximum(gnorm, 1e-12)[:, None]
         plane = _plane_axes(down)  # (F, 2, 3)
@@ -434,7 +437,13 @@ def felt_force(vehicle, accel, settings, fps=None, starts=(0,), across=None) -> 
     return felt_forces(vehicle, accel, settings, fps, starts, across)[0]
 
 
-def felt_forces(vehicle, accel, settings, fps=None, starts=(0,), across=None):
+def _keyed(curves, settings, name, F):
+    """A balance setting: its (F, 1) values when keyed (FrameInputs.curves), else its number."""
+    v = (curves or {}).get(name)
+    return getattr(settings, name) if v is None else np.asarray(v, float)[:F, None]
+
+
+def felt_forces(vehicle, accel, settings, fps=None, starts=(0,), across=None, curves=None):
     """((F, 3), (F, 3)) world, m/s^2: the force per unit mass the rider balances against, and
     the part of what it feels that it cannot balance, frame by frame.
 
@@ -460,31 +469,43 @@ def felt_forces(vehicle, accel, settings, fps=None, starts=(0,), across=None):
     does not answer (the second array) is beyond that limit
     and the lean's cap, or not answered yet (a pull's first tenths of a second, before the
     reaction, and its end, when the rider still leans against it). How the body moves with
-    it is the balance model's (BalanceModel._carried). Seated riders give zeros there."""
+    it is the balance model's (BalanceModel._carried). Seated riders give zeros there.
+
+    curves: the keyed settings (FrameInputs.curves): the strength, the limit, the lean's cap and
+    the reaction time may change from frame to frame (the reaction's delay and lags then follow
+    the time at each frame, reading only frames before it)."""
     s = settings
     vehicle = np.asarray(vehicle, float)
+    F = len(vehicle)
     rot = rotation_part(vehicle)  # (F, 3, 3)
-    k = s.lean_into_acceleration
+    k = _keyed(curves, s, "lean_into_acceleration", F)
     g = np.broadcast_to(GRAVITY, (len(vehicle), 3))
     standing = s.balance_mode == "STANDING"
     if standing:
         rest = g
     else:
         rest = -float(np.linalg.norm(GRAVITY)) * (rot @ upright_axis(vehicle))
-    felt = rest if k == 0 else k * (g - np.asarray(accel, float)) + (1.0 - k) * rest
+    leans = bool(np.any(k != 0))
+    felt = rest if not leans else k * (g - np.asarray(accel, float)) + (1.0 - k) * rest
     raw = felt
-    if standing and k != 0:
+    if standing and leans:
         side = None if across is None else _across(rot @ np.asarray(across, float), rest)
-        felt = _fore_aft_at_most(felt, rest, side, s.balance_limit)
-    if k != 0:
-        felt = _tilted_at_most(felt, rest, math.radians(s.balance_max_lean))
+        felt = _fore_aft_at_most(felt, rest, side, _keyed(curves, s, "balance_limit", F))
+    if leans:
+        felt = _tilted_at_most(
+            felt,
+            rest,
+            np.radians(_keyed(curves, s, "balance_max_lean", F)[:, 0])
+            if "balance_max_lean" in (curves or {})
+            else math.radians(s.balance_max_lean),
+        )
     bounds = list(starts) + [len(vehicle)]
-    tau = s.balance_reaction_time
-    if fps is None or tau <= 0 or k == 0 and s.balance_mode != "STANDING":
-        return np.array(felt), _unbalanced(raw, felt, rest, standing and k != 0)
+    tau = _keyed(curves, s, "balance_reaction_time", F)
+    if fps is None or np.all(tau <= 0) or not leans and s.balance_mode != "STANDING":
+        return np.array(felt), _unbalanced(raw, felt, rest, standing and leans)
     answered = _answered(felt, rot, bounds, fps, tau)
-    unbalanced = _unbalanced(raw, answered, rest, standing and k != 0)
-    if standing and k != 0:
+    unbalanced = _unbalanced(raw, answered, rest, standing and leans)
+    if standing and leans:
         # Gravity turning in the vehicle's frame (a bed tilting onto a slope) is answered as late,
         # but it is no pull that throws the body: the feet tilt under it and the late answer is
         # the whole of the lag. Only what the vehicle's acceleration adds is unbalanced.
@@ -499,14 +520,33 @@ def _answered(felt, rot, bounds, fps, tau):
     lags of half of it each (an S-shaped rise to leaning against it, most of the way there
     within half a second more), from its value at the start of each segment of `bounds`."""
     local = np.einsum("fji,fj->fi", rot, felt)  # R^T f: in the vehicle's frame
+    out = np.empty_like(local)
+    if np.ndim(tau):  # keyed: the delay and the lags of each frame's reaction time
+        t = np.maximum(np.asarray(tau, float)[:, 0], 0.0)
+        delay = 0.5 * t * fps
+        c = np.where(t > 0, 1.0 - np.exp(-2.0 / (fps * np.maximum(t, 1e-12))), 1.0)
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            at = np.clip(np.arange(b - a) - delay[a:b], 0.0, None)
+            late = np.stack([np.interp(at, np.arange(b - a), local[a:b, k]) for k in range(3)], -1)
+            out[a:b] = _lagged_by(_lagged_by(late, c[a:b]), c[a:b])
+        return np.einsum("fij,fj->fi", rot, out)
     delay = 0.5 * tau * fps  # frames
     c = 1.0 - math.exp(-2.0 / (fps * tau))
-    out = np.empty_like(local)
     for a, b in zip(bounds[:-1], bounds[1:]):
         at = np.clip(np.arange(b - a) - delay, 0.0, None)
         late = np.stack([np.interp(at, np.arange(b - a), local[a:b, k]) for k in range(3)], -1)
         out[a:b] = lagged(lagged(late, c), c)
     return np.einsum("fij,fj->fi", rot, out)
+
+
+def _lagged_by(values, shares):
+    """motion.lagged with a share per step."""
+    out = np.empty_like(values)
+    y = np.array(values[0], float)
+    for k, (x, c) in enumerate(zip(values, shares.tolist())):
+        y += c * (x - y)
+        out[k] = y
+    return out
 
 
 def _across(v, upright):
@@ -561,12 +601,15 @@ def _tilted_at_most(v, upright, limit):
     a = v / np.maximum(n, 1e-12)
     u = upright / np.maximum(np.linalg.norm(upright, axis=-1, keepdims=True), 1e-12)
     cos = np.clip(np.sum(a * u, axis=-1), -1.0, 1.0)
-    over = cos < math.cos(limit)
+    cl, sl = (math.cos(limit), math.sin(limit)) if np.ndim(limit) == 0 else (np.cos(limit), np.sin(limit))
+    over = cos < cl
     if not over.any():
         return v
     side = a - cos[:, None] * u
     side /= np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
-    capped = (math.cos(limit) * u + math.sin(limit) * side) * n
+    if np.ndim(limit):
+        cl, sl = cl[:, None], sl[:, None]
+    capped = (cl * u + sl * side) * n
     return np.where(over[:, None], capped, v)
 
 

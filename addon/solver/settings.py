@@ -515,6 +515,10 @@ KEYABLE = (
     "pin_hands",
     "pin_feet",
     "pin_pelvis",
+    "lean_into_acceleration",
+    "balance_reaction_time",
+    "balance_max_lean",
+    "balance_limit",
 )
 # The amount of each body part (the settings region it scales).
 PART_AMOUNTS = {"spine": "amount_spine", "neck_head": "amount_neck_head", "arms": "amount_arms", "legs": "amount_legs"}

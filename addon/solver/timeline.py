@@ -845,7 +845,9 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
     amount = (inputs.curves or {}).get("amount")
-    balanced = BalanceModel(body, settings).solve(world, vehicle, accel_frames, fps, starts, across, amount)
+    balanced = BalanceModel(body, settings).solve(
+        world, vehicle, accel_frames, fps, starts, across, amount, inputs.curves
+    )
     t_bal = time.perf_counter() - t_bal
     yield 0.04, "balancing"
     goal_world = balanced.world

@@ -114,7 +114,13 @@ FLAT = {
     "pin_hands": 0.5,
     "pin_feet": 0.5,
     "pin_pelvis": 0.5,
+    "lean_into_acceleration": 0.5,
+    "balance_reaction_time": 0.1,
+    "balance_max_lean": 5.0,
+    "balance_limit": 0.5,
 }
+# The preset a setting is tried with where the driver's does not use it.
+PRESET_OF = {n: "truck_bed_standing" for n in ("balance_limit", "balance_max_lean", "balance_reaction_time")}
 
 
 @pytest.mark.parametrize("name", sorted(FLAT))
@@ -126,12 +132,13 @@ def test_every_keyable_setting_as_a_flat_curve_is_the_constant_bit_for_bit(name)
     roll = syn.rotation_y(0.15)  # the car rolled 8.6 degrees: the head level and the sway act
     inputs = replace(inputs, vehicle=inputs.vehicle @ roll, armature=inputs.armature @ roll)
     F = len(inputs.pose)
-    settings = preset("car_driver", **{name: FLAT[name]})
+    kind = PRESET_OF.get(name, "car_driver")
+    settings = preset(kind, **{name: FLAT[name]})
     a = simulate(body, settings, inputs, FPS)
     b = simulate(body, settings, replace(inputs, curves={name: np.full(F, FLAT[name])}), FPS)
     for field in ("positions", "pose", "rotation", "location"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
-    other = simulate(body, preset("car_driver"), inputs, FPS)
+    other = simulate(body, preset(kind), inputs, FPS)
     assert not np.array_equal(a.positions, other.positions), f"{name} at {FLAT[name]} changes nothing here"
 
 
@@ -183,3 +190,28 @@ def test_fading_the_amount_out_in_a_crash_does_not_snap_and_ends_on_the_authored
     authored = joint_points(body, inputs.armature[:, None] @ inputs.pose)
     off = np.linalg.norm(got.positions[41:] - authored[41:], axis=-1).max()
     assert off <= 1e-5, f"at amount 0 a joint is {off * 1000:.3f} mm from the authored pose"
+
+
+@pytest.mark.parametrize(
+    "name, start, end",
+    [
+        ("lean_into_acceleration", 1.0, 0.3),
+        ("balance_reaction_time", 0.3, 0.05),
+        ("balance_max_lean", 30.0, 3.0),
+        ("balance_limit", 2.0, 0.3),
+    ],
+)
+def test_a_keyed_balance_setting_acts_from_its_frame(name, start, end):
+    """A standing rider on a bed that brakes from 1 s on: the balance's strength, reaction time,
+    lean cap and feet-in-place limit keyed to another value at frame 20 (before the braking)
+    leave the frames before it as they were and change the ride after it."""
+    body = syn.metarig_rider()
+    inputs = syn.static_inputs(body, syn.braking_vehicle(FPS))
+    F = len(inputs.pose)
+    curve = np.where(np.arange(F) < 20, start, end)
+    settings = preset("truck_bed_standing", **{name: start})
+    base = simulate(body, settings, inputs, FPS)
+    got = simulate(body, settings, replace(inputs, curves={name: curve}), FPS)
+    before = np.abs(got.world[:19] - base.world[:19]).max()
+    assert before <= 5e-5, f"{name}: the frames before the change differ by {before}"
+    assert np.abs(got.world[22:] - base.world[22:]).max() > 1e-3, f"{name}: the change does nothing"
