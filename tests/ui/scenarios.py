@@ -641,7 +641,78 @@ def pictures(r, out_dir, frame="32"):
     scene.frame_set(int(frame))
     yield 0.5
     _shot(os.path.join(out_dir, "preview.png"), scale=60)
+    bpy.ops.ridealong.preview(mode="OFF")
+    yield 0.3
+    yield from _directing_picture(arm, os.path.join(out_dir, "directing.png"))
     r["pictures"] = sorted(f for f in os.listdir(out_dir) if f.endswith(".png"))
+
+
+def _camera_box(view):
+    """The scene camera's frame in the 3D View (looking through it), as a window box, or None."""
+    from bpy_extras.view3d_utils import location_3d_to_region_2d
+
+    scene, region = bpy.context.scene, next(rg for rg in view.regions if rg.type == "WINDOW")
+    cam = scene.camera
+    if cam is None or view.spaces.active.region_3d.view_perspective != "CAMERA":
+        return None
+    corners = [cam.matrix_world @ v for v in cam.data.view_frame(scene=scene)]
+    pts = [location_3d_to_region_2d(region, view.spaces.active.region_3d, c) for c in corners]
+    if any(p is None for p in pts):
+        return None
+    x0, x1 = min(p.x for p in pts), max(p.x for p in pts)
+    y0, y1 = min(p.y for p in pts), max(p.y for p in pts)
+    x0, y0 = max(int(x0), 0), max(int(y0), 0)
+    x1, y1 = min(int(x1), region.width), min(int(y1), region.height)
+    return (region.x + x0, region.y + y0, x1 - x0, y1 - y0)
+
+
+def _directing_picture(arm, path, frames=(20, 28, 40)):
+    """The guide's picture of directing a ride: the hold of the hand nearer the camera keyed (1 to
+    frame 15, 0 from 16 to 30, 1 again from 31) and baked; the rider at three frames (held, let go, held again)
+    over the hold's curve in the Graph Editor (the 3D View turned into one for the shot, its
+    channels filtered to the hold, the frame shown marked)."""
+    scene = bpy.context.scene
+    props = arm.ridealong
+    # The hand nearer the camera (the other is behind the body).
+    cam = scene.camera.matrix_world.translation
+    side = min("LR", key=lambda s: ((arm.matrix_world @ arm.pose.bones["hand." + s].tail) - cam).length)
+    name = "hold_hand_" + side.lower()
+    for f, v in ((15, 1.0), (16, 0.0), (30, 0.0), (31, 1.0)):
+        setattr(props, name, v)
+        props.keyframe_insert(name, frame=f)
+    view = w.area("VIEW_3D")
+    ui = w.region("VIEW_3D", "UI")
+    with bpy.context.temp_override(window=w.window(), area=view):
+        bpy.ops.ridealong.bake("EXEC_DEFAULT")
+    yield 0.5
+    box = _camera_box(view) or (view.x, view.y, view.width - ui.width, view.height)
+    parts = []
+    for f in frames:
+        scene.frame_set(f)
+        yield 0.5
+        parts.append(f"{path}.{f}.png")
+        _shot(parts[-1], box)
+    view.ui_type = "FCURVES"
+    yield 0.3
+    space = view.spaces.active
+    space.dopesheet.filter_text = "hold"
+    space.dopesheet.show_only_selected = False
+    scene.frame_set(frames[1])
+    yield 0.3
+    region = next(rg for rg in view.regions if rg.type == "WINDOW")
+    with bpy.context.temp_override(window=w.window(), area=view, region=region):
+        bpy.ops.graph.view_all()
+    yield 0.5
+    graph = f"{path}.graph.png"
+    _shot(graph, (view.x, view.y, view.width, view.height))
+    view.ui_type = "VIEW_3D"
+    yield 0.3
+    row = f"{path}.row.png"
+    os.system(f"convert {' '.join(parts)} +append {row}")
+    os.system(f"convert {graph} -resize 50%x35% {graph}")
+    os.system(f"convert {row} {graph} -resize 1800x -append -resize 960x {path}")
+    for f in parts + [row, graph]:
+        os.remove(f)
 
 
 SCENARIOS = {
