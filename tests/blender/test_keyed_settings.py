@@ -247,3 +247,24 @@ def _heads(arm, car, frames, bone):
         m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
         out.append((m @ np.append(np.array(arm.pose.bones[bone].head), 1.0))[:3])
     return np.array(out)
+
+
+@pytest.mark.parametrize("name, first, last", [("hold_hand_l", 1.0, 0.0), ("stiffness_arms", 0.08, 0.3)])
+def test_a_loop_whose_keys_do_not_repeat_is_refused_naming_the_setting(registered, tmp_path, name, first, last):
+    """The driving loop with a setting keyed to change over the cycle: the command line refuses
+    the loop in one line that names the setting, exits 2 and writes nothing."""
+    import os
+
+    bpy.ops.wm.open_mainfile(filepath=f"{ROOT}/blend_samples/rough_road_loop.blend")
+    scene, arm = bpy.context.scene, bpy.data.objects["rider"]
+    setattr(arm.ridealong, name, first)
+    arm.ridealong.keyframe_insert(name, frame=scene.frame_start)
+    setattr(arm.ridealong, name, last)
+    arm.ridealong.keyframe_insert(name, frame=(scene.frame_start + scene.frame_end) // 2)
+    src, out = str(tmp_path / "keyed_loop.blend"), str(tmp_path / "out.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=src)
+    code, _o, err = run_cli(src, "--armature", "rider", "--loop", "--output", out)
+    assert code == 2, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and name in lines[0], err
+    assert not os.path.exists(out)
