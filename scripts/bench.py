@@ -11,7 +11,8 @@ particles and strain limiting; and with pose out added). Then how
 the cost grows with frames and riders, and the extra memory of a --memory frames bake (the peak
 of memory allocated during it, by tracemalloc, in a separate untimed run). Last, the samples
 with colliders baked with and without them (--colliders): the solver's ms per frame and the
-whole bake's seconds. And whole processes (--processes): the command line (scripts/bake.py of
+whole bake's seconds. The Rigify rig baked onto its controls against onto its deform bones
+(--rigify frames). And whole processes (--processes): the command line (scripts/bake.py of
 the tree whose `addon` is imported) baking the one-rider scene saved to a file, against a
 process that opens the same file, runs bpy.ops.nla.bake as above and saves it, each started
 afresh (Python, bpy, the file loaded and saved).
@@ -68,9 +69,9 @@ def build(frames, riders):
     return car, arms
 
 
-def ridealong(car, arms, frames, trace=False):
-    """Bake every rider (one frame sweep for all); returns seconds per part (summed over
-    riders), and with trace=True the
+def ridealong(car, arms, frames, trace=False, onto="deform"):
+    """Bake every rider (one frame sweep for all) onto its deform bones (or its controls);
+    returns seconds per part (summed over riders), and with trace=True the
     tracemalloc peak (traced runs are much slower, so they are not timed)."""
     import bpy
 
@@ -82,7 +83,7 @@ def ridealong(car, arms, frames, trace=False):
         tracemalloc.start()
     t0 = time.perf_counter()
     parts = {"sampling": 0.0, "balance": 0.0, "particles": 0.0, "pose out": 0.0, "keys": 0.0}
-    for rep in bake(bpy.context.scene, [Rider(arm, car, Settings()) for arm in arms], 1, frames):
+    for rep in bake(bpy.context.scene, [Rider(arm, car, Settings(), onto=onto) for arm in arms], 1, frames):
         parts["sampling"] += rep.seconds["sampling"]
         parts["balance"] += rep.solver["seconds_balance"]
         parts["particles"] += rep.solver["seconds_loop"]
@@ -322,8 +323,21 @@ def main(argv=None) -> int:
     if args.rigify:
         print(
             "rigify: a generated Rigify rig (706 pose bones, 31 simulated deform bones and 91 face and pelvis "
-            "bones baked to follow them); nla.bake keys all 706"
+            "bones baked to follow them), onto its deform bones; nla.bake keys all 706"
         )
+        print()
+        for frames in [int(x) for x in args.rigify.split(",") if x]:
+            best = {}
+            for onto in ("deform", "controls"):
+                for _ in range(args.repeats):
+                    car, arms = build_rigify(frames)
+                    t = ridealong(car, arms, frames, onto=onto)[0]["total"]
+                    best[onto] = min(best.get(onto, math.inf), t)
+            print(
+                f"rigify {frames} frames onto its controls: {best['controls']:.3f} s against {best['deform']:.3f} s "
+                f"onto its deform bones ({best['controls'] / best['deform']:.2f} times)",
+                flush=True,
+            )
     print()
     for riders in rider_counts:
         for a, b in zip(frame_counts[:-1], frame_counts[1:]):

@@ -29,6 +29,7 @@ import numpy as np
 from ..solver import loop as loop_mod
 from ..solver.steps import drain
 from . import channels as channels_mod
+from . import controls as controls_mod
 from . import preview, record
 from . import report as report_mod
 from .edit import RiderEdit, authored_of, clear, has_bake, is_baked, revert, show_bake  # noqa: F401
@@ -104,7 +105,7 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
                 solutions[n] = jobs[n].solution(result, trimmed(s, past), seconds)
         t3 = time.perf_counter()
         yield 0.9, "writing keys"
-        for j, e, solution in zip(jobs, edits, solutions):
+        for n, (j, e, solution) in enumerate(zip(jobs, edits, solutions)):
             constrained = record.active_constraints(j.armature, j.keyed_names())
             channels = drain(j.channel_steps(solution))
             out = np.arange(start, end + 1)
@@ -113,10 +114,22 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
                 out, channels = np.arange(start, end + 2), channels_mod.closed(channels)
                 result, basis = loop_mod.closed(result), np.concatenate([basis, basis[:1]])
             keep = None
-            if j.reduce is not None:
+            if j.onto == "controls":
+                # The controls' keys found with the rig's own evaluation; nothing muted.
+                at = 0.9 + 0.1 * n / len(jobs)
+                channels, bases, solution.controls_error = yield from scaled(
+                    controls_mod.channel_steps(scene, view_layer, j, result, out), at, 0.1 / len(jobs)
+                )
+                constrained = []
+                if j.layer:
+                    basis = bases
+            elif j.reduce is not None:
                 keep = channels_mod.reduced_frames(j.armature, j.body, result, channels, j.reduce, j.loop)
             if j.layer:
-                bases = {c[0]: basis[:, j.sampled_index[c[0]]] for c in channels}
+                if j.onto == "controls":
+                    bases = basis
+                else:
+                    bases = {c[0]: basis[:, j.sampled_index[c[0]]] for c in channels}
                 e.new_action, keyed = channels_mod.write_layer(
                     j.armature, out, e.authored, e.authored_slot, channels, bases, keep=keep, cyclic=j.loop
                 )

@@ -22,6 +22,7 @@ from ..solver import loop as loop_mod
 from ..solver.timeline import FrameInputs, armature_scale
 from . import channels as channels_mod
 from . import colliders as colliders_mod
+from . import controls as controls_mod
 from . import record, rig_graph, rig_mapping, sampling
 from .request import BakeError, Rider, default_vehicle, vehicle_label
 
@@ -337,8 +338,15 @@ class Job:
                 f"no pelvis found on {armature.name!r} ({self.mapping.family} mapping); "
                 "map the roles by hand (the pelvis at least)"
             )
+        if rider.onto not in (None, "controls", "deform"):
+            raise BakeError(f"the keys go onto 'controls' or 'deform', not {rider.onto!r}")
         self.subset = sampling.needed_bones(armature, self.mapping.roles)
         self.body = body = sampling.rest_body(armature, self.mapping.roles, self.subset)
+        sim = [body.names[b] for b in body.sim_bones]
+        why = controls_mod.uses_controls(armature, sim)
+        self.onto = rider.onto or ("controls" if why else "deform")
+        self.onto_why = "asked for" if rider.onto else why or "the action keys the simulated bones (a plain skeleton)"
+        self.controls = controls_mod.plan(armature, sim) if self.onto == "controls" else None
         bones = armature.data.bones
         odd = [
             body.names[b]
@@ -432,7 +440,10 @@ class Job:
         )
 
     def keyed_names(self):
-        """The bones a bake keys: the simulated ones, then the followers."""
+        """The bones a bake keys: the simulated ones, then the followers (onto controls: the
+        controls)."""
+        if self.controls is not None:
+            return list(self.controls.controls)
         return [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
 
     def channel_steps(self, solution):

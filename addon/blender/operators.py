@@ -464,6 +464,7 @@ def _preset_values():
             # what a bake writes, not how the rider moves (and a loop is the shot's range)
             "bake_layer",
             "bake_loop",
+            "bake_onto",
             "reduce_keys",
             "reduce_tolerance",
         )

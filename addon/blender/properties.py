@@ -224,6 +224,28 @@ def _build_settings_group():
         "authored action, which stays the active action and editable: edits of it show through. The strip's own "
         "influence blends the bones' rotations and moves the hands off what they hold: use Amount instead",
     )
+    ann["bake_onto"] = EnumProperty(
+        name="Bake Onto",
+        items=[
+            (
+                "AUTO",
+                "Auto",
+                "The controls where the rider is animated through them (its action keys other bones "
+                "than the simulated ones, or it is a generated Rigify rig), else the deform bones",
+            ),
+            (
+                "CONTROLS",
+                "Controls",
+                "Key the controls the deform bones follow; nothing is muted and the rig stays "
+                "live: the controls can still be edited after the bake",
+            ),
+            ("DEFORM", "Deform", "Key the deform bones and mute the constraints that drive them"),
+        ],
+        default="AUTO",
+        options=set(),
+        update=_changed,
+        description="Where the bake's keys go",
+    )
     ann["bake_loop"] = BoolProperty(
         name="Loop",
         default=False,

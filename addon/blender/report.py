@@ -32,6 +32,9 @@ class BakeReport:
     loop: dict | None = None  # a loop's cycles simulated, the one that settled, the seam (mm)
     # Keyed holds: per hand and foot, the frame ranges [first, last] where it is held.
     holds: dict = field(default_factory=dict)
+    onto: str = "deform"  # where the keys went: "controls" or "deform"
+    onto_why: str = ""  # why (asked for, or what made the choice)
+    controls_error_mm: float | None = None  # onto controls: the farthest a deform joint is from the simulation
 
     def to_dict(self) -> dict:
         """The report as JSON-ready data, with the version of Ridealong that baked it."""
@@ -90,6 +93,11 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
         muted=[c.replace("\t", ": ") for c in constrained],
         colliders=[f"{o.name}: {shape}" for o, shape, _lo, _hi in job.fitted],
         holds=held,
+        onto=job.onto,
+        onto_why=job.onto_why,
+        controls_error_mm=None
+        if getattr(solution, "controls_error", None) is None
+        else round(1000 * float(solution.controls_error), 4),
         loop=None
         if solution.loop is None
         else {

@@ -33,7 +33,10 @@ class Rider:
     reduce: the keys' tolerance in degrees (channels.reduced_frames), None for a key per frame;
     layer: bake a correction on an NLA track combined with the authored action, which stays the
     active action (edit.py), instead of an action that replaces it; loop: the range is one cycle
-    of a repeating ride, baked as its periodic solution with cyclic keys (solver/loop.py)."""
+    of a repeating ride, baked as its periodic solution with cyclic keys (solver/loop.py);
+    onto: where the keys go (controls.py): "controls" keys the controls the deform bones follow and
+    mutes nothing, "deform" keys the deform bones and mutes what drives them; None chooses
+    (controls.uses_controls)."""
 
     armature: object
     vehicle: object = None
@@ -45,6 +48,7 @@ class Rider:
     reduce: float | None = None
     layer: bool = False
     loop: bool = False
+    onto: str | None = None  # "controls" or "deform"; None: controls where the rider is animated through them
 
 
 def default_vehicle(armature):
@@ -168,10 +172,11 @@ def rider_request(
     reduce=None,
     layer=None,
     loop=None,
+    onto=None,
 ):
     """The Rider of an armature: what is given, the rest from its saved properties (reduce: 0
     for a key per frame whatever the rider's saved choice, None for that choice; layer: None for
-    the saved choice; loop likewise)."""
+    the saved choice; loop and onto likewise)."""
     props = _props(arm)
     veh, bone = vehicle_of(arm, vehicle, vehicle_bone)
     if settings is None:
@@ -187,7 +192,11 @@ def rider_request(
         layer = bool(props is not None and props.bake_layer)
     if loop is None:
         loop = bool(props is not None and props.bake_loop)
-    return Rider(arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None, bool(layer), bool(loop))
+    if onto is None and props is not None and props.bake_onto != "AUTO":
+        onto = props.bake_onto.lower()
+    return Rider(
+        arm, veh, settings, manual, bone, tuple(colliders), partial, reduce or None, bool(layer), bool(loop), onto
+    )
 
 
 def request_of(arm):

@@ -270,6 +270,7 @@ def _bake_file(args, start, end, path, out, report, found, manual=None):
             args.reduce,
             True if args.layer else None,
             True if args.loop else None,
+            onto=getattr(args, "onto", None),
         )
         if rider.vehicle is None:
             raise CliError(f"--vehicle NAME is required: {name!r} has no vehicle saved and is parented to nothing")

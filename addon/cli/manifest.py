@@ -19,6 +19,7 @@ tables. Paths in it are relative to the manifest's folder. A shot is a table of:
     allow_partial  true to bake a mapping that lacks roles the settings need
     reduce         the keys' tolerance in degrees (as --reduce): Bezier keys only where needed
     layer          true to bake a layer (as --layer) over the authored action
+    onto           "controls" or "deform": where the keys go (as --onto)
     loop           true when the frames are one cycle of a repeating ride (as --loop)
     amount         how much of the secondary motion to bake, 0 to 1 (as --amount)
 
@@ -59,6 +60,7 @@ class Shot:
     layer: bool = False
     loop: bool = False
     amount: float | None = None
+    onto: str | None = None
 
     @classmethod
     def of(cls, table, base, report=None):
@@ -97,6 +99,7 @@ class Shot:
             layer=bool(table.get("layer")),
             loop=bool(table.get("loop")),
             amount=_number(table.get("amount"), "amount", "a number from 0 to 1"),
+            onto=_onto(table.get("onto")),
         )
 
     def options(self) -> dict:
@@ -119,6 +122,7 @@ class Shot:
             "layer": self.layer,
             "loop": self.loop,
             "amount": self.amount,
+            "onto": self.onto,
         }
 
     def argv(self) -> list:
@@ -152,7 +156,16 @@ class Shot:
             args += ["--loop"]
         if o["amount"] is not None:
             args += ["--amount", repr(o["amount"])]
+        if o["onto"]:
+            args += ["--onto", o["onto"]]
         return args
+
+
+def _onto(value):
+    """A shot's `onto`: None, "controls" or "deform" (a CliError otherwise)."""
+    if value is None or value in ("controls", "deform"):
+        return value
+    raise CliError(f'the shot\'s onto must be "controls" or "deform", not {value!r}')
 
 
 def _number(value, key, what):

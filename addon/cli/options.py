@@ -103,6 +103,16 @@ OPTIONS = (
         ),
     ),
     (
+        ("--onto",),
+        dict(
+            choices=("controls", "deform"),
+            help="where the keys go: 'controls' keys the controls the deform bones follow (a Rigify rig's, a "
+            "CTRL- rig's) and mutes nothing, so the rig stays live; 'deform' keys the deform bones and mutes what "
+            "drives them. Default: controls where the rider is animated through controls (its action keys other "
+            "bones than the simulated ones, or it is a generated Rigify rig), else deform",
+        ),
+    ),
+    (
         ("--loop",),
         dict(
             action="store_true",
@@ -188,6 +198,7 @@ _BAKE += (
     "--allow-partial",
     "--reduce",
     "--layer",
+    "--onto",
     "--loop",
     "--amount",
 )

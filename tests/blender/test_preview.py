@@ -3,6 +3,7 @@ own (the active action while playing), work() its refill (what the UI's modal ti
 the bpy module fires no timers."""
 
 import os
+from dataclasses import replace
 
 import bpy
 import numpy as np
@@ -109,9 +110,19 @@ def test_preview_shows_the_bake_and_off_restores_the_authored_pose(registered, s
     scene.frame_set(frames[0])
     _same_state(_state(arm), before)
 
-    bake_mod.bake(scene, [_rider_job(arm)])  # a fresh bake of the same settings
+    (rep,) = bake_mod.bake(scene, [_rider_job(arm)])  # a fresh bake of the same settings
     baked = _pose(arm, frames)
-    assert np.abs(shown - baked).max() <= 1e-6
+    if rep.onto == "deform":
+        assert np.abs(shown - baked).max() <= 1e-6
+    else:
+        # Onto the controls (the Rigify rider): the preview shows the deform bones as the
+        # simulation puts them, and the controls' keys put them there within controls.LIMIT.
+        deform = [i for i, b in enumerate(arm.data.bones) if b.use_deform]
+        heads = np.abs(shown[:, deform][..., 12:15] - baked[:, deform][..., 12:15]).max()
+        assert heads <= 2e-3, f"the bake's deform bones are {heads * 1000:.2f} mm off the preview"
+        bake_mod.revert(arm)
+        bake_mod.bake(scene, [replace(_rider_job(arm), onto="deform")])
+        assert np.abs(shown - _pose(arm, frames)).max() <= 1e-6, "the preview is not the deform bake"
 
 
 def test_bake_from_the_cache_gives_the_keys_of_a_fresh_bake_bit_for_bit(registered):

@@ -125,7 +125,9 @@ def test_generated_rigify_rig_bakes_from_the_command_line(rigify_file, tmp_path)
     authored = _evaluate(rig, car, scene, mesh=mesh)
     lengths = _deform_lengths(rig, BODY)
     out, report = str(tmp_path / "baked.blend"), str(tmp_path / "report.json")
-    code, _o, err = run_cli(rigify_file, "--armature", "rider", "--vehicle", "car", "--output", out, "--report", report)
+    code, _o, err = run_cli(
+        rigify_file, "--armature", "rider", "--vehicle", "car", "--onto", "deform", "--output", out, "--report", report
+    )
     assert code == 0, err
     assert md5(rigify_file) == before_md5
     data = json.load(open(report))
@@ -178,7 +180,7 @@ def mesh_group(mesh, bone):
 
 def test_operator_bake_equals_the_command_line_and_revert_restores_the_rig(rigify_file, tmp_path):
     out = str(tmp_path / "cli.blend")
-    code, _o, err = run_cli(rigify_file, "--armature", "rider", "--vehicle", "car", "--output", out)
+    code, _o, err = run_cli(rigify_file, "--armature", "rider", "--vehicle", "car", "--onto", "deform", "--output", out)
     assert code == 0, err
     rig, _car, _scene = _open(out)
     cli = action_keys(keys.assigned(rig)[0])
@@ -190,6 +192,7 @@ def test_operator_bake_equals_the_command_line_and_revert_restores_the_rig(rigif
     addon.register()
     try:
         rig.ridealong.vehicle = car
+        rig.ridealong.bake_onto = "DEFORM"
         bpy.context.view_layer.objects.active = rig
         assert bpy.ops.ridealong.bake() == {"FINISHED"}
         ui = action_keys(keys.assigned(rig)[0])
@@ -346,7 +349,7 @@ def test_deform_hierarchy_copying_controls_bakes_and_reverts(tmp_path):
     authored_keys = action_keys(authored)
     names = before[0]
     lengths = {n: rig.data.bones[n].length for n in names if n.startswith("DEF-")}
-    report = bk.bake(scene, [bk.Rider(rig, car, Settings())])[0]
+    report = bk.bake(scene, [bk.Rider(rig, car, Settings(), onto="deform")])[0]
     assert report.family == "rigify_deform" and "DEF-f_index.01.L" in report.followers
     assert set(report.followers) == {"DEF-f_index.01.L", "DEF-f_index.01.R"}
     after = _evaluate(rig, car, scene)

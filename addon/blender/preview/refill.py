@@ -12,6 +12,7 @@ and never decide what happens next: the owner does, from the stage they yield an
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -34,7 +35,9 @@ def sweep(p, scene, rider, start, end, made_from, objects):
     edit = None
     try:
         show.give_back(arm)
-        jobs, start, end, frames, view_layer = job.prepare(scene, [rider], start, end)
+        # The preview shows the deform bones as the simulation puts them; a bake onto the controls
+        # writes their keys from the same simulation (within controls.LIMIT of it).
+        jobs, start, end, frames, view_layer = job.prepare(scene, [replace(rider, onto="deform")], start, end)
         the_job = jobs[0]
         if the_job.loop:  # a loop's check reads the next cycle's first frames
             frames = np.arange(frames[0], end + 1 + job.LOOP_PAST)

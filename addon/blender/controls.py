@@ -1,0 +1,245 @@
+"""A bake onto the animator's controls (issue 44, in part): the rig stays live.
+
+A rider animated through a control rig (a generated Rigify rig, a game rig whose `DEF-` bones
+copy `CTRL-` bones) drives its deform bones by constraints. Baked onto its deform bones, those
+constraints are muted and the controls drive nothing. Baked onto its controls, each simulated
+deform bone's pose is given to the control whose transform it copies (through a chain of Copy
+Transforms: `DEF-spine.006` <- `ORG-spine.006` <- `head`; a Rigify deform bone's own Stretch To
+then points at the next control, placed where the simulation puts that joint), no constraint is
+muted, and no `DEF-`, `ORG-` or `MCH-` bone (no bone a constraint drives) is keyed.
+
+The controls' keys are found with Blender's own evaluation, so whatever the rig's mechanism
+between them: a frame sweep sets every control to its current estimate, evaluates the rig, and
+takes each control's local transform that puts it where its deform bone must be, from its
+parent as evaluated; a few sweeps, until every simulated deform bone is within TOLERANCE of
+where the simulation puts it (a control under another keyed control follows it from the next
+sweep). A deform bone that reaches no control this way is refused by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from mathutils import Matrix
+
+from . import rig_graph
+from .request import BakeError
+
+MECHANISM = ("DEF-", "ORG-", "MCH-")
+TOLERANCE = 5e-6  # m (armature units): the sweeps stop when every deform joint is this close
+MAX_SWEEPS = 12  # evaluations of the rig a frame, at most
+
+LIMIT = 2e-3  # m: a bake whose deform joints stay farther than this from the simulation is refused
+
+
+@dataclass
+class Plan:
+    """controls: the bones keyed, parents before children; owner: control -> the simulated deform
+    bone whose pose it takes; chain: deform bone -> the bones from it to its control."""
+
+    controls: list
+    owner: dict
+    chain: dict
+    # control -> M with the owner's pose = the control's pose @ M (the rest offsets of the chain's
+    # parent steps; its copies are the identity)
+    offset: dict
+
+
+def _copied(pb, arm):
+    """The bone a Copy Transforms of pb (the last active one, whole and in pose space) copies,
+    or None."""
+    target, c = rig_graph._full_copy_target(pb, arm)
+    return target if c is not None and c.type == "COPY_TRANSFORMS" else None
+
+
+def _active(pb):
+    return [c for c in pb.constraints if not c.mute and c.influence > 0]
+
+
+def _mechanism(bone) -> bool:
+    """A bone the animator does not key: a deform bone, or one named as Rigify's mechanism."""
+    return bone.use_deform or bone.name.startswith(MECHANISM)
+
+
+def plan(arm, deform) -> Plan:
+    """The controls a bake onto controls keys for the simulated deform bones `deform` (names):
+    from each, through what it follows (the bone its Copy Transforms copies, else its parent
+    when nothing else constrains it), up to the first bone that is no mechanism: its control."""
+    pbones, bones = arm.pose.bones, arm.data.bones
+    owner, chain, refused = {}, {}, []
+    for d in deform:
+        path, n, why = [d], d, ""
+        while _mechanism(bones[n]):
+            t = _copied(pbones[n], arm)
+            if t is None:
+                others = [c for c in _active(pbones[n]) if c.type != "STRETCH_TO" or n != d]
+                if others:
+                    why = f"{n} is driven by " + ", ".join(c.type.lower() for c in others)
+                    break
+                t = bones[n].parent.name if bones[n].parent is not None else None
+            if t is None or t in path:
+                why = f"{n} follows no control"
+                break
+            path.append(t)
+            n = t
+        k = path[-1]
+        if not why and _active(pbones[k]):
+            why = f"its control {k} is constrained (" + ", ".join(c.type.lower() for c in _active(pbones[k])) + ")"
+        if not why and (not bones[k].use_inherit_rotation or bones[k].inherit_scale != "FULL"):
+            why = f"its control {k} does not inherit its parent's rotation and scale"
+        if why:
+            refused.append(f"{d} ({why})")
+        else:
+            owner.setdefault(k, d)
+            chain[d] = path
+    if refused:
+        raise BakeError(
+            "cannot bake onto the controls: no control reaches " + "; ".join(refused[:6]) + " (bake --onto deform)"
+        )
+    order = {b.name: i for i, b in enumerate(bones)}
+    offset = {}
+    for k, d in owner.items():
+        m = np.eye(4)
+        path = chain[d]
+        for child, up in zip(path[:-1], path[1:]):
+            if _copied(pbones[child], arm) != up:  # a child of `up`, unposed
+                m = np.linalg.inv(np.array(bones[up].matrix_local)) @ np.array(bones[child].matrix_local) @ m
+        offset[k] = m
+    return Plan(sorted(owner, key=lambda k: _depth(bones[k]) * 10000 + order[k]), owner, chain, offset)
+
+
+def _depth(bone):
+    n = 0
+    while bone.parent is not None:
+        bone, n = bone.parent, n + 1
+    return n
+
+
+def uses_controls(arm, deform) -> str | None:
+    """Why the bake goes onto the controls by default (None: onto the deform bones): the
+    authored action keys bones that are not the simulated deform bones, or the rig is a
+    generated Rigify rig."""
+    from . import keys
+
+    action, slot = keys.assigned(arm)
+    keyed = {
+        fc.data_path.split('"')[1] for fc in keys.fcurves_of(action, slot) if fc.data_path.startswith('pose.bones["')
+    }
+    if arm.data.get("rig_id") is not None:
+        return "a generated Rigify rig (its deform bones follow its controls)"
+    if keyed and not keyed & set(deform):
+        shown = ", ".join(sorted(keyed)[:4])
+        return f"its action keys {shown}, not the simulated deform bones"
+    return None
+
+
+class _Reader:
+    """The evaluated pose matrices of some bones, read at once (foreach_get)."""
+
+    def __init__(self, arm, names):
+        index = {b.name: i for i, b in enumerate(arm.pose.bones)}
+        self.names, self.rows = list(names), np.array([index[n] for n in names], dtype=np.int64)
+        self.buf = np.empty((len(arm.pose.bones), 16), dtype=np.float32)
+
+    def __call__(self, ev):
+        ev.foreach_get("matrix", self.buf.ravel())
+        m = self.buf[self.rows].astype(float).reshape(-1, 4, 4).transpose(0, 2, 1)  # Blender's are column-major
+        return dict(zip(self.names, m))
+
+
+def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
+    """({control: (F, 4, 4) local bases} that put every simulated deform bone where `desired`
+    ({deform bone: (F, 4, 4) pose matrices}, armature space) has it at the scene frames
+    `frames`; {control: (F, 4, 4)} its authored local basis there; the largest distance of a
+    deform joint from where it must be, armature units), as a generator yielding (share done,
+    "controls") after each frame. Each frame is evaluated with the authored animation, then
+    the controls are set and the rig evaluated again until every deform joint is within
+    TOLERANCE (at most MAX_SWEEPS times; each frame from its authored pose: started from the
+    last frame's answer the corrections can run away). The scene's
+    frame and the controls' channels are put back."""
+    pbones, bones = arm.pose.bones, arm.data.bones
+    F, controls = len(frames), plan_.controls
+    to_local = {}
+    for k in controls:
+        prest = np.array(bones[k].parent.matrix_local) if bones[k].parent else np.eye(4)
+        to_local[k] = np.linalg.inv(prest) @ np.array(bones[k].matrix_local)
+    parents = {k: bones[k].parent.name if bones[k].parent else None for k in controls}
+    inv_offset = {k: np.linalg.inv(plan_.offset[k]) for k in controls}
+    deform = list(plan_.chain)
+    length = {d: bones[d].length for d in deform}
+    read = _Reader(arm, sorted(set(deform) | set(controls) | {p for p in parents.values() if p}))
+    saved = {k: np.array(pbones[k].matrix_basis) for k in controls}
+    authored = {k: np.empty((F, 4, 4)) for k in controls}
+    out = {k: np.empty((F, 4, 4)) for k in controls}
+    frame0, sub0 = scene.frame_current, scene.frame_subframe
+    worst = 0.0
+    try:
+        for i, f in enumerate(frames):
+            scene.frame_set(int(f))
+            for k in controls:
+                authored[k][i] = np.array(pbones[k].matrix_basis)
+            err = np.inf
+            for _sweep in range(MAX_SWEEPS):
+                ev = read(arm.evaluated_get(view_layer.depsgraph).pose.bones)
+                err = _error(ev, desired, deform, length, i)
+                if err <= TOLERANCE:
+                    break
+
+                target = {}
+                for k in controls:  # parents first
+                    # The control where its deform bone must be, through the chain's copies and rest
+                    # offsets; its local basis from its parent as evaluated (the mechanism between
+                    # controls catches up over the sweeps), or from where its parent goes when that
+                    # is a keyed control too (an FK chain at once).
+                    d = plan_.owner[k]
+                    want = target[k] = desired[d][i] @ inv_offset[k]
+                    up = parents[k]
+                    parent = target[up] if up in target else ev[up] if up else np.eye(4)
+                    pbones[k].matrix_basis = Matrix((np.linalg.inv(parent @ to_local[k]) @ want).tolist())
+                view_layer.update()
+            for k in controls:
+                out[k][i] = np.array(pbones[k].matrix_basis)
+            worst = max(worst, err)
+            yield (i + 1) / F, "controls"
+    finally:
+        for k in controls:
+            pbones[k].matrix_basis = Matrix(saved[k].tolist())
+        scene.frame_set(frame0, subframe=sub0)
+    return out, authored, worst
+
+
+def _error(ev, desired, deform, length, i):
+    """The farthest a simulated deform bone's head or tail is from where `desired` has it."""
+    err = 0.0
+    for d in deform:
+        got, want, L = ev[d], desired[d][i], length[d]
+        e = max(
+            float(np.linalg.norm(got[:3, 3] - want[:3, 3])),
+            float(np.linalg.norm(got[:3, 3] + L * got[:3, 1] - want[:3, 3] - L * want[:3, 1])),
+        )
+        err = max(err, e)
+    return err
+
+
+def channel_steps(scene, view_layer, job, result, frames):
+    """(channels as channels.bone_channels gives them, for the controls; {control: (F, 4, 4) its
+    authored local basis}, for a layer; the largest distance of a simulated deform joint from
+    the simulation, m) of a job baked onto its controls; a generator of progress."""
+    from ..solver import pose as posemod
+
+    arm, p = job.armature, job.controls
+    desired = {d: result.pose[:, job.body.bone_index(d)] for d in p.chain}
+    bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames)
+    scale = float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
+    if err * scale > LIMIT:
+        worst = "" if not np.isfinite(err) else f" ({err * scale * 1000:.1f} mm off)"
+        raise BakeError(
+            f"{arm.name!r}: the controls {', '.join(p.controls[:6])} do not put the deform bones where the "
+            f"simulation has them{worst}: their rig moves them some other way; bake --onto deform"
+        )
+    channels = []
+    for k in p.controls:
+        loc, quat, sc = posemod.decompose_keyable(bases[k])
+        channels.append((k, loc, posemod.make_continuous(quat, axis=0), sc))
+    return channels, authored, err * scale

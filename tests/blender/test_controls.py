@@ -1,0 +1,165 @@
+"""A bake onto the animator's controls (issue 44, in part): a Rigify rider and a game rig whose
+DEF- bones copy CTRL- bones are keyed on their controls, nothing is muted, the deform bones go
+where a bake onto them puts them, and the rig stays live: an edit of the torso after the bake
+moves the body whole."""
+
+from dataclasses import replace
+
+import bpy
+import numpy as np
+import pytest
+
+from addon.blender import bake as bk
+from addon.blender import keys, properties, request
+from addon.solver import Settings, preset
+
+from .conftest import ROOT
+from .test_rigify import _game_rig_shot
+
+SAMPLE = f"{ROOT}/blend_samples/rigify_driver.blend"
+MECHANISM = ("DEF-", "ORG-", "MCH-")
+
+
+def _deform_joints(arm, frames):
+    """(F, D, 2, 3) every deform bone's head and tail, armature space, as Blender plays it."""
+    scene = bpy.context.scene
+    deform = [b.name for b in arm.data.bones if b.use_deform]
+    out = []
+    for f in frames:
+        scene.frame_set(f)
+        out.append([[np.array(arm.pose.bones[n].head), np.array(arm.pose.bones[n].tail)] for n in deform])
+    return np.array(out)
+
+
+def _keyed_bones(arm):
+    action, slot = keys.assigned(arm)
+    return {fc.data_path.split('"')[1] for fc in keys.fcurves_of(action, slot) if fc.data_path.startswith("pose.bones")}
+
+
+def _muted(arm):
+    return [(pb.name, c.name) for pb in arm.pose.bones for c in pb.constraints if c.mute]
+
+
+def _bake(path, onto, settings=None):
+    bpy.ops.wm.open_mainfile(filepath=path)
+    arm = bpy.data.objects["rider"]
+    if settings is not None:
+        properties.set_from_settings(arm.ridealong, settings)
+    rider, _s, _e = request.request_of(arm)
+    muted_before = _muted(arm)
+    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto=onto))
+    return arm, rep, muted_before
+
+
+@pytest.mark.parametrize("kind", ["car_driver", "car_passenger"])
+def test_a_rigify_rider_bakes_onto_its_controls_by_default(registered, kind):
+    """The Rigify driver (hands on the wheel) and the same shot as a passenger (hands free): by
+    default the keys go onto the controls (the report says so and why), no constraint is muted,
+    no DEF-, ORG- or MCH- bone is keyed, and every deform bone's head and tail is within 2 mm of
+    where a bake onto the deform bones puts it, at every frame."""
+    scene_frames = None
+    arm, deform_rep, _m = _bake(SAMPLE, "deform", preset(kind))
+    scene = bpy.context.scene
+    scene_frames = list(range(scene.frame_start, scene.frame_end + 1))
+    want = _deform_joints(arm, scene_frames)
+    assert deform_rep.onto == "deform" and deform_rep.muted
+    arm, rep, muted_before = _bake(SAMPLE, None, preset(kind))
+    assert rep.onto == "controls" and "Rigify" in rep.onto_why, (rep.onto, rep.onto_why)
+    assert not rep.muted and _muted(arm) == muted_before
+    keyed = _keyed_bones(arm)
+    assert keyed and not [b for b in keyed if b.startswith(MECHANISM)], sorted(keyed)
+    got = _deform_joints(arm, scene_frames)
+    off = np.linalg.norm(got - want, axis=-1).max()
+    assert off <= 2e-3, f"a deform joint is {off * 1000:.2f} mm from the deform bake"
+    assert rep.controls_error_mm is not None and rep.controls_error_mm <= 2.0
+
+
+def test_the_rig_stays_live_after_a_bake_onto_the_controls(registered):
+    """After the bake, the torso control raised 10 cm at every frame (its keys in the baked
+    action edited, as an animator does): the pelvis goes up 10 cm, and every joint keeps its
+    place on the bone it hangs from within 2 mm (the body does not tear)."""
+    arm, rep, _m = _bake(SAMPLE, "controls")
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1, 4))
+    pairs = [
+        ("DEF-spine", "DEF-spine.001"),
+        ("DEF-spine.003", "DEF-spine.004"),
+        ("DEF-spine.005", "DEF-spine.006"),
+        ("DEF-spine.003", "DEF-shoulder.L"),
+        ("DEF-shoulder.L", "DEF-upper_arm.L"),
+        ("DEF-upper_arm.L.001", "DEF-forearm.L"),
+        ("DEF-forearm.L.001", "DEF-hand.L"),
+        ("DEF-spine", "DEF-thigh.R"),
+        ("DEF-thigh.R.001", "DEF-shin.R"),
+    ]
+
+    def measure():
+        out = []
+        for f in frames:
+            scene.frame_set(f)
+            pb = arm.pose.bones
+            row = [np.array(pb["DEF-spine"].head)]
+            for parent, child in pairs:
+                m = np.linalg.inv(np.array(pb[parent].matrix))
+                row.append((m @ np.append(np.array(pb[child].head), 1.0))[:3])
+            out.append(row)
+        return np.array(out)
+
+    before = measure()
+    action, slot = keys.assigned(arm)
+    torso = [fc for fc in keys.fcurves_of(action, slot) if fc.data_path == 'pose.bones["torso"].location']
+    assert torso, "the torso's keys are not in the baked action"
+    # The torso's up axis in its own space: the rest Y of Rigify's torso points up.
+    rest = np.array(arm.data.bones["torso"].matrix_local)[:3, :3]
+    up = rest.T @ np.array([0.0, 0.0, 1.0])
+    for fc in torso:
+        for k in fc.keyframe_points:
+            k.co[1] += 0.1 * up[fc.array_index]
+            k.handle_left[1] += 0.1 * up[fc.array_index]
+            k.handle_right[1] += 0.1 * up[fc.array_index]
+        fc.update()
+    after = measure()
+    rise = after[:, 0, 2] - before[:, 0, 2]
+    assert np.all(np.abs(rise - 0.1) <= 0.01), f"the pelvis rises {rise.min() * 100:.1f} to {rise.max() * 100:.1f} cm"
+    tear = np.linalg.norm(after[:, 1:] - before[:, 1:], axis=-1).max()
+    assert tear <= 2e-3, f"a joint leaves the bone it hangs from by {tear * 1000:.2f} mm"
+
+
+def test_a_game_rig_bakes_onto_its_ctrl_bones(registered, tmp_path):
+    """A game rig whose DEF- bones copy CTRL- bones in FK (its action keys the CTRL- bones): by
+    default onto the CTRL- bones, nothing muted, no DEF- bone keyed, the deform bones within
+    2 mm of a bake onto them."""
+    path = str(tmp_path / "game.blend")
+    rig, car = _game_rig_shot(path)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1, 2))
+    (deform,) = bk.bake(scene, [bk.Rider(rig, car, Settings(), onto="deform")])
+    want = _deform_joints(rig, frames)
+    assert bk.revert(rig)
+    muted = _muted(rig)
+    (rep,) = bk.bake(scene, [bk.Rider(rig, car, Settings())])
+    assert rep.onto == "controls" and "keys" in rep.onto_why, rep.onto_why
+    assert not rep.muted and _muted(rig) == muted
+    keyed = _keyed_bones(rig)
+    assert keyed and all(b.startswith("CTRL-") for b in keyed), sorted(keyed)
+    off = np.linalg.norm(_deform_joints(rig, frames) - want, axis=-1).max()
+    assert off <= 2e-3, f"a deform joint is {off * 1000:.2f} mm from the deform bake"
+
+
+def test_a_deform_bone_no_control_reaches_is_refused_by_name(registered, tmp_path):
+    """A control the plan cannot invert (a Damped Track on it): the bake onto the controls, asked
+    for or chosen by default, is refused naming the deform bone and the constraint, and the scene
+    is left as it was; --onto deform still bakes it."""
+    path = str(tmp_path / "game.blend")
+    rig, car = _game_rig_shot(path)
+    c = rig.pose.bones["CTRL-spine.002"].constraints.new("DAMPED_TRACK")
+    c.target, c.subtarget = rig, "CTRL-spine.003"
+    action = keys.assigned(rig)[0]
+    for onto in (None, "controls"):
+        with pytest.raises(bk.BakeError, match=r"DEF-spine\.002.*damped_track") as e:
+            bk.bake(bpy.context.scene, [bk.Rider(rig, car, Settings(), onto=onto)])
+        assert "--onto deform" in str(e.value)
+        assert keys.assigned(rig)[0] == action and not _muted(rig)
+    (rep,) = bk.bake(bpy.context.scene, [bk.Rider(rig, car, Settings(), onto="deform")])
+    assert rep.onto == "deform"
