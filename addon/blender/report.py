@@ -70,6 +70,8 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
             "not inherit their parent's rotation or scale: " + ", ".join(job.unfollowed[:8])
         )
     held = {g: [[start + a, start + b] for a, b in r] for g, r in (getattr(result, "held", None) or {}).items()}
+    if job.onto == "controls" and job.reduce is not None:
+        warnings.append("Reduce Keys is not applied onto the controls yet: they are keyed at every frame")
     drivers = transform_drivers(job.armature, job.keyed_names())
     if drivers:
         warnings.append("drivers override the baked keys of: " + ", ".join(drivers))
