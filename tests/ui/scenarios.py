@@ -647,6 +647,83 @@ def pictures(r, out_dir, frame="32"):
     r["pictures"] = sorted(f for f in os.listdir(out_dir) if f.endswith(".png"))
 
 
+def _button_under(command, x_share=0.3, step=6):
+    """The pointer moved down the sidebar until it is over the button of an operator, as a user
+    looks for it: Ctrl+C over an operator's button copies its Python command."""
+    wm = bpy.context.window_manager
+    reg = w.region("VIEW_3D", "UI")
+    x = reg.x + int(reg.width * x_share)
+    seen = []
+    for y in range(reg.y + reg.height - 40, reg.y + 10, -step):
+        w.window().event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+        w.hover.at = (x, y)
+        yield
+        wm.clipboard = ""
+        w.key("C", ctrl=True)
+        yield
+        seen.append(wm.clipboard)
+        if wm.clipboard.startswith(command):
+            return (x, y)
+    raise RuntimeError(f"no button of {command!r} in the sidebar: {sorted(set(seen))[:20]}")
+
+
+def controls_edit(r, bone="chest", angle="20"):
+    """A Rigify rider baked with the Bake Ride button (onto its controls, the default), then its
+    chest control turned with R in Pose Mode at a frame of the crash: where the deform chest,
+    head and arms go."""
+    yield from dismiss_autorun_warning()
+    arm = rider_active()
+    yield from sidebar()
+    r["onto"] = arm.ridealong.bake_onto
+    r["muted_before"] = [f"{pb.name}: {c.name}" for pb in arm.pose.bones for c in pb.constraints if c.mute]
+    r["button"] = yield from _button_under("bpy.ops.ridealong.bake(")
+    x, y = r["button"]
+    before_action = arm.animation_data.action.name
+    w.window().event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
+    w.window().event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
+    yield w.until(lambda: arm.animation_data.action.name != before_action, 180, "the bake")
+    yield 1.0
+    r["reports"] = w.reports()
+    r["muted"] = [f"{pb.name}: {c.name}" for pb in arm.pose.bones for c in pb.constraints if c.mute]
+    scene = bpy.context.scene
+    scene.frame_set(40)
+    yield 0.3
+    pb = arm.pose.bones
+
+    def pose():
+        bpy.context.view_layer.update()
+        return {
+            n: [list(row) for row in pb[n].matrix]
+            for n in (
+                "DEF-spine.003",
+                "DEF-spine.006",
+                "DEF-shoulder.L",
+                "DEF-upper_arm.L",
+                "DEF-shoulder.R",
+                "DEF-upper_arm.R",
+                "DEF-spine",
+            )
+        }
+
+    r["before"] = pose()
+    w.hover("VIEW_3D")
+    yield
+    w.key("TAB", ctrl=True)  # Pose Mode
+    yield w.until(lambda: bpy.context.mode == "POSE", 10, "Pose Mode")
+    for other in pb:
+        (other if hasattr(other, "select") else other.bone).select = other.name == bone
+    arm.data.bones.active = arm.data.bones[bone]
+    yield 0.2
+    w.key("R")
+    yield 0.2
+    w.type_text(angle)
+    yield 0.1
+    w.key("RET")
+    yield 0.3
+    r["after"] = pose()
+    r["rotation"] = list(pb[bone].rotation_quaternion)
+
+
 def _camera_box(view):
     """The scene camera's frame in the 3D View (looking through it), as a window box, or None."""
     from bpy_extras.view3d_utils import location_3d_to_region_2d
@@ -727,6 +804,7 @@ SCENARIOS = {
         extension_toggle,
         autokey_while_playing,
         key_setting,
+        controls_edit,
         pictures,
     )
 }

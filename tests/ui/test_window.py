@@ -102,6 +102,30 @@ def test_a_setting_keyed_in_the_panel_refills_the_preview(scenario):
     assert run["largest_difference"] < 1e-5, f"the preview showed {run['largest_difference']} off the bake"
 
 
+def test_a_rigify_rider_baked_onto_its_controls_stays_live(scenario):
+    """Issue 44: a Rigify rider baked with the Bake Ride button goes onto its controls (nothing
+    muted that the file did not have muted); its chest control turned 20 degrees with R in Pose Mode after the bake: the deform
+    chest turns and the head moves with it, and the arms stay on the shoulders (each upper
+    arm's head within 2 mm of its place on its shoulder)."""
+    import numpy as np
+
+    run = scenario("controls_edit", blend=sample("rigify_driver"))
+    assert run["onto"] == "AUTO" and run["muted"] == run["muted_before"], run["muted"][:5]
+    assert any(line.startswith("Baked ") for line in run["reports"]), run["reports"]
+    before = {k: np.array(v) for k, v in run["before"].items()}
+    after = {k: np.array(v) for k, v in run["after"].items()}
+    turn = before["DEF-spine.003"][:3, :3].T @ after["DEF-spine.003"][:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1, 1)))
+    assert 10 <= angle <= 30, f"the deform chest turned {angle:.1f} degrees"
+    moved = np.linalg.norm(after["DEF-spine.006"][:3, 3] - before["DEF-spine.006"][:3, 3])
+    assert moved > 0.02, f"the head moved {moved * 100:.1f} cm with the chest"
+    assert np.linalg.norm(after["DEF-spine"][:3, 3] - before["DEF-spine"][:3, 3]) < 1e-4, "the pelvis moved"
+    for side in "LR":
+        shoulder, arm = f"DEF-shoulder.{side}", f"DEF-upper_arm.{side}"
+        on = [np.linalg.inv(m[shoulder]) @ m[arm][:, 3] for m in (before, after)]
+        assert np.linalg.norm(on[1] - on[0]) <= 2e-3, f"{arm} leaves its shoulder by {np.linalg.norm(on[1] - on[0])}"
+
+
 def test_playback_with_the_preview_on_costs_at_most_a_tenth(scenario):
     run = scenario("playback_fps", 3, 3, blend=sample("car_crash"), size=(1280, 800))
     on, off = run["fps"]["on"], run["fps"]["off"]
