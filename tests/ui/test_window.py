@@ -104,9 +104,9 @@ def test_a_setting_keyed_in_the_panel_refills_the_preview(scenario):
 
 def test_a_rigify_rider_baked_onto_its_controls_stays_live(scenario):
     """Issue 44: a Rigify rider baked with the Bake Ride button goes onto its controls (nothing
-    muted that the file did not have muted); its chest control turned 20 degrees with R in Pose Mode after the bake: the deform
-    chest turns and the head moves with it, and the arms stay on the shoulders (each upper
-    arm's head within 2 mm of its place on its shoulder)."""
+    muted that the file did not have muted); its chest control turned 20 degrees with R in Pose
+    Mode after the bake: the deform chest turns and the head moves with it, and the arms stay on
+    the shoulders (each upper arm's head within 2 mm of its place on its shoulder)."""
     import numpy as np
 
     run = scenario("controls_edit", blend=sample("rigify_driver"))
