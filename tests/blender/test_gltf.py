@@ -84,3 +84,34 @@ def test_a_glb_of_a_loop_plays_the_cycle_and_closes_it(tmp_path):
     off = np.linalg.norm(got - want, axis=-1).max()
     assert off < 1e-3, f"the loop's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated pose"
     assert np.abs(got[-1] - got[0]).max() < 1e-3, "the glb's clip does not close its cycle"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 44, open: Blender's exporter (deform bones only) plays a controls bake's feet 7 mm off "
+    "(toes 6.9, finger tips 3.6) where a deform bake's are within 0.6 mm: under Rigify's stretched shins",
+)
+def test_a_glb_of_the_deform_bones_of_a_bake_onto_the_controls(registered, tmp_path):
+    """A Rigify rider baked onto its controls (the deform bones follow them by constraints):
+    Blender's exporter, deform bones only, samples the evaluated deform pose, and an engine plays
+    it within 1 mm at every frame, as it plays a bake onto the deform bones."""
+    from dataclasses import replace
+
+    from addon.blender import request
+
+    from .conftest import ROOT
+
+    bpy.ops.wm.open_mainfile(filepath=f"{ROOT}/blend_samples/rigify_driver.blend")
+    rider, scene = bpy.data.objects["rider"], bpy.context.scene
+    scene.frame_start, scene.frame_end = 20, 60
+    (rep,) = bk.bake(scene, replace(request.request_of(rider)[0], onto="controls"), 20, 60)
+    assert rep.onto == "controls"
+    deform = sorted(b.name for b in rider.data.bones if b.use_deform)
+    want = []
+    for f in range(20, 61):
+        scene.frame_set(f)
+        want.append([np.array(rider.pose.bones[n].head) for n in deform])
+    got, clips = _round_trip(rider, str(tmp_path / "controls.glb"), "rider_ridealong", export_def_bones=True)
+    assert got.shape[1] == len(deform), (got.shape, len(deform))
+    off = np.linalg.norm(got - np.array(want), axis=-1).max()
+    assert off < 1e-3, f"the glb's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated deform pose"
