@@ -16,6 +16,8 @@ if one misses.
 
 from __future__ import annotations
 
+# Issue 47: standing riders step (the free cases above 1 m/s^2): each step's foot, length, lift
+# and time, the largest slide of a planted foot, and the stance at the end, with their envelopes.
 import argparse
 import sys
 
@@ -73,7 +75,40 @@ def run(settings, decel, body=None, scale=1.0):
     braking = (t >= onset) & (t <= stop)
     hold = (t >= onset + RAMP) & (t <= stop - RAMP)
     first = (t >= onset) & (t <= onset + 0.25)
+    # The steps (issue 47): each foot's lifts (its ankle 2 cm or more over where it stood),
+    # where it lifted and planted along the facing, and how far a planted foot slides.
+    steps, slide, crossed = [], 0.0, False
+    for g in ("foot.L", "foot.R"):
+        a = body.contacts[g][0]
+        rise = (pos[:, a] - rest[:, a]) @ np.array([0.0, 0.0, 1.0])
+        up = rise > 0.02 * scale
+        planted = np.abs(rise) <= 0.002 * scale
+        along = pos[:, a] @ syn.FORWARD
+        for i0, i1 in _runs(up):
+            before = max(i0 - 1, 0)
+            after = min(i1 + 1, len(t) - 1)
+            while after < len(t) - 1 and not planted[after]:
+                after += 1
+            steps.append((g, float(t[i0] - onset), float(rise[i0 : i1 + 1].max()), float(along[after] - along[before])))
+        for i0, i1 in _runs(planted):
+            seg = pos[i0 : i1 + 1, a]
+            slide = max(slide, float(np.linalg.norm(seg - seg[0], axis=-1).max()))
+    left, right = (body.contacts[g][0] for g in ("foot.L", "foot.R"))
+    side = np.cross(np.array([0.0, 0.0, 1.0]), syn.FORWARD)
+    crossed = bool(
+        np.any(np.sign((pos[:, left] - pos[:, right]) @ side) != np.sign((rest[0, left] - rest[0, right]) @ side))
+    )
+    under = float(max(0.0, -min((pos[:, p, 2] - rest[:, p, 2]).min() for p in feet)))
+    end = np.argmin(np.abs(t - (stop + 2.5)))
+    forward_steps = [st for st in steps if st[3] >= 0.10 * scale]
     return {
+        "steps": steps,
+        "stepped": float(len(forward_steps)),
+        "first_lift": min((st[1] for st in steps), default=np.inf),
+        "slide": slide,
+        "under_bed": under,
+        "crossed": float(crossed),
+        "stance_after": float(np.linalg.norm(pos[end, feet] - rest[end, feet], axis=-1).max()),
         "peak": float(fwd.max()),
         "t_peak": float(t[int(np.argmax(fwd))] - onset),
         "behind_first": float(max(0.0, -fwd[first].min())),
@@ -87,6 +122,25 @@ def run(settings, decel, body=None, scale=1.0):
     }
 
 
+def _runs(mask):
+    """[(first, last)] of every stretch of True in a boolean array."""
+    d = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return list(zip(d[::2], d[1::2] - 1))
+
+
+# The step figures of issue 47: at least one step forward (a foot lifts 2 cm or more and plants
+# 10 cm or more ahead), the first lift within 1 s of the onset, a planted foot sliding 2 mm at
+# most, no foot into the bed, the feet never crossed, both back in the stance (1 cm) 2.5 s after
+# the braking ends.
+STEPPING = {
+    "stepped": (1.0, None),
+    "first_lift": (None, 1.0),
+    "slide": (None, 0.002),
+    "under_bed": (None, 0.001),
+    "crossed": (None, 0.0),
+    "stance_after": (None, 0.01),
+}
+
 # (case, decel, holding on): the envelope of each figure, (low, high), None for unbounded.
 ENVELOPES = {
     ("free", 1.0): {
@@ -98,15 +152,15 @@ ENVELOPES = {
     },
     ("free", 2.5): {
         "behind_first": (None, 0.01),
-        "feet": (None, 0.001),
         "peak": (None, 0.25),
         "lean_back_max": (None, 12.0),
+        **STEPPING,
     },
     ("free", 8.0): {
         "behind_first": (None, 0.01),
-        "feet": (None, 0.001),
         "peak": (0.15, 0.70),
         "behind_braking": (None, 0.05),
+        **STEPPING,
     },
     ("holding", 1.0): {
         "behind_first": (None, 0.01),
@@ -167,11 +221,35 @@ def main(argv=None) -> int:
     for (case, decel), env in ENVELOPES.items():
         name = args.preset if case == "free" else args.holding_preset
         body = syn.standing_rider() if case == "free" else syn.standing_holding_rider()
-        f = run(preset(name, **changes), decel, body, args.scale)
+        # Stepping (issue 47) is on for these cases; it is not yet in the presets.
+        f = run(preset(name, **{"step": True, **changes}), decel, body, args.scale)
+        for g, at, lift, length in f["steps"]:
+            label = f"{case} {decel:g}"
+            what = f"lifts {lift * 100:.1f} cm, {at:.2f} s after the onset"
+            print(f"{label:<16} {'step ' + g:<15} {length * 100:>7.1f} cm   {what}")
         for key, (lo, hi) in env.items():
             v = f[key]
             good = (lo is None or v >= lo) and (hi is None or v <= hi)
             ok &= good
+            if key in ("stepped", "crossed"):
+                print(
+                    f"{case + ' ' + f'{decel:g}':<16} {key:<15} {v:>10.0f}   "
+                    f"{'at least ' + format(lo, 'g') if lo is not None else 'at most ' + format(hi, 'g')}"
+                    f"{'' if good else '   MISSES'}"
+                )
+                continue
+            if key == "first_lift":
+                print(
+                    f"{case + ' ' + f'{decel:g}':<16} {key:<15} {v:>8.2f} s   at most {hi:g} s after the onset"
+                    f"{'' if good else '   MISSES'}"
+                )
+                continue
+            if key in ("slide", "under_bed", "stance_after"):
+                print(
+                    f"{case + ' ' + f'{decel:g}':<16} {key:<15} {v * 1000:>7.2f} mm   at most {hi * 1000:g} mm"
+                    f"{'' if good else '   MISSES'}"
+                )
+                continue
             cm = key not in ("lean_hold", "lean_back_max", "lean_after")
             show = f"{v * 100:.1f} cm" if cm and key not in ("feet", "hands") else f"{v:.1f} deg"
             if key in ("feet", "hands"):

@@ -388,6 +388,49 @@ class Settings:
         "pull itself acts at once)",
         group="balance",
     )
+    step: bool = _f(
+        False,
+        "bool",
+        doc="Standing, nothing held: step when the pull beyond balance_limit is more than step_threshold (a foot "
+        "lifts, swings forward and plants where the capture point says), and step back when it ends; off, the "
+        "feet stay where the authored pose puts them",
+        group="balance",
+    )
+    step_threshold: float = _f(
+        0.5,
+        "m/s^2",
+        0.0,
+        50.0,
+        "Standing: how far the pull along the rider's facing must go beyond balance_limit before it steps",
+        group="balance",
+    )
+    step_reaction_time: float = _f(
+        0.2,
+        "s",
+        0.0,
+        2.0,
+        "Standing: how long the pull must last beyond the threshold before a step starts",
+        group="balance",
+    )
+    step_time: float = _f(0.45, "s", 0.05, 2.0, "Standing: how long a step's swing takes", group="balance")
+    step_height: float = _f(
+        0.05, "m", 0.0, 0.5, "Standing: how high a stepping foot lifts (at an adult's size)", group="balance"
+    )
+    step_length_min: float = _f(
+        0.15, "m", 0.0, 2.0, "Standing: the shortest step (at an adult's size)", group="balance"
+    )
+    step_length_max: float = _f(
+        0.4, "m", 0.0, 2.0, "Standing: the longest step, a stride (at an adult's size)", group="balance"
+    )
+    step_return_time: float = _f(
+        0.5,
+        "s",
+        0.0,
+        5.0,
+        "Standing: how long after the pull has dropped under the threshold the feet step back to the authored "
+        "stance (one at a time)",
+        group="balance",
+    )
     balance_reaction_time: float = _f(
         0.25,
         "s",

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from . import collide, holds, motion, parts, pose
+from . import collide, holds, motion, parts, pose, stepping
 from .balance import BalanceModel, rotation_vectors_to_matrices
 from .body import REGIONS, Body, base_role
 from .errors import InputError
@@ -84,6 +84,8 @@ class Result:
     # {contact group: [(first, last) output frame of each stretch it is held]}, when the holds or
     # pins are keyed (empty otherwise: the contacts on are held throughout).
     held: dict = field(default_factory=dict)
+    # A standing rider's steps: (foot group, first and last output frame of its swing, length m).
+    steps: tuple = ()
 
     body: Body | None = None
 
@@ -818,6 +820,7 @@ class _Run:
     holds: dict = field(default_factory=dict)  # _held_frames' stretches, for the Result
     parts: bool = False  # whether a body part's amount is below 1 somewhere (parts.py)
     frame_holds: list | None = None  # _frame_holds, once made
+    steps: list = field(default_factory=list)  # stepping.plan's steps (frames of the shot)
 
     def allow_of(self, model: Model) -> np.ndarray:
         """How deep the authored pose puts each of a Model variant's capsules in each collider,
@@ -851,6 +854,10 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
     t_bal = time.perf_counter() - t_bal
     yield 0.04, "balancing"
     goal_world = balanced.world
+    # A standing rider's steps: the feet's goals carried along their swings (stepping.py).
+    offsets, steps = stepping.plan(body, settings, world, vehicle, accel_frames, fps, starts, across)
+    facing = None if across is None else np.cross(across, motion.upright_axis(vehicle))
+    goal_world = stepping.moved(body, goal_world, vehicle, offsets, world, facing)
     goals = pose.joint_points(body, goal_world)
     shapes = collide.checked(inputs.colliders, F)
     model = Model.build(body, settings, shapes)
@@ -892,6 +899,7 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
         curves=inputs.curves,
         authored=authored,
         parts=parts.active(settings, inputs.curves),
+        steps=steps,
     )
 
 
@@ -1084,4 +1092,5 @@ def _finish(run, positions, first_frame, pose_block, t_start):
         contact_error=contact_error,
         contact_lost=contact_lost,
         held=run.holds,
+        steps=tuple((g, a - pre, e - pre, length) for g, a, e, length in run.steps if e >= pre),
     )

@@ -14,7 +14,7 @@ from devkit import synthetic as syn
 
 @pytest.fixture(scope="module")
 def free():
-    return {d: st.run(preset("truck_bed_standing"), d) for d in (1.0, 2.5, 8.0)}
+    return {d: st.run(preset("truck_bed_standing", step=True), d) for d in (1.0, 2.5, 8.0)}
 
 
 def _inside(f, envelope):
@@ -54,10 +54,14 @@ def test_a_lower_limit_balances_less_and_throws_farther():
     assert weak["peak"] > strong["peak"] + 0.02, (weak, strong)
 
 
-def test_the_thrown_body_comes_back_no_faster_than_a_person_and_is_upright_again():
+@pytest.mark.parametrize("step", [True, False])
+def test_the_thrown_body_comes_back_no_faster_than_a_person_and_is_upright_again(step):
+    """Thrown by an 8 m/s^2 stop, the head comes back at 1 m/s at most and is where it stood 2 s
+    after the stop, stepping or not; with the feet in place it folds (the trunk leans forward
+    farther than the shins: a stepping foot's shin leans back instead)."""
     body = syn.standing_rider()
     t, bed, stop = st.bed_motion(8.0)
-    s = preset("truck_bed_standing")
+    s = preset("truck_bed_standing", step=step)  # stepping is not on in the preset yet
     res = simulate(body, s, syn.static_inputs(body, bed), st.FPS)
     t, bed = t[s.preroll_frames :], bed[s.preroll_frames :]
     pos = syn.relative_to_vehicle(res.positions, bed)
@@ -67,6 +71,8 @@ def test_the_thrown_body_comes_back_no_faster_than_a_person_and_is_upright_again
     back_speed = -np.gradient(fwd, t).min()
     assert back_speed <= 1.0, f"the head came back at {back_speed:.2f} m/s"
     assert abs(fwd[np.argmin(np.abs(t - (stop + 2.0)))]) < 0.01
+    if step:
+        return
     # It folds: at its peak the trunk leans forward farther than the shins.
     peak = int(np.argmax(fwd))
 
