@@ -81,29 +81,10 @@ def test_the_rig_stays_live_after_a_bake_onto_the_controls(registered):
     arm, rep, _m = _bake(SAMPLE, "controls")
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, scene.frame_end + 1, 4))
-    pairs = [
-        ("DEF-spine", "DEF-spine.001"),
-        ("DEF-spine.003", "DEF-spine.004"),
-        ("DEF-spine.005", "DEF-spine.006"),
-        ("DEF-spine.003", "DEF-shoulder.L"),
-        ("DEF-shoulder.L", "DEF-upper_arm.L"),
-        ("DEF-upper_arm.L.001", "DEF-forearm.L"),
-        ("DEF-forearm.L.001", "DEF-hand.L"),
-        ("DEF-spine", "DEF-thigh.R"),
-        ("DEF-thigh.R.001", "DEF-shin.R"),
-    ]
+    from scripts.controls_table import _joints_on_parents
 
     def measure():
-        out = []
-        for f in frames:
-            scene.frame_set(f)
-            pb = arm.pose.bones
-            row = [np.array(pb["DEF-spine"].head)]
-            for parent, child in pairs:
-                m = np.linalg.inv(np.array(pb[parent].matrix))
-                row.append((m @ np.append(np.array(pb[child].head), 1.0))[:3])
-            out.append(row)
-        return np.array(out)
+        return _joints_on_parents(arm, frames)
 
     before = measure()
     action, slot = keys.assigned(arm)

@@ -162,13 +162,14 @@ def _contact_off(arm, car, frames, bone):
     return np.linalg.norm(_tails(arm, car, frames, bone) - _AUTHORED[bone], axis=-1)
 
 
-def _tails(arm, car, frames, bone):
+def _tails(arm, car, frames, bone, end="tail"):
+    """(F, 3) a bone's tail (or head) in the car's frame at each frame."""
     scene = bpy.context.scene
     out = []
     for f in frames:
         scene.frame_set(f)
         m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
-        out.append((m @ np.append(np.array(arm.pose.bones[bone].tail), 1.0))[:3])
+        out.append((m @ np.append(np.array(getattr(arm.pose.bones[bone], end)), 1.0))[:3])
     return np.array(out)
 
 
@@ -240,13 +241,7 @@ def test_the_upper_body_only_on_the_samples(registered, sample):
 
 
 def _heads(arm, car, frames, bone):
-    scene = bpy.context.scene
-    out = []
-    for f in frames:
-        scene.frame_set(f)
-        m = np.linalg.inv(np.array(car.matrix_world)) @ np.array(arm.matrix_world)
-        out.append((m @ np.append(np.array(arm.pose.bones[bone].head), 1.0))[:3])
-    return np.array(out)
+    return _tails(arm, car, frames, bone, "head")
 
 
 @pytest.mark.parametrize("name, first, last", [("hold_hand_l", 1.0, 0.0), ("stiffness_arms", 0.08, 0.3)])

@@ -325,15 +325,7 @@ def preview(r, saved_path):
     r["phases_after_save"] = list(p.history)[n:]
     r["authored"] = authored
     # The same frames baked: what the preview showed is what a bake keys.
-    bpy.ops.ridealong.preview(mode="OFF")
-    yield 0.2
-    with bpy.context.temp_override(window=w.window(), area=w.area("VIEW_3D")):
-        r["bake"] = sorted(bpy.ops.ridealong.bake("EXEC_DEFAULT"))
-    baked = {}
-    for f in shown:
-        scene.frame_set(f)
-        baked[f] = bone_matrices(arm)
-    r["largest_difference"] = max(abs(a - b) for f in shown for a, b in zip(shown[f], baked[f]))
+    yield from _bake_shown(r, arm, shown)
     scene.frame_set(start)
     name = arm.name
     yield from open_file(saved_path)
@@ -425,6 +417,13 @@ def key_setting(r, prop="stiffness_arms", first=1, at=20, value=0.6):
     r["shown_frames"] = sorted(shown)
     r["before_key"] = max(abs(a - b) for f in shown if f < at for a, b in zip(shown[f], plain[f]))
     r["after_key"] = max(abs(a - b) for f in shown if f > at + 2 for a, b in zip(shown[f], plain[f]))
+    yield from _bake_shown(r, arm, shown)
+
+
+def _bake_shown(r, arm, shown):
+    """The preview turned off and the frames it showed baked: r["bake"], the operator's result,
+    and r["largest_difference"], the farthest a bone's matrix of the bake is from the preview's."""
+    scene = bpy.context.scene
     bpy.ops.ridealong.preview(mode="OFF")
     yield 0.2
     with bpy.context.temp_override(window=w.window(), area=w.area("VIEW_3D")):
