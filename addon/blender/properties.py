@@ -140,7 +140,9 @@ def _angle_proxy(f):
         precision=1,
         get=get,
         set=set_,
-        options={"SKIP_SAVE"},
+        # A keyable setting's proxy takes the keys (a keyframe dot in the panel); the sweep reads
+        # the setting through it (sampling.keyed_paths).
+        options={"SKIP_SAVE", "ANIMATABLE"} if f.get("keyable") else {"SKIP_SAVE"},
     )
 
 

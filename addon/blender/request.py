@@ -124,8 +124,11 @@ def _keyed_values(props) -> dict:
         if not f["keyable"]:
             continue
         fc = curves.find("ridealong." + f["name"])
+        scale = 1.0
+        if fc is None and f["unit"] == "deg":  # keyed through the panel's angle proxy, in radians
+            fc, scale = curves.find("ridealong." + f["name"] + "_angle"), 180.0 / math.pi
         if fc is not None and len(fc.keyframe_points):
-            out[f["name"]] = min(max(_decimal(fc.keyframe_points[0].co.y), f["min"]), f["max"])
+            out[f["name"]] = min(max(_decimal(scale * fc.keyframe_points[0].co.y), f["min"]), f["max"])
     return out
 
 

@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 
 from ..solver.body import Body
-from ..solver.settings import KEYABLE
+from ..solver.settings import KEYABLE, describe_fields
 from . import keys
 
 
@@ -106,7 +106,9 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
         keep = np.arange(B) if subset is None else np.asarray(subset)
         props = getattr(arm_obj, "ridealong", None)
         animated = props is not None and _is_animated(arm_obj, "ridealong.user_force")
-        keyed = [n for n in KEYABLE if props is not None and _is_animated(arm_obj, "ridealong." + n)]
+        keyed = [
+            n for n in KEYABLE if props is not None and any(_is_animated(arm_obj, path) for path in keyed_paths(n))
+        ]
         out.append(
             {
                 "arm": arm_obj,
@@ -157,6 +159,16 @@ def sample_steps(scene, riders, frames, every=10, view_layer=None):
         (r["vehicle"], r["armature"], r["pose"], r["force"], r["collider_m"], r["basis"], r["curves"], r["keyed"])
         for r in out
     ]
+
+
+_DEGREES = {f["name"] for f in describe_fields() if f["unit"] == "deg"}
+
+
+def keyed_paths(name) -> list:
+    """The F-curve paths a keyed setting may have on the rider: its own, and its angle proxy's
+    (properties.ANGLE, in radians) when the panel shows it as an angle: keyed there, the proxy
+    sets the setting as the animation plays."""
+    return ["ridealong." + name] + (["ridealong." + name + "_angle"] if name in _DEGREES else [])
 
 
 def _is_animated(obj, path) -> bool:

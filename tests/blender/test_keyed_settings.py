@@ -263,3 +263,37 @@ def test_a_loop_whose_keys_do_not_repeat_is_refused_naming_the_setting(registere
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and name in lines[0], err
     assert not os.path.exists(out)
+
+
+def test_the_lean_cap_is_keyed_through_its_angle_field(registered):
+    """The lean cap shows in the panel as an angle (a proxy of balance_max_lean, in degrees):
+    keyed there (I over the field keys the proxy, in radians), the bake reads the setting from
+    that curve at every frame, as it does when balance_max_lean itself is keyed."""
+    import math
+
+    from addon.solver import preset
+
+    def bake(path, scale):
+        bpy.ops.wm.open_mainfile(filepath=f"{ROOT}/blend_samples/slopes.blend")
+        arm = bpy.data.objects["rider"]
+        properties.set_from_settings(arm.ridealong, preset("truck_bed_standing"))
+        for frame, value in ((1, 10.0), (60, 2.0)):
+            setattr(arm.ridealong, path, value * scale)
+            assert arm.ridealong.keyframe_insert(path, frame=frame)
+        rider, _s, _e = request.request_of(arm)
+        assert abs(rider.settings.balance_max_lean - 10.0) < 1e-4
+        bk.bake(bpy.context.scene, rider)
+        return _joints(arm, bpy.data.objects["flatbed"], range(1, 120, 7))
+
+    proxy = bake("balance_max_lean_angle", math.pi / 180.0)
+    degrees = bake("balance_max_lean", 1.0)
+    # Within 0.05 mm (as a change's frames before it): the proxy's keys are radians in single
+    # precision, the setting's degrees.
+    assert np.abs(proxy - degrees).max() <= 5e-5
+    bpy.ops.wm.open_mainfile(filepath=f"{ROOT}/blend_samples/slopes.blend")
+    arm = bpy.data.objects["rider"]
+    properties.set_from_settings(arm.ridealong, preset("truck_bed_standing"))
+    rider, _s, _e = request.request_of(arm)
+    bk.bake(bpy.context.scene, rider)
+    plain = _joints(arm, bpy.data.objects["flatbed"], range(1, 120, 7))
+    assert np.abs(proxy - plain).max() > 1e-3, "the keyed lean cap changes nothing"
