@@ -509,14 +509,15 @@ def _stiffness_at_ticks(model, curves, clock, fps, tone_scale):
 
 def _run_segment(
     model: Model, clock: _Clock, goals, x_axes, user_force, fps, stats: Stats, shapes=(), allow=None, curves=None,
-    tone_scale=1.0, allow_of=None,
+    tone_scale=1.0, allow_of=None, sched=None,
 ):  # fmt: skip
     """Simulate one continuous segment tick by tick; a generator that yields after each tick and
     returns the particles' deviation from their goals at every tick, (K, P, 3), and the FABRIK
     iterations. shapes, allow: the colliders (collide.checked) and how deep
     the authored pose puts each capsule in each of them at every frame (F, N, C). curves: the
     settings that change over the shot (FrameInputs.curves), with the tone's size. allow_of: a
-    Model variant's `allow` (its own capsules), when holds or pins are keyed."""
+    Model variant's `allow` (its own capsules), when holds or pins are keyed; sched: the
+    segment's holds.Schedule then (_Run.schedule_of)."""
     body, settings, limiter = model.body, model.settings, model.limiter
     h, K, tk = settings.tick, clock.K, clock.tk
     seg_goals, seg_axes = goals[clock.s : clock.e], x_axes[clock.s : clock.e]
@@ -552,10 +553,6 @@ def _run_segment(
         ls = settings.lateral_sway if ls is None else ls[:, None]
         sway = (trunk[:, None].astype(float), (ls - 1.0) * side[:, None] * clock.across)
 
-    # The contacts' strengths tick by tick, when a hold or a pin is keyed (holds.py).
-    sched = None
-    if holds.varies(curves):
-        sched = _schedule(curves, body, settings, clock, fps)
     dev = np.zeros((K,) + goals.shape[1:])
     g01 = block(slice(0, 2))[0]
     state = State.start(model, g01[0], g01[1] if K > 1 else None, h)
@@ -817,10 +814,20 @@ class _Run:
     curves: dict | None = None
     authored: np.ndarray | None = None  # (F, P, 3) the authored joints (before the balance)
     _allow: dict = field(default_factory=dict)
+    _schedules: dict = field(default_factory=dict)
     holds: dict = field(default_factory=dict)  # _held_frames' stretches, for the Result
     parts: bool = False  # whether a body part's amount is below 1 somewhere (parts.py)
     frame_holds: list | None = None  # _frame_holds, once made
     steps: list = field(default_factory=list)  # stepping.plan's steps (frames of the shot)
+
+    def schedule_of(self, clock) -> holds.Schedule | None:
+        """The contacts' strengths at a segment's ticks when a hold or a pin is keyed (holds.py),
+        made once for the tick loop and the frames' report; None otherwise."""
+        if not holds.varies(self.curves):
+            return None
+        if clock.s not in self._schedules:
+            self._schedules[clock.s] = _schedule(self.curves, self.body, self.settings, clock, self.fps)
+        return self._schedules[clock.s]
 
     def allow_of(self, model: Model) -> np.ndarray:
         """How deep the authored pose puts each of a Model variant's capsules in each collider,
@@ -917,7 +924,7 @@ def _simulate_segments(run, inputs, fps):
         t0 = time.perf_counter()
         seg = _run_segment(
             model, clock, goals, x_axes, inputs.user_force, fps, stats, shapes, allow, inputs.curves, run.tone_scale,
-            run.allow_of,
+            run.allow_of, run.schedule_of(clock),
         )  # fmt: skip
         k = 0
         while True:
@@ -980,7 +987,7 @@ def _frame_holds(run):
     groups = holds.enabled_groups(run.body, settings)
     out = [()] * len(run.goals)
     for clock in run.clocks:
-        sched = _schedule(run.curves, run.body, settings, clock, run.fps)
+        sched = run.schedule_of(clock)
         ticks = np.minimum(np.floor(np.arange(clock.e - clock.s) / run.fps / settings.tick + 1e-9), clock.K - 1)
         mask = holds.frame_mask(sched, groups, ticks.astype(np.int64))
         for i, row in enumerate(mask.tolist()):
