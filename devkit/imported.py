@@ -336,6 +336,49 @@ def _evaluate(path, arm_name, vehicle_name, head_point=None):
     }
 
 
+def _stepped(authored, baked, steps, first_frame):
+    """A stepping rider's feet (points 3 and 4, the vehicle's frame) against its report's steps:
+    how far the feet are from authored before the first step, the most a planted foot slides
+    (from where it landed, over each stretch it stands), and each step's lift (up from where it
+    lifted) and length (from where it lifted to where it planted)."""
+    feet = {"foot.L": 3, "foot.R": 4}
+    p, a = baked["points"], authored["points"]
+    F = len(p)
+    swings = {g: [] for g in feet}
+    for s in steps:
+        first, last = (int(f) - first_frame for f in s["frames"])
+        swings[s["foot"]].append((first, min(last, F - 1)))
+    start = min([f for g in swings for f, _ in swings[g]], default=F)
+    out = {
+        "feet_before_steps": float(np.linalg.norm(p[:start, 3:] - a[:start, 3:], axis=-1).max()),
+        "slide": 0.0,
+        "lifts": [],
+        "lengths": [],
+    }
+    for s in steps:  # in the order they are taken
+        i = feet[s["foot"]]
+        first, last = (min(int(f) - first_frame, F - 1) for f in s["frames"])
+        before = p[max(first - 1, 0), i]
+        out["lifts"].append(float((p[first : last + 1, i, 2] - before[2]).max()))
+        out["lengths"].append(float(np.linalg.norm(p[last, i, :2] - before[:2])))
+    for g, i in feet.items():
+        moving = np.zeros(F, dtype=bool)
+        for first, last in swings[g]:
+            moving[first : last + 1] = True
+        # Each stretch of planted frames: from its first frame, the foot stays put.
+        f = 0
+        while f < F:
+            if moving[f]:
+                f += 1
+                continue
+            e = f
+            while e < F and not moving[e]:
+                e += 1
+            out["slide"] = max(out["slide"], float(np.linalg.norm(p[f:e, i] - p[f, i], axis=-1).max()))
+            f = e
+    return out
+
+
 def _compare(authored, baked):
     d = np.linalg.norm(baked["points"] - authored["points"], axis=-1)
     r = np.swapaxes(authored["rotations"], -1, -2) @ baked["rotations"]
@@ -373,7 +416,10 @@ def measure(rig_path, workdir):
         for p in (preset, "rigid") if shot != "applied" else (preset,):
             baked_path = os.path.join(workdir, f"{name}_{shot}_{p}.blend")
             report = _bake_cli(path, arm, vehicle, p, baked_path, colliders)
-            figures = _compare(authored, _evaluate(baked_path, arm, vehicle, authored["head_point"]))
+            evaluated = _evaluate(baked_path, arm, vehicle, authored["head_point"])
+            figures = _compare(authored, evaluated)
+            figures["steps"] = report.get("steps", [])
+            figures.update(_stepped(authored, evaluated, figures["steps"], report["frame_start"]))
             figures["contact_error"] = report["solver"]["max_contact_error"]
             figures["body_size"] = report["solver"]["body_size"]
             figures["file"], figures["armature"], figures["source"] = baked_path, arm, path

@@ -35,6 +35,8 @@ class BakeReport:
     onto: str = "deform"  # where the keys went: "controls" or "deform"
     onto_why: str = ""  # why (asked for, or what made the choice)
     controls_error_mm: float | None = None  # onto controls: the farthest a deform joint is from the simulation
+    # A standing rider's steps: each foot's swing (its role and bone, first and last frame, length m).
+    steps: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The report as JSON-ready data, with the version of Ridealong that baked it."""
@@ -70,6 +72,15 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
             "not inherit their parent's rotation or scale: " + ", ".join(job.unfollowed[:8])
         )
     held = {g: [[start + a, start + b] for a, b in r] for g, r in (getattr(result, "held", None) or {}).items()}
+    steps = [
+        {
+            "foot": g,
+            "bone": (mapping.found.get(g) or [""])[0],
+            "frames": [start + a, start + b],
+            "length_m": round(float(length), 4),
+        }
+        for g, a, b, length in (getattr(result, "steps", None) or ())
+    ]
     if job.onto == "controls" and job.reduce is not None:
         warnings.append("Reduce Keys is not applied onto the controls yet: they are keyed at every frame")
     drivers = transform_drivers(job.armature, job.keyed_names())
@@ -95,6 +106,7 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
         muted=[c.replace("\t", ": ") for c in constrained],
         colliders=[f"{o.name}: {shape}" for o, shape, _lo, _hi in job.fitted],
         holds=held,
+        steps=steps,
         onto=job.onto,
         onto_why=job.onto_why,
         controls_error_mm=None

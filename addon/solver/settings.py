@@ -655,6 +655,7 @@ PRESETS: dict[str, dict] = {
     # Standing, a rider balances against all it feels (it leans into turns and against braking).
     "truck_bed_standing": {
         "balance_mode": "STANDING",
+        "step": True,
         "lean_into_acceleration": 1.0,
         "contact_hands": False,
         "contact_pelvis": False,
@@ -691,7 +692,7 @@ PRESET_DOCS = {
     "tractor_driver": "Seated on rough ground: the hips move on the seat",
     "speedboat_passenger": "Seated, hands free, over waves",
     "truck_bed_standing": "Standing on a truck bed or deck: feet hold, the body balances, and a pull it cannot "
-    "balance throws it",
+    "balance throws it and makes it step",
     "standing_holding_on": "Standing, the hands holding a rail, a strap or a pole: the arms hold the body",
     "rigid": "Stiffness 1, balance off: the authored animation exactly",
 }

@@ -852,19 +852,27 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
     across = _across(body, world, vehicle, motion.upright_axis(vehicle))
     clocks, accel_frames = _clocks(body, settings, vehicle, world, fps, starts, F, across, inputs.curves)
 
+    # A standing rider's steps (stepping.py): planned from the pull, they raise what the
+    # balance holds once the feet have stepped, and carry the feet's goals along their swings.
+    steps = stepping.plan(body, settings, world, vehicle, accel_frames, fps, starts, across, inputs.curves)
     yield 0.02, "balancing"
     t_bal = time.perf_counter()
     amount = (inputs.curves or {}).get("amount")
     balanced = BalanceModel(body, settings).solve(
-        world, vehicle, accel_frames, fps, starts, across, amount, inputs.curves
+        world,
+        vehicle,
+        accel_frames,
+        fps,
+        starts,
+        across,
+        amount,
+        stepping.with_caught(steps, settings, inputs.curves, F),
     )
     t_bal = time.perf_counter() - t_bal
     yield 0.04, "balancing"
     goal_world = balanced.world
-    # A standing rider's steps: the feet's goals carried along their swings (stepping.py).
-    offsets, steps = stepping.plan(body, settings, world, vehicle, accel_frames, fps, starts, across)
     facing = None if across is None else np.cross(across, motion.upright_axis(vehicle))
-    goal_world = stepping.moved(body, goal_world, vehicle, offsets, world, facing)
+    goal_world = stepping.moved(body, goal_world, vehicle, steps, world, facing)
     goals = pose.joint_points(body, goal_world)
     shapes = collide.checked(inputs.colliders, F)
     model = Model.build(body, settings, shapes)
@@ -906,7 +914,7 @@ def _prepare(body, settings, inputs, fps, F, tone_scale):
         curves=inputs.curves,
         authored=authored,
         parts=parts.active(settings, inputs.curves),
-        steps=steps,
+        steps=steps.steps,
     )
 
 
@@ -1099,5 +1107,5 @@ def _finish(run, positions, first_frame, pose_block, t_start):
         contact_error=contact_error,
         contact_lost=contact_lost,
         held=run.holds,
-        steps=tuple((g, a - pre, e - pre, length) for g, a, e, length in run.steps if e >= pre),
+        steps=tuple((g, max(a - pre, 0), e - pre, length) for g, a, e, length in run.steps if e >= pre),
     )

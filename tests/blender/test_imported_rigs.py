@@ -1,8 +1,8 @@
 """Rigs as importers leave them (issue 27): four real characters by other people
 (tests/data/rigs, imported with Blender's glTF importer and nothing else done to them) baked
-standing on a braking truck bed and seated in the crash car with its colliders, by the command
-line and by the operator; an FBX in centimetres as Mixamo delivers them; scaled armature objects
-against their applied twins."""
+standing on a braking truck bed (where they step, issue 47) and seated in the crash car with its
+colliders, by the command line and by the operator; an FBX in centimetres as Mixamo delivers
+them; scaled armature objects against their applied twins."""
 
 import json
 import math
@@ -73,7 +73,16 @@ def test_a_real_rig_bakes_standing_and_seated_like_a_rig_made_in_blender(rig, dr
     )
     ratio = (se["head_peak"] / se["body_size"]) / (driver["head_peak"] / driver["body_size"])
     assert 0.5 <= ratio <= 2.0, f"{name}: seated crash head peak {ratio:.2f} times the sample driver's"
-    assert max(st["feet"], se["feet"], se["hands"]) < 1e-3, f"{name}: a held hand or foot moved"
+    assert max(se["feet"], se["hands"]) < 1e-3, f"{name}: a held hand or foot moved"
+    # Standing at 8 m/s^2 it steps (issue 47): the feet in place before the first step, each
+    # step lifting the foot 2 cm or more and planting it 10 cm or more away (at an adult's
+    # size), a planted foot never sliding more than 2 mm.
+    adult = size / 2.5
+    assert st["steps"], f"{name}: no step standing at 8 m/s^2"
+    assert st["feet_before_steps"] < 1e-3, f"{name}: the feet moved {st['feet_before_steps'] * 1000:.2f} mm"
+    assert min(st["lifts"]) >= 0.02 * adult, f"{name}: lifts {st['lifts']}"
+    assert st["lengths"][0] >= 0.10 * adult, f"{name}: steps {st['lengths']}"
+    assert st["slide"] <= 2e-3 * max(adult, 1.0), f"{name}: a planted foot slid {st['slide'] * 1000:.2f} mm"
     for shot in ("standing rigid", "seated rigid"):
         assert m[shot]["turn"] < 0.05, f"{name}, {shot}: a bone turned {m[shot]['turn']:.3f} degrees"
         assert m[shot]["mesh"] < 1e-4, f"{name}, {shot}: the mesh moved {m[shot]['mesh'] * 1000:.3f} mm"
