@@ -469,8 +469,9 @@ def sample_rough_road_loop():
 
 def sample_bus_stop():
     """An emergency stop on a bus floor: 14 m/s to a standstill at 8 m/s^2 (0.3 s ramps), two
-    standing passengers, one holding a rail in front of it and one with nothing to hold."""
-    scene, t, frames = new_scene(5.0)
+    standing passengers, one holding a rail in front of it and one with nothing to hold (it
+    steps forward, twice, and back when the bus has stopped)."""
+    scene, t, frames = new_scene(6.0)
     ground()
     from devkit.demo_scene import add_camera_and_light, add_mannequin, add_metarig, box, pose_by_directions
 
@@ -509,7 +510,7 @@ def sample_bus_stop():
             {"armature": "holding", "vehicle": "bus", "preset": "standing_holding_on"},
             {"armature": "standing", "vehicle": "bus", "preset": "truck_bed_standing"},
         ],
-        "check_frames": [20, 32, 44, 60, 80, 110],
+        "check_frames": [20, 32, 44, 60, 80, 110, 140],
     }
 
 
