@@ -117,10 +117,16 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
             if j.onto == "controls":
                 # The controls' keys found with the rig's own evaluation; nothing muted.
                 at = 0.9 + 0.1 * n / len(jobs)
-                channels, bases, solution.controls_error = yield from scaled(
+                channels, bases, solution.controls_error, baked = yield from scaled(
                     controls_mod.channel_steps(scene, view_layer, j, result, out), at, 0.1 / len(jobs)
                 )
                 constrained = []
+                if j.reduce is not None:
+                    keep = yield from scaled(
+                        controls_mod.reduced_steps(scene, view_layer, j, result, channels, baked, out, j.loop),
+                        at,
+                        0.1 / len(jobs),
+                    )
                 if j.layer:
                     basis = bases
             elif j.reduce is not None:

@@ -79,11 +79,21 @@ def reduced_frames(armature, body, result, channels, degrees, periodic=False) ->
     simulated bones, keys added along a contact's chain where it is not. channels as
     bone_channels gives them (the simulated bones first); periodic: a loop's closed cycle (its
     slopes across the seam)."""
-    tol = math.radians(degrees)
     unit = float(np.linalg.norm(result.armature[0, :3, 0]))  # metres per armature unit
-    loc_tol = tol * body.size / 4.0
-    n = len(result.armature)
-    frames = np.arange(n, dtype=np.float64)
+    frames = np.arange(len(result.armature), dtype=np.float64)
+    bones = reduce_entries(armature, channels, degrees, body.size, unit)
+    kept = {name: reduce_mod.keep_frames(frames, b[2], b[3], periodic=periodic) for name, b in bones.items()}
+    _hold_contacts(body, result, bones, kept, frames, unit, periodic)
+    return kept
+
+
+def reduce_entries(armature, channels, degrees, size, unit) -> dict:
+    """{bone: (rotation mode, [(channel, column slice)], (F, C) its keyed values, error(rebuilt)
+    -> (F,) as a share of the tolerance)} of channels as bone_channels gives them, for keys
+    reduced to `degrees` (the location within the arc of that angle at a quarter of `size`, m;
+    unit: metres per armature unit)."""
+    tol = math.radians(degrees)
+    loc_tol = tol * size / 4.0
     bones = {}
     for name, loc, quat, scale in channels:
         mode = armature.pose.bones[name].rotation_mode
@@ -94,9 +104,28 @@ def reduced_frames(armature, body, result, channels, degrees, periodic=False) ->
             at += vals.shape[1]
         values = np.concatenate(cols, axis=1)
         bones[name] = (mode, parts, values, _bone_error(mode, parts, values, tol, loc_tol, unit))
-    kept = {name: reduce_mod.keep_frames(frames, b[2], b[3], periodic=periodic) for name, b in bones.items()}
-    _hold_contacts(body, result, bones, kept, frames, unit, periodic)
-    return kept
+    return bones
+
+
+def rebuilt_basis(entry, kept, frames, dense, periodic=False) -> np.ndarray:
+    """(F, 4, 4) one bone's local basis as its reduced keys play them (entry: reduce_entries'),
+    `dense` (F, 4, 4) where a channel is not keyed."""
+    mode, parts, values, _err = entry
+    rebuilt = reduce_mod.rebuild(frames, values, kept, reduce_mod.slopes(frames, values, periodic))
+    basis = np.array(dense, dtype=np.float64)
+    rot, scale, loc = None, np.linalg.norm(basis[:, :3, :3], axis=1), basis[:, :3, 3].copy()
+    for path, sl in parts:
+        if path == "location":
+            loc = rebuilt[:, sl]
+        elif path == "scale":
+            scale = rebuilt[:, sl]
+        else:
+            rot = reduce_mod.rotation_matrices(mode, rebuilt[:, sl])
+    if rot is None:
+        rot = basis[:, :3, :3] / np.maximum(np.linalg.norm(basis[:, :3, :3], axis=1), 1e-12)[:, None, :]
+    basis[:, :3, :3] = rot * scale[:, None, :]
+    basis[:, :3, 3] = loc
+    return basis
 
 
 def _bone_error(mode, parts, dense, tol, loc_tol, unit):

@@ -222,10 +222,86 @@ def _error(ev, desired, deform, length, i):
     return err
 
 
+def reduced_steps(scene, view_layer, job, result, channels, bases, frames, periodic=False):
+    """{control: kept frame indices} for a bake onto the controls with Reduce Keys: each
+    control's channels within the tolerance (channels.reduce_entries), then the contacts (the
+    simulated hands, feet and pelvis, as the rig evaluates them from the reduced keys) within
+    channels.CONTACT_TOLERANCE of where the dense keys put them, keys added on the controls of
+    a contact's chain where it is not; a generator of progress. bases: {control: (F, 4, 4)} the
+    dense keys' local bases; frames: the scene frames."""
+    from ..solver import reduce as reduce_mod
+    from . import channels as channels_mod
+
+    arm, p, body = job.armature, job.controls, job.body
+    unit = float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
+    n = np.arange(len(frames), dtype=np.float64)
+    entries = channels_mod.reduce_entries(arm, channels, job.reduce, body.size, unit)
+    kept = {k: reduce_mod.keep_frames(n, e[2], e[3], periodic=periodic) for k, e in entries.items()}
+    # The contacts' deform bones, and the controls of the simulated bones above each.
+    control_of = {d: path[-1] for d, path in p.chain.items()}
+    held = []
+    for particles in body.contacts.values():
+        b = int(np.flatnonzero(body.head_particle == particles[0])[0])
+        if body.names[b] not in control_of:
+            continue
+        tip, chain = body.names[b], []
+        while b >= 0:
+            k = control_of.get(body.names[b])
+            if k in entries and k not in chain:
+                chain.append(k)
+            b = int(body.parents[b])
+        held.append((tip, chain))
+    if not held:
+        return kept
+    tips = [t for t, _c in held]
+    dense = yield from _heads(scene, view_layer, arm, bases, tips, frames, 0.0)
+    for round_ in range(len(frames)):
+        now = {k: channels_mod.rebuilt_basis(entries[k], kept[k], n, bases[k], periodic) for k in entries}
+        got = yield from _heads(scene, view_layer, arm, now, tips, frames, min(0.9, 0.1 * (round_ + 1)))
+        added = False
+        for t, (_tip, chain) in enumerate(held):
+            err = np.linalg.norm(got[:, t] - dense[:, t], axis=1) * unit / channels_mod.CONTACT_TOLERANCE
+            for k in chain:
+                off = err > 1.0
+                off[kept[k]] = False
+                if off.any():
+                    kept[k] = reduce_mod.add_worst(kept[k], err, off)
+                    added = True
+        if not added:
+            break
+    return kept
+
+
+def _heads(scene, view_layer, arm, bases, names, frames, at):
+    """(F, N, 3) the heads of bones `names` (armature space) as the rig evaluates them with the
+    controls' local bases `bases` ({control: (F, 4, 4)}) at the scene frames; the frame and the
+    controls put back after; a generator yielding (at, "reducing keys")."""
+    pbones = arm.pose.bones
+    read = _Reader(arm, names)
+    saved = {k: np.array(pbones[k].matrix_basis) for k in bases}
+    frame0, sub0 = scene.frame_current, scene.frame_subframe
+    out = np.empty((len(frames), len(names), 3))
+    try:
+        for i, f in enumerate(frames):
+            scene.frame_set(int(f))
+            for k, b in bases.items():
+                pbones[k].matrix_basis = Matrix(b[i].tolist())
+            view_layer.update()
+            ev = read(arm.evaluated_get(view_layer.depsgraph).pose.bones)
+            out[i] = [ev[nm][:3, 3] for nm in names]
+        yield at, "reducing keys"
+    finally:
+        for k in bases:
+            pbones[k].matrix_basis = Matrix(saved[k].tolist())
+        scene.frame_set(frame0, subframe=sub0)
+    return out
+
+
 def channel_steps(scene, view_layer, job, result, frames):
     """(channels as channels.bone_channels gives them, for the controls; {control: (F, 4, 4) its
     authored local basis}, for a layer; the largest distance of a simulated deform joint from
-    the simulation, m) of a job baked onto its controls; a generator of progress."""
+    the simulation, m; {control: (F, 4, 4) its baked local basis}) of a job baked onto its
+    controls; a generator of progress."""
     from ..solver import pose as posemod
 
     arm, p = job.armature, job.controls
@@ -242,4 +318,4 @@ def channel_steps(scene, view_layer, job, result, frames):
     for k in p.controls:
         loc, quat, sc = posemod.decompose_keyable(bases[k])
         channels.append((k, loc, posemod.make_continuous(quat, axis=0), sc))
-    return channels, authored, err * scale
+    return channels, authored, err * scale, bases

@@ -81,8 +81,6 @@ def build(job, solution, written, start, end, seconds, from_cache=False) -> Bake
         }
         for g, a, b, length in (getattr(result, "steps", None) or ())
     ]
-    if job.onto == "controls" and job.reduce is not None:
-        warnings.append("Reduce Keys is not applied onto the controls yet: they are keyed at every frame")
     drivers = transform_drivers(job.armature, job.keyed_names())
     if drivers:
         warnings.append("drivers override the baked keys of: " + ", ".join(drivers))

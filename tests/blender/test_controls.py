@@ -144,3 +144,86 @@ def test_a_deform_bone_no_control_reaches_is_refused_by_name(registered, tmp_pat
         assert keys.assigned(rig)[0] == action and not _muted(rig)
     (rep,) = bk.bake(bpy.context.scene, [bk.Rider(rig, car, Settings(), onto="deform")])
     assert rep.onto == "deform"
+
+
+def _key_count(arm, layer=False):
+    """The keys of the bake: its action's, or its layer strip's (as Layer)."""
+    if layer:
+        (strip,) = [s for t in arm.animation_data.nla_tracks if t.name == "Ridealong layer" for s in t.strips]
+        action, slot = strip.action, getattr(strip, "action_slot", None)
+    else:
+        action, slot = keys.assigned(arm)
+    return sum(len(fc.keyframe_points) for fc in keys.fcurves_of(action, slot) if fc.data_path.startswith("pose.bones"))
+
+
+@pytest.mark.parametrize("layer", [False, True], ids=["action", "layer"])
+def test_reduce_keys_works_onto_the_controls(registered, layer):
+    """Reduce Keys onto the controls (0.5 degrees), as an action and as a layer: the driver's
+    controls keep far fewer keys than a key per frame, the report has no warning of it, and the
+    hands, feet and pelvis (the deform bones of the contacts) stay within 0.5 mm of where the
+    dense keys put them, as Blender plays the reduced keys (the rig's own evaluation checks them;
+    keys are added where they are not)."""
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    arm = bpy.data.objects["rider"]
+    rider, _s, _e = request.request_of(arm)
+    bk.bake(bpy.context.scene, replace(rider, onto="controls", layer=layer))
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    contacts = [f"DEF-{b}" for b in ("hand.L", "hand.R", "foot.L", "foot.R", "spine")]
+    names = [b.name for b in arm.data.bones if b.use_deform]
+    index = [names.index(c) for c in contacts]
+    want, dense_keys = _deform_joints(arm, frames), _key_count(arm, layer)
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    arm = bpy.data.objects["rider"]
+    rider, _s, _e = request.request_of(arm)
+    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto="controls", reduce=0.5, layer=layer))
+    assert rep.onto == "controls" and not [w for w in rep.warnings if "Reduce" in w], rep.warnings
+    got, reduced_keys = _deform_joints(arm, frames), _key_count(arm, layer)
+    assert reduced_keys <= 0.5 * dense_keys, f"{reduced_keys} keys against {dense_keys} dense"
+    held = np.linalg.norm(got[:, index, 0] - want[:, index, 0], axis=-1).max()
+    assert held <= 0.5e-3 + 1e-6, f"a contact is {held * 1000:.3f} mm from the dense keys'"
+
+
+def test_two_rigify_riders_bake_onto_their_controls_in_one_sweep(registered):
+    """A second Rigify rider (the driver duplicated as Blender duplicates it, its constraints
+    retargeted to its own bones, moved 0.5 m aside), baked as a passenger in one sweep with the
+    driver: each is keyed on its own controls, nothing muted, and each one's deform bones go
+    where a bake of it alone puts them (within 2 mm at every frame)."""
+
+    def scene_with_two():
+        bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+        arm = bpy.data.objects["rider"]
+        bpy.ops.object.select_all(action="DESELECT")
+        arm.select_set(True)
+        bpy.context.view_layer.objects.active = arm
+        bpy.ops.object.duplicate()
+        other = bpy.context.view_layer.objects.active
+        assert other is not arm and other.type == "ARMATURE"
+        other.name = "second"
+        other.location.x += 0.5
+        return arm, other
+
+    def riders(arm, other):
+        first, _s, _e = request.request_of(arm)
+        second, _s, _e = request.request_of(other)
+        return replace(first, onto="controls"), replace(second, onto="controls", settings=preset("car_passenger"))
+
+    frames = None
+    alone = {}
+    for name in ("rider", "second"):
+        arm, other = scene_with_two()
+        scene = bpy.context.scene
+        frames = list(range(scene.frame_start, scene.frame_end + 1))
+        first, second = riders(arm, other)
+        (rep,) = bk.bake(scene, first if name == "rider" else second)
+        alone[name] = _deform_joints(bpy.data.objects[name], frames)
+    arm, other = scene_with_two()
+    muted_before = _muted(arm) + _muted(other)
+    reps = bk.bake(bpy.context.scene, list(riders(arm, other)))
+    assert [r.onto for r in reps] == ["controls", "controls"] and not any(r.muted for r in reps)
+    assert _muted(arm) + _muted(other) == muted_before
+    for a in (arm, other):
+        keyed = _keyed_bones(a)
+        assert keyed and not [b for b in keyed if b.startswith(MECHANISM)], (a.name, sorted(keyed))
+        off = np.linalg.norm(_deform_joints(a, frames) - alone[a.name], axis=-1).max()
+        assert off <= 2e-3, f"{a.name}: a deform joint is {off * 1000:.2f} mm from its bake alone"
