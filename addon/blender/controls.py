@@ -14,11 +14,15 @@ takes each control's local transform that puts it where its deform bone must be,
 parent as evaluated; a few sweeps, until every simulated deform bone is within TOLERANCE of
 where the simulation puts it (a control under another keyed control follows it from the next
 sweep). A deform bone that reaches no control this way is refused by name.
+
+A generated Rigify rig's limbs go onto the controls of the mode each is in (Limb, rigify_limbs):
+in FK its FK controls, in IK its pole or IK chain rotation and, for a free hand or foot, its IK
+control; the tweaks under them take what is left.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from mathutils import Matrix
@@ -31,6 +35,10 @@ TOLERANCE = 5e-6  # m (armature units): the sweeps stop when every deform joint 
 MAX_SWEEPS = 12  # evaluations of the rig a frame, at most
 
 LIMIT = 2e-3  # m: a bake whose deform joints stay farther than this from the simulation is refused
+# A limb whose elbow or knee is off the line from its root to its end by less than this share of
+# its length has no bend plane for its IK chain's rotation to turn (about 11 degrees of bend).
+STRAIGHT = 0.05
+NEAR = 5e-4  # m (armature units): a limb's own controls leave what is closer than this to its tweaks
 
 
 @dataclass
@@ -44,6 +52,39 @@ class Plan:
     # control -> M with the owner's pose = the control's pose @ M (the rest offsets of the chain's
     # parent steps; its copies are the identity)
     offset: dict
+    # The Rigify limbs keyed on their own FK or IK controls (Limb), each in the mode it is in.
+    limbs: list = field(default_factory=list)
+
+    @property
+    def keyed(self):
+        """Every bone the bake keys: the controls, then the limbs' own."""
+        out = list(self.controls)
+        for limb in self.limbs:
+            out += [k for k in limb.keyed if k not in out]
+        return out
+
+
+@dataclass
+class Limb:
+    """A Rigify arm or leg: its ORG chain (upper, lower, end) and the deform bones whose pose it
+    must take (the first segment of each), the mode it is in ("IK" or "FK", its IK_FK switch),
+    and the controls that put it there: in FK its three FK controls; in IK the IK chain's
+    rotation control (the elbow's or knee's plane; the pole instead when pole_vector is on) and
+    the IK control of the hand or foot when that is not held (a held one keeps its keys)."""
+
+    name: str
+    mode: str
+    org: tuple
+    deform: tuple
+    fk: tuple = ()
+    chain: str | None = None
+    pole: str | None = None
+    end: str | None = None
+    rest: tuple = ()  # per ORG bone: inv(ORG rest) @ deform rest (the deform's pose = ORG's @ it)
+
+    @property
+    def keyed(self):
+        return [k for k in (*self.fk, self.chain, self.pole, self.end) if k]
 
 
 def _copied(pb, arm):
@@ -62,10 +103,12 @@ def _mechanism(bone) -> bool:
     return bone.use_deform or bone.name.startswith(MECHANISM)
 
 
-def plan(arm, deform) -> Plan:
+def plan(arm, deform, held=()) -> Plan:
     """The controls a bake onto controls keys for the simulated deform bones `deform` (names):
     from each, through what it follows (the bone its Copy Transforms copies, else its parent
-    when nothing else constrains it), up to the first bone that is no mechanism: its control."""
+    when nothing else constrains it), up to the first bone that is no mechanism: its control;
+    and a Rigify rig's limbs on their FK or IK controls (rigify_limbs). held: the contact kinds
+    ("hand", "foot") the rider holds, whose IK controls keep the animator's keys."""
     pbones, bones = arm.pose.bones, arm.data.bones
     owner, chain, refused = {}, {}, []
     for d in deform:
@@ -106,7 +149,63 @@ def plan(arm, deform) -> Plan:
             if _copied(pbones[child], arm) != up:  # a child of `up`, unposed
                 m = np.linalg.inv(np.array(bones[up].matrix_local)) @ np.array(bones[child].matrix_local) @ m
         offset[k] = m
-    return Plan(sorted(owner, key=lambda k: _depth(bones[k]) * 10000 + order[k]), owner, chain, offset)
+    controls = sorted(owner, key=lambda k: _depth(bones[k]) * 10000 + order[k])
+    return Plan(controls, owner, chain, offset, rigify_limbs(arm, set(deform), held))
+
+
+# A Rigify limb: (its parent bone with the IK_FK switch, ORG chain, FK controls, IK chain control,
+# pole, IK end control, contact kind), per side.
+_RIGIFY_LIMBS = {
+    "arm": ("upper_arm_parent", ("upper_arm", "forearm", "hand"), "upper_arm_ik", "upper_arm_ik_target", "hand_ik"),
+    "leg": ("thigh_parent", ("thigh", "shin", "foot"), "thigh_ik", "thigh_ik_target", "foot_ik"),
+}
+
+
+def rigify_limbs(arm, deform, held=()) -> list:
+    """The limbs of a generated Rigify rig (arm.data["rig_id"]) whose deform bones are simulated,
+    each a Limb in the mode its IK_FK switch says (0 IK, 1 FK: a limb switched half way is
+    taken as the nearer)."""
+    if arm.data.get("rig_id") is None:
+        return []
+    pbones, bones = arm.pose.bones, arm.data.bones
+    out = []
+    for kind, (switch, segs, chain, pole, end) in _RIGIFY_LIMBS.items():
+        for side in (".L", ".R"):
+            sw = pbones.get(switch + side)
+            names = [f"ORG-{b}{side}" for b in segs]
+            defs = [f"DEF-{b}{side}" for b in segs]
+            fk = [f"{b}_fk{side}" for b in segs]
+            if sw is None or "IK_FK" not in sw or not all(n in bones for n in names + defs + fk):
+                continue
+            if not all(d in deform for d in defs):
+                continue
+            rest = tuple(
+                np.linalg.inv(np.array(bones[o].matrix_local)) @ np.array(bones[d].matrix_local)
+                for o, d in zip(names, defs)
+            )
+            if float(sw["IK_FK"]) >= 0.5:
+                out.append(Limb(kind + side, "FK", tuple(names), tuple(defs), fk=tuple(fk), rest=rest))
+                continue
+            if not all(n + side in bones for n in (chain, pole, end)):
+                continue
+            use_pole = bool(sw.get("pole_vector", False))
+            # A free hand's or foot's IK control is not keyed yet: under the Child Of or the
+            # parent switch an IK rig gives it, its evaluated matrix is not its parent's times
+            # its basis, and the sweeps ran away; its tweak controls carry the swing instead.
+            free = ("hand" if kind == "arm" else "foot") not in held
+            out.append(
+                Limb(
+                    kind + side,
+                    "IK",
+                    tuple(names),
+                    tuple(defs),
+                    chain=None if use_pole else chain + side,
+                    pole=pole + side if use_pole else None,
+                    end=end + side if free else None,
+                    rest=rest,
+                )
+            )
+    return out
 
 
 def _depth(bone):
@@ -160,6 +259,7 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
     frame and the controls' channels are put back."""
     pbones, bones = arm.pose.bones, arm.data.bones
     F, controls = len(frames), plan_.controls
+    keyed = plan_.keyed
     to_local = {}
     for k in controls:
         prest = np.array(bones[k].parent.matrix_local) if bones[k].parent else np.eye(4)
@@ -168,16 +268,17 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
     inv_offset = {k: np.linalg.inv(plan_.offset[k]) for k in controls}
     deform = list(plan_.chain)
     length = {d: bones[d].length for d in deform}
-    read = _Reader(arm, sorted(set(deform) | set(controls) | {p for p in parents.values() if p}))
-    saved = {k: np.array(pbones[k].matrix_basis) for k in controls}
-    authored = {k: np.empty((F, 4, 4)) for k in controls}
-    out = {k: np.empty((F, 4, 4)) for k in controls}
+    orgs = {o for limb in plan_.limbs for o in limb.org}
+    read = _Reader(arm, sorted(set(deform) | set(keyed) | orgs | {p for p in parents.values() if p}))
+    saved = {k: np.array(pbones[k].matrix_basis) for k in keyed}
+    authored = {k: np.empty((F, 4, 4)) for k in keyed}
+    out = {k: np.empty((F, 4, 4)) for k in keyed}
     frame0, sub0 = scene.frame_current, scene.frame_subframe
     worst = 0.0
     try:
         for i, f in enumerate(frames):
             scene.frame_set(int(f))
-            for k in controls:
+            for k in keyed:
                 authored[k][i] = np.array(pbones[k].matrix_basis)
             err = np.inf
             for _sweep in range(MAX_SWEEPS):
@@ -185,6 +286,8 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
                 err = _error(ev, desired, deform, length, i)
                 if err <= TOLERANCE:
                     break
+                for limb in plan_.limbs:
+                    _place_limb(pbones, limb, ev, {d: desired[d][i] for d in limb.deform})
 
                 target = {}
                 for k in controls:  # parents first
@@ -198,15 +301,93 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
                     parent = target[up] if up in target else ev[up] if up else np.eye(4)
                     pbones[k].matrix_basis = Matrix((np.linalg.inv(parent @ to_local[k]) @ want).tolist())
                 view_layer.update()
-            for k in controls:
+            for k in keyed:
                 out[k][i] = np.array(pbones[k].matrix_basis)
             worst = max(worst, err)
             yield (i + 1) / F, "controls"
     finally:
-        for k in controls:
+        for k in keyed:
             pbones[k].matrix_basis = Matrix(saved[k].tolist())
         scene.frame_set(frame0, subframe=sub0)
     return out, authored, worst
+
+
+def _moved_by(pb, ev_world, want_world):
+    """Set a pose bone's local basis so that its evaluated matrix goes from ev_world to
+    want_world: what its constraints do is taken as a change on the left of its unconstrained
+    pose (a Child Of, an IK chain's turn), which Blender's own space conversion (its parent,
+    its rest, whether its location is local) puts back into its basis."""
+    arm = pb.id_data
+    unconstrained = np.array(
+        arm.convert_space(pose_bone=pb, matrix=pb.matrix_basis, from_space="LOCAL", to_space="POSE")
+    )
+    want = np.linalg.inv(ev_world @ np.linalg.inv(unconstrained)) @ want_world
+    pb.matrix_basis = arm.convert_space(pose_bone=pb, matrix=Matrix(want.tolist()), from_space="POSE", to_space="LOCAL")
+
+
+def _about(axis, angle, at):
+    """(4, 4) the turn by `angle` about the line through `at` along `axis` (unit)."""
+    x, y, z = axis
+    c, s_, t = np.cos(angle), np.sin(angle), 1.0 - np.cos(angle)
+    r = np.array(
+        [
+            [t * x * x + c, t * x * y - s_ * z, t * x * z + s_ * y],
+            [t * x * y + s_ * z, t * y * y + c, t * y * z - s_ * x],
+            [t * x * z - s_ * y, t * y * z + s_ * x, t * z * z + c],
+        ]
+    )
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = at - r @ at
+    return m
+
+
+def _place_limb(pbones, limb, ev, want):
+    """One sweep's step of a Rigify limb's own controls towards the deform poses `want` ({deform
+    bone: (4, 4)}): in FK each FK control where its ORG bone must be; in IK the free hand's or
+    foot's IK control moved by what its ORG end is off, then the elbow's or knee's plane turned
+    about the line from the shoulder or hip to the wrist or ankle (the IK chain's rotation
+    control) or the pole moved beside the simulated elbow or knee."""
+    org = [want[d] @ np.linalg.inv(r) for d, r in zip(limb.deform, limb.rest)]
+    if limb.mode == "FK":
+        for k, w in zip(limb.fk, org):
+            _moved_by(pbones[k], ev[k], w)
+        return
+    # Each moves only while its part is off by more than NEAR: what is left the tweaks under
+    # it take in one sweep, where both correcting the same millimetre would see-saw.
+    if limb.end and np.linalg.norm(org[2][:3, 3] - ev[limb.org[2]][:3, 3]) > NEAR:
+        fix = org[2] @ np.linalg.inv(ev[limb.org[2]])
+        _moved_by(pbones[limb.end], ev[limb.end], fix @ ev[limb.end])
+    root, mid, tip = (ev[o][:3, 3] for o in limb.org)
+    if np.linalg.norm(org[1][:3, 3] - mid) <= NEAR:
+        return
+    axis = org[2][:3, 3] - root
+    n = np.linalg.norm(axis)
+    if n < 1e-9:
+        return
+    axis = axis / n
+
+    def across(p):
+        v = p - root
+        v = v - (v @ axis) * axis
+        return v, np.linalg.norm(v)
+
+    have, hn = across(mid)
+    goal, gn = across(org[1][:3, 3])
+    # A limb (nearly) straight, or stretched by its IK, has no plane to turn: its tweaks take it.
+    reach = np.linalg.norm(mid - root) + np.linalg.norm(tip - mid)
+    if min(hn, gn) < STRAIGHT * reach:
+        return
+    if limb.pole:
+        # The pole as far from the limb's line as it is, on the side of the simulated bend.
+        pole = ev[limb.pole]
+        _pv, pn = across(pole[:3, 3])
+        moved = pole.copy()
+        moved[:3, 3] = root + ((pole[:3, 3] - root) @ axis) * axis + goal / gn * max(pn, gn)
+        _moved_by(pbones[limb.pole], pole, moved)
+        return
+    angle = np.arctan2(np.cross(have, goal) @ axis, have @ goal)
+    _moved_by(pbones[limb.chain], ev[limb.chain], _about(axis, angle, root) @ ev[limb.chain])
 
 
 def _error(ev, desired, deform, length, i):
@@ -315,7 +496,7 @@ def channel_steps(scene, view_layer, job, result, frames):
             f"simulation has them{worst}: their rig moves them some other way; bake --onto deform"
         )
     channels = []
-    for k in p.controls:
+    for k in bases:  # the controls, then the limbs' own
         loc, quat, sc = posemod.decompose_keyable(bases[k])
         channels.append((k, loc, posemod.make_continuous(quat, axis=0), sc))
     return channels, authored, err * scale, bases

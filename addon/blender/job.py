@@ -346,7 +346,8 @@ class Job:
         why = controls_mod.uses_controls(armature, sim)
         self.onto = rider.onto or ("controls" if why else "deform")
         self.onto_why = "asked for" if rider.onto else why or "the action keys the simulated bones (a plain skeleton)"
-        self.controls = controls_mod.plan(armature, sim) if self.onto == "controls" else None
+        held = {k for k, on in (("hand", self.settings.contact_hands), ("foot", self.settings.contact_feet)) if on}
+        self.controls = controls_mod.plan(armature, sim, held) if self.onto == "controls" else None
         bones = armature.data.bones
         odd = [
             body.names[b]
@@ -443,7 +444,7 @@ class Job:
         """The bones a bake keys: the simulated ones, then the followers (onto controls: the
         controls)."""
         if self.controls is not None:
-            return list(self.controls.controls)
+            return self.controls.keyed
         return [self.body.names[int(b)] for b in self.body.sim_bones] + self.followers
 
     def channel_steps(self, solution):

@@ -227,3 +227,126 @@ def test_two_rigify_riders_bake_onto_their_controls_in_one_sweep(registered):
         assert keyed and not [b for b in keyed if b.startswith(MECHANISM)], (a.name, sorted(keyed))
         off = np.linalg.norm(_deform_joints(a, frames) - alone[a.name], axis=-1).max()
         assert off <= 2e-3, f"{a.name}: a deform joint is {off * 1000:.2f} mm from its bake alone"
+
+
+def _tweak_offsets(arm, names, frames):
+    """{bone: the largest distance its local basis moves it from its rest, armature units}."""
+    scene, out = bpy.context.scene, dict.fromkeys(names, 0.0)
+    for f in frames:
+        scene.frame_set(f)
+        for n in names:
+            out[n] = max(out[n], float(np.linalg.norm(np.array(arm.pose.bones[n].matrix_basis)[:3, 3])))
+    return out
+
+
+def _switch_to_fk(arm, switch):
+    """Rigify's IK/FK switch of a limb set to FK, as the panel's slider does (the rig's drivers
+    read it once the armature is tagged)."""
+    arm.pose.bones[switch]["IK_FK"] = 1.0
+    arm.update_tag()
+    bpy.context.view_layer.update()
+
+
+def _authored_curves(arm, bones):
+    action, slot = keys.assigned(arm)
+    return {
+        (fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points]
+        for fc in keys.fcurves_of(action, slot)
+        if fc.data_path.split('"')[1] in bones
+    }
+
+
+@pytest.mark.parametrize(
+    "left, kind", [("IK", "car_driver"), ("FK", "car_driver"), ("IK", "car_passenger")], ids=["ik", "fk_left", "free"]
+)
+def test_each_limb_is_keyed_on_the_controls_of_its_mode(registered, left, kind):
+    """The Rigify rider's limbs, each in the mode its IK_FK switch says (the left arm switched to
+    FK, or left in IK):
+    - a limb in IK whose hand or foot is held keeps its IK control as the animator keyed it (on
+      the wheel, the pedal), and takes the simulated elbow or knee on its IK chain's rotation
+      control (upper_arm_ik, thigh_ik: pole_vector is off), its elbow tweak within 3 mm of rest
+      (5.0 before, when the tweak carried the elbow);
+    - a free hand in IK (the passenger) is keyed on its IK control where the simulated hand goes,
+      its hand tweak within 1 mm of rest (23 mm before, when the tweak carried the swing);
+    - the arm in FK is keyed on its FK controls, its tweaks within 1 mm of rest (33 and 44 mm
+      before, when its FK controls stayed as authored and the tweaks carried the whole swing).
+    The deform bones go where a bake onto them puts them (within 2 mm)."""
+
+    def opened():
+        bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+        arm = bpy.data.objects["rider"]
+        properties.set_from_settings(arm.ridealong, preset(kind))
+        if left == "FK":
+            _switch_to_fk(arm, "upper_arm_parent.L")
+        rider, _s, _e = request.request_of(arm)
+        return arm, rider
+
+    hands, feet = ["hand_ik.L", "hand_ik.R"], ["foot_ik.L", "foot_ik.R"]
+    arm, rider = opened()
+    authored = _authored_curves(arm, hands + feet)
+    bk.bake(bpy.context.scene, replace(rider, onto="deform"))
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    want = _deform_joints(arm, frames)
+    arm, rider = opened()
+    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto="controls"))
+    assert rep.onto == "controls" and not rep.muted
+    keyed = _keyed_bones(arm)
+    ik_chain = {"upper_arm_ik.R", "thigh_ik.L", "thigh_ik.R"} | ({"upper_arm_ik.L"} if left == "IK" else set())
+    assert ik_chain <= keyed, sorted(ik_chain - keyed)
+    if left == "FK":
+        fk = {"upper_arm_fk.L", "forearm_fk.L", "hand_fk.L"}
+        assert fk <= keyed, sorted(fk - keyed)
+        tweaks = _tweak_offsets(arm, ["upper_arm_tweak.L", "forearm_tweak.L", "hand_tweak.L"], frames)
+        assert max(tweaks.values()) <= 1e-3, tweaks
+    now = _authored_curves(arm, hands + feet)
+    held = feet + (hands if kind == "car_driver" else [])
+    if left == "FK":
+        held.remove("hand_ik.L")  # the FK arm's IK control does nothing
+    for k, v in authored.items():
+        if k[0].split('"')[1] in held:
+            assert now[k] == v, f"a held IK control's keys changed: {k}"
+    if kind == "car_passenger":
+        for h in hands:
+            moved = [k for k in authored if k[0].split('"')[1] == h and now[k] != authored[k]]
+            assert moved, f"the free hand's IK control {h} is not keyed where the hand goes"
+        tweaks = _tweak_offsets(arm, ["hand_tweak.L", "hand_tweak.R"], frames)
+        assert max(tweaks.values()) <= 1e-3, tweaks
+    elbows = _tweak_offsets(arm, ["forearm_tweak.R"] + (["forearm_tweak.L"] if left == "IK" else []), frames)
+    assert max(elbows.values()) <= 3e-3, elbows
+    names = [b.name for b in arm.data.bones if b.use_deform]
+    d = np.linalg.norm(_deform_joints(arm, frames) - want, axis=-1)
+    f, j, _e = np.unravel_index(np.argmax(d), d.shape)
+    assert d.max() <= 2e-3, f"{names[j]} at frame {frames[f]} is {d.max() * 1000:.2f} mm from the deform bake"
+
+
+def test_a_limb_with_its_pole_on_takes_its_elbow_or_knee_on_its_pole(registered):
+    """With Rigify's pole_vector on for all four limbs, the elbows and knees go onto the IK
+    poles (upper_arm_ik_target, thigh_ik_target, keyed), the IK chains' rotation controls are not
+    keyed (the pole decides the plane), and the deform bones go where a bake onto them puts them
+    (within 2 mm)."""
+
+    def opened():
+        bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+        arm = bpy.data.objects["rider"]
+        for side in "LR":
+            for limb in ("upper_arm", "thigh"):
+                arm.pose.bones[f"{limb}_parent.{side}"]["pole_vector"] = True
+        arm.update_tag()
+        bpy.context.view_layer.update()
+        rider, _s, _e = request.request_of(arm)
+        return arm, rider
+
+    arm, rider = opened()
+    bk.bake(bpy.context.scene, replace(rider, onto="deform"))
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    want = _deform_joints(arm, frames)
+    arm, rider = opened()
+    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto="controls"))
+    keyed = _keyed_bones(arm)
+    poles = {f"{limb}_ik_target.{side}" for limb in ("upper_arm", "thigh") for side in "LR"}
+    chains = {f"{limb}_ik.{side}" for limb in ("upper_arm", "thigh") for side in "LR"}
+    assert poles <= keyed and not chains & keyed, (sorted(poles - keyed), sorted(chains & keyed))
+    off = np.linalg.norm(_deform_joints(arm, frames) - want, axis=-1).max()
+    assert rep.onto == "controls" and off <= 2e-3, f"a deform joint is {off * 1000:.2f} mm from the deform bake"
