@@ -32,6 +32,7 @@ import numpy as np
 from . import motion
 from .body import base_role
 from .collide import REFERENCE_SIZE
+from .settings import HOLDS
 
 G = 9.81
 # The step's length against the capture point's shift: a person steps past it, not to it.
@@ -119,6 +120,14 @@ def plan(body, settings, world, vehicle, accel, fps, starts, across, curves=None
     back_after = int(round(settings.step_return_time * fps))
     lo, hi = settings.step_length_min * size, settings.step_length_max * size
     lift = settings.step_height * size
+    # A foot let go (its hold below 1, keyed or not) is the animator's: no step starts while
+    # either foot is not held.
+    on_feet = np.ones(F, dtype=bool)
+    for g in feet:
+        name = HOLDS.get(g)
+        if name is not None:
+            hold = np.asarray(keyed[name], float)[:F] if name in keyed else np.full(F, getattr(settings, name))
+            on_feet &= hold >= 1.0
     offset = {g: np.zeros((F, 3)) for g in feet}
     steps = []
     bounds = list(starts) + [F]
@@ -133,7 +142,7 @@ def plan(body, settings, world, vehicle, accel, fps, starts, across, curves=None
             if f < busy_until:
                 continue
             want = math.copysign(abs(e) * h / G * STEP_GAIN, e) if abs(e) > 0 else 0.0
-            if over >= react and want != 0.0:
+            if over >= react and want != 0.0 and on_feet[f]:
                 # The support reaches the capture point's shift along the pull once a foot has
                 # stepped there (within a stride): the foot farther behind steps; the other
                 # follows when a stride was not enough.

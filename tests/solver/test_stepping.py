@@ -105,3 +105,12 @@ def test_a_keyed_balance_limit_plans_the_steps():
     _b, keyed, *_ = _ride(8.0, body=body, curves={"balance_limit": np.full(F, 20.0)})
     _b, plain, *_ = _ride(8.0, body=body)
     assert plain.steps and constant.steps == () and keyed.steps == (), (plain.steps, keyed.steps)
+
+
+def test_no_step_starts_while_a_foot_is_let_go():
+    """A foot whose hold is keyed below 1 is the animator's: with the left foot let go over the
+    whole braking (keyed, or the constant), the rider takes no step at 8 m/s^2."""
+    t, _bed, _stop = st.bed_motion(8.0)
+    _b, keyed, *_ = _ride(8.0, curves={"hold_foot_l": np.zeros(len(t))})
+    _b, constant, *_ = _ride(8.0, preset("truck_bed_standing", hold_foot_l=0.0))
+    assert keyed.steps == () and constant.steps == (), (keyed.steps, constant.steps)
