@@ -154,23 +154,8 @@ def _rebuilt_bases(body, dense_basis, bones, kept, frames, periodic=False):
     basis = dense_basis.copy()
     for b in body.sim_bones:
         name = body.names[int(b)]
-        if name not in bones:
-            continue
-        mode, parts, values, _err = bones[name]
-        rebuilt = reduce_mod.rebuild(frames, values, kept[name], reduce_mod.slopes(frames, values, periodic))
-        rot, scale = None, None
-        loc = basis[:, b, :3, 3].copy()
-        for path, sl in parts:
-            if path == "location":
-                loc = rebuilt[:, sl]
-            elif path == "scale":
-                scale = rebuilt[:, sl]
-            else:
-                rot = reduce_mod.rotation_matrices(mode, rebuilt[:, sl])
-        if scale is None:
-            scale = np.linalg.norm(basis[:, b, :3, :3], axis=1)
-        basis[:, b, :3, :3] = rot * scale[:, None, :]
-        basis[:, b, :3, 3] = loc
+        if name in bones:
+            basis[:, b] = rebuilt_basis(bones[name], kept[name], frames, basis[:, b], periodic)
     return basis
 
 

@@ -247,6 +247,20 @@ def _switch_to_fk(arm, switch):
     bpy.context.view_layer.update()
 
 
+def _deform_then_controls(opened):
+    """A shot (opened() -> (armature, Rider), the file opened afresh) baked onto its deform bones
+    and then, opened again, onto its controls: (the deform bake's deform joints, the frames, the
+    armature baked onto its controls, its report)."""
+    arm, rider = opened()
+    bk.bake(bpy.context.scene, replace(rider, onto="deform"))
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    want = _deform_joints(arm, frames)
+    arm, rider = opened()
+    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto="controls"))
+    return want, frames, arm, rep
+
+
 def _authored_curves(arm, bones):
     action, slot = keys.assigned(arm)
     return {
@@ -282,14 +296,8 @@ def test_each_limb_is_keyed_on_the_controls_of_its_mode(registered, left, kind):
         return arm, rider
 
     hands, feet = ["hand_ik.L", "hand_ik.R"], ["foot_ik.L", "foot_ik.R"]
-    arm, rider = opened()
-    authored = _authored_curves(arm, hands + feet)
-    bk.bake(bpy.context.scene, replace(rider, onto="deform"))
-    scene = bpy.context.scene
-    frames = list(range(scene.frame_start, scene.frame_end + 1))
-    want = _deform_joints(arm, frames)
-    arm, rider = opened()
-    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto="controls"))
+    authored = _authored_curves(opened()[0], hands + feet)
+    want, frames, arm, rep = _deform_then_controls(opened)
     assert rep.onto == "controls" and not rep.muted
     keyed = _keyed_bones(arm)
     ik_chain = {"upper_arm_ik.R", "thigh_ik.L", "thigh_ik.R"} | ({"upper_arm_ik.L"} if left == "IK" else set())
@@ -337,13 +345,7 @@ def test_a_limb_with_its_pole_on_takes_its_elbow_or_knee_on_its_pole(registered)
         rider, _s, _e = request.request_of(arm)
         return arm, rider
 
-    arm, rider = opened()
-    bk.bake(bpy.context.scene, replace(rider, onto="deform"))
-    scene = bpy.context.scene
-    frames = list(range(scene.frame_start, scene.frame_end + 1))
-    want = _deform_joints(arm, frames)
-    arm, rider = opened()
-    (rep,) = bk.bake(bpy.context.scene, replace(rider, onto="controls"))
+    want, frames, arm, rep = _deform_then_controls(opened)
     keyed = _keyed_bones(arm)
     poles = {f"{limb}_ik_target.{side}" for limb in ("upper_arm", "thigh") for side in "LR"}
     chains = {f"{limb}_ik.{side}" for limb in ("upper_arm", "thigh") for side in "LR"}
