@@ -666,6 +666,7 @@ PRESETS: dict[str, dict] = {
     # the arms carry most of the pull the feet cannot hold.
     "standing_holding_on": {
         "balance_mode": "STANDING",
+        "step": True,
         "lean_into_acceleration": 1.0,
         "contact_hands": True,
         "contact_pelvis": False,

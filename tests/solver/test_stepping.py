@@ -44,8 +44,14 @@ def test_a_pull_the_feet_cannot_hold_makes_the_rider_step_and_step_back(decel, f
     assert all(t[s[2]] <= stop + 2.5 for s in back)
 
 
-def test_the_standing_preset_steps():
-    assert preset("truck_bed_standing").step and not preset("standing_holding_on").step
+def test_the_standing_presets_step_and_the_seated_ones_do_not():
+    """`step` is on in both standing presets (a rider holding on does not step while its hands
+    hold: test_no_step_with_the_feet_held_or_seated) and off in every seated one."""
+    from addon.solver.settings import PRESETS
+
+    for name in PRESETS:
+        s = preset(name)
+        assert s.step == (s.balance_mode == "STANDING"), name
 
 
 def test_the_steps_meet_the_envelopes_of_a_person():
