@@ -327,18 +327,11 @@ def _moved_by(pb, ev_world, want_world):
 
 def _about(axis, angle, at):
     """(4, 4) the turn by `angle` about the line through `at` along `axis` (unit)."""
-    x, y, z = axis
-    c, s_, t = np.cos(angle), np.sin(angle), 1.0 - np.cos(angle)
-    r = np.array(
-        [
-            [t * x * x + c, t * x * y - s_ * z, t * x * z + s_ * y],
-            [t * x * y + s_ * z, t * y * y + c, t * y * z - s_ * x],
-            [t * x * z - s_ * y, t * y * z + s_ * x, t * z * z + c],
-        ]
-    )
+    from ..solver.pose import rotation_about
+
     m = np.eye(4)
-    m[:3, :3] = r
-    m[:3, 3] = at - r @ at
+    m[:3, :3] = rotation_about(np.asarray(axis, float)[None], np.array([angle]))[0]
+    m[:3, 3] = at - m[:3, :3] @ at
     return m
 
 
@@ -414,7 +407,7 @@ def reduced_steps(scene, view_layer, job, result, channels, bases, frames, perio
     from . import channels as channels_mod
 
     arm, p, body = job.armature, job.controls, job.body
-    unit = float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
+    unit = _metres_per_unit(arm)
     n = np.arange(len(frames), dtype=np.float64)
     entries = channels_mod.reduce_entries(arm, channels, job.reduce, body.size, unit)
     kept = {k: reduce_mod.keep_frames(n, e[2], e[3], periodic=periodic) for k, e in entries.items()}
@@ -478,6 +471,11 @@ def _heads(scene, view_layer, arm, bases, names, frames, at):
     return out
 
 
+def _metres_per_unit(arm) -> float:
+    """The armature object's scale: metres per armature unit (its matrix's cube root)."""
+    return float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
+
+
 def channel_steps(scene, view_layer, job, result, frames):
     """(channels as channels.bone_channels gives them, for the controls; {control: (F, 4, 4) its
     authored local basis}, for a layer; the largest distance of a simulated deform joint from
@@ -488,7 +486,7 @@ def channel_steps(scene, view_layer, job, result, frames):
     arm, p = job.armature, job.controls
     desired = {d: result.pose[:, job.body.bone_index(d)] for d in p.chain}
     bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames)
-    scale = float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
+    scale = _metres_per_unit(arm)
     if err * scale > LIMIT:
         worst = "" if not np.isfinite(err) else f" ({err * scale * 1000:.1f} mm off)"
         raise BakeError(

@@ -311,10 +311,10 @@ def _line_turn(goal, sim, weights):
     sin = np.einsum("fci,fi->f", np.cross(q_across, p_across), s)
     cos = np.sum(q_across * p_across, axis=(-2, -1))
     angle = np.where(np.hypot(sin, cos) > 1e-18, np.arctan2(sin, cos), 0.0)
-    return _about(s, angle) @ swing
+    return rotation_about(s, angle) @ swing
 
 
-def _about(axis, angle):
+def rotation_about(axis, angle):
     """(F, 3, 3) rotations by angle (F,) about unit axes (F, 3) (Rodrigues)."""
     k = _skew(axis)
     return np.eye(3) + np.sin(angle)[:, None, None] * k + (1.0 - np.cos(angle))[:, None, None] * (k @ k)
