@@ -180,15 +180,22 @@ def _hold_contacts(body, result, bones, kept, frames, unit, periodic=False):
         added = False
         for particles, chain in chains:
             err = np.linalg.norm(now[:, particles] - dense[:, particles], axis=2).max(axis=1)
-            err *= unit / CONTACT_TOLERANCE
-            for name in chain:
-                off = err > 1.0
-                off[kept[name]] = False
-                if off.any():
-                    kept[name] = reduce_mod.add_worst(kept[name], err, off)
-                    added = True
+            added |= keys_where_off(kept, chain, err * unit / CONTACT_TOLERANCE)
         if not added:
             return
+
+
+def keys_where_off(kept, chain, err) -> bool:
+    """Add a key on every bone of `chain` at the worst frame it does not key yet where a contact
+    is off (err (F,), as a share of its tolerance, above 1); whether any was added."""
+    added = False
+    for name in chain:
+        off = err > 1.0
+        off[kept[name]] = False
+        if off.any():
+            kept[name] = reduce_mod.add_worst(kept[name], err, off)
+            added = True
+    return added
 
 
 _DEFAULTS = {"location": 0.0, "scale": 1.0, "rotation_euler": 0.0}

@@ -435,12 +435,7 @@ def reduced_steps(scene, view_layer, job, result, channels, bases, frames, perio
         added = False
         for t, (_tip, chain) in enumerate(held):
             err = np.linalg.norm(got[:, t] - dense[:, t], axis=1) * unit / channels_mod.CONTACT_TOLERANCE
-            for k in chain:
-                off = err > 1.0
-                off[kept[k]] = False
-                if off.any():
-                    kept[k] = reduce_mod.add_worst(kept[k], err, off)
-                    added = True
+            added |= channels_mod.keys_where_off(kept, chain, err)
         if not added:
             break
     return kept
