@@ -1,4 +1,4 @@
-"""A bake onto the animator's controls (issue 44, in part): the rig stays live.
+"""A bake onto the animator's controls (issue 44): the rig stays live.
 
 A rider animated through a control rig (a generated Rigify rig, a game rig whose `DEF-` bones
 copy `CTRL-` bones) drives its deform bones by constraints. Baked onto its deform bones, those
@@ -9,11 +9,12 @@ then points at the next control, placed where the simulation puts that joint), n
 muted, and no `DEF-`, `ORG-` or `MCH-` bone (no bone a constraint drives) is keyed.
 
 The controls' keys are found with Blender's own evaluation, so whatever the rig's mechanism
-between them: a frame sweep sets every control to its current estimate, evaluates the rig, and
-takes each control's local transform that puts it where its deform bone must be, from its
-parent as evaluated; a few sweeps, until every simulated deform bone is within TOLERANCE of
-where the simulation puts it (a control under another keyed control follows it from the next
-sweep). A deform bone that reaches no control this way is refused by name.
+between them: a sweep sets every control to the local transform that puts it where its deform
+bone must be, from its parent as evaluated (moved with what it hangs from), and the rig is
+evaluated again; a few sweeps a frame, until every simulated deform bone is within TOLERANCE of
+where the simulation puts it. The sweeps write the rig's evaluated copy and evaluate the scene
+again at the same frame with the keyed bones' curves held (_Rig): a fifth of the time an edit
+of the rig itself costs. A deform bone that reaches no control is refused by name.
 
 A generated Rigify rig's limbs go onto the controls of the mode each is in (Limb, rigify_limbs):
 in FK its FK controls, in IK its pole or IK chain rotation and, for a free hand or foot, its IK
@@ -31,14 +32,16 @@ from . import rig_graph
 from .request import BakeError
 
 MECHANISM = ("DEF-", "ORG-", "MCH-")
-TOLERANCE = 5e-6  # m (armature units): the sweeps stop when every deform joint is this close
+# m: the sweeps stop when every deform joint is this close to the simulation (a fortieth of LIMIT,
+# far under what a render can show; each sweep more costs an evaluation of the rig a frame)
+TOLERANCE = 5e-5
 MAX_SWEEPS = 12  # evaluations of the rig a frame, at most
 
 LIMIT = 2e-3  # m: a bake whose deform joints stay farther than this from the simulation is refused
 # A limb whose elbow or knee is off the line from its root to its end by less than this share of
 # its length has no bend plane for its IK chain's rotation to turn (about 11 degrees of bend).
 STRAIGHT = 0.05
-NEAR = 5e-4  # m (armature units): a limb's own controls leave what is closer than this to its tweaks
+NEAR = 5e-4  # m: a limb's own controls leave what is closer than this to its tweaks
 
 
 @dataclass
@@ -54,6 +57,9 @@ class Plan:
     offset: dict
     # The Rigify limbs keyed on their own FK or IK controls (Limb), each in the mode it is in.
     limbs: list = field(default_factory=list)
+    # Set by solve_steps where the rig must be evaluated whole (_Rig.whole): a written control
+    # that the frame does not move.
+    whole: bool = False
 
     @property
     def keyed(self):
@@ -81,6 +87,11 @@ class Limb:
     pole: str | None = None
     end: str | None = None
     rest: tuple = ()  # per ORG bone: inv(ORG rest) @ deform rest (the deform's pose = ORG's @ it)
+
+    @property
+    def to_org(self):
+        """Per ORG bone: its pose = its deform bone's pose @ this."""
+        return tuple(np.linalg.inv(r) for r in self.rest)
 
     @property
     def keyed(self):
@@ -241,22 +252,106 @@ class _Reader:
         self.names, self.rows = list(names), np.array([index[n] for n in names], dtype=np.int64)
         self.buf = np.empty((len(arm.pose.bones), 16), dtype=np.float32)
 
-    def __call__(self, ev):
+    def array(self, ev):
+        """(N, 4, 4) the matrices, in the order of `names`."""
         ev.foreach_get("matrix", self.buf.ravel())
-        m = self.buf[self.rows].astype(float).reshape(-1, 4, 4).transpose(0, 2, 1)  # Blender's are column-major
-        return dict(zip(self.names, m))
+        return self.buf[self.rows].astype(float).reshape(-1, 4, 4).transpose(0, 2, 1)  # Blender's are column-major
+
+    def __call__(self, ev):
+        return dict(zip(self.names, self.array(ev)))
 
 
-def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
+class _Rig:
+    """Evaluates a rig at a frame with some bones' local bases set, the original left alone.
+
+    `frame(f)` evaluates the scene at frame f with the authored animation. `again(f)` evaluates
+    it again with the bases written on `bones` since. While `fast`, those are the evaluated
+    copy's pose bones: the F-curves of the written bones (on the evaluated copies of the
+    armature's active action and its NLA strips' actions) are muted, and the scene is evaluated
+    at the same frame, so Blender evaluates only what the frame moves (about a fifth of the
+    time it takes after a change to the rig itself, when it copies the whole rig before it
+    evaluates it). A rig whose written bones the frame does not move (nothing animated moves
+    them) does not follow that way; `whole()` then writes on the rig's own pose bones, which
+    Blender evaluates whole. `close()` puts back the frame and the evaluated copy."""
+
+    def __init__(self, scene, view_layer, arm, names, fast=True):
+        from . import keys
+
+        self.scene, self.view_layer, self.arm, self.fast = scene, view_layer, arm, fast
+        self.frame0 = (scene.frame_current, scene.frame_subframe)
+        ad = arm.evaluated_get(view_layer.depsgraph).animation_data
+        acts = []
+        if ad is not None:
+            acts.append((ad.action, ad.action_slot if keys.SLOTTED else None))
+            for track in ad.nla_tracks:
+                for strip in track.strips:
+                    acts.append((strip.action, getattr(strip, "action_slot", None) if keys.SLOTTED else None))
+        paths = tuple(f'pose.bones["{n}"]' for n in names)
+        curves = [fc for act, slot in acts if act is not None for fc in keys.fcurves_of(act, slot)]
+        self.curves = [fc for fc in curves if fc.data_path.startswith(paths)]
+        self.mute = [fc.mute for fc in self.curves]
+        self.held = False
+
+    def _hold(self, on):
+        if on != self.held:
+            for fc, m in zip(self.curves, self.mute):
+                fc.mute = True if on else m
+            self.held = on
+
+    @property
+    def bones(self):
+        """The pose bones to write the bases on."""
+        if self.fast:
+            return self.arm.evaluated_get(self.view_layer.depsgraph).pose.bones
+        return self.arm.pose.bones
+
+    def evaluated(self):
+        return self.arm.evaluated_get(self.view_layer.depsgraph).pose.bones
+
+    def frame(self, f):
+        self._hold(False)
+        self.scene.frame_set(int(f))
+
+    def again(self, f):
+        if self.fast:
+            self._hold(True)
+            self.scene.frame_set(int(f))
+        else:
+            self.view_layer.update()
+
+    def whole(self):
+        self._hold(False)
+        self.fast = False
+        self.arm.update_tag()  # the evaluated copy from the rig again
+
+    def close(self):
+        self._hold(False)
+        self.arm.update_tag()
+        self.scene.frame_set(self.frame0[0], subframe=self.frame0[1])
+
+
+def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_bases=None):
     """({control: (F, 4, 4) local bases} that put every simulated deform bone where `desired`
     ({deform bone: (F, 4, 4) pose matrices}, armature space) has it at the scene frames
     `frames`; {control: (F, 4, 4)} its authored local basis there; the largest distance of a
     deform joint from where it must be, armature units), as a generator yielding (share done,
-    "controls") after each frame. Each frame is evaluated with the authored animation, then
-    the controls are set and the rig evaluated again until every deform joint is within
-    TOLERANCE (at most MAX_SWEEPS times; each frame from its authored pose: started from the
-    last frame's answer the corrections can run away). The scene's
-    frame and the controls' channels are put back."""
+    "controls") after each frame.
+
+    Each frame, the controls are set (a sweep: `step`) and the rig evaluated again (_Rig) until
+    every deform joint is within TOLERANCE, at most MAX_SWEEPS times. A sweep puts each control
+    where its deform bone must be, from its parent as evaluated, moved with what it hangs from
+    (its anchor: a keyed control, a bone of a deform bone's chain, a limb's ORG bone) to where
+    the sweep takes that, so a chain of controls hung through the rig's mechanism (spine,
+    shoulder, arm) is placed in one sweep rather than one link a sweep.
+
+    authored_bases: {keyed bone: (F, 4, 4)} their authored local bases at `frames`, when the
+    frame sweep read them. The keyed bones are then held through the whole solve, each frame
+    starting where the last one ended, and the last frame's final evaluation stands for this
+    frame's first: the first sweep is made from it, one evaluation a frame fewer. Without them
+    each frame is first evaluated with the authored animation. Where the fast evaluation does
+    not converge, that frame and the rest are solved again on the rig itself (plan_.whole is
+    set, for the reduce). The scene's frame, the controls' channels and the evaluated copy are
+    put back."""
     pbones, bones = arm.pose.bones, arm.data.bones
     F, controls = len(frames), plan_.controls
     keyed = plan_.keyed
@@ -265,50 +360,196 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames):
         prest = np.array(bones[k].parent.matrix_local) if bones[k].parent else np.eye(4)
         to_local[k] = np.linalg.inv(prest) @ np.array(bones[k].matrix_local)
     parents = {k: bones[k].parent.name if bones[k].parent else None for k in controls}
+    owner_of = set(controls)
     inv_offset = {k: np.linalg.inv(plan_.offset[k]) for k in controls}
     deform = list(plan_.chain)
     length = {d: bones[d].length for d in deform}
     orgs = {o for limb in plan_.limbs for o in limb.org}
-    read = _Reader(arm, sorted(set(deform) | set(keyed) | orgs | {p for p in parents.values() if p}))
+    # What moves a control's parent in a sweep, where that is no keyed control (its anchor):
+    # the nearest bone above it that is a keyed control (moved to its target), a bone of a
+    # deform bone's chain (moved with it to where the simulation has it) or a limb's ORG bone.
+    follow = {b: d for d, path in plan_.chain.items() for b in path[:-1]}
+    # a limb's ORG bone: where its limb's controls put it, in a sweep that moves them
+    limb_org = {o: (limb, j) for limb in plan_.limbs for j, o in enumerate(limb.org)}
+
+    def anchor_of(n):
+        while n is not None and n not in follow and n not in owner_of and n not in limb_org:
+            # on through the bone a Copy Transforms takes it to, else its parent; a bone other
+            # constraints move (an IK chain's) is no rigid link
+            t = _copied(pbones[n], arm)
+            if t is not None:
+                n = t
+            elif _active(pbones[n]):
+                n = None
+            else:
+                n = bones[n].parent.name if bones[n].parent else None
+        return n
+
+    anchor = {k: anchor_of(parents[k]) for k in controls}
+    for limb in plan_.limbs:
+        up = bones[limb.org[0]].parent
+        anchor[limb.name] = anchor_of(up.name) if up is not None else None
+    read = _Reader(
+        arm,
+        sorted(
+            set(deform) | set(keyed) | orgs | {p for p in parents.values() if p} | {a for a in anchor.values() if a}
+        ),
+    )
+    row = {n: j for j, n in enumerate(read.names)}
+    unit = _metres_per_unit(arm)
+    tolerance, near = TOLERANCE / unit, NEAR / unit
     saved = {k: np.array(pbones[k].matrix_basis) for k in keyed}
-    authored = {k: np.empty((F, 4, 4)) for k in keyed}
+    given = authored_bases is not None and all(k in authored_bases for k in keyed)
+    authored = {k: authored_bases[k] for k in keyed} if given else {k: np.empty((F, 4, 4)) for k in keyed}
     out = {k: np.empty((F, 4, 4)) for k in keyed}
-    frame0, sub0 = scene.frame_current, scene.frame_subframe
+    rig = _Rig(scene, view_layer, arm, keyed, fast=not plan_.whole)
     worst = 0.0
+
+    # The controls' sweep as arrays (C controls, D deform bones; rows of `read`).
+    eye = np.eye(4)
+    didx = {d: j for j, d in enumerate(deform)}
+    cidx = {k: j for j, k in enumerate(controls)}
+    want_all = np.stack([desired[d] for d in deform], axis=1)  # (F, D, 4, 4)
+    lengths = np.array([length[d] for d in deform])
+    deform_rows = np.array([row[d] for d in deform], dtype=np.int64)
+    owner_cols = np.array([didx[plan_.owner[k]] for k in controls], dtype=np.int64)
+    inv_offset_s = np.array([inv_offset[k] for k in controls]).reshape(-1, 4, 4)
+    to_local_s = np.array([to_local[k] for k in controls]).reshape(-1, 4, 4)
+    # each control's parent: another control (its target), none, or a bone as evaluated moved
+    # with its anchor
+    by_control = np.array([parents[k] in cidx for k in controls], dtype=bool)
+    by_none = np.array([parents[k] is None for k in controls], dtype=bool)
+    by_bone = ~by_control & ~by_none
+    up_ctrl = np.array([cidx.get(parents[k], 0) for k in controls], dtype=np.int64)
+    up_rows = np.array([row[parents[k]] if by_bone[j] else 0 for j, k in enumerate(controls)], dtype=np.int64)
+    anchors = sorted({anchor[k] for j, k in enumerate(controls) if by_bone[j] and anchor[k]})
+    anchor_cols = np.array(
+        [anchors.index(anchor[k]) + 1 if by_bone[j] and anchor[k] else 0 for j, k in enumerate(controls)],
+        dtype=np.int64,
+    )
+
+    def error(m, i):
+        """The farthest a simulated deform bone's head or tail is from where `desired` has it."""
+        got, want = m[deform_rows], want_all[i]
+        head = got[:, :3, 3] - want[:, :3, 3]
+        tail = head + lengths[:, None] * (got[:, :3, 1] - want[:, :3, 1])
+        return float(max(np.sqrt((head * head).sum(1)).max(), np.sqrt((tail * tail).sum(1)).max()))
+
+    def moves(a, m, i, placed):
+        """(4, 4) how the sweep moves bone `a` (an anchor): a keyed control to where its deform
+        bone must be; a bone of a deform bone's chain with that deform bone; a limb's ORG bone
+        to where its limb's controls put it (`placed`); else not at all."""
+        if a in owner_of:
+            return desired[plan_.owner[a]][i] @ inv_offset[a] @ np.linalg.inv(m[row[a]])
+        if a in follow:
+            return desired[follow[a]][i] @ np.linalg.inv(m[row[follow[a]]])
+        if a in placed:
+            return placed[a] @ np.linalg.inv(m[row[a]])
+        return eye
+
+    # the anchors by kind: (anchor column, control column | deform column, row of the bone
+    # they move with)
+    a_owner = [(n + 1, cidx[a], row[a]) for n, a in enumerate(anchors) if a in owner_of]
+    a_follow = [
+        (n + 1, didx[follow[a]], row[follow[a]]) for n, a in enumerate(anchors) if a not in owner_of and a in follow
+    ]
+    a_limb = [(n + 1, a, row[a]) for n, a in enumerate(anchors) if a not in owner_of and a not in follow]
+
+    def cols(pairs, j):
+        return np.array([p[j] for p in pairs], dtype=np.int64)
+
+    a_owner = tuple(cols(a_owner, j) for j in range(3))
+    a_follow = tuple(cols(a_follow, j) for j in range(3))
+
+    def bases(m, i, placed):
+        """(C, 4, 4) the controls' local bases for this sweep: each where its deform bone must
+        be (through its chain's copies and rest offsets), from its parent: a keyed control
+        where it goes, else as evaluated, moved with what it hangs from (`anchor`, moves)."""
+        target = want_all[i, owner_cols] @ inv_offset_s
+        to = np.broadcast_to(eye, (len(anchors) + 1, 4, 4)).copy()
+        now = to.copy()
+        for (n, j, r), source in ((a_owner, target), (a_follow, want_all[i])):
+            to[n], now[n] = source[j], m[r]
+        for n, a, r in a_limb:
+            if a in placed:
+                to[n], now[n] = placed[a], m[r]
+        delta = to @ np.linalg.inv(now)
+        parent = np.broadcast_to(eye, target.shape).copy()
+        parent[by_control] = target[up_ctrl[by_control]]
+        parent[by_bone] = (delta[anchor_cols] @ m[up_rows])[by_bone]
+        return np.linalg.inv(parent @ to_local_s) @ target
+
+    to_org = {limb.name: limb.to_org for limb in plan_.limbs}
+
+    def org_of(limb, i):
+        """Where the limb's ORG bones must be at frame index i."""
+        return [desired[d][i] @ t for d, t in zip(limb.deform, to_org[limb.name])]
+
+    def step(m, i, write):
+        """One sweep's writes from the evaluation `m`: the limbs' own controls, then the
+        controls."""
+        ev = dict(zip(read.names, m))
+        placed = {}
+        for limb in plan_.limbs:
+            org = org_of(limb, i)
+            if _place_limb(write, limb, ev, org, near, moves(anchor[limb.name], m, i, {})):
+                for o, w in zip(limb.org, org):
+                    placed[o] = w
+        for k, basis in zip(controls, bases(m, i, placed)):
+            write[k].matrix_basis = Matrix(basis.tolist())
+
+    last = []  # the evaluation the last frame ended with, where it needed sweeps
+
+    def sweeps(i, f):
+        """The frame's sweeps: the error, or None where the fast ones do not converge."""
+        write = rig.bones
+        if given and rig.fast:
+            if i == 0:  # the keyed bones from their authored bases, held from here on
+                for k in keyed:
+                    write[k].matrix_basis = Matrix(authored[k][0].tolist())
+            elif last:
+                # The keyed bones are held where the last frame left them. Where it needed
+                # sweeps, its final evaluation stands for this frame's first (the rig's authored
+                # motion between two frames is small): one evaluation a frame fewer. Where it did
+                # not (a still rider, a rigid one), this frame's own is read first: the pose
+                # the last frame left may be right as it is.
+                step(last[0], i, write)
+            rig.again(f)
+        else:
+            rig.frame(f)
+            if not given:
+                for k in keyed:
+                    authored[k][i] = np.array(pbones[k].matrix_basis)
+        last.clear()
+        err = np.inf
+        for sweep in range(MAX_SWEEPS):
+            m = read.array(rig.evaluated())
+            err = error(m, i)
+            if err <= tolerance:
+                if sweep:  # a frame that needed sweeps: the next one likely will too
+                    last.append(m)
+                break
+            if rig.fast and sweep == MAX_SWEEPS - 1:
+                return None
+            step(m, i, write)
+            rig.again(f)
+        for k in keyed:
+            out[k][i] = np.array(write[k].matrix_basis)
+        return err
+
     try:
         for i, f in enumerate(frames):
-            scene.frame_set(int(f))
-            for k in keyed:
-                authored[k][i] = np.array(pbones[k].matrix_basis)
-            err = np.inf
-            for _sweep in range(MAX_SWEEPS):
-                ev = read(arm.evaluated_get(view_layer.depsgraph).pose.bones)
-                err = _error(ev, desired, deform, length, i)
-                if err <= TOLERANCE:
-                    break
-                for limb in plan_.limbs:
-                    _place_limb(pbones, limb, ev, {d: desired[d][i] for d in limb.deform})
-
-                target = {}
-                for k in controls:  # parents first
-                    # The control where its deform bone must be, through the chain's copies and rest
-                    # offsets; its local basis from its parent as evaluated (the mechanism between
-                    # controls catches up over the sweeps), or from where its parent goes when that
-                    # is a keyed control too (an FK chain at once).
-                    d = plan_.owner[k]
-                    want = target[k] = desired[d][i] @ inv_offset[k]
-                    up = parents[k]
-                    parent = target[up] if up in target else ev[up] if up else np.eye(4)
-                    pbones[k].matrix_basis = Matrix((np.linalg.inv(parent @ to_local[k]) @ want).tolist())
-                view_layer.update()
-            for k in keyed:
-                out[k][i] = np.array(pbones[k].matrix_basis)
+            err = sweeps(i, f)
+            if err is None:
+                rig.whole()
+                plan_.whole = True
+                err = sweeps(i, f)
             worst = max(worst, err)
             yield (i + 1) / F, "controls"
     finally:
         for k in keyed:
             pbones[k].matrix_basis = Matrix(saved[k].tolist())
-        scene.frame_set(frame0, subframe=sub0)
+        rig.close()
     return out, authored, worst
 
 
@@ -325,6 +566,11 @@ def _moved_by(pb, ev_world, want_world):
     pb.matrix_basis = arm.convert_space(pose_bone=pb, matrix=Matrix(want.tolist()), from_space="POSE", to_space="LOCAL")
 
 
+def _cross(a, b):
+    """The cross product of two 3-vectors (np.cross costs more than the product for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _about(axis, angle, at):
     """(4, 4) the turn by `angle` about the line through `at` along `axis` (unit)."""
     from ..solver.pose import rotation_about
@@ -335,29 +581,33 @@ def _about(axis, angle, at):
     return m
 
 
-def _place_limb(pbones, limb, ev, want):
-    """One sweep's step of a Rigify limb's own controls towards the deform poses `want` ({deform
-    bone: (4, 4)}): in FK each FK control where its ORG bone must be; in IK the free hand's or
+def _place_limb(pbones, limb, ev, org, near, shift):
+    """One sweep's step of a Rigify limb's own controls towards `org`, where its ORG bones must
+    be ((4, 4) each): in FK each FK control where its ORG bone must be; in IK the free hand's or
     foot's IK control moved by what its ORG end is off, then the elbow's or knee's plane turned
     about the line from the shoulder or hip to the wrist or ankle (the IK chain's rotation
-    control) or the pole moved beside the simulated elbow or knee."""
-    org = [want[d] @ np.linalg.inv(r) for d, r in zip(limb.deform, limb.rest)]
+    control) or the pole moved beside the simulated elbow or knee. True where it moved a
+    control (the limb's ORG bones then go where `org` has them)."""
     if limb.mode == "FK":
         for k, w in zip(limb.fk, org):
             _moved_by(pbones[k], ev[k], w)
-        return
-    # Each moves only while its part is off by more than NEAR: what is left the tweaks under
-    # it take in one sweep, where both correcting the same millimetre would see-saw.
-    if limb.end and np.linalg.norm(org[2][:3, 3] - ev[limb.org[2]][:3, 3]) > NEAR:
+        return True
+    # Each moves only while its part is off by more than near (NEAR in armature units): what is
+    # left the tweaks under it take in one sweep, where both correcting the same millimetre would see-saw.
+    moved = False
+    if limb.end and np.linalg.norm(org[2][:3, 3] - ev[limb.org[2]][:3, 3]) > near:
+        moved = True
         fix = org[2] @ np.linalg.inv(ev[limb.org[2]])
         _moved_by(pbones[limb.end], ev[limb.end], fix @ ev[limb.end])
-    root, mid, tip = (ev[o][:3, 3] for o in limb.org)
-    if np.linalg.norm(org[1][:3, 3] - mid) <= NEAR:
-        return
+    root0, mid, tip = (ev[o][:3, 3] for o in limb.org)
+    # The plane is turned about the line from where this sweep takes the limb's root (`shift`:
+    # how what it hangs from moves; the limb goes with it) to where its end must be.
+    root = (shift @ np.append(root0, 1.0))[:3]
+    mid = mid + root - root0
     axis = org[2][:3, 3] - root
     n = np.linalg.norm(axis)
     if n < 1e-9:
-        return
+        return moved
     axis = axis / n
 
     def across(p):
@@ -370,30 +620,21 @@ def _place_limb(pbones, limb, ev, want):
     # A limb (nearly) straight, or stretched by its IK, has no plane to turn: its tweaks take it.
     reach = np.linalg.norm(mid - root) + np.linalg.norm(tip - mid)
     if min(hn, gn) < STRAIGHT * reach:
-        return
+        return moved
+    angle = np.arctan2(_cross(have, goal) @ axis, have @ goal)
+    if abs(angle) * gn <= near:  # the elbow or knee off its plane by no more than near
+        return moved
     if limb.pole:
         # The pole as far from the limb's line as it is, on the side of the simulated bend.
         pole = ev[limb.pole]
         _pv, pn = across(pole[:3, 3])
-        moved = pole.copy()
-        moved[:3, 3] = root + ((pole[:3, 3] - root) @ axis) * axis + goal / gn * max(pn, gn)
-        _moved_by(pbones[limb.pole], pole, moved)
-        return
-    angle = np.arctan2(np.cross(have, goal) @ axis, have @ goal)
-    _moved_by(pbones[limb.chain], ev[limb.chain], _about(axis, angle, root) @ ev[limb.chain])
-
-
-def _error(ev, desired, deform, length, i):
-    """The farthest a simulated deform bone's head or tail is from where `desired` has it."""
-    err = 0.0
-    for d in deform:
-        got, want, L = ev[d], desired[d][i], length[d]
-        e = max(
-            float(np.linalg.norm(got[:3, 3] - want[:3, 3])),
-            float(np.linalg.norm(got[:3, 3] + L * got[:3, 1] - want[:3, 3] - L * want[:3, 1])),
-        )
-        err = max(err, e)
-    return err
+        placed = pole.copy()
+        placed[:3, 3] = root + ((pole[:3, 3] - root) @ axis) * axis + goal / gn * max(pn, gn)
+        _moved_by(pbones[limb.pole], pole, placed)
+        return True
+    # about the root where it is now: the chain's control moves with what it hangs from after
+    _moved_by(pbones[limb.chain], ev[limb.chain], _about(axis, angle, root0) @ ev[limb.chain])
+    return True
 
 
 def reduced_steps(scene, view_layer, job, result, channels, bases, frames, periodic=False):
@@ -428,10 +669,10 @@ def reduced_steps(scene, view_layer, job, result, channels, bases, frames, perio
     if not held:
         return kept
     tips = [t for t, _c in held]
-    dense = yield from _heads(scene, view_layer, arm, bases, tips, frames, 0.0)
+    dense = yield from _heads(scene, view_layer, job, bases, tips, frames, 0.0)
     for round_ in range(len(frames)):
         now = {k: channels_mod.rebuilt_basis(entries[k], kept[k], n, bases[k], periodic) for k in entries}
-        got = yield from _heads(scene, view_layer, arm, now, tips, frames, min(0.9, 0.1 * (round_ + 1)))
+        got = yield from _heads(scene, view_layer, job, now, tips, frames, min(0.9, 0.1 * (round_ + 1)))
         added = False
         for t, (_tip, chain) in enumerate(held):
             err = np.linalg.norm(got[:, t] - dense[:, t], axis=1) * unit / channels_mod.CONTACT_TOLERANCE
@@ -441,28 +682,30 @@ def reduced_steps(scene, view_layer, job, result, channels, bases, frames, perio
     return kept
 
 
-def _heads(scene, view_layer, arm, bases, names, frames, at):
+def _heads(scene, view_layer, job, bases, names, frames, at):
     """(F, N, 3) the heads of bones `names` (armature space) as the rig evaluates them with the
-    controls' local bases `bases` ({control: (F, 4, 4)}) at the scene frames; the frame and the
-    controls put back after; a generator yielding (at, "reducing keys")."""
-    pbones = arm.pose.bones
+    controls' local bases `bases` ({control: (F, 4, 4)}) at the scene frames (_Rig, fast unless
+    the solve found the rig must be evaluated whole); the frame and the evaluated copy put back
+    after; a generator yielding (at, "reducing keys")."""
+    arm = job.armature
     read = _Reader(arm, names)
-    saved = {k: np.array(pbones[k].matrix_basis) for k in bases}
-    frame0, sub0 = scene.frame_current, scene.frame_subframe
+    rig = _Rig(scene, view_layer, arm, list(bases), fast=not job.controls.whole)
     out = np.empty((len(frames), len(names), 3))
+    saved = {k: np.array(arm.pose.bones[k].matrix_basis) for k in bases}
     try:
         for i, f in enumerate(frames):
-            scene.frame_set(int(f))
+            rig.frame(f)
+            write = rig.bones
             for k, b in bases.items():
-                pbones[k].matrix_basis = Matrix(b[i].tolist())
-            view_layer.update()
-            ev = read(arm.evaluated_get(view_layer.depsgraph).pose.bones)
+                write[k].matrix_basis = Matrix(b[i].tolist())
+            rig.again(f)
+            ev = read(rig.evaluated())
             out[i] = [ev[nm][:3, 3] for nm in names]
         yield at, "reducing keys"
     finally:
-        for k in bases:
-            pbones[k].matrix_basis = Matrix(saved[k].tolist())
-        scene.frame_set(frame0, subframe=sub0)
+        for k, m in saved.items():
+            arm.pose.bones[k].matrix_basis = Matrix(m.tolist())
+        rig.close()
     return out
 
 
@@ -471,16 +714,21 @@ def _metres_per_unit(arm) -> float:
     return float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
 
 
-def channel_steps(scene, view_layer, job, result, frames):
+def channel_steps(scene, view_layer, job, result, frames, basis=None):
     """(channels as channels.bone_channels gives them, for the controls; {control: (F, 4, 4) its
     authored local basis}, for a layer; the largest distance of a simulated deform joint from
     the simulation, m; {control: (F, 4, 4) its baked local basis}) of a job baked onto its
-    controls; a generator of progress."""
+    controls; a generator of progress. basis: (F, n, 4, 4) the authored local bases the sweep
+    read at `frames` (job.read's bones), when it read the controls (job.control_cols)."""
     from ..solver import pose as posemod
 
     arm, p = job.armature, job.controls
     desired = {d: result.pose[:, job.body.bone_index(d)] for d in p.chain}
-    bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames)
+    given = None
+    cols = getattr(job, "control_cols", {})
+    if basis is not None and cols and basis.shape[1] == len(job.read) and basis.shape[0] == len(frames):
+        given = {k: np.asarray(basis[:, c], dtype=float) for k, c in cols.items()}
+    bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames, given)
     scale = _metres_per_unit(arm)
     if err * scale > LIMIT:
         worst = "" if not np.isfinite(err) else f" ({err * scale * 1000:.1f} mm off)"

@@ -172,7 +172,7 @@ def sample_jobs(scene, jobs, frames, start, view_layer, every=10):
     (fraction, "sampling") whose value is each job's Sampled (see inputs_of)."""
     sampled = yield from sampling.sample_steps(
         scene,
-        [(j.armature, j.vehicle, j.vehicle_bone, j.sampled, j.collider_objects) for j in jobs],
+        [(j.armature, j.vehicle, j.vehicle_bone, j.read, j.collider_objects) for j in jobs],
         frames,
         every=every,
         view_layer=view_layer,
@@ -236,7 +236,7 @@ def sweep_part(scene, job, frames, view_layer):
     """One rider's raw sweep arrays over some frames (the current frame restored after)."""
     steps = sampling.sample_steps(
         scene,
-        [(job.armature, job.vehicle, job.vehicle_bone, job.sampled, job.collider_objects)],
+        [(job.armature, job.vehicle, job.vehicle_bone, job.read, job.collider_objects)],
         frames,
         every=len(frames) + 1,
         view_layer=view_layer,
@@ -380,6 +380,16 @@ class Job:
         where = {int(b): i for i, b in enumerate(self.sampled)}
         self.solver_cols = np.array([where[int(b)] for b in self.subset], dtype=np.int64)
         self.sampled_index = {bones[int(b)].name: i for i, b in enumerate(self.sampled)}
+        # The bones a sweep reads: the sampled ones, then (onto controls) the keyed controls
+        # not among them, whose authored local bases the controls' solve starts from.
+        self.read = self.sampled
+        self.control_cols = {}
+        if self.controls is not None:
+            have = set(self.sampled.tolist())
+            more = [index[k] for k in self.controls.keyed if index[k] not in have]
+            self.read = np.concatenate([self.sampled, np.array(more, dtype=np.int64)])
+            column = {int(b): i for i, b in enumerate(self.read)}
+            self.control_cols = {k: column[index[k]] for k in self.controls.keyed}
         ups = {self.parent[y] for y in self.followers} - {None}
         self.rest = {n: np.array(bones[n].matrix_local) for n in set(self.followers) | ups}
         keyed = self.keyed_names()

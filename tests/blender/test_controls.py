@@ -146,6 +146,64 @@ def test_a_deform_bone_no_control_reaches_is_refused_by_name(registered, tmp_pat
     assert rep.onto == "deform"
 
 
+def test_a_rig_the_frame_does_not_move_is_solved_on_the_rig_itself(registered, tmp_path, monkeypatch):
+    """The solve writes the controls on the rig's evaluated copy and evaluates the frame again,
+    which moves only what the frame moves. A game rig with no animation and no parent (nothing
+    the frame moves) does not follow that way: the solve goes on with the rig itself, and the
+    deform bones still go where a bake onto them puts them."""
+    from addon.blender import controls
+
+    path = str(tmp_path / "game.blend")
+    rig, car = _game_rig_shot(path)
+    rig.animation_data.action = None
+    world = rig.matrix_world.copy()
+    rig.parent = None
+    rig.matrix_world = world
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1, 3))
+    bk.bake(scene, [bk.Rider(rig, car, Settings(), onto="deform")])
+    want = _deform_joints(rig, frames)
+    assert bk.revert(rig)
+    switched = []
+    whole = controls._Rig.whole
+    monkeypatch.setattr(controls._Rig, "whole", lambda self: (switched.append(1), whole(self))[1])
+    (rep,) = bk.bake(scene, [bk.Rider(rig, car, Settings(), onto="controls")])
+    assert switched, "the frame moved the rig after all: this test no longer reaches the whole-rig solve"
+    assert rep.onto == "controls" and not _muted(rig)
+    off = np.linalg.norm(_deform_joints(rig, frames) - want, axis=-1).max()
+    assert off <= 2e-3, f"a deform joint is {off * 1000:.2f} mm from the deform bake"
+
+
+def test_a_bake_refused_after_the_solve_leaves_the_rig_as_it_was(registered, monkeypatch):
+    """A bake onto the controls refused once they are solved (their deform bones too far from
+    the simulation; here every bake, the limit set to nothing): the rig evaluates as before at
+    every frame, its constraints and the authored action's curves as they were (the solve held
+    their animation on Blender's evaluated copy, never on the file's)."""
+    from addon.blender import controls
+
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    arm = bpy.data.objects["rider"]
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1, 4))
+    before = _deform_joints(arm, frames)
+    action = keys.assigned(arm)[0]
+    curves = [(fc.data_path, fc.array_index, fc.mute) for fc in keys.fcurves_of(action)]
+    muted = _muted(arm)
+    frame = scene.frame_current
+    monkeypatch.setattr(controls, "LIMIT", 0.0)
+    rider, _s, _e = request.request_of(arm)
+    with pytest.raises(bk.BakeError, match="do not put the deform bones"):
+        bk.bake(scene, replace(rider, onto="controls"))
+    assert scene.frame_current == frame
+    assert keys.assigned(arm)[0] == action and _muted(arm) == muted
+    assert [(fc.data_path, fc.array_index, fc.mute) for fc in keys.fcurves_of(action)] == curves
+    ev = keys.assigned(arm.evaluated_get(bpy.context.evaluated_depsgraph_get()))[0]
+    assert not any(fc.mute for fc in keys.fcurves_of(ev)), "a curve is left muted on the evaluated copy"
+    off = np.abs(_deform_joints(arm, frames) - before).max()
+    assert off < 1e-6, f"after the refused bake a deform joint is {off * 1000:.4f} mm off"
+
+
 def _key_count(arm, layer=False):
     """The keys of the bake: its action's, or its layer strip's (as Layer)."""
     if layer:
