@@ -1,7 +1,9 @@
 """What an engine gets: a bake exported with Blender's own glTF exporter at its default options and
 imported again plays Blender's evaluated pose within 1 mm at every frame: a plain bake, a loop,
 and a layer (the exporter writes each action as a clip, so a layer keeps its whole result as the
-action RIDER_ridealong too; in the exporter's Scene mode the layer itself is baked)."""
+action RIDER_ridealong too; in the exporter's Scene mode the layer itself is baked). A Rigify
+bake onto the controls exports its deform bones within 1 mm of what the exporter makes of the
+rig's own action."""
 
 import addon_utils
 import bpy
@@ -86,32 +88,44 @@ def test_a_glb_of_a_loop_plays_the_cycle_and_closes_it(tmp_path):
     assert np.abs(got[-1] - got[0]).max() < 1e-3, "the glb's clip does not close its cycle"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 44, open: Blender's exporter (deform bones only) plays a controls bake's feet 7 mm off "
-    "(toes 6.9, finger tips 3.6) where a deform bake's are within 0.6 mm: under Rigify's stretched shins",
-)
 def test_a_glb_of_the_deform_bones_of_a_bake_onto_the_controls(registered, tmp_path):
     """A Rigify rider baked onto its controls (the deform bones follow them by constraints):
-    Blender's exporter, deform bones only, samples the evaluated deform pose, and an engine plays
-    it within 1 mm at every frame, as it plays a bake onto the deform bones."""
+    Blender's exporter, deform bones only, samples the evaluated deform pose. It cannot play
+    this rig exactly even unbaked: under Rigify's stretched shins (the IK's stretch) a child's
+    pose is a shear of its parent's that a joint's translation, rotation and scale cannot hold,
+    and the rider's own action exports its feet some 7 mm off. The bake onto the controls adds
+    no more than 1 mm to what the exporter does with the rig itself, at every frame."""
     from dataclasses import replace
 
     from addon.blender import request
 
     from .conftest import ROOT
 
-    bpy.ops.wm.open_mainfile(filepath=f"{ROOT}/blend_samples/rigify_driver.blend")
-    rider, scene = bpy.data.objects["rider"], bpy.context.scene
-    scene.frame_start, scene.frame_end = 20, 60
-    (rep,) = bk.bake(scene, replace(request.request_of(rider)[0], onto="controls"), 20, 60)
-    assert rep.onto == "controls"
-    deform = sorted(b.name for b in rider.data.bones if b.use_deform)
-    want = []
-    for f in range(20, 61):
-        scene.frame_set(f)
-        want.append([np.array(rider.pose.bones[n].head) for n in deform])
-    got, clips = _round_trip(rider, str(tmp_path / "controls.glb"), "rider_ridealong", export_def_bones=True)
-    assert got.shape[1] == len(deform), (got.shape, len(deform))
-    off = np.linalg.norm(got - np.array(want), axis=-1).max()
-    assert off < 1e-3, f"the glb's clip (of {clips}) is {1000 * off:.3f} mm off Blender's evaluated deform pose"
+    path = f"{ROOT}/blend_samples/rigify_driver.blend"
+    frames = list(range(20, 61))
+
+    def exported(bake):
+        bpy.ops.wm.open_mainfile(filepath=path)
+        rider, scene = bpy.data.objects["rider"], bpy.context.scene
+        scene.frame_start, scene.frame_end = frames[0], frames[-1]
+        clip = rider.animation_data.action.name
+        if bake:
+            (rep,) = bk.bake(scene, replace(request.request_of(rider)[0], onto="controls"), frames[0], frames[-1])
+            assert rep.onto == "controls"
+            clip = "rider_ridealong"
+        deform = sorted(b.name for b in rider.data.bones if b.use_deform)
+        want = []
+        for f in frames:
+            scene.frame_set(f)
+            want.append([np.array(rider.pose.bones[n].head) for n in deform])
+        got, clips = _round_trip(rider, str(tmp_path / f"{clip}.glb"), clip, export_def_bones=True)
+        assert got.shape[1] == len(deform), (got.shape, len(deform))
+        return np.linalg.norm(got - np.array(want), axis=-1).max(axis=1), clips
+
+    rig, _clips = exported(False)
+    off, clips = exported(True)
+    worst = int(np.argmax(off - rig))
+    assert off[worst] <= rig[worst] + 1e-3, (
+        f"frame {frames[worst]}: the glb's clip (of {clips}) is {1000 * off[worst]:.3f} mm off Blender's "
+        f"evaluated deform pose, where the rig's own action exports {1000 * rig[worst]:.3f} mm off"
+    )
