@@ -118,7 +118,7 @@ def _bake_steps(scene, riders, frame_start, frame_end, cached):
                 # The controls' keys found with the rig's own evaluation; nothing muted.
                 at = 0.9 + 0.1 * n / len(jobs)
                 channels, bases, solution.controls_error, baked = yield from scaled(
-                    controls_mod.channel_steps(scene, view_layer, j, result, out, basis), at, 0.1 / len(jobs)
+                    controls_mod.channel_steps(scene, view_layer, j, result, out, basis, j.loop), at, 0.1 / len(jobs)
                 )
                 constrained = []
                 if j.reduce is not None:

@@ -714,21 +714,27 @@ def _metres_per_unit(arm) -> float:
     return float(np.cbrt(abs(np.linalg.det(np.array(arm.matrix_world)[:3, :3])))) or 1.0
 
 
-def channel_steps(scene, view_layer, job, result, frames, basis=None):
+def channel_steps(scene, view_layer, job, result, frames, basis=None, cyclic=False):
     """(channels as channels.bone_channels gives them, for the controls; {control: (F, 4, 4) its
     authored local basis}, for a layer; the largest distance of a simulated deform joint from
     the simulation, m; {control: (F, 4, 4) its baked local basis}) of a job baked onto its
     controls; a generator of progress. basis: (F, n, 4, 4) the authored local bases the sweep
-    read at `frames` (job.read's bones), when it read the controls (job.control_cols)."""
+    read at `frames` (job.read's bones), when it read the controls (job.control_cols).
+    cyclic: the last frame closes a loop's cycle; its keys are the first frame's again (the
+    controls' redundant turns, such as a tweak's twist, then close the cycle too)."""
     from ..solver import pose as posemod
 
     arm, p = job.armature, job.controls
-    desired = {d: result.pose[:, job.body.bone_index(d)] for d in p.chain}
+    n = len(frames) - 1 if cyclic else len(frames)
+    desired = {d: result.pose[:n, job.body.bone_index(d)] for d in p.chain}
     given = None
     cols = getattr(job, "control_cols", {})
-    if basis is not None and cols and basis.shape[1] == len(job.read) and basis.shape[0] == len(frames):
-        given = {k: np.asarray(basis[:, c], dtype=float) for k, c in cols.items()}
-    bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames, given)
+    if basis is not None and cols and basis.shape[1] == len(job.read) and basis.shape[0] >= n:
+        given = {k: np.asarray(basis[:n, c], dtype=float) for k, c in cols.items()}
+    bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames[:n], given)
+    if cyclic:
+        bases = {k: np.concatenate([v, v[:1]]) for k, v in bases.items()}
+        authored = {k: np.concatenate([v, v[:1]]) for k, v in authored.items()}
     scale = _metres_per_unit(arm)
     if err * scale > LIMIT:
         worst = "" if not np.isfinite(err) else f" ({err * scale * 1000:.1f} mm off)"

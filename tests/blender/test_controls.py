@@ -214,6 +214,60 @@ def _key_count(arm, layer=False):
     return sum(len(fc.keyframe_points) for fc in keys.fcurves_of(action, slot) if fc.data_path.startswith("pose.bones"))
 
 
+@pytest.mark.parametrize("amount", [0.0, 0.5])
+def test_amount_works_onto_the_controls(registered, amount):
+    """Amount onto the controls: the deform bones go where the same Amount onto them puts them
+    (within 2 mm at every frame), and at 0 where the authored animation has them."""
+    frames = list(range(1, 134, 3))
+    bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+    authored = _deform_joints(bpy.data.objects["rider"], frames)
+    settings = replace(preset("car_driver"), amount=amount)
+    arm, _rep, _m = _bake(SAMPLE, "deform", settings)
+    want = _deform_joints(arm, frames)
+    arm, rep, _m = _bake(SAMPLE, "controls", settings)
+    assert rep.onto == "controls"
+    got = _deform_joints(arm, frames)
+    off = np.linalg.norm(got - want, axis=-1).max()
+    assert off <= 2e-3, f"a deform joint is {off * 1000:.2f} mm from the deform bake at amount {amount}"
+    moved = np.linalg.norm(got - authored, axis=-1).max()
+    if amount == 0.0:
+        assert moved <= 2e-3, f"at amount 0 a deform joint is {moved * 1000:.2f} mm from the authored pose"
+    else:
+        assert moved > 5e-3, f"at amount {amount} the ride moves no deform joint 5 mm ({moved * 1000:.2f})"
+
+
+def test_a_loop_onto_the_controls_closes_its_cycle(registered):
+    """Loop onto the controls (the car on a repeating rough road): every control's curve ends on
+    its first key again, so the cycle closes on the controls too (not only on the deform
+    bones), and the deform bones go where a loop onto them puts them, within 2 mm."""
+    from devkit import demo_scene
+
+    def bake(onto):
+        bpy.ops.wm.open_mainfile(filepath=SAMPLE)
+        arm, car, scene = bpy.data.objects["rider"], bpy.data.objects["car"], bpy.context.scene
+        demo_scene.rough_road_cycle(car, scene.render.fps, 1, 48)
+        (rep,) = bk.bake(scene, replace(request.request_of(arm)[0], onto=onto, loop=True), 1, 48)
+        return arm, rep
+
+    frames = list(range(1, 50))
+    arm, _rep = bake("deform")
+    want = _deform_joints(arm, frames)
+    arm, rep = bake("controls")
+    assert rep.onto == "controls"
+    action, slot = keys.assigned(arm)
+    seams = []
+    for fc in keys.fcurves_of(action, slot):
+        k = keys.curve_keys(fc)
+        if fc.data_path.startswith("pose.bones") and len(k) > 1:
+            assert k[-1, 0] == 49, (fc.data_path, k[-1])
+            seams.append(abs(float(k[-1, 1] - k[0, 1])))
+    assert seams and max(seams) < 1e-6, f"a control's curve does not close its cycle: {max(seams):.2e}"
+    got = _deform_joints(arm, frames)
+    off = np.linalg.norm(got - want, axis=-1).max()
+    assert off <= 2e-3, f"a deform joint is {off * 1000:.2f} mm from the loop onto the deform bones"
+    assert np.linalg.norm(got[-1] - got[0], axis=-1).max() < 1e-4, "the deform bones do not close the cycle"
+
+
 @pytest.mark.parametrize("layer", [False, True], ids=["action", "layer"])
 def test_reduce_keys_works_onto_the_controls(registered, layer):
     """Reduce Keys onto the controls (0.5 degrees), as an action and as a layer: the driver's
