@@ -364,13 +364,12 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
     inv_offset = {k: np.linalg.inv(plan_.offset[k]) for k in controls}
     deform = list(plan_.chain)
     length = {d: bones[d].length for d in deform}
-    orgs = {o for limb in plan_.limbs for o in limb.org}
+    # the limbs' ORG bones: where their limb's controls put them, in a sweep that moves them
+    limb_org = {o for limb in plan_.limbs for o in limb.org}
     # What moves a control's parent in a sweep, where that is no keyed control (its anchor):
     # the nearest bone above it that is a keyed control (moved to its target), a bone of a
     # deform bone's chain (moved with it to where the simulation has it) or a limb's ORG bone.
     follow = {b: d for d, path in plan_.chain.items() for b in path[:-1]}
-    # a limb's ORG bone: where its limb's controls put it, in a sweep that moves them
-    limb_org = {o: (limb, j) for limb in plan_.limbs for j, o in enumerate(limb.org)}
 
     def anchor_of(n):
         while n is not None and n not in follow and n not in owner_of and n not in limb_org:
@@ -392,7 +391,7 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
     read = _Reader(
         arm,
         sorted(
-            set(deform) | set(keyed) | orgs | {p for p in parents.values() if p} | {a for a in anchor.values() if a}
+            set(deform) | set(keyed) | limb_org | {p for p in parents.values() if p} | {a for a in anchor.values() if a}
         ),
     )
     row = {n: j for j, n in enumerate(read.names)}
@@ -435,16 +434,13 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
         tail = head + lengths[:, None] * (got[:, :3, 1] - want[:, :3, 1])
         return float(max(np.sqrt((head * head).sum(1)).max(), np.sqrt((tail * tail).sum(1)).max()))
 
-    def moves(a, m, i, placed):
-        """(4, 4) how the sweep moves bone `a` (an anchor): a keyed control to where its deform
-        bone must be; a bone of a deform bone's chain with that deform bone; a limb's ORG bone
-        to where its limb's controls put it (`placed`); else not at all."""
+    def moves(a, m, i):
+        """(4, 4) how a sweep moves a limb's anchor `a`: a keyed control to where its deform
+        bone must be, a bone of a deform bone's chain with that deform bone; else not at all."""
         if a in owner_of:
             return desired[plan_.owner[a]][i] @ inv_offset[a] @ np.linalg.inv(m[row[a]])
         if a in follow:
             return desired[follow[a]][i] @ np.linalg.inv(m[row[follow[a]]])
-        if a in placed:
-            return placed[a] @ np.linalg.inv(m[row[a]])
         return eye
 
     # the anchors by kind: (anchor column, control column | deform column, row of the bone
@@ -464,7 +460,7 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
     def bases(m, i, placed):
         """(C, 4, 4) the controls' local bases for this sweep: each where its deform bone must
         be (through its chain's copies and rest offsets), from its parent: a keyed control
-        where it goes, else as evaluated, moved with what it hangs from (`anchor`, moves)."""
+        where it goes, else as evaluated, moved with what it hangs from (`anchor`)."""
         target = want_all[i, owner_cols] @ inv_offset_s
         to = np.broadcast_to(eye, (len(anchors) + 1, 4, 4)).copy()
         now = to.copy()
@@ -492,7 +488,7 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
         placed = {}
         for limb in plan_.limbs:
             org = org_of(limb, i)
-            if _place_limb(write, limb, ev, org, near, moves(anchor[limb.name], m, i, {})):
+            if _place_limb(write, limb, ev, org, near, moves(anchor[limb.name], m, i)):
                 for o, w in zip(limb.org, org):
                     placed[o] = w
         for k, basis in zip(controls, bases(m, i, placed)):
@@ -728,7 +724,7 @@ def channel_steps(scene, view_layer, job, result, frames, basis=None, cyclic=Fal
     n = len(frames) - 1 if cyclic else len(frames)
     desired = {d: result.pose[:n, job.body.bone_index(d)] for d in p.chain}
     given = None
-    cols = getattr(job, "control_cols", {})
+    cols = job.control_cols
     if basis is not None and cols and basis.shape[1] == len(job.read) and basis.shape[0] >= n:
         given = {k: np.asarray(basis[:n, c], dtype=float) for k, c in cols.items()}
     bases, authored, err = yield from solve_steps(scene, view_layer, arm, p, desired, frames[:n], given)
