@@ -421,11 +421,11 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
     by_bone = ~by_control & ~by_none
     up_ctrl = np.array([cidx.get(parents[k], 0) for k in controls], dtype=np.int64)
     up_rows = np.array([row[parents[k]] if by_bone[j] else 0 for j, k in enumerate(controls)], dtype=np.int64)
-    anchors = sorted({anchor[k] for j, k in enumerate(controls) if by_bone[j] and anchor[k]})
-    anchor_cols = np.array(
-        [anchors.index(anchor[k]) + 1 if by_bone[j] and anchor[k] else 0 for j, k in enumerate(controls)],
-        dtype=np.int64,
-    )
+    # the anchors (the controls' parents' and the limbs' roots'), a column each after column 0,
+    # which stands for none
+    anchors = sorted({a for a in anchor.values() if a})
+    column = {a: n + 1 for n, a in enumerate(anchors)}
+    anchor_cols = np.array([column.get(anchor[k], 0) if by_bone[j] else 0 for j, k in enumerate(controls)])
 
     def error(m, i):
         """The farthest a simulated deform bone's head or tail is from where `desired` has it."""
@@ -434,64 +434,44 @@ def solve_steps(scene, view_layer, arm, plan_: Plan, desired, frames, authored_b
         tail = head + lengths[:, None] * (got[:, :3, 1] - want[:, :3, 1])
         return float(max(np.sqrt((head * head).sum(1)).max(), np.sqrt((tail * tail).sum(1)).max()))
 
-    def moves(a, m, i):
-        """(4, 4) how a sweep moves a limb's anchor `a`: a keyed control to where its deform
-        bone must be, a bone of a deform bone's chain with that deform bone; else not at all."""
-        if a in owner_of:
-            return desired[plan_.owner[a]][i] @ inv_offset[a] @ np.linalg.inv(m[row[a]])
-        if a in follow:
-            return desired[follow[a]][i] @ np.linalg.inv(m[row[follow[a]]])
-        return eye
-
     # the anchors by kind: (anchor column, control column | deform column, row of the bone
     # they move with)
-    a_owner = [(n + 1, cidx[a], row[a]) for n, a in enumerate(anchors) if a in owner_of]
-    a_follow = [
-        (n + 1, didx[follow[a]], row[follow[a]]) for n, a in enumerate(anchors) if a not in owner_of and a in follow
-    ]
-    a_limb = [(n + 1, a, row[a]) for n, a in enumerate(anchors) if a not in owner_of and a not in follow]
+    a_owner = [(column[a], cidx[a], row[a]) for a in anchors if a in owner_of]
+    a_follow = [(column[a], didx[follow[a]], row[follow[a]]) for a in anchors if a not in owner_of and a in follow]
+    a_limb = [(column[a], a, row[a]) for a in anchors if a not in owner_of and a not in follow]
 
     def cols(pairs, j):
         return np.array([p[j] for p in pairs], dtype=np.int64)
 
     a_owner = tuple(cols(a_owner, j) for j in range(3))
     a_follow = tuple(cols(a_follow, j) for j in range(3))
+    to_org = {limb.name: limb.to_org for limb in plan_.limbs}
 
-    def bases(m, i, placed):
-        """(C, 4, 4) the controls' local bases for this sweep: each where its deform bone must
-        be (through its chain's copies and rest offsets), from its parent: a keyed control
-        where it goes, else as evaluated, moved with what it hangs from (`anchor`)."""
+    def step(m, i, write):
+        """One sweep's writes from the evaluation `m`: the limbs' own controls, then each control
+        where its deform bone must be (through its chain's copies and rest offsets), from its
+        parent: a keyed control where it goes, else as evaluated, moved with what it hangs from
+        (its anchor: a keyed control to its target, a deform chain's bone with its deform bone,
+        a limb's ORG bone to where the limb's controls put it)."""
         target = want_all[i, owner_cols] @ inv_offset_s
         to = np.broadcast_to(eye, (len(anchors) + 1, 4, 4)).copy()
         now = to.copy()
         for (n, j, r), source in ((a_owner, target), (a_follow, want_all[i])):
             to[n], now[n] = source[j], m[r]
-        for n, a, r in a_limb:
-            if a in placed:
-                to[n], now[n] = placed[a], m[r]
         delta = to @ np.linalg.inv(now)
-        parent = np.broadcast_to(eye, target.shape).copy()
-        parent[by_control] = target[up_ctrl[by_control]]
-        parent[by_bone] = (delta[anchor_cols] @ m[up_rows])[by_bone]
-        return np.linalg.inv(parent @ to_local_s) @ target
-
-    to_org = {limb.name: limb.to_org for limb in plan_.limbs}
-
-    def org_of(limb, i):
-        """Where the limb's ORG bones must be at frame index i."""
-        return [desired[d][i] @ t for d, t in zip(limb.deform, to_org[limb.name])]
-
-    def step(m, i, write):
-        """One sweep's writes from the evaluation `m`: the limbs' own controls, then the
-        controls."""
         ev = dict(zip(read.names, m))
         placed = {}
         for limb in plan_.limbs:
-            org = org_of(limb, i)
-            if _place_limb(write, limb, ev, org, near, moves(anchor[limb.name], m, i)):
-                for o, w in zip(limb.org, org):
-                    placed[o] = w
-        for k, basis in zip(controls, bases(m, i, placed)):
+            org = [desired[d][i] @ t for d, t in zip(limb.deform, to_org[limb.name])]
+            if _place_limb(write, limb, ev, org, near, delta[column.get(anchor[limb.name], 0)]):
+                placed.update(zip(limb.org, org))
+        for n, a, r in a_limb:
+            if a in placed:
+                delta[n] = placed[a] @ np.linalg.inv(m[r])
+        parent = np.broadcast_to(eye, target.shape).copy()
+        parent[by_control] = target[up_ctrl[by_control]]
+        parent[by_bone] = (delta[anchor_cols] @ m[up_rows])[by_bone]
+        for k, basis in zip(controls, np.linalg.inv(parent @ to_local_s) @ target):
             write[k].matrix_basis = Matrix(basis.tolist())
 
     last = []  # the evaluation the last frame ended with, where it needed sweeps
