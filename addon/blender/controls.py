@@ -661,7 +661,8 @@ def reduced_steps(scene, view_layer, job, result, channels, bases, frames, perio
 def _heads(scene, view_layer, job, bases, names, frames, at):
     """(F, N, 3) the heads of bones `names` (armature space) as the rig evaluates them with the
     controls' local bases `bases` ({control: (F, 4, 4)}) at the scene frames (_Rig, fast unless
-    the solve found the rig must be evaluated whole); the frame and the evaluated copy put back
+    the solve found the rig must be evaluated whole: then the rig at each frame, then again with
+    the bases set); the frame and the evaluated copy put back
     after; a generator yielding (at, "reducing keys")."""
     arm = job.armature
     read = _Reader(arm, names)
@@ -670,7 +671,8 @@ def _heads(scene, view_layer, job, bases, names, frames, at):
     saved = {k: np.array(arm.pose.bones[k].matrix_basis) for k in bases}
     try:
         for i, f in enumerate(frames):
-            rig.frame(f)
+            if not rig.fast:  # (fast, the written bones are held: one evaluation a frame)
+                rig.frame(f)
             write = rig.bones
             for k, b in bases.items():
                 write[k].matrix_basis = Matrix(b[i].tolist())
